@@ -1,0 +1,400 @@
+"""Every message that crosses a process boundary.
+
+Conventions (see proto/README.md for the full contract):
+- Time is the controller's tick counter k (int64); fs = TICK_RATE_HZ, t = k / fs. Block
+  messages carry `k0` (first tick) and `n_ticks` (B); a block covers ticks [k0, k0 + B).
+- Sample arrays travel as raw little-endian float64 bytes, row-major, with their shape given
+  by the message's integer fields (never as lists: lists cost ten times more to code).
+- SI units inside: N, m, s, m/s^2, rad/s^2, V. Operator units (mg, mrad/s^2) never travel.
+- Every message has `schema` (must equal SCHEMA_VERSION) and a tag; each topic carries one
+  closed union, decoded once with a Decoder built at start-up.
+- Evolution: new fields are appended with defaults; removing or retyping one bumps
+  SCHEMA_VERSION.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+from msgspec import Meta, Struct
+
+SCHEMA_VERSION = 1
+TICK_RATE_HZ = 5000
+TICK_S = 1.0 / TICK_RATE_HZ
+N_LEGS = 6
+N_DOF = 6
+AXES = ("x", "y", "z", "rx", "ry", "rz")
+
+NonNegInt = Annotated[int, Meta(ge=0)]
+BlockTicks = Annotated[int, Meta(ge=1, le=50_000)]
+Vec3 = Annotated[list[float], Meta(min_length=3, max_length=3)]
+
+
+class _Msg(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type"):
+    """Base of every wire message: the tag names the type, `schema` the contract version."""
+
+    schema: int
+
+
+# --- the control loop: controller -> plant -> daq -> controller -----------------------------
+
+
+class DriveBlock(_Msg, tag="drive"):
+    """Leg force commands for ticks [k0, k0 + n_ticks). Published by the controller only.
+
+    force_n: float64 (n_ticks, 6), N, positive extends the leg. `seq` counts blocks from 0
+    since the controller started; `epoch` changes when the controller resets its clock, so
+    a plant can tell a restarted controller from a stale block.
+    """
+
+    seq: NonNegInt
+    epoch: NonNegInt
+    k0: int
+    n_ticks: BlockTicks
+    force_n: bytes
+
+
+class SensorBlock(_Msg, tag="sensors"):
+    """Raw sensor channels for ticks [k0, k0 + n_ticks). Published by the plant (or driver).
+
+    volts: float64 (n_ticks, n_channels), V, channel order as in PlantInfo.channels.
+    force_applied_n: float64 (n_ticks, 6), N, the force the actuators actually produced
+    (after amplifier dynamics and saturation); empty bytes if the rig cannot measure it.
+    Flags are bit masks over legs (bit j = leg j + 1).
+    """
+
+    seq: NonNegInt
+    k0: int
+    n_ticks: BlockTicks
+    n_channels: Annotated[int, Meta(ge=1, le=256)]
+    volts: bytes
+    force_applied_n: bytes = b""
+    saturated_legs: NonNegInt = 0
+    endstop_legs: NonNegInt = 0
+    watchdog_tripped: bool = False
+    free_running: bool = False
+    drive_epoch: NonNegInt = 0
+
+
+class Accel6Block(_Msg, tag="accel6"):
+    """6-DOF acceleration at O for ticks [k0, k0 + n_ticks). Published by the DAQ.
+
+    accel: float64 (n_ticks, 6): [ax, ay, az] m/s^2, [alpha_x, alpha_y, alpha_z] rad/s^2.
+    valid is False when the healthy channels no longer span six DOF: the controller aborts.
+    """
+
+    seq: NonNegInt
+    k0: int
+    n_ticks: BlockTicks
+    accel: bytes
+    valid: bool = True
+    excluded_channels: list[int] = []
+    cond: float = 0.0
+    source_seq: NonNegInt = 0
+
+
+# --- plant description (queryable plant/info) ----------------------------------------------
+
+
+class ChannelInfo(Struct, frozen=True, forbid_unknown_fields=True):
+    """One accelerometer channel: where it is, what it measures, how it converts.
+
+    position_m: sensor location relative to O in the platform frame, m.
+    direction: unit vector of the sensing axis in the platform frame.
+    sensitivity_v_per_m_s2: V per m/s^2. range_v: ADC full scale +/-, V. bits: ADC bits.
+    noise_density_m_s2_rthz: sensor noise density, (m/s^2)/sqrt(Hz) (0 if unknown).
+    """
+
+    name: str
+    position_m: Vec3
+    direction: Vec3
+    sensitivity_v_per_m_s2: Annotated[float, Meta(gt=0)]
+    range_v: Annotated[float, Meta(gt=0)]
+    bits: Annotated[int, Meta(ge=1, le=32)]
+    noise_density_m_s2_rthz: Annotated[float, Meta(ge=0)] = 0.0
+
+
+class LegLimits(Struct, frozen=True, forbid_unknown_fields=True):
+    """Actuator limits, same for every leg. Forces in N, stroke in m (+/-), speed in m/s."""
+
+    peak_force_n: Annotated[float, Meta(gt=0)]
+    continuous_force_n: Annotated[float, Meta(gt=0)]
+    stroke_m: Annotated[float, Meta(gt=0)]
+    max_speed_m_s: Annotated[float, Meta(gt=0)]
+
+
+class PlantInfo(_Msg, tag="plant_info"):
+    """The reply of plant/info: enough for the DAQ and controller to work with any plant.
+
+    jacobian: float64 (6, 6), row i = [u_i, a_i x u_i] at home (leg rate per pose rate).
+    band_hz: the rig's usable test band [f_min, f_max], Hz.
+    rig_toml: the full rig description as the plant loaded it (for recordings).
+    """
+
+    rig: str
+    kind: str
+    tick_rate_hz: int
+    channels: list[ChannelInfo]
+    limits: LegLimits
+    jacobian: bytes
+    band_hz: Annotated[list[float], Meta(min_length=2, max_length=2)]
+    watchdog_s: Annotated[float, Meta(gt=0)]
+    seed: int = 0
+    rig_toml: str = ""
+    software_version: str = ""
+
+
+# --- DAQ products for the UI and the recorder ----------------------------------------------
+
+
+class LineEstimate(Struct, frozen=True, forbid_unknown_fields=True):
+    """Amplitude (SI, peak) and phase (rad, cosine reference at t = k/fs) per axis at one line."""
+
+    freq_hz: float
+    amplitude: list[float]
+    phase_rad: list[float]
+    n_periods: int
+
+
+class LinesMsg(_Msg, tag="lines"):
+    """Line estimates over an integer number of periods ending at tick k_end."""
+
+    k_end: int
+    window_ticks: int
+    lines: list[LineEstimate]
+
+
+class SpectrumMsg(_Msg, tag="spectrum"):
+    """Amplitude-correct (peak) windowed spectrum of accel6 ending at tick k_end.
+
+    amplitude: float64 (n_bins, 6), SI units; bin b is at b * df_hz.
+    """
+
+    k_end: int
+    df_hz: float
+    n_bins: int
+    window: str
+    amplitude: bytes
+
+
+class StreamMsg(_Msg, tag="stream"):
+    """Decimated accel6 time stream for live plots: float64 (n, 6) at tick_rate/decimation."""
+
+    k0: int
+    decimation: int
+    n: int
+    accel: bytes
+
+
+class DaqStatus(_Msg, tag="daq_status"):
+    """DAQ health: channels, reduction condition number, recording, decode errors per key."""
+
+    k: int
+    excluded_channels: list[int]
+    cond: float
+    valid: bool
+    recording: str
+    blocks_in: int
+    gaps: int
+    decode_errors: dict[str, int]
+
+
+# --- controller status, events, commands ---------------------------------------------------
+
+
+class TaskInfo(Struct, frozen=True, forbid_unknown_fields=True):
+    """TwinCAT-style task statistics. Times in microseconds of wall clock."""
+
+    cycle_count: int
+    last_exec_us: float
+    max_exec_us: float
+    exceed_count: int
+    lateness_p50_us: float = 0.0
+    lateness_p99_us: float = 0.0
+    lateness_max_us: float = 0.0
+
+
+class ControllerStatus(_Msg, tag="controller_status"):
+    """Published by the controller a few times per second (and on every state change)."""
+
+    k: int
+    pace: str
+    block_ticks: int
+    runtime_state: str
+    io_state: str
+    sequencer_state: str
+    test_name: str
+    phase: str
+    progress: float
+    task: TaskInfo
+    fault_cause: str = ""
+    counters: dict[str, int] = {}
+    epoch: int = 0
+
+
+class Event(_Msg, tag="event"):
+    """Something that happened, stamped with the emulated tick. `data` is JSON-like."""
+
+    k: int
+    source: str
+    kind: str
+    message: str
+    severity: Literal["info", "warning", "error"] = "info"
+    data: dict[str, object] = {}
+
+
+class RunDoc(_Msg, tag="run_doc"):
+    """A run's start or stop document (bluesky style), published by the controller.
+
+    On "start": spec_json, plant_info (encoded bytes), seeds. On "stop": exit_status
+    ("success", "abort", "fault") and reason.
+    """
+
+    kind: Literal["start", "stop"]
+    run_uid: str
+    k: int
+    test_name: str
+    spec_json: str = ""
+    exit_status: str = ""
+    reason: str = ""
+    metadata: dict[str, object] = {}
+
+
+class FrfMsg(_Msg, tag="frf"):
+    """An FRF set: H[f, i, j] = DOF i per unit force on leg j, (SI per N).
+
+    h_re, h_im: float64 (n_freq, 6, 6); coherence: float64 (n_freq, 6, 6) or empty;
+    cond: float64 (n_freq,) condition numbers in SI.
+    """
+
+    run_uid: str
+    method: str
+    freqs_hz: list[float]
+    h_re: bytes
+    h_im: bytes
+    cond: bytes
+    coherence: bytes = b""
+    emulated_s: float = 0.0
+
+
+class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
+    """The measured result of one axis at one line, SI units (m/s^2 or rad/s^2, peak).
+
+    error_pct = 100 (actual - target) / target (signed); offaxis_pct: for an axis with zero
+    target, its amplitude in % of the largest target of the same kind on that line.
+    status: "pass", "alarm" (outside the alarm band) or "abort" (outside the abort band).
+    """
+
+    axis: str
+    freq_hz: float
+    target: float
+    actual: float
+    phase_rad: float
+    error_pct: float
+    offaxis_pct: float
+    status: str
+
+
+class ResultsMsg(_Msg, tag="results"):
+    """A test's results, published by the controller on controller/results at the end of
+    the dwell (and per iteration, with `iteration` counting from 0)."""
+
+    run_uid: str
+    test_name: str
+    k: int
+    iteration: int
+    lines: list[LineResult]
+    identification: dict[str, object] = {}
+    emulated_s: float = 0.0
+    final: bool = True
+
+
+# --- commands on controller/cmd (a queryable) ----------------------------------------------
+
+
+class _Cmd(Struct, frozen=True, forbid_unknown_fields=True, tag_field="cmd"):
+    schema: int
+
+
+class LoadTest(_Cmd, tag="load_test"):
+    """Load a test spec (the TestSpec model as JSON) into the sequencer; nothing moves."""
+
+    spec_json: str
+
+
+class CheckTest(_Cmd, tag="check_test"):
+    """Validate a spec against the rig and the current FRF without loading it."""
+
+    spec_json: str
+
+
+class Identify(_Cmd, tag="identify"):
+    method: Literal["stepped", "multisine"] = "stepped"
+
+
+class LoadFrf(_Cmd, tag="load_frf"):
+    """Use this FRF (for instance a model FRF) instead of identifying one."""
+
+    frf: FrfMsg
+
+
+class Start(_Cmd, tag="start"):
+    iterations: Annotated[int, Meta(ge=0, le=20)] | None = None
+
+
+class Stop(_Cmd, tag="stop"):
+    """Ramp down normally and end the run as DONE."""
+
+
+class Abort(_Cmd, tag="abort"):
+    reason: str = "operator abort"
+
+
+class EStop(_Cmd, tag="estop"):
+    """Emergency stop: fastest ramp down, FAULT latched."""
+
+
+class Reset(_Cmd, tag="reset"):
+    """Clear a latched FAULT or ABORTED/DONE state back to IDLE (test spec kept)."""
+
+
+class GetStatus(_Cmd, tag="status"):
+    pass
+
+
+class GetFrf(_Cmd, tag="get_frf"):
+    pass
+
+
+class StepTicks(_Cmd, tag="step"):
+    """In `step` pacing: advance n_ticks (a multiple of the block size) and reply when done."""
+
+    n_ticks: Annotated[int, Meta(ge=1, le=10_000_000)]
+
+
+class Shutdown(_Cmd, tag="shutdown"):
+    """Ramp down and end the controller process cleanly."""
+
+
+Command = (
+    LoadTest | CheckTest | Identify | LoadFrf | Start | Stop | Abort | EStop | Reset
+    | GetStatus | GetFrf | StepTicks | Shutdown
+)
+
+
+class CmdReply(Struct, frozen=True, forbid_unknown_fields=True):
+    """The answer to every command. On refusal ok is False, `error` says why and `field`
+    names the offending field (dotted path) when one is to blame."""
+
+    schema: int
+    ok: bool
+    state: str = ""
+    error: str = ""
+    field: str = ""
+    data: dict[str, object] = {}
+
+
+def to_builtins(msg: Struct) -> object:
+    """A message as JSON-compatible builtins (bytes become base64), for logs and the UI."""
+    return msgspec.to_builtins(msg)

@@ -1,0 +1,133 @@
+"""Typed settings shared by every process: TOML file, then environment overrides.
+
+Each service defines a frozen pydantic model with a `link: LinkSettings` field and loads it
+with `load_settings(Model, path, env_prefix="MICROVIB_PLANT_")`. Precedence: model defaults <
+TOML file < environment. The link settings read the common variables MICROVIB_CONNECT,
+MICROVIB_RIG, MICROVIB_USER, MICROVIB_PASSWORD, MICROVIB_CREDENTIALS_FILE; service fields
+read <env_prefix><FIELD>, parsed as JSON when they look like JSON (numbers, lists, true/false).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from microvib.proto.keys import check_rig_name
+
+M = TypeVar("M", bound=BaseModel)
+
+DEFAULT_ROUTER_PORT = 7447
+DEFAULT_CONNECT = f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}"
+LINK_ENV = {
+    "connect": "MICROVIB_CONNECT",
+    "rig": "MICROVIB_RIG",
+    "user": "MICROVIB_USER",
+    "password": "MICROVIB_PASSWORD",
+    "credentials_file": "MICROVIB_CREDENTIALS_FILE",
+}
+
+
+class SettingsError(ValueError):
+    """Invalid configuration; the message names every bad field and what it allows."""
+
+
+class Frozen(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class LinkSettings(Frozen):
+    """How a process reaches the lab: the router endpoint(s), the rig key, credentials."""
+
+    rig: str = "paper"
+    connect: list[str] = Field(default_factory=lambda: [DEFAULT_CONNECT], min_length=1)
+    mode: Literal["client", "peer"] = "client"
+    user: str = ""
+    password: str = ""
+    credentials_file: str = ""
+    lease_ms: Annotated[int, Field(ge=100, le=60_000)] = 1000
+    open_timeout_s: Annotated[float, Field(gt=0, le=300)] = 10.0
+
+    @field_validator("rig")
+    @classmethod
+    def _rig(cls, v: str) -> str:
+        return check_rig_name(v)
+
+    @field_validator("connect")
+    @classmethod
+    def _endpoints(cls, v: list[str]) -> list[str]:
+        for ep in v:
+            proto, _, addr = ep.partition("/")
+            if proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream") or not addr:
+                raise ValueError(f"endpoint {ep!r}: expected like tcp/127.0.0.1:7447")
+        return v
+
+    def credentials(self) -> tuple[str, str] | None:
+        """(user, password) from the fields or from credentials_file ("user:password")."""
+        if self.credentials_file:
+            text = Path(self.credentials_file).read_text().strip()
+            user, sep, password = text.partition(":")
+            if not sep:
+                raise SettingsError(f"credentials_file {self.credentials_file}: "
+                                    "expected one line 'user:password'")
+            return user, password
+        if self.user:
+            return self.user, self.password
+        return None
+
+
+def _env_value(raw: str) -> Any:
+    try:
+        return json.loads(raw)
+    except ValueError:
+        return raw
+
+
+def _link_from_env(environ: Mapping[str, str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for field, var in LINK_ENV.items():
+        if var in environ:
+            raw = environ[var]
+            out[field] = [s.strip() for s in raw.split(",") if s.strip()] \
+                if field == "connect" else raw
+    return out
+
+
+def format_validation_error(exc: ValidationError, where: str) -> str:
+    """One line per bad field: `where: field.path: message (got value)`."""
+    lines = []
+    for err in exc.errors():
+        path = ".".join(str(p) for p in err["loc"]) or "(root)"
+        got = err.get("input")
+        got_s = "" if isinstance(got, dict) else f" (got {got!r})"
+        lines.append(f"{where}: {path}: {err['msg']}{got_s}")
+    return "\n".join(lines)
+
+
+def load_settings(model: type[M], path: str | Path | None, env_prefix: str,
+                  environ: Mapping[str, str] | None = None) -> M:
+    """Build `model` from defaults, an optional TOML file and the environment."""
+    environ = os.environ if environ is None else environ
+    data: dict[str, Any] = {}
+    if path:
+        try:
+            data = tomllib.loads(Path(path).read_text())
+        except FileNotFoundError:
+            raise SettingsError(f"{path}: no such settings file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise SettingsError(f"{path}: not valid TOML: {exc}") from None
+    for name in model.model_fields:
+        var = f"{env_prefix}{name.upper()}"
+        if name != "link" and var in environ:
+            data[name] = _env_value(environ[var])
+    if "link" in model.model_fields:
+        data["link"] = {**data.get("link", {}), **_link_from_env(environ)}
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise SettingsError(format_validation_error(exc, str(path or env_prefix))) from None

@@ -1,0 +1,146 @@
+"""Zenoh sessions and typed endpoints, configured in one place.
+
+Every process opens its session with `open_session(link, service)`: explicit endpoints,
+multicast and gossip scouting off (other Zenoh processes on the machine must never be
+discovered), connect retry, a ~1 s lease, credentials when given, and a liveliness token
+`microvib/<rig>/alive/<service>`. Receivers decode through `DecodedSubscriber`, which counts
+and logs every payload that is not a valid message and never lets one escape as a crash.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from microvib.proto.codec import Codec, ProtoError
+from microvib.proto.keys import Keys
+from microvib.proto.settings import LinkSettings
+
+log = logging.getLogger("microvib.transport")
+
+
+def _insert(conf: zenoh.Config, key: str, value: Any) -> None:
+    conf.insert_json5(key, json.dumps(value))
+
+
+def base_config(mode: str, lease_ms: int = 1000) -> zenoh.Config:
+    """Settings common to routers and clients: no scouting of any kind, short lease."""
+    conf = zenoh.Config()
+    _insert(conf, "mode", mode)
+    _insert(conf, "scouting/multicast/enabled", False)
+    _insert(conf, "scouting/gossip/enabled", False)
+    _insert(conf, "transport/link/tx/lease", lease_ms)
+    _insert(conf, "transport/link/tx/keep_alive", 4)
+    return conf
+
+
+def client_config(link: LinkSettings) -> zenoh.Config:
+    """The zenoh.Config of a service process connecting to the lab's router."""
+    conf = base_config(link.mode, link.lease_ms)
+    _insert(conf, "connect/endpoints", link.connect)
+    _insert(conf, "connect/timeout_ms", int(link.open_timeout_s * 1000))
+    _insert(conf, "connect/exit_on_failure", True)
+    _insert(conf, "connect/retry", {"period_init_ms": 100, "period_max_ms": 1000,
+                                    "period_increase_factor": 2})
+    if link.mode == "peer":
+        # A peer must listen somewhere; an ephemeral loopback port keeps it private.
+        _insert(conf, "listen/endpoints", ["tcp/127.0.0.1:0"])
+    creds = link.credentials()
+    if creds:
+        user, password = creds
+        _insert(conf, "transport/auth/usrpwd", {"user": user, "password": password})
+    return conf
+
+
+class Link:
+    """An open session for one service, with its keys and liveliness token."""
+
+    def __init__(self, link: LinkSettings, service: str) -> None:
+        self.settings = link
+        self.service = service
+        self.keys = Keys(link.rig)
+        self.session = zenoh.open(client_config(link))
+        self.decode_errors: Counter[str] = Counter()
+        self._token = self.session.liveliness().declare_token(self.keys.alive(service))
+
+    def publisher(self, key: str, *, express: bool = False) -> zenoh.Publisher:
+        """A reliable publisher: BLOCK congestion control, so no block is ever dropped."""
+        return self.session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
+
+    def subscribe(self, key: str, codec: Codec[Any],
+                  handler: Callable[[Any], None]) -> zenoh.Subscriber:
+        """Subscribe with decoding; invalid payloads are counted under `key` and logged."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            try:
+                msg = codec.decode(sample.payload.to_bytes())
+            except ProtoError as exc:
+                self.count_error(key, exc)
+                return
+            try:
+                handler(msg)
+            except Exception:  # a handler bug must not kill the zenoh callback thread
+                log.exception("%s: handler for %s failed", self.service, key)
+                self.decode_errors[f"{key}#handler"] += 1
+
+        return self.session.declare_subscriber(key, on_sample)
+
+    def count_error(self, key: str, exc: Exception) -> None:
+        self.decode_errors[key] += 1
+        n = self.decode_errors[key]
+        if n <= 10 or n % 1000 == 0:  # log the first few, then every thousandth
+            log.warning("%s: invalid payload on %s (%d so far): %s", self.service, key, n, exc)
+
+    def alive_services(self, timeout_s: float = 1.0) -> set[str]:
+        """Names of the services whose liveliness tokens are present now."""
+        found = set()
+        for reply in self.session.liveliness().get(self.keys.alive_all, timeout=timeout_s):
+            if reply.ok is not None:
+                found.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+        return found
+
+    def close(self) -> None:
+        try:
+            self._token.undeclare()
+        finally:
+            self.session.close()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def query(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 5.0) -> bytes:
+    """One query, the first OK reply's bytes; TimeoutError when nobody answered."""
+    for reply in session.get(key, payload=payload, timeout=timeout_s):
+        if reply.ok is not None:
+            return reply.ok.payload.to_bytes()
+        raise ConnectionError(f"{key}: error reply: {reply.err.payload.to_bytes()!r}")
+    raise TimeoutError(f"{key}: no reply within {timeout_s} s (is the service running?)")
+
+
+class LatestValue:
+    """Thread-safe holder of the most recent message of a topic (for status views)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._value: Any = None
+        self.updated = threading.Event()
+
+    def set(self, value: Any) -> None:
+        with self._lock:
+            self._value = value
+        self.updated.set()
+
+    def get(self) -> Any:
+        with self._lock:
+            return self._value

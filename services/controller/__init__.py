@@ -1,0 +1,1 @@
+"""microvib controller service."""

@@ -1,0 +1,1 @@
+"""microvib daq service."""

@@ -1,0 +1,1 @@
+"""microvib master_ui service."""

@@ -1,0 +1,1 @@
+"""microvib plant_sim service."""
