@@ -1,0 +1,34 @@
+"""The router fixture starts, and two links exchange a decoded message through it."""
+
+import threading
+
+import numpy as np
+
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec, pack_array
+from microvib.proto.settings import LinkSettings
+from microvib.proto.transport import Link
+
+
+def test_two_links_exchange_through_router(router: str, rig_name: str) -> None:
+    link = LinkSettings(rig=rig_name, connect=[router])
+    got: list[m.DriveBlock] = []
+    done = threading.Event()
+    with Link(link, "a") as a, Link(link, "b") as b:
+        codec = Codec(m.DriveBlock)
+
+        def on_drive(msg: m.DriveBlock) -> None:
+            got.append(msg)
+            done.set()
+
+        b.subscribe(a.keys.drive, codec, on_drive)
+        pub = a.publisher(a.keys.drive)
+        block = m.DriveBlock(schema=m.SCHEMA_VERSION, seq=0, epoch=0, k0=0, n_ticks=2,
+                             force_n=pack_array(np.ones((2, 6))))
+        for _ in range(50):  # bounded: the subscription may take a moment to propagate
+            pub.put(codec.encode(block))
+            if done.wait(0.1):
+                break
+        pub.put(b"\x00garbage")
+        assert got and got[0].k0 == 0
+        assert "a" in b.alive_services() and "b" in a.alive_services()
