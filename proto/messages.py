@@ -46,6 +46,9 @@ class DriveBlock(_Msg, tag="drive"):
     force_n: float64 (n_ticks, 6), N, positive extends the leg. `seq` counts blocks from 0
     since the controller started; `epoch` changes when the controller resets its clock, so
     a plant can tell a restarted controller from a stale block.
+    realtime: True when the controller paces on the wall clock. In fast and step pacing the
+    controller holds emulated time while it is idle, so a pause in drive blocks is not a
+    lost master there; only the controller's liveliness token going away is.
     """
 
     seq: NonNegInt
@@ -53,6 +56,7 @@ class DriveBlock(_Msg, tag="drive"):
     k0: int
     n_ticks: BlockTicks
     force_n: bytes
+    realtime: bool = False
 
 
 class SensorBlock(_Msg, tag="sensors"):

@@ -110,8 +110,13 @@ def format_validation_error(exc: ValidationError, where: str) -> str:
 
 
 def load_settings(model: type[M], path: str | Path | None, env_prefix: str,
-                  environ: Mapping[str, str] | None = None) -> M:
-    """Build `model` from defaults, an optional TOML file and the environment."""
+                  environ: Mapping[str, str] | None = None,
+                  overrides: Mapping[str, Any] | None = None) -> M:
+    """Build `model` from defaults < TOML file < environment < `overrides` (command line).
+
+    `overrides` maps top-level field names to values; None values are ignored, and a
+    "link" entry is merged into the link section.
+    """
     environ = os.environ if environ is None else environ
     data: dict[str, Any] = {}
     if path:
@@ -127,6 +132,13 @@ def load_settings(model: type[M], path: str | Path | None, env_prefix: str,
             data[name] = _env_value(environ[var])
     if "link" in model.model_fields:
         data["link"] = {**data.get("link", {}), **_link_from_env(environ)}
+    for name, value in (overrides or {}).items():
+        if value is None:
+            continue
+        if name == "link":
+            data["link"] = {**data.get("link", {}), **value}
+        else:
+            data[name] = value
     try:
         return model.model_validate(data)
     except ValidationError as exc:

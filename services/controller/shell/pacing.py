@@ -1,0 +1,109 @@
+"""Timing policies of the controller's task, kept apart from the loop body.
+
+- `fast`: no wall clock at all. Block n is released as soon as the feedback of block n - W
+  has been consumed (a credit window of W blocks in flight), so the pipeline stays full and
+  the run is deterministic. While the PLC is idle the clock is held: emulated time stands
+  still until a command gives the task something to do.
+- `realtime`: block n is released at the absolute deadline t0 + n * B * dt (sleep, then
+  spin: `time.sleep` overshoots by 30-80 us here). Lateness (release time minus deadline)
+  and execution time are measured TwinCAT-style; a block that finishes after the next
+  block's deadline is an overrun (the exceed counter).
+- `step`: an external caller grants ticks (StepTicks); the task runs them and replies.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Literal
+
+import numpy as np
+
+from microvib.proto import messages as m
+
+Pace = Literal["fast", "realtime", "step"]
+SPIN_MARGIN_S = 200e-6  # sleep until this long before a deadline, then spin
+
+
+def sleep_until(deadline_s: float) -> float:
+    """Sleep, then spin, until time.perf_counter() >= deadline_s; returns the wake time."""
+    remaining = deadline_s - time.perf_counter()
+    if remaining > SPIN_MARGIN_S:
+        time.sleep(remaining - SPIN_MARGIN_S)
+    now = time.perf_counter()
+    while now < deadline_s:
+        now = time.perf_counter()
+    return now
+
+
+class TaskStats:
+    """Cycle count, last/max execution time, exceed counter and lateness percentiles.
+
+    Lateness and execution samples (us) go into preallocated rings; percentiles are over
+    the last `window` blocks and computed only when asked (off the per-block path).
+    """
+
+    def __init__(self, window: int = 8192, keep_all: bool = False) -> None:
+        self.cycle_count = 0
+        self.exceed_count = 0
+        self.last_exec_us = 0.0
+        self.max_exec_us = 0.0
+        self.lateness_max_us = 0.0
+        self._late = np.zeros(window)
+        self._n = 0
+        self._all: list[float] | None = [] if keep_all else None
+
+    def record(self, lateness_us: float, exec_us: float, overrun: bool) -> None:
+        self.cycle_count += 1
+        self.last_exec_us = exec_us
+        self.max_exec_us = max(self.max_exec_us, exec_us)
+        self.lateness_max_us = max(self.lateness_max_us, lateness_us)
+        self._late[self._n % self._late.size] = lateness_us
+        self._n += 1
+        if overrun:
+            self.exceed_count += 1
+        if self._all is not None:
+            self._all.append(lateness_us)
+
+    def lateness_percentiles(self) -> tuple[float, float]:
+        n = min(self._n, self._late.size)
+        if n == 0:
+            return 0.0, 0.0
+        p50, p99 = np.percentile(self._late[:n], [50, 99])
+        return float(p50), float(p99)
+
+    def all_lateness_us(self) -> np.ndarray:
+        return np.asarray(self._all if self._all is not None else self._late[: self._n])
+
+    def info(self) -> m.TaskInfo:
+        p50, p99 = self.lateness_percentiles()
+        return m.TaskInfo(cycle_count=self.cycle_count, last_exec_us=self.last_exec_us,
+                          max_exec_us=self.max_exec_us, exceed_count=self.exceed_count,
+                          lateness_p50_us=p50, lateness_p99_us=p99,
+                          lateness_max_us=self.lateness_max_us)
+
+
+class RealtimeClock:
+    """Absolute deadlines t0 + n * period_s for block n, never drifting with lateness."""
+
+    def __init__(self, period_s: float, stats: TaskStats) -> None:
+        self.period_s = period_s
+        self.stats = stats
+        self.t0 = time.perf_counter()
+        self.n0 = 0
+
+    def restart(self, n: int) -> None:
+        """Re-anchor the deadlines at block n (after a hold or a long stall)."""
+        self.t0 = time.perf_counter()
+        self.n0 = n
+
+    def deadline(self, n: int) -> float:
+        return self.t0 + (n - self.n0) * self.period_s
+
+    def release(self, n: int) -> float:
+        """Wait for block n's deadline; returns the release time (perf_counter, s)."""
+        return sleep_until(self.deadline(n))
+
+    def finished(self, n: int, released_s: float) -> None:
+        now = time.perf_counter()
+        lateness_us = (released_s - self.deadline(n)) * 1e6
+        self.stats.record(lateness_us, (now - released_s) * 1e6, now > self.deadline(n + 1))

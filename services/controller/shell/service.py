@@ -1,0 +1,188 @@
+"""The controller process: Zenoh wiring around the task and the PLC core.
+
+Subscriptions and the command queryable only put mail into the task's Inbox; the task
+thread is the only one that touches the PLC. Presence: the controller declares its own
+liveliness token and watches the plant's and the DAQ's; losing either is a fault.
+"""
+
+from __future__ import annotations
+
+import gc
+import logging
+import os
+import signal
+import threading
+import time
+from typing import Annotated, Any, Literal
+
+import zenoh
+from pydantic import Field, model_validator
+
+from microvib.controller.core.plc import Plc, PlcSettings
+from microvib.controller.shell.pacing import TaskStats
+from microvib.controller.shell.task import Inbox, Task, TaskConfig
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec, ProtoError
+from microvib.proto.settings import Frozen, LinkSettings
+from microvib.proto.transport import Link
+
+log = logging.getLogger("microvib.controller")
+S = m.SCHEMA_VERSION
+DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
+DEFAULT_WINDOW = {"fast": 4, "realtime": 4, "step": 1}
+
+
+class ControllerSettings(Frozen):
+    """Settings of the controller process (TOML section keys = field names)."""
+
+    link: LinkSettings = LinkSettings()
+    pace: Literal["fast", "realtime", "step"] = "fast"
+    block_ticks: Annotated[int, Field(ge=1, le=5000)] | None = None
+    window_blocks: Annotated[int, Field(ge=1, le=64)] | None = None
+    feedback_timeout_s: Annotated[float, Field(gt=0, le=10)] = 0.5
+    status_period_s: Annotated[float, Field(gt=0, le=10)] = 0.2
+    plant_info_timeout_s: Annotated[float, Field(gt=0, le=600)] = 60.0
+    plc: PlcSettings = PlcSettings()
+
+    @model_validator(mode="after")
+    def _realtime_block(self) -> ControllerSettings:
+        if self.pace == "realtime" and self.block_size > 50:
+            raise ValueError("block_ticks: at most 50 in realtime pacing (a 10 ms task)")
+        return self
+
+    @property
+    def block_size(self) -> int:
+        return self.block_ticks or DEFAULT_BLOCK[self.pace]
+
+    @property
+    def window(self) -> int:
+        return self.window_blocks or DEFAULT_WINDOW[self.pace]
+
+
+class ZenohOutput:
+    """TaskOutput over Zenoh: drive blocks on plant/drive, everything else by type."""
+
+    def __init__(self, link: Link) -> None:
+        keys = link.keys
+        self._codec: Codec[Any] = Codec(object)
+        self._drive = link.publisher(keys.drive, express=True)
+        self._by_type = {
+            m.ControllerStatus: link.publisher(keys.controller_status),
+            m.Event: link.publisher(keys.controller_events),
+            m.RunDoc: link.publisher(keys.controller_run),
+            m.FrfMsg: link.publisher(keys.controller_frf),
+            m.ResultsMsg: link.publisher(keys.controller_results),
+        }
+
+    def drive(self, block: m.DriveBlock) -> None:
+        self._drive.put(self._codec.encode(block))
+
+    def publish(self, msg: Any) -> None:
+        pub = self._by_type.get(type(msg))
+        if pub is None:
+            log.error("no key for outgoing %s", type(msg).__name__)
+            return
+        pub.put(self._codec.encode(msg))
+
+
+class ControllerService:
+    """Opens the link, wires callbacks to the inbox, runs the task until stopped."""
+
+    def __init__(self, settings: ControllerSettings) -> None:
+        self.settings = settings
+        self.link = Link(settings.link, "controller")
+        self.inbox = Inbox()
+        cfg = TaskConfig(pace=settings.pace, block_ticks=settings.block_size,
+                         window_blocks=settings.window,
+                         epoch=int.from_bytes(os.urandom(3), "little") + 1,
+                         feedback_timeout_s=settings.feedback_timeout_s,
+                         status_period_s=settings.status_period_s)
+        plc = Plc(settings.plc, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
+        self.task = Task(cfg, plc, self.inbox, ZenohOutput(self.link), TaskStats(),
+                         extra_counters=self._decode_counters)
+        self._cmd_codec: Codec[Any] = Codec(m.Command)
+        self._declare()
+
+    def _decode_counters(self) -> dict[str, int]:
+        return {f"decode_errors:{key}": n for key, n in self.link.decode_errors.items()}
+
+    def _declare(self) -> None:
+        keys, link = self.link.keys, self.link
+        self._subs = [
+            link.subscribe(keys.accel6, Codec(m.Accel6Block),
+                           lambda b: self.inbox.put(self.inbox.feedback, b)),
+            link.session.liveliness().declare_subscriber(keys.alive_all, self._on_presence),
+        ]
+        self._queryable = link.session.declare_queryable(keys.controller_cmd, self._on_query)
+
+    def _on_presence(self, sample: zenoh.Sample) -> None:
+        service = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.DELETE and service in ("plant", "daq"):
+            self.inbox.put(self.inbox.alerts, f"{service} lost")
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        key = self.link.keys.controller_cmd
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            cmd = self._cmd_codec.decode(payload)
+        except ProtoError as exc:
+            self.link.count_error(key, exc)
+            self._reply(query, m.CmdReply(schema=S, ok=False, field="payload",
+                                          error=f"malformed command: {exc}"))
+            return
+        self.inbox.put(self.inbox.commands, (cmd, lambda r: self._reply(query, r)))
+
+    def _reply(self, query: zenoh.Query, reply: m.CmdReply) -> None:
+        try:
+            query.reply(self.link.keys.controller_cmd, self._cmd_codec.encode(reply))
+        finally:
+            query.drop()
+
+    def fetch_plant_info(self) -> None:
+        """Ask plant/info until the plant answers (bounded), then hand it to the task."""
+        deadline = time.monotonic() + self.settings.plant_info_timeout_s
+        codec = Codec(m.PlantInfo)
+        while time.monotonic() < deadline and not self.task._stop.is_set():
+            for reply in self.link.session.get(self.link.keys.plant_info, timeout=1.0):
+                if reply.ok is None:
+                    continue
+                try:
+                    info = codec.decode(reply.ok.payload.to_bytes())
+                except ProtoError as exc:
+                    self.link.count_error(self.link.keys.plant_info, exc)
+                    continue
+                self.inbox.put(self.inbox.plant_info, info)
+                return
+            time.sleep(0.2)
+        raise TimeoutError(f"no plant answered {self.link.keys.plant_info} within "
+                           f"{self.settings.plant_info_timeout_s} s")
+
+    def run(self) -> None:
+        info_thread = threading.Thread(target=self._fetch_guarded, daemon=True)
+        info_thread.start()
+        gc.collect()
+        gc.freeze()  # start-up objects never become GC work in the hot loop
+        self.task.run()
+
+    def _fetch_guarded(self) -> None:
+        try:
+            self.fetch_plant_info()
+        except TimeoutError as exc:
+            log.error("%s", exc)
+            self.task.stop()
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def serve(settings: ControllerSettings) -> int:
+    service = ControllerService(settings)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: service.task.stop())
+    log.info("controller up: pace %s, block %d ticks, window %d, rig %s", settings.pace,
+             settings.block_size, settings.window, settings.link.rig)
+    try:
+        service.run()
+    finally:
+        service.close()
+    return 0

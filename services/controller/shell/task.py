@@ -1,0 +1,288 @@
+"""The controller's cyclic task: read feedback, update the PLC, write the drive block.
+
+The loop body is `read(); update(); write()` per block of B ticks; what decides *when* a
+block runs is the pacing policy (`pacing.py`). The task talks to the outside only through
+an `Inbox` (filled by transport callbacks on other threads) and a `TaskOutput` (publishes),
+so it runs the same over Zenoh, in-process in tests, and in the benchmark.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from microvib.proto import messages as m
+from microvib.proto.codec import pack_array
+from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
+
+log = logging.getLogger("microvib.controller")
+BUSY_STATES = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN"})
+S = m.SCHEMA_VERSION
+
+
+class PlcCore(Protocol):
+    """What the task needs from the PLC core (microvib.controller.core.plc.Plc)."""
+
+    def configure(self, info: m.PlantInfo) -> None: ...
+    def command(self, cmd: Any, k: int) -> m.CmdReply: ...
+    def feedback(self, k0: int, accel: np.ndarray, valid: bool) -> None: ...
+    def feedback_missing(self, k0: int) -> None: ...
+    def fault(self, cause: str, k: int) -> None: ...
+    def drive(self, k0: int, out: np.ndarray) -> None: ...
+    def snapshot(self) -> dict[str, Any]: ...
+    def take_outbox(self) -> list[Any]: ...
+
+
+class TaskOutput(Protocol):
+    def drive(self, block: m.DriveBlock) -> None: ...
+    def publish(self, msg: Any) -> None: ...
+
+
+Reply = Callable[[m.CmdReply], None]
+
+
+@dataclass
+class Inbox:
+    """Thread-safe mailbox between transport callbacks and the task thread."""
+
+    feedback: deque[m.Accel6Block] = field(default_factory=deque)
+    commands: deque[tuple[Any, Reply]] = field(default_factory=deque)
+    alerts: deque[str] = field(default_factory=deque)
+    plant_info: deque[m.PlantInfo] = field(default_factory=deque)
+    wake: threading.Condition = field(default_factory=threading.Condition)
+
+    def put(self, queue: deque[Any], item: Any) -> None:
+        with self.wake:
+            queue.append(item)
+            self.wake.notify()
+
+    def wait(self, timeout_s: float) -> None:
+        with self.wake:
+            if not (self.feedback or self.commands or self.alerts or self.plant_info):
+                self.wake.wait(timeout_s)
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    pace: Pace
+    block_ticks: int
+    window_blocks: int
+    epoch: int
+    feedback_timeout_s: float = 0.5
+    status_period_s: float = 0.2
+
+
+class Task:
+    """One controller task. `run()` blocks until `stop()`; everything PLC happens here."""
+
+    def __init__(self, cfg: TaskConfig, plc: PlcCore, inbox: Inbox, out: TaskOutput,
+                 stats: TaskStats | None = None,
+                 extra_counters: Callable[[], Mapping[str, int]] | None = None) -> None:
+        self.cfg = cfg
+        self.extra_counters = extra_counters or dict
+        self.plc = plc
+        self.inbox = inbox
+        self.out = out
+        self.stats = stats or TaskStats()
+        self.n = 0                      # next block to produce
+        self.next_feedback_k = 0        # first tick whose feedback has not been consumed
+        self.counters: dict[str, int] = {"feedback_missing": 0, "feedback_stale": 0,
+                                         "feedback_invalid": 0}
+        self.granted_k = 0              # step pacing: ticks granted so far
+        self._step_waiters: list[tuple[int, Reply]] = []
+        self._force = np.zeros((cfg.block_ticks, m.N_LEGS))
+        self._stop = threading.Event()
+        self._last_status = 0.0
+        self._configured = False
+        self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats)
+
+    @property
+    def k(self) -> int:
+        return self.n * self.cfg.block_ticks
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self.inbox.wake:
+            self.inbox.wake.notify()
+
+    # --- the loop ------------------------------------------------------------------------
+
+    def run(self) -> None:
+        while not self._stop.is_set():
+            if not self._ready_for_block():
+                continue
+            released = self._clock.release(self.n) if self.cfg.pace == "realtime" \
+                else time.perf_counter()
+            self._read()
+            self._update()
+            self._write()
+            if self.cfg.pace == "realtime":
+                self._clock.finished(self.n - 1, released)
+            else:
+                exec_us = (time.perf_counter() - released) * 1e6
+                self.stats.record(0.0, exec_us, False)
+        self._publish_status(force=True)
+
+    def _ready_for_block(self) -> bool:
+        """Handle mail; False while the task has to wait (idle hold, no credit, no grant)."""
+        self._handle_mail()
+        if not self._configured:
+            self.inbox.wait(0.05)
+            return False
+        if self.cfg.pace == "step":
+            if self.k + self.cfg.block_ticks > self.granted_k:
+                self._finish_steps()
+                self.inbox.wait(self.cfg.status_period_s)
+                self._publish_status()
+                return False
+            return True
+        if self.cfg.pace == "fast" and not self._busy() and self._all_feedback_in():
+            self.inbox.wait(self.cfg.status_period_s)  # idle hold: emulated time stands still
+            self._publish_status()
+            return False
+        if self.cfg.pace == "realtime" and self.stats.cycle_count == 0:
+            self._clock.restart(self.n)
+        return True
+
+    def _read(self) -> None:
+        """Consume feedback; in fast/step pacing wait for the credit of block n - W."""
+        if self.cfg.pace != "realtime":
+            need_k = (self.n - self.cfg.window_blocks + 1) * self.cfg.block_ticks
+            self._await_feedback(need_k)
+        self._consume_feedback()
+
+    def _update(self) -> None:
+        self._handle_mail()
+
+    def _write(self) -> None:
+        k0 = self.k
+        self.plc.drive(k0, self._force)
+        self.out.drive(m.DriveBlock(schema=S, seq=self.n, epoch=self.cfg.epoch, k0=k0,
+                                    n_ticks=self.cfg.block_ticks,
+                                    force_n=pack_array(self._force),
+                                    realtime=self.cfg.pace == "realtime"))
+        self.n += 1
+        for msg in self.plc.take_outbox():
+            self.out.publish(msg)
+        self._publish_status()
+
+    # --- feedback ------------------------------------------------------------------------
+
+    def _all_feedback_in(self) -> bool:
+        return self.next_feedback_k >= self.k
+
+    def _await_feedback(self, need_k: int) -> None:
+        deadline = time.monotonic() + self.cfg.feedback_timeout_s
+        while self.next_feedback_k < need_k and not self._stop.is_set():
+            self._consume_feedback()
+            if self.next_feedback_k >= need_k:
+                return
+            if time.monotonic() > deadline:
+                self._missing(self.next_feedback_k)
+                deadline = time.monotonic() + self.cfg.feedback_timeout_s
+                continue
+            self.inbox.wait(0.01)
+            self._handle_alerts()
+
+    def _consume_feedback(self) -> None:
+        fb = self.inbox.feedback
+        while fb:
+            block = fb.popleft()
+            if block.k0 < self.next_feedback_k:
+                self.counters["feedback_stale"] += 1
+                continue
+            while block.k0 > self.next_feedback_k:
+                self._missing(self.next_feedback_k)
+            if not block.valid:
+                self.counters["feedback_invalid"] += 1
+            accel = np.frombuffer(block.accel, dtype="<f8").reshape(block.n_ticks, m.N_DOF)
+            self.plc.feedback(block.k0, accel, block.valid)
+            self.next_feedback_k = block.k0 + block.n_ticks
+
+    def _missing(self, k0: int) -> None:
+        self.counters["feedback_missing"] += 1
+        self.plc.feedback_missing(k0)
+        self.next_feedback_k = k0 + self.cfg.block_ticks
+
+    # --- mail: commands, alerts, plant description ---------------------------------------
+
+    def _handle_mail(self) -> None:
+        while self.inbox.plant_info:
+            self.plc.configure(self.inbox.plant_info.popleft())
+            self._configured = True
+        self._handle_alerts()
+        while self.inbox.commands:
+            cmd, reply = self.inbox.commands.popleft()
+            self._command(cmd, reply)
+
+    def _handle_alerts(self) -> None:
+        while self.inbox.alerts:
+            self.plc.fault(self.inbox.alerts.popleft(), self.k)
+
+    def _command(self, cmd: Any, reply: Reply) -> None:
+        match cmd:
+            case m.StepTicks(n_ticks=n):
+                if self.cfg.pace != "step":
+                    reply(m.CmdReply(schema=S, ok=False, field="cmd",
+                                     error=f"step needs pace 'step' (running {self.cfg.pace})"))
+                elif n % self.cfg.block_ticks:
+                    reply(m.CmdReply(schema=S, ok=False, field="n_ticks",
+                                     error=f"n_ticks must be a multiple of the block size "
+                                           f"{self.cfg.block_ticks}"))
+                else:
+                    self.granted_k = max(self.granted_k, self.k) + n
+                    self._step_waiters.append((self.granted_k, reply))
+            case m.Shutdown():
+                reply(m.CmdReply(schema=S, ok=True, state="SHUTDOWN"))
+                self.plc.command(m.Abort(schema=S, reason="controller shutdown"), self.k)
+                self.stop()
+            case _:
+                reply(self.plc.command(cmd, self.k))
+                for msg in self.plc.take_outbox():
+                    self.out.publish(msg)
+                self._publish_status(force=True)
+
+    def _finish_steps(self) -> None:
+        """Step pacing: reply to StepTicks callers whose ticks are done and fed back."""
+        self._await_feedback(self.k)
+        self._consume_feedback()
+        done = [w for w in self._step_waiters if w[0] <= self.k]
+        self._step_waiters = [w for w in self._step_waiters if w[0] > self.k]
+        for _, reply in done:
+            reply(m.CmdReply(schema=S, ok=True, data={"k": self.k}, **self._state()))
+
+    # --- status --------------------------------------------------------------------------
+
+    def _busy(self) -> bool:
+        snap = self.plc.snapshot()
+        if snap["sequencer_state"] in BUSY_STATES:
+            return True
+        # Bring the I/O up to OP: that needs blocks to flow once.
+        return snap["io_state"] not in ("OP", "INIT") and snap["sequencer_state"] != "FAULT"
+
+    def _state(self) -> dict[str, str]:
+        return {"state": str(self.plc.snapshot()["sequencer_state"])}
+
+    def status(self) -> m.ControllerStatus:
+        snap = self.plc.snapshot()
+        counters = {**snap.get("counters", {}), **self.counters, **self.extra_counters()}
+        return m.ControllerStatus(
+            schema=S, k=self.k, pace=self.cfg.pace, block_ticks=self.cfg.block_ticks,
+            runtime_state=snap["runtime_state"], io_state=snap["io_state"],
+            sequencer_state=snap["sequencer_state"], test_name=snap.get("test_name", ""),
+            phase=snap.get("phase", ""), progress=float(snap.get("progress", 0.0)),
+            task=self.stats.info(), fault_cause=snap.get("fault_cause", ""),
+            counters=counters, epoch=self.cfg.epoch)
+
+    def _publish_status(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now - self._last_status >= self.cfg.status_period_s:
+            self._last_status = now
+            self.out.publish(self.status())

@@ -1,0 +1,243 @@
+"""`microvib lab`: the router and the four services as supervised child processes.
+
+Start order: router, plant, DAQ, controller, UI; the lab waits until every service's
+liveliness token is present. Supervision: a child that dies is reported and, unless it is
+restartable, the lab stops everything and exits non-zero. Ctrl-C or SIGTERM stops every
+child (SIGTERM, then SIGKILL after a grace period). Children are started with a parent-death
+signal, so even a SIGKILLed lab leaves no orphan behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings
+from microvib.proto.transport import Link
+
+SERVICES = ("plant", "daq", "controller", "ui")
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: get SIGTERM when the lab process dies, however it dies."""
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    os.setsid()
+
+
+@dataclass
+class LabOptions:
+    """What a lab runs. Ports and the rig key are the only things two labs must not share."""
+
+    port: int = DEFAULT_ROUTER_PORT
+    rig_key: str = "paper"
+    pace: str = "fast"
+    rig_file: str | None = None
+    plant_model: str | None = None
+    ui_port: int = 8080
+    log_dir: Path | None = None
+    recordings_dir: str | None = None
+    extra_env: dict[str, str] = field(default_factory=dict)
+    services: tuple[str, ...] = SERVICES
+    start_timeout_s: float = 30.0
+    restart: tuple[str, ...] = ()  # services the supervisor restarts when they die
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.port}"
+
+
+def service_argv(name: str, opts: LabOptions) -> list[str]:
+    """The command line of one service (the same entry points docker-compose uses)."""
+    py = [sys.executable, "-m"]
+    match name:
+        case "router":
+            return [*py, "microvib.router", "--listen", opts.endpoint]
+        case "plant":
+            argv = [*py, "microvib.plant_sim"]
+            if opts.rig_file:
+                argv += ["--rig", opts.rig_file]
+            if opts.plant_model:
+                argv += ["--model", opts.plant_model]
+            return argv
+        case "daq":
+            return [*py, "microvib.daq"]
+        case "controller":
+            return [*py, "microvib.controller", "--pace", opts.pace]
+        case "ui":
+            return [*py, "microvib.master_ui", "--port", str(opts.ui_port)]
+    raise ValueError(f"unknown service {name!r}")
+
+
+def service_env(name: str, opts: LabOptions) -> dict[str, str]:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MICROVIB_CONNECT": opts.endpoint,
+           "MICROVIB_RIG": opts.rig_key, **opts.extra_env}
+    if opts.recordings_dir:
+        env["MICROVIB_DAQ_RECORDINGS_DIR"] = opts.recordings_dir
+    return env
+
+
+class Lab:
+    """The running lab. Use as a context manager; `stop()` is idempotent."""
+
+    def __init__(self, opts: LabOptions) -> None:
+        self.opts = opts
+        self.children: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: list[object] = []
+        self.link: Link | None = None
+        self._stopping = threading.Event()
+
+    def start(self) -> None:
+        from microvib.router import check_port_free
+
+        check_port_free(self.opts.endpoint)
+        self._spawn("router")
+        self._wait_router()
+        self.link = Link(LinkSettings(rig=self.opts.rig_key, connect=[self.opts.endpoint]),
+                         "lab")
+        for name in self.opts.services:
+            self._spawn(name)
+        self.wait_alive(self.opts.services, self.opts.start_timeout_s)
+
+    def _spawn(self, name: str) -> None:
+        out: int | object = subprocess.DEVNULL
+        if self.opts.log_dir:
+            self.opts.log_dir.mkdir(parents=True, exist_ok=True)
+            out = open(self.opts.log_dir / f"{name}.log", "ab")  # noqa: SIM115
+            self._logs.append(out)
+        self.children[name] = subprocess.Popen(
+            service_argv(name, self.opts), env=service_env(name, self.opts),
+            stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+
+    def _wait_router(self) -> None:
+        from microvib.router import endpoint_port
+
+        host, port = endpoint_port(self.opts.endpoint)
+        deadline = time.monotonic() + self.opts.start_timeout_s
+        import socket
+        while time.monotonic() < deadline:
+            self._check_children()
+            with socket.socket() as s:
+                if s.connect_ex((host, port)) == 0:
+                    return
+            time.sleep(0.05)
+        raise TimeoutError(f"router on {self.opts.endpoint} did not come up")
+
+    def wait_alive(self, services: tuple[str, ...], timeout_s: float) -> None:
+        assert self.link is not None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self._check_children()
+            if set(services) <= self.link.alive_services(timeout_s=0.5):
+                return
+            time.sleep(0.1)
+        missing = set(services) - self.link.alive_services()
+        raise TimeoutError(f"services not alive after {timeout_s} s: {sorted(missing)}")
+
+    def _check_children(self) -> None:
+        for name, proc in self.children.items():
+            if proc.poll() is not None:
+                raise ChildDied(name, proc.returncode)
+
+    def supervise(self, poll_s: float = 0.2) -> int:
+        """Block until stopped (0) or until a child that may not be restarted dies (1)."""
+        while not self._stopping.is_set():
+            try:
+                self._check_children()
+            except ChildDied as exc:
+                print(f"microvib lab: {exc}", file=sys.stderr, flush=True)
+                if exc.name not in self.opts.restart:
+                    return 1
+                print(f"microvib lab: restarting {exc.name}", file=sys.stderr, flush=True)
+                self._spawn(exc.name)
+            self._stopping.wait(poll_s)
+        return 0
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        self._stopping.set()
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+        order = [n for n in ("ui", "controller", "daq", "plant", "router") if n in self.children]
+        for name in order:
+            _terminate(self.children[name], grace_s)
+        for f in self._logs:
+            f.close()  # type: ignore[attr-defined]
+        self._logs.clear()
+
+    def pids(self) -> dict[str, int]:
+        return {name: proc.pid for name, proc in self.children.items()}
+
+    def __enter__(self) -> Lab:
+        try:
+            self.start()
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+class ChildDied(RuntimeError):
+    def __init__(self, name: str, code: int | None) -> None:
+        super().__init__(f"{name} exited with code {code}")
+        self.name = name
+        self.code = code
+
+
+def _terminate(proc: subprocess.Popen[bytes], grace_s: float) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=grace_s)
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="microvib lab", description=__doc__.split("\n\n")[0])
+    p.add_argument("--pace", choices=["fast", "realtime"], default="realtime")
+    p.add_argument("--rig", dest="rig_file", help="rig description TOML (default: paper rig)")
+    p.add_argument("--port", type=int, default=DEFAULT_ROUTER_PORT, help="router TCP port")
+    p.add_argument("--ui-port", type=int, default=8080)
+    p.add_argument("--rig-key", default="paper", help="the <rig> in microvib/<rig>/...")
+    p.add_argument("--log-dir", type=Path, default=Path("runs/logs"))
+    p.add_argument("--restart", default="", metavar="SVC,...",
+                   help="services to restart when they die (default: none; any death ends "
+                        "the lab with exit code 1)")
+    return p.parse_args(argv)
+
+
+def command(name: str, argv: list[str]) -> int:
+    args = parse_args(argv)
+    opts = LabOptions(port=args.port, rig_key=args.rig_key, pace=args.pace,
+                      rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
+                      restart=tuple(s for s in args.restart.split(",") if s))
+    lab = Lab(opts)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: lab._stopping.set())
+    try:
+        lab.start()
+    except (OSError, TimeoutError, ChildDied) as exc:
+        print(f"microvib lab: {exc}", file=sys.stderr)
+        lab.stop()
+        return 2
+    print(f"microvib lab: all services alive (pace {opts.pace}, router {opts.endpoint})")
+    print(f"microvib lab: UI at http://127.0.0.1:{opts.ui_port}/  (Ctrl-C stops the lab)",
+          flush=True)
+    code = lab.supervise()
+    lab.stop()
+    print("microvib lab: stopped", flush=True)
+    return code
