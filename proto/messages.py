@@ -371,6 +371,17 @@ class GetFrf(_Cmd, tag="get_frf"):
     pass
 
 
+class Jog(_Cmd, tag="jog"):
+    """Maintenance drive: a sine of amplitude_n (N, peak) at freq_hz on one leg (1-6) for
+    duration_s of emulated time, with cosine ramps; allowed only when no test is running.
+    Checks one leg's chain end to end, and feeds the pipeline in benchmarks."""
+
+    leg: Annotated[int, Meta(ge=1, le=6)]
+    freq_hz: Annotated[float, Meta(gt=0, le=2000)]
+    amplitude_n: Annotated[float, Meta(ge=0, le=1000)]
+    duration_s: Annotated[float, Meta(gt=0, le=86_400)]
+
+
 class StepTicks(_Cmd, tag="step"):
     """In `step` pacing: advance n_ticks (a multiple of the block size) and reply when done."""
 
@@ -383,7 +394,7 @@ class Shutdown(_Cmd, tag="shutdown"):
 
 Command = (
     LoadTest | CheckTest | Identify | LoadFrf | Start | Stop | Abort | EStop | Reset
-    | GetStatus | GetFrf | StepTicks | Shutdown
+    | GetStatus | GetFrf | Jog | StepTicks | Shutdown
 )
 
 
