@@ -144,3 +144,16 @@ class LatestValue:
     def get(self) -> Any:
         with self._lock:
             return self._value
+
+
+def send_command(link: Link, cmd: Any, timeout_s: float = 10.0) -> Any:
+    """Send one controller command and return its decoded CmdReply.
+
+    Raises TimeoutError when no controller answered, ProtoError when the reply is invalid.
+    """
+    from microvib.proto import messages as m
+    from microvib.proto.codec import codec_for
+
+    raw = query(link.session, link.keys.controller_cmd, codec_for(m.Command).encode(cmd),
+                timeout_s)
+    return codec_for(m.CmdReply).decode(raw)

@@ -42,6 +42,7 @@ class ControllerSettings(Frozen):
     feedback_timeout_s: Annotated[float, Field(gt=0, le=10)] = 0.5
     status_period_s: Annotated[float, Field(gt=0, le=10)] = 0.2
     plant_info_timeout_s: Annotated[float, Field(gt=0, le=600)] = 60.0
+    stats_window_blocks: Annotated[int, Field(ge=16, le=10_000_000)] = 8192
     plc: PlcSettings = PlcSettings()
 
     @model_validator(mode="after")
@@ -98,7 +99,8 @@ class ControllerService:
                          feedback_timeout_s=settings.feedback_timeout_s,
                          status_period_s=settings.status_period_s)
         plc = Plc(settings.plc, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
-        self.task = Task(cfg, plc, self.inbox, ZenohOutput(self.link), TaskStats(),
+        self.task = Task(cfg, plc, self.inbox, ZenohOutput(self.link),
+                         TaskStats(window=settings.stats_window_blocks),
                          extra_counters=self._decode_counters)
         self._cmd_codec: Codec[Any] = Codec(m.Command)
         self._declare()

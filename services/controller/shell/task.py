@@ -16,6 +16,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+import msgspec
 import numpy as np
 
 from microvib.proto import messages as m
@@ -143,9 +144,14 @@ class Task:
                 self._publish_status()
                 return False
             return True
-        if self.cfg.pace == "fast" and not self._busy() and self._all_feedback_in():
-            self.inbox.wait(self.cfg.status_period_s)  # idle hold: emulated time stands still
-            self._publish_status()
+        if self.cfg.pace == "fast" and not self._busy():
+            # Idle hold: collect what is in flight, then let emulated time stand still
+            # until a command gives the task something to do.
+            self._await_feedback(self.k)
+            self._handle_mail()
+            if not self._busy():
+                self.inbox.wait(self.cfg.status_period_s)
+                self._publish_status()
             return False
         if self.cfg.pace == "realtime" and self.stats.cycle_count == 0:
             self._clock.restart(self.n)
@@ -244,7 +250,8 @@ class Task:
                 self.plc.command(m.Abort(schema=S, reason="controller shutdown"), self.k)
                 self.stop()
             case _:
-                reply(self.plc.command(cmd, self.k))
+                answer = self.plc.command(cmd, self.k)
+                reply(msgspec.structs.replace(answer, data={**answer.data, "k": self.k}))
                 for msg in self.plc.take_outbox():
                     self.out.publish(msg)
                 self._publish_status(force=True)

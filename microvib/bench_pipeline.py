@@ -1,0 +1,98 @@
+"""Whole-lab benchmarks: router + four processes over loopback.
+
+- pipeline_rtf_b50 / pipeline_rtf_b250: emulated seconds per wall second in `fast` pacing
+  with pass-through physics (the transport and the services' per-block work, not the
+  dynamics), start-up excluded: a Jog of a few emulated seconds timed from the command's
+  reply to the controller's return to idle.
+- realtime_*: a realtime run (B = 5, a 1 ms task) of 60 emulated seconds with the
+  nonlinear plant; lateness percentiles over every block, overruns per block.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from microvib.master_ui.shell.lab import Lab, LabOptions
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec
+from microvib.proto.transport import LatestValue, send_command
+
+S = m.SCHEMA_VERSION
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float) -> tuple[float, m.ControllerStatus]:
+    """Run a Jog; returns (emulated s / wall s, last status)."""
+    assert lab.link is not None
+    status = LatestValue()
+    done = threading.Event()
+
+    def on_status(st: m.ControllerStatus) -> None:
+        status.set(st)
+        if st.sequencer_state not in ("RAMP_UP", "RUNNING", "RAMP_DOWN", "IDENTIFYING"):
+            done.set()
+
+    sub = lab.link.subscribe(lab.link.keys.controller_status, Codec(m.ControllerStatus),
+                             on_status)
+    first = send_command(lab.link, m.GetStatus(schema=S))
+    reply = send_command(lab.link, m.Jog(schema=S, leg=1, freq_hz=20.0, amplitude_n=1.0,
+                                         duration_s=duration_s))
+    if not reply.ok:
+        raise RuntimeError(f"jog refused: {reply.error}")
+    t0 = time.perf_counter()
+    k_start = int(reply.data.get("k", 0))
+    time.sleep(0.3)
+    done.clear()
+    done.wait(timeout_s)
+    wall = time.perf_counter() - t0
+    st = status.get()
+    sub.undeclare()
+    del first
+    return (st.k - k_start) / m.TICK_RATE_HZ / wall, st
+
+
+def pipeline_rtf(block_ticks: int, duration_s: float) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        opts = LabOptions(port=_free_port(), rig_key=f"bench{block_ticks}", pace="fast",
+                          plant_model="passthrough", ui_port=_free_port(),
+                          log_dir=Path(tmp) / "logs", recordings_dir=str(Path(tmp) / "runs"),
+                          extra_env={"MICROVIB_CONTROLLER_BLOCK_TICKS": str(block_ticks)})
+        with Lab(opts) as lab:
+            rtf, _ = _jog_and_time(lab, duration_s, timeout_s=600)
+    return rtf
+
+
+def realtime_lateness(duration_s: float) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as tmp:
+        opts = LabOptions(port=_free_port(), rig_key="benchrt", pace="realtime",
+                          ui_port=_free_port(), log_dir=Path(tmp) / "logs",
+                          recordings_dir=str(Path(tmp) / "runs"),
+                          extra_env={"MICROVIB_CONTROLLER_STATS_WINDOW_BLOCKS": "200000"})
+        with Lab(opts) as lab:
+            _, st = _jog_and_time(lab, duration_s, timeout_s=duration_s * 3 + 30)
+    task = st.task
+    return {
+        "realtime_lateness_p50_us": task.lateness_p50_us,
+        "realtime_lateness_p99_us": task.lateness_p99_us,
+        "realtime_lateness_max_us": task.lateness_max_us,
+        "realtime_overrun_fraction": task.exceed_count / max(task.cycle_count, 1),
+    }
+
+
+def run_bench(quick: bool = False) -> dict[str, float]:
+    out = {
+        "pipeline_rtf_b50": pipeline_rtf(50, 5.0 if quick else 20.0),
+        "pipeline_rtf_b250": pipeline_rtf(250, 10.0 if quick else 60.0),
+    }
+    out.update(realtime_lateness(10.0 if quick else 60.0))
+    return out

@@ -1,0 +1,175 @@
+"""The controller task's pacing and tick accounting, in-process with a stand-in PLC and an
+echo plant (no Zenoh): credit window, idle hold, step grants, missing feedback."""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+import numpy as np
+import pytest
+
+from microvib.controller.shell.task import Inbox, Task, TaskConfig
+from microvib.proto import messages as m
+from microvib.proto.codec import pack_array
+
+S = m.SCHEMA_VERSION
+
+
+class CountingPlc:
+    """Stand-in PLC: busy for `busy_ticks` after a Jog, force = tick index on leg 1."""
+
+    def __init__(self) -> None:
+        self.busy_until = -1
+        self.k = 0
+        self.feedback_k: list[int] = []
+        self.missing: list[int] = []
+        self.faults: list[str] = []
+
+    def configure(self, info: m.PlantInfo) -> None:
+        pass
+
+    def command(self, cmd: Any, k: int) -> m.CmdReply:
+        if isinstance(cmd, m.Jog):
+            self.busy_until = k + int(cmd.duration_s * m.TICK_RATE_HZ)
+        return m.CmdReply(schema=S, ok=True, state=self._seq(k))
+
+    def _seq(self, k: int) -> str:
+        return "RUNNING" if k < self.busy_until else "IDLE"
+
+    def feedback(self, k0: int, accel: np.ndarray, valid: bool) -> None:
+        self.feedback_k.append(k0)
+
+    def feedback_missing(self, k0: int) -> None:
+        self.missing.append(k0)
+
+    def fault(self, cause: str, k: int) -> None:
+        self.faults.append(cause)
+
+    def drive(self, k0: int, out: np.ndarray) -> None:
+        self.k = k0 + out.shape[0]
+        out[:] = 0.0
+        out[:, 0] = np.arange(k0, k0 + out.shape[0])
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"runtime_state": "RUN", "io_state": "OP", "sequencer_state": self._seq(self.k),
+                "counters": {}}
+
+    def take_outbox(self) -> list[Any]:
+        return []
+
+
+class EchoPlant:
+    """TaskOutput that turns each drive block straight into an accel6 block (optionally
+    dropping some), as plant + DAQ would."""
+
+    def __init__(self, inbox: Inbox, drop_k0: frozenset[int] = frozenset()) -> None:
+        self.inbox = inbox
+        self.drop_k0 = drop_k0
+        self.drives: list[m.DriveBlock] = []
+        self.published: list[Any] = []
+
+    def drive(self, block: m.DriveBlock) -> None:
+        self.drives.append(block)
+        if block.k0 in self.drop_k0:
+            return
+        accel = m.Accel6Block(schema=S, seq=block.seq, k0=block.k0, n_ticks=block.n_ticks,
+                              accel=pack_array(np.zeros((block.n_ticks, 6))))
+        self.inbox.put(self.inbox.feedback, accel)
+
+    def publish(self, msg: Any) -> None:
+        self.published.append(msg)
+
+
+def _run(pace: str, commands: list[Any], drop: frozenset[int] = frozenset(),
+         window: int = 3, timeout_s: float = 0.05) -> tuple[CountingPlc, EchoPlant, Task]:
+    inbox = Inbox()
+    plc = CountingPlc()
+    out = EchoPlant(inbox, drop)
+    task = Task(TaskConfig(pace=pace, block_ticks=50, window_blocks=window, epoch=7,
+                           feedback_timeout_s=timeout_s, status_period_s=0.01),
+                plc, inbox, out)
+    inbox.put(inbox.plant_info, object())
+    replies: list[m.CmdReply] = []
+    done = threading.Event()
+
+    def last_reply(r: m.CmdReply) -> None:
+        replies.append(r)
+        done.set()
+
+    for cmd in commands[:-1]:
+        inbox.put(inbox.commands, (cmd, replies.append))
+    inbox.put(inbox.commands, (commands[-1], last_reply))
+    thread = threading.Thread(target=task.run, daemon=True)
+    thread.start()
+    assert done.wait(10), "the task never answered"
+    if pace != "step":
+        # wait (bounded) until the jog is over and the task holds again
+        for _ in range(500):
+            if not task._busy() and task._all_feedback_in():
+                break
+            threading.Event().wait(0.01)
+    task.stop()
+    thread.join(5)
+    assert not thread.is_alive()
+    task.replies = replies  # type: ignore[attr-defined]
+    return plc, out, task
+
+
+def test_fast_pacing_runs_the_jog_and_holds_time_when_idle() -> None:
+    plc, out, task = _run("fast", [m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
+                                         duration_s=0.1)])
+    ks = [b.k0 for b in out.drives]
+    assert ks == list(range(0, 500, 50)), "exactly the jog's ticks, then the clock holds"
+    assert plc.feedback_k == ks and not plc.missing
+    assert all(b.epoch == 7 and b.n_ticks == 50 for b in out.drives)
+    forces = np.concatenate([np.frombuffer(b.force_n).reshape(-1, 6)[:, 0] for b in out.drives])
+    np.testing.assert_array_equal(forces, np.arange(500))
+
+
+def test_fast_pacing_counts_missing_feedback_and_goes_on() -> None:
+    plc, out, task = _run("fast", [m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
+                                         duration_s=0.1)], drop=frozenset({100, 250}))
+    assert plc.missing == [100, 250]
+    assert task.counters["feedback_missing"] == 2
+    assert [b.k0 for b in out.drives] == list(range(0, 500, 50))
+
+
+def test_step_pacing_runs_exactly_the_granted_ticks() -> None:
+    plc, out, task = _run("step", [m.StepTicks(schema=S, n_ticks=300)], window=1)
+    assert [b.k0 for b in out.drives] == [0, 50, 100, 150, 200, 250]
+    assert task.replies[-1].ok and task.replies[-1].data["k"] == 300  # type: ignore[attr-defined]
+
+
+def test_step_refuses_a_grant_that_is_not_whole_blocks() -> None:
+    _, out, task = _run("step", [m.StepTicks(schema=S, n_ticks=30)], window=1)
+    reply = task.replies[-1]  # type: ignore[attr-defined]
+    assert not reply.ok and reply.field == "n_ticks" and not out.drives
+
+
+@pytest.mark.parametrize("pace", ["fast"])
+def test_credit_window_bounds_blocks_in_flight(pace: str) -> None:
+    inbox = Inbox()
+    plc = CountingPlc()
+    held: list[m.DriveBlock] = []
+
+    class Holding(EchoPlant):
+        def drive(self, block: m.DriveBlock) -> None:
+            held.append(block)
+
+    task = Task(TaskConfig(pace=pace, block_ticks=50, window_blocks=3, epoch=1,
+                           feedback_timeout_s=5.0, status_period_s=0.01),
+                plc, inbox, Holding(inbox))
+    inbox.put(inbox.plant_info, object())
+    inbox.put(inbox.commands, (m.Jog(schema=S, leg=1, freq_hz=1, amplitude_n=1,
+                                     duration_s=1.0), lambda r: None))
+    thread = threading.Thread(target=task.run, daemon=True)
+    thread.start()
+    for _ in range(200):  # bounded wait for the window to fill
+        if len(held) >= 3:
+            break
+        threading.Event().wait(0.01)
+    threading.Event().wait(0.1)
+    assert len(held) == 3, "no more than W blocks before any feedback"
+    task.stop()
+    thread.join(10)
