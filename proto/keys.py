@@ -48,6 +48,10 @@ class Keys:
         return self._k("plant/info")
 
     @property
+    def plant_status(self) -> str:
+        return self._k("plant/status")
+
+    @property
     def daq_lines(self) -> str:
         return self._k("daq/lines")
 

@@ -149,6 +149,20 @@ class PlantInfo(_Msg, tag="plant_info"):
     software_version: str = ""
 
 
+class PlantStatus(_Msg, tag="plant_status"):
+    """Plant health, ~5 Hz wall: its tick, watchdog, counters (blocks in, stale drive blocks
+    dropped, decode errors per key)."""
+
+    k: int
+    free_running: bool
+    watchdog_tripped: bool
+    blocks_in: int
+    stale_dropped: int
+    decode_errors: dict[str, int]
+    saturated_legs: int = 0
+    endstop_legs: int = 0
+
+
 # --- DAQ products for the UI and the recorder ----------------------------------------------
 
 
