@@ -1,0 +1,85 @@
+"""Sensor block -> accel6 block: health scan, exclusion, reduction. Pure and allocation-light.
+
+Per block: (1) scan the block's channels (faults found in the block exclude the channel
+for the WHOLE block, so a NaN never leaks into accel6); (2) if the exclusion set changed,
+switch to the reduction for the new set (cached per set); (3) reduce with one compiled
+pass into a preallocated buffer. When the healthy channels no longer span six DOF the
+block goes out with valid=False and zeros (the controller aborts: "measurement invalid").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from microvib.daq.core.channels import ChannelTable
+from microvib.daq.core.health import ChannelHealth, HealthChange, HealthSettings
+from microvib.daq.core.reduction import Reduction, build_reduction, reduce_block, require_span
+
+
+@dataclass(frozen=True)
+class BlockReport:
+    """What happened in one block. changes: health changes (in tick order);
+    switched: the reduction changed in this block (new exclusion set)."""
+
+    valid: bool
+    cond: float
+    excluded: tuple[int, ...]
+    changes: tuple[HealthChange, ...] = ()
+    switched: bool = False
+
+
+class Accel6Pipeline:
+    """Holds the health state and the current reduction; `process` one block at a time.
+
+    Raises SpanError at construction when the full channel set cannot span six DOF.
+    """
+
+    def __init__(self, table: ChannelTable, health: HealthSettings | None = None,
+                 cond_max: float = 1e6, max_block_ticks: int = 5000) -> None:
+        self.table = table
+        self.cond_max = cond_max
+        self.health = ChannelHealth(table, health or HealthSettings())
+        self._cache: dict[tuple[int, ...], Reduction] = {}
+        self.reduction = require_span(self._reduction(()), table)
+        self.initial_cond = self.reduction.cond
+        self._out = np.zeros((max_block_ticks, 6))
+        self._steady = BlockReport(True, self.reduction.cond, ())
+
+    def _reduction(self, excluded: tuple[int, ...]) -> Reduction:
+        red = self._cache.get(excluded)
+        if red is None:
+            red = build_reduction(self.table, excluded, self.cond_max)
+            self._cache[excluded] = red
+        return red
+
+    @property
+    def valid(self) -> bool:
+        return self.reduction.spans
+
+    def process(self, k0: int, volts: np.ndarray) -> tuple[np.ndarray, BlockReport]:
+        """volts (B, C) V for ticks [k0, k0 + B) -> (accel (B, 6) SI, report).
+
+        The returned array is a view of an internal buffer, valid until the next call.
+        """
+        n_t = volts.shape[0]
+        if n_t > self._out.shape[0]:
+            self._out = np.zeros((n_t, 6))
+        out = self._out[:n_t]
+        changes = self.health.scan(k0, volts)
+        switched = False
+        if changes:
+            excluded = self.health.excluded()
+            if excluded != self.reduction.excluded:
+                self.reduction = self._reduction(excluded)
+                switched = True
+                self._steady = BlockReport(self.reduction.spans, self.reduction.cond,
+                                           excluded)
+        red = self.reduction
+        if red.spans:
+            reduce_block(volts, red.active, red.matrix_v, out)
+        else:
+            out[:] = 0.0
+        if changes:
+            return out, BlockReport(red.spans, red.cond, red.excluded, changes, switched)
+        return out, self._steady
