@@ -235,6 +235,7 @@ def command(name: str, argv: list[str]) -> int:
         lab.stop()
         return 2
     print(f"microvib lab: all services alive (pace {opts.pace}, router {opts.endpoint})")
+    print("microvib lab: pids " + " ".join(f"{n}={pid}" for n, pid in lab.pids().items()))
     print(f"microvib lab: UI at http://127.0.0.1:{opts.ui_port}/  (Ctrl-C stops the lab)",
           flush=True)
     code = lab.supervise()

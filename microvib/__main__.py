@@ -1,0 +1,7 @@
+"""`python -m microvib` is the `microvib` command."""
+
+import sys
+
+from microvib.cli import main
+
+sys.exit(main())
