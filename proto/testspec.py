@@ -25,9 +25,8 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-
 from microvib.proto.messages import AXES, LegLimits
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 MG_M_S2 = 9.80665e-3  # 1 mg in m/s^2
 MRAD = 1e-3  # 1 mrad/s^2 in rad/s^2
@@ -83,7 +82,8 @@ class LineSpec(_Frozen):
     @model_validator(mode="after")
     def _some_target(self) -> LineSpec:
         if all(getattr(self, f) == 0.0 for f in TARGET_FIELDS):
-            raise ValueError("every target is zero: set at least one of " + ", ".join(TARGET_FIELDS))
+            raise ValueError("every target is zero: set at least one of "
+                             + ", ".join(TARGET_FIELDS))
         return self
 
     def targets_operator(self) -> np.ndarray:

@@ -1,0 +1,250 @@
+"""The PLC's command handlers (mixed into Plc): validate, act, answer; never raise.
+
+Every refusal is a CmdReply with ok=False, `error` saying why and `field` naming the
+offending field (dotted path into the command, e.g. "spec.lines.2.freq_hz").
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from microvib.controller.core.drive import forces_for, regularised_inverse
+from microvib.controller.core.frf import frf_from_msg
+from microvib.controller.core.ident import IdentConfig, band_grid, multisine_plan, stepped_plan
+from microvib.controller.core.kernels import window_ticks
+from microvib.controller.core.laws import Eq15
+from microvib.controller.core.run import RunConfig, test_plan
+from microvib.controller.core.runs import peak_limits
+from microvib.controller.core.states import Io, Runtime, Seq, is_active
+from microvib.proto.messages import (
+    SCHEMA_VERSION,
+    Abort,
+    CheckTest,
+    CmdReply,
+    EStop,
+    GetFrf,
+    GetStatus,
+    Identify,
+    LoadFrf,
+    LoadTest,
+    Reset,
+    Start,
+    Stop,
+)
+from microvib.proto.testspec import (
+    IdentSpec,
+    SpecError,
+    TestSpec,
+    check_drive_limits,
+    check_for_rig,
+    parse_spec,
+)
+
+
+class Refused(Exception):
+    def __init__(self, error: str, field: str = "") -> None:
+        super().__init__(error)
+        self.error, self.field = error, field
+
+
+class CommandsMixin:
+    """Needs the attributes and helpers of Plc."""
+
+    def command(self: Any, cmd: object, k: int) -> CmdReply:
+        """Handle one command from controller/cmd; the reply, never an exception."""
+        self.counters["commands"] += 1
+        try:
+            data = self._dispatch(cmd, k) or {}
+            return CmdReply(schema=SCHEMA_VERSION, ok=True, state=self.seq.value, data=data)
+        except Refused as exc:
+            self.counters["refused"] += 1
+            return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
+                            error=exc.error, field=exc.field)
+        except Exception as exc:  # a bug answered, not raised into the shell
+            self.counters["refused"] += 1
+            return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
+                            error=f"internal error: {type(exc).__name__}: {exc}")
+
+    def _dispatch(self: Any, cmd: object, k: int) -> dict | None:
+        match cmd:
+            case LoadTest(spec_json=text):
+                return self._cmd_load(text, k, load=True)
+            case CheckTest(spec_json=text):
+                return self._cmd_load(text, k, load=False)
+            case Identify(method=method):
+                return self._cmd_identify(method, k)
+            case LoadFrf(frf=msg):
+                return self._cmd_load_frf(msg, k)
+            case Start(iterations=n):
+                return self._cmd_start(n, k)
+            case Stop():
+                return self._cmd_stop(k)
+            case Abort(reason=reason):
+                if not is_active(self.seq):
+                    raise Refused(f"nothing to abort (sequencer {self.seq.value})")
+                self._abort(reason or "operator abort", Seq.ABORTED, "abort", k)
+                return None
+            case EStop():
+                self._abort("emergency stop", Seq.FAULT, "fault", k, self.s.estop_ramp_s)
+                return None
+            case Reset():
+                return self._cmd_reset(k)
+            case GetStatus():
+                return self.snapshot()
+            case GetFrf():
+                if self.frf is None:
+                    raise Refused("no FRF yet: Identify or LoadFrf first")
+                return {"frf": self.frf.to_msg(self.run.uid if self.run else "")}
+            case _:
+                raise Refused(f"{type(cmd).__name__} is handled by the shell, not the core",
+                              "cmd")
+
+    # --- tests ---------------------------------------------------------------------------
+    def _issues(self: Any, spec: TestSpec) -> tuple[list, dict]:
+        issues, pred = [], {}
+        if self.info is not None:
+            issues += check_for_rig(spec, self.info.band_hz, self.s.max_test_lines)
+        freqs = spec.freqs_hz()
+        if self.info is not None and self.frf is not None and not self.frf.covers(freqs):
+            inv = regularised_inverse(self.frf.at(freqs), self.s.reg_cond_max)
+            f0 = forces_for(inv.h_inv, spec.targets_si())
+            issues += check_drive_limits(freqs, f0, spec.targets_si(), self.jacobian,
+                                         self.info.limits, self.s.force_margin)
+            pred = {"cond": inv.cond.tolist(), "regularised": inv.regularised.tolist(),
+                    "peak_force_n": np.abs(f0).sum(axis=0).tolist()}
+        return issues, pred
+
+    def _cmd_load(self: Any, text: str, k: int, load: bool) -> dict:
+        try:
+            spec = parse_spec(text)
+        except SpecError as exc:
+            raise Refused(exc.message, f"spec.{exc.field}" if exc.field else "spec") from None
+        issues, pred = self._issues(spec)
+        if issues:
+            raise Refused(issues[0].message, f"spec.{issues[0].field}")
+        if load:
+            if is_active(self.seq):
+                raise Refused(f"sequencer {self.seq.value}: cannot load a test now")
+            self.spec = spec
+            if self.seq in (Seq.IDLE, Seq.READY, Seq.DONE, Seq.ABORTED):
+                self._seq_to(self._idle_state(), k, f"test {spec.name} loaded")
+            self._event(k, "test_loaded", f"test {spec.name} loaded ({len(spec.lines)} "
+                        f"lines)", name=spec.name)
+        return {"name": spec.name, "lines_hz": spec.freqs_hz().tolist(), "predicted": pred}
+
+    def _movable(self: Any, allowed: tuple[Seq, ...]) -> None:
+        if self.runtime != Runtime.RUN:
+            raise Refused(f"runtime {self.runtime.value}: no plant description yet")
+        if self.io != Io.OP:
+            raise Refused(f"IO state {self.io.value}: outputs not enabled (needs valid "
+                          "feedback)")
+        if self.seq not in allowed:
+            raise Refused(f"sequencer {self.seq.value}: allowed only in "
+                          + ", ".join(s.value for s in allowed))
+
+    def _cmd_identify(self: Any, method: str, k: int) -> dict:
+        self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
+        cfg = self._ident_config(method)
+        plan = stepped_plan(cfg) if method == "stepped" else multisine_plan(cfg)
+        self.engine.start(plan, self.k_next)
+        self.peak_limit = peak_limits(None, self.s)
+        name = self.spec.name if self.spec is not None else "identify"
+        run = self._begin_run("identification", name, cfg.freqs_hz, k, {"method": method})
+        self._seq_to(Seq.IDENTIFYING, k, f"{method}, {len(cfg.freqs_hz)} lines")
+        return {"run_uid": run.uid, "lines_hz": cfg.freqs_hz.tolist(), "method": method}
+
+    def _ident_config(self: Any, method: str) -> IdentConfig:
+        ident = self.spec.identification if self.spec is not None else IdentSpec()
+        lines = self.spec.freqs_hz() if self.spec is not None else None
+        s, fs = self.s, self.fs
+        band = (max(s.multisine_band_hz[0], self.info.band_hz[0]),
+                min(s.multisine_band_hz[1], self.info.band_hz[1]))
+        common = dict(fs=fs, peak_force_n=self.info.limits.peak_force_n, level=ident.level,
+                      max_window_ticks=round(s.max_window_s * fs),
+                      ramp_ticks=round(s.ident_ramp_s * fs),
+                      quiet_ticks=round(s.ident_quiet_s * fs),
+                      min_measure_ticks=round(s.stepped_min_measure_s * fs))
+        if method == "stepped":
+            freqs = lines if lines is not None else band_grid(band, s.multisine_lines, 1.0)
+            return IdentConfig(freqs_hz=np.sort(freqs), settle_ticks=round(ident.settle_s * fs),
+                               periods=ident.periods, blend_ticks=round(s.stepped_blend_s * fs),
+                               **common)
+        freqs = band_grid(band, s.multisine_lines, s.multisine_period_s, lines)
+        return IdentConfig(freqs_hz=freqs, settle_ticks=round(s.multisine_settle_s * fs),
+                           periods=s.multisine_periods,
+                           blend_ticks=round(s.multisine_blend_s * fs),
+                           base_period_ticks=round(s.multisine_period_s * fs), **common)
+
+    def _cmd_load_frf(self: Any, msg: object, k: int) -> dict:
+        if is_active(self.seq):
+            raise Refused(f"sequencer {self.seq.value}: cannot replace the FRF now")
+        try:
+            frf = frf_from_msg(msg)
+        except ValueError as exc:
+            text = str(exc)
+            raise Refused(text, text.split(":", 1)[0]) from None
+        self.frf = frf
+        if self.seq in (Seq.IDLE, Seq.READY, Seq.DONE):
+            self._seq_to(self._idle_state(), k, "FRF loaded")
+        self._event(k, "frf_loaded", f"FRF loaded ({frf.method}, {len(frf.freqs_hz)} lines)")
+        return {"lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
+
+    def _cmd_start(self: Any, iterations: int | None, k: int) -> dict:
+        self._movable((Seq.READY, Seq.DONE))
+        spec: TestSpec | None = self.spec
+        if spec is None:
+            raise Refused("no test loaded", "spec")
+        freqs = spec.freqs_hz()
+        if self.frf is None or self.frf.covers(freqs):
+            raise Refused("the FRF does not cover the test's lines: Identify or LoadFrf")
+        issues, _ = self._issues(spec)
+        if issues:
+            raise Refused(issues[0].message, f"spec.{issues[0].field}")
+        inv = regularised_inverse(self.frf.at(freqs), self.s.reg_cond_max)
+        targets = spec.targets_si()
+        n_iter = spec.iteration.count if iterations is None else iterations
+        cfg = RunConfig(freqs, targets, forces_for(inv.h_inv, targets), inv.h_inv,
+                        Eq15(spec.iteration.gain), n_iter, spec.iteration.tolerance_pct,
+                        Eq15(self.s.online_gain) if spec.iteration.online else None,
+                        round(spec.ramp_s * self.fs), round(spec.settle_s * self.fs),
+                        round(spec.dwell_s * self.fs), self._window(freqs))
+        self.engine.start(test_plan(cfg, self._report, self._force_check(freqs, targets)),
+                          self.k_next)
+        self.peak_limit = peak_limits(spec, self.s)
+        run = self._begin_run("test", spec.name, freqs, k, {
+            "iterations": n_iter, "frf_method": self.frf.method, "cond": inv.cond.tolist(),
+            "regularised": inv.regularised.tolist()})
+        self._seq_to(Seq.RAMP_UP, k, f"test {spec.name}")
+        return {"run_uid": run.uid, "iterations": n_iter, "cond": inv.cond.tolist()}
+
+    def _window(self: Any, freqs: np.ndarray) -> int:
+        s = self.s
+        return window_ticks(freqs, self.fs, max(s.window_min_s, s.window_min_periods
+                                                / float(np.min(freqs))), s.max_window_s)
+
+    def _force_check(self: Any, freqs: np.ndarray, targets: np.ndarray):
+        def check(forces: np.ndarray) -> str | None:
+            issues = check_drive_limits(freqs, forces, targets, self.jacobian,
+                                        self.info.limits, 1.0)
+            return issues[0].message if issues else None
+        return check
+
+    def _cmd_stop(self: Any, k: int) -> dict | None:
+        if self.seq in (Seq.RAMP_UP, Seq.RUNNING):
+            self.engine.cancel(self.k_next, round(self.spec.ramp_s * self.fs))
+            self._seq_to(Seq.RAMP_DOWN, k, "operator stop")
+            self.pending = (Seq.DONE, "success", "operator stop")
+            return None
+        if self.seq == Seq.IDENTIFYING:
+            self._abort("operator stop during identification", Seq.ABORTED, "abort", k)
+            return None
+        raise Refused(f"nothing to stop (sequencer {self.seq.value})")
+
+    def _cmd_reset(self: Any, k: int) -> None:
+        if not self.engine.idle(self.k_next) or self.pending is not None:
+            raise Refused("ramp down in progress: reset when the outputs are zero")
+        if self.seq in (Seq.FAULT, Seq.ABORTED, Seq.DONE):
+            self._seq_to(self._idle_state(), k, "reset")
+        self.fault_cause = ""
+        return None

@@ -1,0 +1,236 @@
+"""The plan engine: runs generator procedures (bluesky-plan style) on the tick timeline.
+
+A procedure is a generator that yields instructions and receives answers:
+- `Segment`: from its start tick, blend (cosine) the synthesised leg forces from whatever
+  they are to `coeffs` over `blend` ticks and hold them until `hold` ticks have passed;
+  `windows` are demodulation windows relative to the segment start. The answer is one
+  `Measurement` handle per window.
+- `Wait(handles)`: suspend until every handle has its result (feedback arrives W blocks
+  after the drive of the same ticks); the answer is the list of handles, now complete.
+Segments are laid end to end on the timeline as soon as they are yielded, so an open-loop
+plan (identification) never waits a round trip between steps; while a procedure waits,
+the last coefficients are held. The engine knows nothing of the PLC's states: a segment
+carries a label and an optional sequencer state that the PLC applies when it begins.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Generator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from microvib.controller.core import kernels as K
+
+
+@dataclass
+class Window:
+    """Demodulate `freqs_hz` over [offset, offset + ticks) of its segment; tag for the PLC."""
+
+    offset: int
+    ticks: int
+    freqs_hz: np.ndarray
+    tag: str = ""
+
+
+@dataclass
+class Segment:
+    """freqs_hz (L,), coeffs (L, 6) complex leg force phasors, N (L may be 0: zero force)."""
+
+    freqs_hz: np.ndarray
+    coeffs: np.ndarray
+    blend: int
+    hold: int
+    windows: list[Window] = field(default_factory=list)
+    label: str = ""
+    state: Any = None
+    progress: float | None = None
+
+
+@dataclass
+class Measurement:
+    """A window on the absolute timeline and, once complete, its phasors (L, 6) complex."""
+
+    ka: int
+    kb: int
+    freqs_hz: np.ndarray
+    tag: str
+    f_uhz: np.ndarray = field(init=False)
+    acc: np.ndarray = field(init=False)
+    n: int = 0
+    gaps: int = 0
+    done: bool = False
+    phasors: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.f_uhz = K.to_uhz(self.freqs_hz)
+        self.acc = np.zeros((len(self.freqs_hz), 6), complex)
+
+    def finish(self) -> None:
+        self.done = True
+        self.phasors = 2.0 * self.acc / self.n if self.n else np.full_like(self.acc, np.nan)
+
+
+@dataclass
+class Wait:
+    handles: list[Measurement]
+
+
+Plan = Generator[Segment | Wait, Any, Any]
+
+
+@dataclass
+class _Synth:
+    f_uhz: np.ndarray
+    freqs_hz: np.ndarray
+    c_from: np.ndarray
+    c_to: np.ndarray
+    kb: int = 0
+    nb: int = 0
+
+    def coeffs_at(self, k: int) -> np.ndarray:
+        if k < self.kb:
+            s = 0.0
+        elif self.nb <= 0 or k >= self.kb + self.nb:
+            s = 1.0
+        else:
+            s = 0.5 - 0.5 * np.cos(np.pi * (k - self.kb) / self.nb)
+        return self.c_from + s * (self.c_to - self.c_from)
+
+
+def _zero_synth() -> _Synth:
+    return _Synth(np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 6), complex),
+                  np.zeros((0, 6), complex))
+
+
+class Engine:
+    """Schedules a plan's segments, synthesises forces, demodulates feedback."""
+
+    def __init__(self, tick_rate_hz: int, max_lines: int = 256) -> None:
+        self.fs = tick_rate_hz
+        self.fs_uhz = tick_rate_hz * K.UHZ
+        self._z = np.zeros(max_lines, complex)
+        self._rot = np.zeros(max_lines, complex)
+        self.synth = _zero_synth()
+        self.plan: Plan | None = None
+        self._answer: Any = None
+        self._waiting: Wait | None = None
+        self.schedule: deque[tuple[int, Segment]] = deque()
+        self.schedule_end = 0
+        self.windows: list[Measurement] = []
+        self.finished = False
+        self.result: Any = None
+        self.current: Segment | None = None
+        self.begun: list[Segment] = []
+
+    # --- plans ---------------------------------------------------------------------------
+    def start(self, plan: Plan, k_next: int) -> None:
+        self.plan, self._answer, self._waiting = plan, None, None
+        self.finished, self.result = False, None
+        self.schedule_end = max(self.schedule_end, k_next)
+
+    def cancel(self, k_now: int, ramp_ticks: int) -> None:
+        """Drop the plan and its schedule; ramp the forces from their value at k_now to 0."""
+        if self.plan is not None:
+            self.plan.close()
+        self.plan, self._waiting = None, None
+        self.schedule.clear()
+        self.windows.clear()
+        c_now = self.synth.coeffs_at(k_now)
+        self.synth = _Synth(self.synth.f_uhz, self.synth.freqs_hz, c_now,
+                            np.zeros_like(c_now), k_now, ramp_ticks)
+        self.schedule_end = k_now + ramp_ticks
+
+    def idle(self, k: int) -> bool:
+        """No plan, nothing scheduled, and the forces are zero from tick k on."""
+        return (self.plan is None and not self.schedule and k >= self.synth.kb + self.synth.nb
+                and not np.any(self.synth.c_to))
+
+    def advance(self, k_horizon: int, k_next: int) -> None:
+        """Pull instructions until the schedule reaches k_horizon or the plan waits."""
+        while self.plan is not None and self.schedule_end < k_horizon:
+            if self._waiting is not None:
+                if not all(h.done for h in self._waiting.handles):
+                    return
+                self._answer, self._waiting = self._waiting.handles, None
+            try:
+                instr = self.plan.send(self._answer)
+            except StopIteration as stop:
+                self.plan, self.finished, self.result = None, True, stop.value
+                return
+            self._answer = None
+            if isinstance(instr, Wait):
+                self._waiting = instr
+            else:
+                self._answer = self._schedule(instr, max(self.schedule_end, k_next))
+
+    def _schedule(self, seg: Segment, k_start: int) -> list[Measurement]:
+        self.schedule.append((k_start, seg))
+        self.schedule_end = k_start + max(seg.hold, seg.blend)
+        handles = [Measurement(k_start + w.offset, k_start + w.offset + w.ticks, w.freqs_hz,
+                               w.tag) for w in seg.windows]
+        self.windows.extend(handles)
+        return handles
+
+    # --- synthesis -----------------------------------------------------------------------
+    def _begin(self, k_start: int, seg: Segment) -> None:
+        c_now = self.synth.coeffs_at(k_start)
+        keep = np.any(c_now != 0, axis=1)
+        old_f = self.synth.freqs_hz[keep]
+        freqs = np.unique(np.concatenate([old_f, np.asarray(seg.freqs_hz, float)]))
+        c_from = np.zeros((len(freqs), 6), complex)
+        c_to = np.zeros((len(freqs), 6), complex)
+        c_from[np.searchsorted(freqs, old_f)] = c_now[keep]
+        if len(seg.freqs_hz):
+            c_to[np.searchsorted(freqs, seg.freqs_hz)] = seg.coeffs
+        self.synth = _Synth(K.to_uhz(freqs), freqs, c_from, c_to, k_start, seg.blend)
+        self.current = seg
+        self.begun.append(seg)
+
+    def synthesise(self, k0: int, out: np.ndarray) -> float:
+        """Forces for ticks [k0, k0 + len(out)) into out (B, 6); returns the peak |force|."""
+        n = out.shape[0]
+        t, peak = 0, 0.0
+        while t < n:
+            k = k0 + t
+            while self.schedule and self.schedule[0][0] <= k:
+                self._begin(*self.schedule.popleft())
+            stop = n
+            if self.schedule:
+                stop = min(n, self.schedule[0][0] - k0)
+            s = self.synth
+            if len(s.f_uhz) == 0:
+                out[t:stop] = 0.0
+            else:
+                p = K.synth_block(k, s.f_uhz, s.c_from, s.c_to, s.kb, s.nb, self.fs_uhz,
+                                  out[t:stop], self._z, self._rot)
+                peak = max(peak, p)
+            t = stop
+        return peak
+
+    # --- demodulation --------------------------------------------------------------------
+    def feed(self, k0: int, accel: np.ndarray) -> list[Measurement]:
+        """Demodulate a feedback block into the open windows; the ones it completed."""
+        end = k0 + accel.shape[0]
+        for w in self.windows:
+            if w.ka < end and w.kb > k0:
+                w.n += K.demod_block(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz, w.acc,
+                                     self._z, self._rot)
+        return self._complete(end)
+
+    def missing(self, k0: int, n_ticks: int) -> list[Measurement]:
+        """A feedback block that never came: windows over it lose those ticks."""
+        end = k0 + n_ticks
+        for w in self.windows:
+            if w.ka < end and w.kb > k0:
+                w.gaps += 1
+        return self._complete(end)
+
+    def _complete(self, end: int) -> list[Measurement]:
+        done = [w for w in self.windows if w.kb <= end]
+        if done:
+            self.windows = [w for w in self.windows if w.kb > end]
+            for w in done:
+                w.finish()
+        return done

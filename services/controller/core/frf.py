@@ -1,0 +1,94 @@
+"""The FRF the drive is computed from: container, interpolation, wire conversion.
+
+H[f, i, j] = output DOF i at O (m/s^2 or rad/s^2) per N on leg j (eq. 13, errata 8).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from microvib.proto.messages import SCHEMA_VERSION, FrfMsg
+
+
+def _bytes(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+
+def _arr(b: bytes, shape: tuple[int, ...]) -> np.ndarray:
+    return np.frombuffer(b, dtype="<f8").reshape(shape).copy()
+
+
+@dataclass(frozen=True)
+class Frf:
+    """freqs_hz (n,) ascending; h (n, 6, 6) complex; cond (n,); coherence (n, 6, 6) or
+    None; method ("stepped", "multisine", "model", ...); emulated_s it took to measure."""
+
+    freqs_hz: np.ndarray
+    h: np.ndarray
+    method: str
+    emulated_s: float = 0.0
+    coherence: np.ndarray | None = None
+    cond: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    info: dict[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        order = np.argsort(self.freqs_hz)
+        object.__setattr__(self, "freqs_hz", np.asarray(self.freqs_hz, float)[order])
+        object.__setattr__(self, "h", np.asarray(self.h, complex)[order])
+        if self.coherence is not None:
+            object.__setattr__(self, "coherence", np.asarray(self.coherence)[order])
+        object.__setattr__(self, "cond", np.linalg.cond(self.h))
+
+    def covers(self, freqs_hz: np.ndarray) -> list[int]:
+        """Indices of the freqs this FRF cannot give (outside its range)."""
+        lo, hi = self.freqs_hz[0] - 1e-9, self.freqs_hz[-1] + 1e-9
+        return [i for i, f in enumerate(freqs_hz) if not lo <= f <= hi]
+
+    def at(self, freqs_hz: np.ndarray) -> np.ndarray:
+        """H at freqs_hz (m,), (m, 6, 6) complex: exact where measured, else linear
+        interpolation of the real and imaginary parts between the neighbouring lines.
+        Raises ValueError outside the measured range."""
+        freqs_hz = np.asarray(freqs_hz, dtype=float)
+        bad = self.covers(freqs_hz)
+        if bad:
+            raise ValueError(f"{freqs_hz[bad[0]]} Hz outside the FRF's range "
+                             f"[{self.freqs_hz[0]}, {self.freqs_hz[-1]}] Hz")
+        out = np.empty((len(freqs_hz), 6, 6), complex)
+        for n, f in enumerate(freqs_hz):
+            i = int(np.searchsorted(self.freqs_hz, f))
+            if i < len(self.freqs_hz) and abs(self.freqs_hz[i] - f) < 1e-9:
+                out[n] = self.h[i]
+            elif i > 0 and abs(self.freqs_hz[i - 1] - f) < 1e-9:
+                out[n] = self.h[i - 1]
+            else:
+                f0, f1 = self.freqs_hz[i - 1], self.freqs_hz[i]
+                w = (f - f0) / (f1 - f0)
+                out[n] = (1 - w) * self.h[i - 1] + w * self.h[i]
+        return out
+
+    def to_msg(self, run_uid: str) -> FrfMsg:
+        coh = b"" if self.coherence is None else _bytes(self.coherence)
+        return FrfMsg(schema=SCHEMA_VERSION, run_uid=run_uid, method=self.method,
+                      freqs_hz=[float(f) for f in self.freqs_hz], h_re=_bytes(self.h.real),
+                      h_im=_bytes(self.h.imag), cond=_bytes(self.cond), coherence=coh,
+                      emulated_s=float(self.emulated_s))
+
+
+def frf_from_msg(msg: FrfMsg) -> Frf:
+    """An Frf from the wire; ValueError naming the field if the arrays do not fit."""
+    n = len(msg.freqs_hz)
+    if n == 0:
+        raise ValueError("frf.freqs_hz: empty")
+    f = np.asarray(msg.freqs_hz, float)
+    if not np.all(np.isfinite(f)) or np.any(f <= 0) or len(np.unique(f)) != n:
+        raise ValueError("frf.freqs_hz: must be finite, positive and distinct")
+    for name, data in (("h_re", msg.h_re), ("h_im", msg.h_im)):
+        if len(data) != n * 36 * 8:
+            raise ValueError(f"frf.{name}: {len(data)} bytes, expected {n * 36 * 8}")
+    h = _arr(msg.h_re, (n, 6, 6)) + 1j * _arr(msg.h_im, (n, 6, 6))
+    if not np.all(np.isfinite(h)):
+        raise ValueError("frf.h_re/h_im: not finite")
+    coh = _arr(msg.coherence, (n, 6, 6)) if len(msg.coherence) == n * 36 * 8 else None
+    return Frf(freqs_hz=f, h=h, method=msg.method or "loaded", emulated_s=msg.emulated_s,
+               coherence=coh)

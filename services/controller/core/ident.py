@@ -1,0 +1,158 @@
+"""FRF identification plans (generators driven by the Engine).
+
+stepped (the paper's eq. 10-13): one leg at a time, a sine at each line; crossfade from
+the previous sine, settle, demodulate an integer number of periods; H[:, j] = A / f.
+
+multisine (beyond the paper): all six legs at once, the same lines on every leg with
+Schroeder phases, in six sub-blocks phase-coded by the orthogonal 6x6 DFT code
+T[p, j] = exp(-2 pi i p j / 6). In sub-block p the response at line m is
+Y[:, p] = H X[:, p], X[j, p] = U_j T[p, j], so H = Y X^-1 with cond(X) = 1: six steady
+states give all 36 elements at every line. Each sub-block is demodulated period by
+period; the spread across periods gives a noise estimate (it also catches transients
+that have not died away) reported as a coherence-like ratio per element.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from microvib.controller.core import kernels as K
+from microvib.controller.core.engine import Measurement, Plan, Segment, Wait, Window
+from microvib.controller.core.frf import Frf
+
+
+@dataclass(frozen=True)
+class IdentConfig:
+    """Everything a plan needs, in ticks and N. freqs_hz (n,) the lines to identify."""
+
+    freqs_hz: np.ndarray
+    fs: int
+    peak_force_n: float
+    level: float
+    settle_ticks: int
+    periods: int
+    blend_ticks: int
+    min_measure_ticks: int
+    max_window_ticks: int
+    ramp_ticks: int
+    base_period_ticks: int = 5000
+    quiet_ticks: int = 0
+
+
+def band_grid(band_hz: tuple[float, float], n_lines: int, period_s: float,
+              extra_hz: np.ndarray | None = None) -> np.ndarray:
+    """>= n_lines log-spaced lines over band_hz on the grid k / period_s, plus extra lines
+    that fall on the grid (test lines), sorted and distinct."""
+    df = 1.0 / period_s
+    lo, hi = band_hz
+    n = n_lines
+    while True:
+        raw = np.geomspace(lo, hi, n)
+        grid = np.unique(np.clip(np.round(raw / df) * df, np.ceil(lo / df) * df,
+                                 np.floor(hi / df) * df))
+        if len(grid) >= n_lines or n > 50 * n_lines:
+            break
+        n += 1
+    if extra_hz is not None:
+        on = [f for f in extra_hz if abs(f / df - round(f / df)) < 1e-9 and lo <= f <= hi]
+        grid = np.unique(np.concatenate([grid, on]))
+    return grid
+
+
+def _measure_ticks(f_hz: float, cfg: IdentConfig) -> int:
+    want = max(cfg.periods / f_hz, cfg.min_measure_ticks / cfg.fs)
+    return K.window_ticks(np.array([f_hz]), cfg.fs, want, cfg.max_window_ticks / cfg.fs)
+
+
+def stepped_plan(cfg: IdentConfig) -> Plan:
+    """The paper's method; returns an Frf (method "stepped")."""
+    amp = cfg.level * cfg.peak_force_n
+    handles: list[tuple[int, int, Measurement]] = []
+    n_steps = 6 * len(cfg.freqs_hz)
+    first = True
+    for leg in range(6):
+        for m, f in enumerate(cfg.freqs_hz):
+            coeffs = np.zeros((1, 6), complex)
+            coeffs[0, leg] = amp
+            blend = cfg.ramp_ticks if first else cfg.blend_ticks
+            settle = max(cfg.settle_ticks, blend)
+            n = _measure_ticks(f, cfg)
+            seg = Segment(np.array([f]), coeffs, blend, settle + n,
+                          [Window(settle, n, np.array([f]), "ident")],
+                          label=f"stepped leg {leg + 1} {f:g} Hz",
+                          progress=len(handles) / n_steps)
+            (h,) = yield seg
+            handles.append((leg, m, h))
+            first = False
+    yield _ramp_down(cfg, "stepped")
+    yield Wait([h for _, _, h in handles])
+    h_frf = np.zeros((len(cfg.freqs_hz), 6, 6), complex)
+    for leg, m, h in handles:
+        h_frf[m, :, leg] = h.phasors[0] / amp
+    t_s = (handles[-1][2].kb - handles[0][2].ka + _first_lead(cfg)) / cfg.fs
+    gaps = sum(h.gaps for _, _, h in handles)
+    return Frf(cfg.freqs_hz, h_frf, "stepped", emulated_s=t_s, info={"gaps": gaps})
+
+
+def _ramp_down(cfg: IdentConfig, method: str) -> Segment:
+    """To zero, then hold quiet so the suspension modes ring down before the next run."""
+    return Segment(np.zeros(0), np.zeros((0, 6), complex), cfg.ramp_ticks,
+                   cfg.ramp_ticks + cfg.quiet_ticks, label=f"{method} ramp down", progress=1.0)
+
+
+def _first_lead(cfg: IdentConfig) -> int:
+    return max(cfg.settle_ticks, cfg.ramp_ticks)
+
+
+def _schroeder(n: int) -> np.ndarray:
+    m = np.arange(n)
+    return -np.pi * m * (m - 1) / n
+
+
+def _code() -> np.ndarray:
+    p = np.arange(6)
+    return np.exp(-2j * np.pi * np.outer(p, p) / 6)  # T[p, j]
+
+
+def multisine_excitation(freqs_hz: np.ndarray, fs: int, peak_force_n: float, level: float,
+                         period_ticks: int) -> np.ndarray:
+    """Leg phasors per sub-block, (6 sub-blocks, n, 6 legs) complex, N, scaled so that
+    the largest instantaneous force over every sub-block is level * peak_force_n."""
+    base = np.exp(1j * _schroeder(len(freqs_hz)))  # (n,)
+    x = base[None, :, None] * _code()[:, None, :]  # (p, n, j)
+    t = np.arange(period_ticks) / fs
+    ph = np.exp(2j * np.pi * np.outer(t, freqs_hz))  # (N0, n)
+    peak = max(np.abs((ph @ x[p]).real).max() for p in range(6))
+    return x * (level * peak_force_n / peak)
+
+
+def multisine_plan(cfg: IdentConfig) -> Plan:
+    """Orthogonal phase-coded multisine; returns an Frf (method "multisine")."""
+    f = cfg.freqs_hz
+    x = multisine_excitation(f, cfg.fs, cfg.peak_force_n, cfg.level, cfg.base_period_ticks)
+    n0, n_per = cfg.base_period_ticks, max(1, cfg.periods)
+    subs: list[list[Measurement]] = []
+    for p in range(6):
+        blend = cfg.ramp_ticks if p == 0 else cfg.blend_ticks
+        settle = max(cfg.settle_ticks, blend)
+        wins = [Window(settle + r * n0, n0, f, "ident") for r in range(n_per)]
+        hs = yield Segment(f, x[p], blend, settle + n_per * n0, wins,
+                           label=f"multisine sub-block {p + 1}/6", progress=p / 6)
+        subs.append(hs)
+    yield _ramp_down(cfg, "multisine")
+    yield Wait([h for hs in subs for h in hs])
+    est = np.array([[h.phasors for h in hs] for hs in subs])  # (p, r, n, dof)
+    y = est.mean(axis=1).transpose(1, 2, 0)  # (n, dof, p)
+    xm = x.transpose(1, 2, 0)  # (n, leg, p)
+    x_inv = np.linalg.inv(xm)  # (n, p, leg)
+    h_frf = y @ x_inv
+    coh = None
+    if n_per >= 2:
+        var_y = est.var(axis=1, ddof=1).transpose(1, 2, 0) / n_per  # (n, dof, p)
+        var_h = var_y @ (np.abs(x_inv) ** 2)
+        mag2 = np.abs(h_frf) ** 2
+        coh = mag2 / np.maximum(mag2 + var_h, 1e-300)
+    t_s = (subs[-1][-1].kb - subs[0][0].ka + _first_lead(cfg)) / cfg.fs
+    gaps = sum(h.gaps for hs in subs for h in hs)
+    return Frf(f, h_frf, "multisine", emulated_s=t_s, coherence=coh, info={"gaps": gaps})

@@ -1,0 +1,133 @@
+"""Compiled per-tick kernels: line synthesis, synchronous demodulation, block peaks.
+
+Frequencies travel as integer micro-hertz (int64) so that the phase of line l at tick k,
+2 pi ((f_uhz * k) mod fs_uhz) / fs_uhz, is exact however long the run; inside a block the
+phasor is advanced by one complex rotation per tick (re-anchored exactly at every call,
+so rounding never accumulates beyond one block). Phasor convention: a line with complex
+amplitude C contributes Re(C exp(j 2 pi f k / fs)) = |C| cos(2 pi f t + arg C).
+All kernels write into caller-owned arrays and allocate nothing per tick.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+UHZ = 1_000_000  # micro-hertz per hertz
+
+
+@njit(cache=True)
+def mulmod(a: int, b: int, m: int) -> int:
+    """(a * b) mod m for 0 <= a, b < m < 2**40 without int64 overflow."""
+    hi = b >> 16
+    lo = b & 0xFFFF
+    r = (a * hi) % m
+    r = (r * 65536) % m
+    return (r + (a * lo) % m) % m
+
+
+@njit(cache=True)
+def anchor(f_uhz: np.ndarray, k0: int, fs_uhz: int, z: np.ndarray, rot: np.ndarray) -> None:
+    """Exact phasor exp(j w k0 / fs) and per-tick rotation of each line into z, rot (L,)."""
+    k0m = k0 % fs_uhz
+    for i in range(f_uhz.shape[0]):
+        cyc = mulmod(f_uhz[i] % fs_uhz, k0m, fs_uhz)
+        ph = 2.0 * np.pi * cyc / fs_uhz
+        z[i] = np.cos(ph) + 1j * np.sin(ph)
+        dph = 2.0 * np.pi * (f_uhz[i] % fs_uhz) / fs_uhz
+        rot[i] = np.cos(dph) + 1j * np.sin(dph)
+
+
+@njit(cache=True)
+def synth_block(k0: int, f_uhz: np.ndarray, c_from: np.ndarray, c_to: np.ndarray,
+                kb: int, nb: int, fs_uhz: int, out: np.ndarray, z: np.ndarray,
+                rot: np.ndarray) -> float:
+    """Leg forces for ticks [k0, k0 + len(out)) into out (n, 6); returns max |force|.
+
+    c_from, c_to (L, 6) complex: coefficients before and after a cosine blend that starts
+    at tick kb and lasts nb ticks (nb = 0: a step at kb). z, rot (L,) complex scratch.
+    """
+    n_lines = f_uhz.shape[0]
+    anchor(f_uhz, k0, fs_uhz, z, rot)
+    peak = 0.0
+    for t in range(out.shape[0]):
+        k = k0 + t
+        if k < kb:
+            s = 0.0
+        elif nb <= 0 or k >= kb + nb:
+            s = 1.0
+        else:
+            s = 0.5 - 0.5 * np.cos(np.pi * (k - kb) / nb)
+        for leg in range(out.shape[1]):
+            acc = 0.0
+            for i in range(n_lines):
+                c = c_from[i, leg] + s * (c_to[i, leg] - c_from[i, leg])
+                acc += c.real * z[i].real - c.imag * z[i].imag
+            out[t, leg] = acc
+            if abs(acc) > peak:
+                peak = abs(acc)
+        for i in range(n_lines):
+            z[i] = z[i] * rot[i]
+    return peak
+
+
+@njit(cache=True)
+def demod_block(k0: int, accel: np.ndarray, f_uhz: np.ndarray, ka: int, kb: int,
+                fs_uhz: int, acc: np.ndarray, z: np.ndarray, rot: np.ndarray) -> int:
+    """Add accel[k] * conj(exp(j w k / fs)) over ticks in [ka, kb) of this block to acc.
+
+    accel (n, C) float; acc (L, C) complex accumulator; returns the ticks accumulated.
+    The phasor estimate of a window of N ticks is 2 * acc / N.
+    """
+    lo = max(k0, ka)
+    hi = min(k0 + accel.shape[0], kb)
+    if hi <= lo:
+        return 0
+    anchor(f_uhz, lo, fs_uhz, z, rot)
+    for k in range(lo, hi):
+        t = k - k0
+        for i in range(f_uhz.shape[0]):
+            zr = z[i].real
+            zi = -z[i].imag
+            for ch in range(accel.shape[1]):
+                a = accel[t, ch]
+                acc[i, ch] += a * zr + 1j * (a * zi)
+            z[i] = z[i] * rot[i]
+    return hi - lo
+
+
+@njit(cache=True)
+def block_peaks(accel: np.ndarray, out: np.ndarray) -> bool:
+    """Per-column max |accel| into out (C,); False if any sample is not finite."""
+    ok = True
+    for ch in range(accel.shape[1]):
+        out[ch] = 0.0
+    for t in range(accel.shape[0]):
+        for ch in range(accel.shape[1]):
+            a = accel[t, ch]
+            if not np.isfinite(a):
+                ok = False
+            elif abs(a) > out[ch]:
+                out[ch] = abs(a)
+    return ok
+
+
+def to_uhz(freqs_hz: np.ndarray) -> np.ndarray:
+    """Frequencies in Hz -> int64 micro-hertz (rounded)."""
+    return np.round(np.asarray(freqs_hz, dtype=float) * UHZ).astype(np.int64)
+
+
+def window_ticks(freqs_hz: np.ndarray, fs_hz: int, min_s: float, max_s: float) -> int:
+    """A demodulation window (ticks) >= min_s holding an integer number of periods of every
+    line, when one <= max_s exists; else round(min_s * fs) (small leakage accepted)."""
+    f_uhz = to_uhz(freqs_hz)
+    fs_uhz = fs_hz * UHZ
+    common = 1
+    for f in f_uhz:
+        g = int(np.gcd(int(f), fs_uhz))
+        per = fs_uhz // g  # ticks of the shortest integer-period, integer-tick window
+        common = common * per // int(np.gcd(common, per))
+        if common > max_s * fs_hz:
+            return max(1, round(min_s * fs_hz))
+    need = max(1, int(np.ceil(min_s * fs_hz / common)))
+    return common * need

@@ -1,0 +1,307 @@
+"""The emulated Beckhoff PLC: state machines, sequencer, plans, safety (pure core).
+
+The shell calls, from one thread and between blocks: configure(), command(), feedback(),
+feedback_missing(), fault(), drive(), snapshot(), take_outbox(). Time is the tick k only.
+Commands are in `commands.py` (mixed in); this module holds the cyclic part and safety.
+
+Safety: a run that crosses an abort band (evaluated on every demodulation window after
+the settle), a peak acceleration over its limit, a force over the actuator's peak, an
+invalid measurement, or feedback missing for watchdog_s (beyond the credit window) is
+aborted: a fast cosine ramp to zero, then ABORTED with its cause (Event and RunDoc stop).
+Shell faults and the emergency stop do the same and latch FAULT until Reset.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from microvib.controller.core import kernels as K
+from microvib.controller.core.commands import CommandsMixin
+from microvib.controller.core.engine import Engine
+from microvib.controller.core.frf import Frf
+from microvib.controller.core.run import DriveRefused
+from microvib.controller.core.runs import (
+    Run,
+    evaluate_run,
+    results_msg,
+    run_uid,
+    start_doc,
+    stop_doc,
+)
+from microvib.controller.core.settings import PlcSettings
+from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
+from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo
+from microvib.proto.testspec import TestSpec
+
+_SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
+
+
+class Plc(CommandsMixin):
+    """The PLC core. block_ticks B; tick_rate_hz fs."""
+
+    def __init__(self, settings: PlcSettings, block_ticks: int, tick_rate_hz: int = 5000
+                 ) -> None:
+        self.s = settings
+        self.B = int(block_ticks)
+        self.fs = int(tick_rate_hz)
+        self.runtime, self.io, self.seq = Runtime.CONFIG, Io.INIT, Seq.IDLE
+        self.engine = Engine(self.fs)
+        self.info: PlantInfo | None = None
+        self.jacobian = np.eye(6)
+        self.spec: TestSpec | None = None
+        self.frf: Frf | None = None
+        self.run: Run | None = None
+        self.outbox: list[object] = []
+        self.counters: dict[str, int] = dict.fromkeys(
+            ("blocks_in", "blocks_out", "feedback_missing", "feedback_invalid", "windows",
+             "aborts", "faults", "alarms", "commands", "refused", "runs"), 0)
+        self.k_next = 0
+        self.fb_end: int | None = None
+        self.fb_valid = False
+        self.fault_cause = ""
+        self.phase, self.progress = "", 0.0
+        self.pending: tuple[Seq, str, str] | None = None
+        self.peak_limit = np.full(6, np.inf)
+        self._peaks = np.zeros(6)
+        self._run_counter = 0
+
+    # --- state helpers -------------------------------------------------------------------
+    def _emit(self, msg: object) -> None:
+        self.outbox.append(msg)
+
+    def _event(self, k: int, kind: str, message: str, severity: str = "info",
+               **data: object) -> None:
+        self._emit(Event(schema=SCHEMA_VERSION, k=k, source="controller", kind=kind,
+                         message=message, severity=severity, data=data))
+
+    def _seq_to(self, target: Seq, k: int, reason: str = "") -> None:
+        if target != self.seq:
+            self._emit(transition(self.seq, target, k, reason))
+            self.seq = target
+
+    def _io_to(self, target: Io, k: int, reason: str = "") -> None:
+        if target != self.io:
+            self._emit(transition(self.io, target, k, reason))
+            self.io = target
+
+    def _rt_to(self, target: Runtime, k: int, reason: str = "") -> None:
+        if target != self.runtime:
+            self._emit(transition(self.runtime, target, k, reason))
+            self.runtime = target
+
+    def _idle_state(self) -> Seq:
+        ok = self.spec is not None and self.frf is not None and not self.frf.covers(
+            self.spec.freqs_hz())
+        return Seq.READY if ok else Seq.IDLE
+
+    # --- plant description ---------------------------------------------------------------
+    def configure(self, info: PlantInfo) -> None:
+        """The plant described itself: CONFIG -> RUN, INIT -> PREOP (outputs still zero)."""
+        jac = np.frombuffer(info.jacobian, dtype="<f8")
+        k = self.k_next
+        if jac.size != 36 or not np.all(np.isfinite(jac)) or abs(np.linalg.det(
+                jac.reshape(6, 6))) < 1e-12:
+            self._event(k, "config_refused", "plant info: jacobian missing, not finite or "
+                        "singular", "error")
+            return
+        if is_active(self.seq):
+            self.fault("plant re-configured during a run", k)
+        if self.info is not None and self.info.rig != info.rig:
+            self.frf = None
+        self.info, self.jacobian = info, jac.reshape(6, 6).copy()
+        self._rt_to(Runtime.RUN, k, f"plant {info.rig} ({info.kind}) configured")
+        if self.io != Io.INIT:
+            self._io_to(Io.INIT, k, "re-configuration")
+        self._io_to(Io.PREOP, k, "plant described")
+
+    def shutdown(self, k: int) -> None:
+        """Ramp down whatever moves and stop the runtime (RUN -> STOP)."""
+        if is_active(self.seq):
+            self._abort("controller shutdown", Seq.ABORTED, "abort", k)
+        self._rt_to(Runtime.STOP, k, "shutdown")
+
+    # --- the cyclic task -----------------------------------------------------------------
+    def drive(self, k0: int, out: np.ndarray) -> None:
+        """Leg forces (B, 6) N for ticks [k0, k0 + B) into out; zeros unless IO is OP."""
+        self.counters["blocks_out"] += 1
+        self.k_next = k0
+        if self.io == Io.PREOP:
+            self._io_to(Io.SAFEOP, k0, "process data running")
+        self._watchdog(k0)
+        try:
+            self.engine.advance(k0 + out.shape[0], k0)
+        except DriveRefused as exc:
+            self._abort(f"force saturation: {exc}", Seq.ABORTED, "abort", k0)
+        except Exception as exc:  # a plan bug must not take the task down
+            self._abort(f"internal error in plan: {exc}", Seq.FAULT, "fault", k0)
+        if self.engine.finished:
+            self.engine.finished = False
+            self._plan_done(self.engine.result, k0)
+        peak = self.engine.synthesise(k0, out)
+        for seg in self.engine.begun:
+            self.phase = seg.label
+            self.progress = seg.progress if seg.progress is not None else self.progress
+            if seg.state is not None and is_active(self.seq) and self.pending is None:
+                self._seq_to(seg.state, k0)
+        self.engine.begun.clear()
+        if self.info is not None and peak > self.info.limits.peak_force_n:
+            np.clip(out, -self.info.limits.peak_force_n, self.info.limits.peak_force_n, out)
+            self._abort(f"force saturation: {peak:.4g} N > peak force "
+                        f"{self.info.limits.peak_force_n:g} N", Seq.ABORTED, "abort", k0)
+        if self.io != Io.OP or self.runtime != Runtime.RUN:
+            out[:] = 0.0
+        self.k_next = k0 + out.shape[0]
+        if self.pending is not None and self.engine.idle(self.k_next):
+            self._finish_run(self.k_next)
+
+    def _watchdog(self, k0: int) -> None:
+        allow = self.s.credit_window_blocks * self.B + round(self.s.watchdog_s * self.fs)
+        lag = k0 - (self.fb_end if self.fb_end is not None else k0)
+        if lag <= allow:
+            return
+        if is_active(self.seq) and self.pending is None:
+            self._abort(f"feedback watchdog: no accel6 for {1000 * lag / self.fs:.0f} ms",
+                        Seq.ABORTED, "abort", k0)
+        if self.io == Io.OP and self.engine.idle(k0):
+            self._io_to(Io.SAFEOP, k0, "feedback lost")
+
+    # --- feedback ------------------------------------------------------------------------
+    def feedback(self, k0: int, accel: np.ndarray, valid: bool) -> None:
+        """accel (B, 6) SI for ticks [k0, k0 + B), W blocks after their drive."""
+        self.counters["blocks_in"] += 1
+        finite = K.block_peaks(accel, self._peaks)
+        if not valid or not finite:
+            self.counters["feedback_invalid"] += 1
+            self.fb_valid = False
+            if is_active(self.seq):
+                self._abort("measurement invalid", Seq.ABORTED, "abort", k0)
+            self._complete(self.engine.missing(k0, accel.shape[0]), k0)
+            if self.io == Io.OP and self.engine.idle(self.k_next):
+                self._io_to(Io.SAFEOP, k0, "measurement invalid")
+            return
+        self.fb_valid = True
+        self.fb_end = k0 + accel.shape[0]
+        if self.io == Io.SAFEOP and self.seq != Seq.FAULT and self.runtime == Runtime.RUN:
+            self._io_to(Io.OP, k0, "valid feedback")
+        run = self.run
+        if is_active(self.seq) and self.pending is None and run and k0 >= run.k_start:
+            over = np.flatnonzero(self._peaks > self.peak_limit)
+            if over.size:
+                a = int(over[0])
+                unit, scale = ("mg", 1 / 9.80665e-3) if a < 3 else ("mrad/s^2", 1e3)
+                self._abort(f"peak acceleration {AXES[a]} {self._peaks[a] * scale:.4g} {unit}"
+                            f" > limit {self.peak_limit[a] * scale:.4g} {unit}",
+                            Seq.ABORTED, "abort", k0)
+        self._complete(self.engine.feed(k0, accel), k0)
+
+    def feedback_missing(self, k0: int) -> None:
+        """The shell saw that feedback block k0 never came."""
+        self.counters["feedback_missing"] += 1
+        self._complete(self.engine.missing(k0, self.B), k0)
+
+    def _complete(self, windows: list, k: int) -> None:
+        self.counters["windows"] += len(windows)
+        run = self.run
+        if run is None or run.kind != "test" or self.pending is not None:
+            return
+        for w in windows:
+            if w.tag != "monitor" or w.n == 0:
+                continue
+            ev = evaluate_run(run, w.phasors, self.s)
+            if ev.worst == "abort":
+                self._abort(f"abort band: {ev.worst_text}", Seq.ABORTED, "abort", k)
+                return
+            if ev.worst == "alarm" and ev.worst_text not in run.alarmed:
+                run.alarmed.add(ev.worst_text)
+                self.counters["alarms"] += 1
+                self._event(k, "alarm", f"alarm band: {ev.worst_text}", "warning")
+
+    def fault(self, cause: str, k: int) -> None:
+        """A shell-detected fault (plant or DAQ lost, ...): ramp down, FAULT latched."""
+        self.counters["faults"] += 1
+        self._abort(cause, Seq.FAULT, "fault", k)
+
+    # --- ends of runs --------------------------------------------------------------------
+    def _abort(self, cause: str, end: Seq, exit_status: str, k: int, ramp_s: float | None
+               = None) -> None:
+        """Ramp down from the next tick and end the run in `end` (ABORTED or FAULT)."""
+        ramp = round((self.s.abort_ramp_s if ramp_s is None else ramp_s) * self.fs)
+        if end == Seq.ABORTED:
+            self.counters["aborts"] += 1
+        self._event(k, "abort" if end == Seq.ABORTED else "fault", cause, "error",
+                    cause=cause)
+        self.fault_cause = cause
+        if not self.engine.idle(self.k_next) or is_active(self.seq):
+            self.engine.cancel(self.k_next, ramp)
+            self.phase = "abort ramp down"
+            if is_active(self.seq):
+                self._seq_to(Seq.RAMP_DOWN, k, cause)
+            old = self.pending
+            if old is None or _SEVERITY.get(end, 0) >= _SEVERITY.get(old[0], 0):
+                self.pending = (end, exit_status, cause)
+        elif end == Seq.FAULT:
+            self._seq_to(Seq.FAULT, k, cause)
+
+    def _plan_done(self, result: object, k: int) -> None:
+        run = self.run
+        if run is None:
+            return
+        if run.kind == "identification" and isinstance(result, Frf):
+            self.frf = result
+            self._emit(result.to_msg(run.uid))
+            self._event(k, "frf", f"FRF identified ({result.method}, {len(result.freqs_hz)} "
+                        f"lines, {result.emulated_s:.2f} s emulated, max cond "
+                        f"{float(np.max(result.cond)):.3g})")
+        self.pending = (Seq.DONE, "success", "")
+
+    def _finish_run(self, k: int) -> None:
+        end, exit_status, reason = self.pending  # type: ignore[misc]
+        self.pending = None
+        run, self.run = self.run, None
+        if run is not None:
+            self._emit(stop_doc(run, k, exit_status, reason, self.fs))
+        if end == Seq.DONE:
+            if run is not None and run.kind == "identification":
+                self._seq_to(self._idle_state(), k, "identification complete")
+            else:
+                self._seq_to(Seq.DONE, k, "test complete")
+        else:
+            self._seq_to(end, k, reason)
+        self.phase, self.progress = end.value.lower(), 1.0
+
+    def _begin_run(self, kind: str, name: str, freqs: np.ndarray, k: int,
+                   metadata: dict[str, object]) -> Run:
+        self._run_counter += 1
+        self.counters["runs"] += 1
+        run = Run(run_uid(name, self._run_counter, k), kind, name, self.k_next, freqs,
+                  self.spec)
+        if kind == "test" and self.spec is not None:
+            run.targets = self.spec.targets_si()
+        self.run = run
+        self.fault_cause = ""
+        if self.fb_end is None:
+            self.fb_end = self.k_next
+        meta = {"block_ticks": self.B, "tick_rate_hz": self.fs, **metadata}
+        if self.info is not None:
+            meta.update(rig=self.info.rig, plant_kind=self.info.kind, seed=self.info.seed)
+        self._emit(start_doc(run, meta))
+        return run
+
+    def _report(self, iteration: int, measured: np.ndarray, final: bool) -> None:
+        run = self.run
+        if run is None:
+            return
+        ev = evaluate_run(run, measured, self.s)
+        run.iterations = iteration
+        self._emit(results_msg(run, ev, self.k_next, iteration, final, self.frf, self.fs))
+
+    # --- status --------------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        return {"runtime_state": self.runtime.value, "io_state": self.io.value,
+                "sequencer_state": self.seq.value,
+                "test_name": self.spec.name if self.spec is not None else "",
+                "phase": self.phase, "progress": float(self.progress),
+                "fault_cause": self.fault_cause, "counters": dict(self.counters)}
+
+    def take_outbox(self) -> list:
+        out, self.outbox = self.outbox, []
+        return out

@@ -1,0 +1,61 @@
+"""PlcSettings: everything tunable in the emulated PLC core (frozen, typed, ranges named)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class PlcSettings(BaseModel):
+    """Tunables of the PLC core. Times in emulated seconds.
+
+    credit_window_blocks: the most drive blocks the shell keeps in flight (W); the
+    feedback watchdog allows this lag on top of watchdog_s.
+    abort_ramp_s / estop_ramp_s: cosine ramp to zero on abort / emergency stop.
+    reg_cond_max: above this condition number (SI) the drive uses a Tikhonov-regularised
+    inverse with lambda = sigma_max / reg_cond_max.
+    force_margin: fraction of the actuator limits a predicted drive may use.
+    peak_abort_factor / peak_abort_floor_*: default instantaneous peak-acceleration abort
+    = factor * (largest per-axis sum of targets of the kind) + floor, when the spec sets none.
+    ident_peak_abort_*: the same abort during identification.
+    offaxis_ref_radius_m: converts angular to tangential acceleration (alpha * r) when an
+    off-axis residual has no target of its own kind on the line.
+    multisine_*: the band grid of multisine identification (lines snapped to a grid of
+    1 / multisine_period_s Hz, at least multisine_lines of them).
+    online_gain: gain of the online correction while running (when the spec asks for it).
+    window_min_s / window_min_periods: a test's demodulation window holds at least this
+    long and this many periods of its lowest line (integer periods of every line if <=
+    max_window_s). ident_ramp_s: ramp in and out of identification.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    watchdog_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.1
+    credit_window_blocks: Annotated[int, Field(ge=1, le=64)] = 8
+    abort_ramp_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.1
+    estop_ramp_s: Annotated[float, Field(gt=0.0, le=1.0)] = 0.01
+    reg_cond_max: Annotated[float, Field(gt=1.0)] = 1.0e3
+    force_margin: Annotated[float, Field(gt=0.0, le=1.0)] = 0.9
+    max_test_lines: Annotated[int, Field(ge=1, le=32)] = 32
+    peak_abort_factor: Annotated[float, Field(gt=1.0)] = 3.0
+    peak_abort_floor_mg: Annotated[float, Field(gt=0.0)] = 20.0
+    peak_abort_floor_mrad_s2: Annotated[float, Field(gt=0.0)] = 2000.0
+    ident_peak_abort_mg: Annotated[float, Field(gt=0.0)] = 2000.0
+    ident_peak_abort_mrad_s2: Annotated[float, Field(gt=0.0)] = 200_000.0
+    offaxis_ref_radius_m: Annotated[float, Field(gt=0.0)] = 0.15
+    default_ident_method: Literal["stepped", "multisine"] = "stepped"
+    stepped_blend_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.1
+    stepped_min_measure_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.1
+    multisine_lines: Annotated[int, Field(ge=6, le=120)] = 64
+    multisine_band_hz: tuple[float, float] = (5.0, 300.0)
+    multisine_period_s: Annotated[float, Field(ge=0.1, le=60.0)] = 1.0
+    multisine_blend_s: Annotated[float, Field(ge=0.0, le=10.0)] = 0.2
+    multisine_settle_s: Annotated[float, Field(ge=0.0, le=60.0)] = 1.0
+    multisine_periods: Annotated[int, Field(ge=1, le=100)] = 2
+    ident_ramp_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
+    ident_quiet_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
+    online_gain: Annotated[float, Field(gt=0.0, le=1.0)] = 0.3
+    max_window_s: Annotated[float, Field(gt=0.0, le=60.0)] = 2.0
+    window_min_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.2
+    window_min_periods: Annotated[int, Field(ge=1, le=1000)] = 5

@@ -1,0 +1,101 @@
+"""The PLC's three state machines, each an explicit table and one transition() function.
+
+- Runtime (TwinCAT-like): CONFIG -> RUN (plant configured), RUN <-> STOP.
+- IO (EtherCAT-like): INIT -> PREOP (plant described) -> SAFEOP (process data running,
+  outputs held at zero) -> OP (valid feedback: outputs reach the plant); back to SAFEOP on
+  a lost or invalid measurement (after the ramp down), to INIT on re-configuration.
+- Sequencer: IDLE, IDENTIFYING, READY, RAMP_UP, RUNNING, RAMP_DOWN, DONE, ABORTED, FAULT
+  (FAULT latched until Reset).
+Illegal moves raise IllegalTransition; legal ones return an Event for the outbox.
+"""
+
+from __future__ import annotations
+
+from enum import Enum, StrEnum
+
+from microvib.proto.messages import SCHEMA_VERSION, Event
+
+
+class Runtime(StrEnum):
+    CONFIG = "CONFIG"
+    STOP = "STOP"
+    RUN = "RUN"
+
+
+class Io(StrEnum):
+    INIT = "INIT"
+    PREOP = "PREOP"
+    SAFEOP = "SAFEOP"
+    OP = "OP"
+
+
+class Seq(StrEnum):
+    IDLE = "IDLE"
+    IDENTIFYING = "IDENTIFYING"
+    READY = "READY"
+    RAMP_UP = "RAMP_UP"
+    RUNNING = "RUNNING"
+    RAMP_DOWN = "RAMP_DOWN"
+    DONE = "DONE"
+    ABORTED = "ABORTED"
+    FAULT = "FAULT"
+
+
+RUNTIME_TABLE: dict[Runtime, frozenset[Runtime]] = {
+    Runtime.CONFIG: frozenset({Runtime.RUN, Runtime.STOP}),
+    Runtime.STOP: frozenset({Runtime.RUN, Runtime.CONFIG}),
+    Runtime.RUN: frozenset({Runtime.STOP, Runtime.CONFIG, Runtime.RUN}),
+}
+
+IO_TABLE: dict[Io, frozenset[Io]] = {
+    Io.INIT: frozenset({Io.PREOP}),
+    Io.PREOP: frozenset({Io.SAFEOP, Io.INIT}),
+    Io.SAFEOP: frozenset({Io.OP, Io.PREOP, Io.INIT}),
+    Io.OP: frozenset({Io.SAFEOP, Io.PREOP, Io.INIT}),
+}
+
+_ACTIVE = frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.RUNNING, Seq.RAMP_DOWN})
+_ENDS = frozenset({Seq.DONE, Seq.ABORTED, Seq.FAULT})
+SEQ_TABLE: dict[Seq, frozenset[Seq]] = {
+    Seq.IDLE: frozenset({Seq.IDENTIFYING, Seq.READY, Seq.FAULT}),
+    Seq.READY: frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.IDLE, Seq.READY, Seq.FAULT}),
+    Seq.IDENTIFYING: frozenset({Seq.READY, Seq.IDLE, Seq.ABORTED, Seq.FAULT}),
+    Seq.RAMP_UP: frozenset({Seq.RUNNING, Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
+    Seq.RUNNING: frozenset({Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
+    Seq.RAMP_DOWN: frozenset({Seq.DONE, Seq.ABORTED, Seq.FAULT}),
+    Seq.DONE: frozenset({Seq.IDLE, Seq.READY, Seq.IDENTIFYING, Seq.RAMP_UP, Seq.FAULT}),
+    Seq.ABORTED: frozenset({Seq.IDLE, Seq.READY, Seq.FAULT}),
+    Seq.FAULT: frozenset({Seq.IDLE, Seq.READY}),
+}
+
+
+def is_active(s: Seq) -> bool:
+    """True while something may move (identification or a test)."""
+    return s in _ACTIVE
+
+
+def is_end(s: Seq) -> bool:
+    return s in _ENDS
+
+
+class IllegalTransition(RuntimeError):
+    """A move the state table does not allow (a bug in the caller, or a refused command)."""
+
+
+_TABLES = {Runtime: ("runtime", RUNTIME_TABLE), Io: ("io", IO_TABLE), Seq: ("sequencer",
+                                                                            SEQ_TABLE)}
+
+
+def transition(current: Enum, target: Enum, k: int, reason: str = "") -> Event:
+    """Check `current -> target` against its table; the Event describing the move.
+
+    Raises IllegalTransition when the table has no such edge.
+    """
+    machine, table = _TABLES[type(current)]
+    if target not in table[current]:  # type: ignore[index]
+        raise IllegalTransition(f"{machine}: {current.value} -> {target.value} not allowed")
+    msg = f"{machine} {current.value} -> {target.value}" + (f": {reason}" if reason else "")
+    severity = "error" if target in (Seq.FAULT, Seq.ABORTED) else "info"
+    return Event(schema=SCHEMA_VERSION, k=k, source="controller", kind=f"{machine}_state",
+                 message=msg, severity=severity,
+                 data={"from": current.value, "to": target.value, "reason": reason})
