@@ -1,0 +1,163 @@
+"""Read a DAQ run file (HDF5, layout `microvib-run` v1) into report data.
+
+The UI never imports the DAQ: it reads the file format, which documents itself (attribute
+and dataset names, units as attributes). Only what a report needs is read: attributes, the
+accel6 stream around the dwell, the FRF, the final line results.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+from microvib.master_ui.core import results as res
+from microvib.master_ui.core.validation import FrfTable
+from microvib.master_ui.report import RunData
+from microvib.proto import messages as m
+
+FORMAT = "microvib-run"
+SUFFIXES = (".h5", ".hdf5")
+
+
+class RecordingError(ValueError):
+    """Not a readable run file."""
+
+
+def _text(v: Any) -> str:
+    return v.decode("utf-8", errors="replace") if isinstance(v, bytes) else str(v)
+
+
+def open_recording(path: str | Path) -> h5py.File:
+    """Open read-only; a file whose writer died opens in SWMR-read mode."""
+    try:
+        return h5py.File(path, "r")
+    except OSError as first:
+        try:
+            return h5py.File(path, "r", swmr=True)
+        except OSError:
+            raise RecordingError(f"{path}: cannot open as HDF5 ({first})") from None
+
+
+def summary(path: str | Path) -> dict[str, Any]:
+    """run_uid, test, start, status, reason of a run file (RecordingError if not one)."""
+    with open_recording(path) as f:
+        a = f.attrs
+        if _text(a.get("format", "")) != FORMAT:
+            raise RecordingError(f"{path}: not a {FORMAT} file")
+        status = _text(a["status"]) if "status" in a else _status_row(f)[0]
+        return {"path": str(path), "name": Path(path).name, "run_uid": _text(a["run_uid"]),
+                "test": _text(a.get("test_name", "")),
+                "start": _text(a.get("start_wall_time", "")), "status": status,
+                "reason": _text(a["reason"]) if "reason" in a else _status_row(f)[1],
+                "size_bytes": Path(path).stat().st_size}
+
+
+def _status_row(f: h5py.File) -> tuple[str, str]:
+    if "run/status" not in f:
+        return "incomplete", ""
+    row = f["run/status"][0]
+    status = _text(row["status"])
+    return ("incomplete" if status == "running" else status), _text(row["reason"])
+
+
+def list_recordings(directory: str | Path) -> list[dict[str, Any]]:
+    """Summaries of every readable run file in `directory`, newest first."""
+    out = []
+    d = Path(directory)
+    if not d.is_dir():
+        return out
+    for p in d.iterdir():
+        if p.suffix in SUFFIXES and p.is_file():
+            try:
+                out.append(summary(p))
+            except (RecordingError, KeyError, OSError):
+                continue
+    return sorted(out, key=lambda s: (s["start"], s["name"]), reverse=True)
+
+
+def find_recording(ref: str, directory: str | Path) -> Path:
+    """A run file by path, file name, or (unique prefix of) run uid in `directory`."""
+    p = Path(ref)
+    if p.is_file():
+        return p
+    if (Path(directory) / ref).is_file():
+        return Path(directory) / ref
+    hits = [s for s in list_recordings(directory) if s["run_uid"].startswith(ref)]
+    if len(hits) == 1:
+        return Path(hits[0]["path"])
+    what = "no run" if not hits else f"{len(hits)} runs"
+    raise RecordingError(f"{ref}: {what} with that path or run uid in {directory}")
+
+
+def _results(f: h5py.File, run_uid: str, test: str) -> tuple[list[res.Row], int | None]:
+    """Final line results as rows, and the tick k at which they were taken."""
+    if "results" not in f or f["results"].shape[0] == 0:
+        return [], None
+    rows = f["results"][:]
+    final = rows[rows["final"]] if rows["final"].any() else rows[
+        rows["iteration"] == rows["iteration"].max()]
+    lines = [m.LineResult(axis=_text(r["axis"]), freq_hz=float(r["freq_hz"]),
+                          target=float(r["target"]), actual=float(r["actual"]),
+                          phase_rad=float(r["phase_rad"]), error_pct=float(r["error_pct"]),
+                          offaxis_pct=float(r["offaxis_pct"]), status=_text(r["status"]))
+             for r in final]
+    k = int(final["k"].max())
+    msg = m.ResultsMsg(schema=m.SCHEMA_VERSION, run_uid=run_uid, test_name=test, k=k,
+                       iteration=int(final["iteration"].max()), lines=lines)
+    return res.rows_from_results(msg), k
+
+
+def _frf(f: h5py.File) -> tuple[FrfTable | None, np.ndarray | None, str]:
+    if "frf/freqs_hz" not in f or f["frf/freqs_hz"].shape[0] == 0:
+        return None, None, ""
+    g = f["frf"]
+    freqs = g["freqs_hz"][:]
+    order = np.argsort(freqs)
+    h = (g["h_re"][:] + 1j * g["h_im"][:])[order]
+    cond = g["cond"][:][order] if "cond" in g else None
+    method = _text(g["info"][0]["method"]) if "info" in g and g["info"].shape[0] else ""
+    return FrfTable(freqs_hz=freqs[order], h=h), cond, method
+
+
+def _accel(f: h5py.File, k_end: int | None, keep_s: float, fs_hz: float
+           ) -> tuple[np.ndarray | None, float, int | None]:
+    """accel6 rows up to k_end (the dwell's end), at most keep_s seconds of them."""
+    if "accel6/k" not in f:
+        return None, 0.0, None
+    k = f["accel6/k"][:]
+    n = min(len(k), f["accel6/accel"].shape[0])
+    k = k[:n]
+    if n == 0:
+        return None, 0.0, None
+    end = n if k_end is None else int(np.searchsorted(k, k_end, side="left"))
+    end = max(min(end, n), 1)
+    start = max(0, end - int(keep_s * fs_hz))
+    data = f["accel6/accel"][start:end]
+    return data, float(k[start]) / fs_hz, None
+
+
+def load_recording(path: str | Path) -> RunData:
+    """A run file as report data (figures from the dwell before the final results)."""
+    with open_recording(path) as f:
+        a = f.attrs
+        if _text(a.get("format", "")) != FORMAT:
+            raise RecordingError(f"{path}: not a {FORMAT} file")
+        run_uid, test = _text(a["run_uid"]), _text(a.get("test_name", ""))
+        fs = float(a.get("tick_rate_hz", m.TICK_RATE_HZ))
+        spec = json.loads(_text(a["spec_json"])) if _text(a.get("spec_json", "")) else None
+        rows, k_res = _results(f, run_uid, test)
+        dwell = float((spec or {}).get("dwell_s", 2.0))
+        accel, t0, end_index = _accel(f, k_res, dwell, fs)
+        frf, cond, method = _frf(f)
+        status, reason = (_text(a["status"]), _text(a.get("reason", ""))) \
+            if "status" in a else _status_row(f)
+        versions = {"recorded by": _text(a.get("software_version", ""))}
+        return RunData(test=test, run_uid=run_uid, spec=spec, rows=rows, exit_status=status,
+                       reason=reason, frf=frf, frf_method=method, cond=cond, accel_si=accel,
+                       fs_hz=fs, t0_s=t0, end_index=end_index,
+                       rig={"rig": _text(a.get("rig", ""))},
+                       rig_toml=_text(a.get("rig_toml", "")), versions=versions,
+                       source=f"recording {Path(path).name}")

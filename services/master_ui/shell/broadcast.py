@@ -1,0 +1,93 @@
+"""Fan-out of frames to browsers: one bounded queue per client, drop-oldest, never block.
+
+The producer (one asyncio task) builds each frame once and offers it to every client's
+queue; a client whose queue is full loses its oldest frame (counted), so a slow or stalled
+browser only ever costs itself frames, never the lab or the other browsers time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+from typing import Any
+
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+
+class ClientQueue:
+    """Frames waiting for one browser. `window_s` is the client's chosen time window."""
+
+    def __init__(self, maxsize: int = 4) -> None:
+        self.queue: asyncio.Queue[str] = asyncio.Queue(maxsize=maxsize)
+        self.window_s: float | None = None
+        self.dropped = 0
+        self.sent = 0
+
+    def offer(self, frame: str) -> None:
+        if self.queue.full():
+            with contextlib.suppress(asyncio.QueueEmpty):
+                self.queue.get_nowait()
+            self.dropped += 1
+        self.queue.put_nowait(frame)
+
+
+class Broadcaster:
+    """The set of connected clients."""
+
+    def __init__(self, queue_size: int = 4) -> None:
+        self.clients: set[ClientQueue] = set()
+        self.queue_size = queue_size
+        self.dropped_closed = 0
+
+    def counters(self) -> dict[str, int]:
+        return {"ws_clients": len(self.clients),
+                "ws_dropped": self.dropped_closed + sum(c.dropped for c in self.clients),
+                "ws_sent": sum(c.sent for c in self.clients)}
+
+    def offer_all(self, frame: dict[str, Any]) -> None:
+        text = json.dumps(frame, separators=(",", ":"), allow_nan=False)
+        for c in list(self.clients):
+            c.offer(text)
+
+    def windows(self) -> set[float | None]:
+        return {c.window_s for c in self.clients}
+
+    def offer_by_window(self, frames: dict[float | None, dict[str, Any]]) -> None:
+        texts = {w: json.dumps(f, separators=(",", ":"), allow_nan=False)
+                 for w, f in frames.items()}
+        for c in list(self.clients):
+            text = texts.get(c.window_s)
+            if text is not None:
+                c.offer(text)
+
+    async def serve(self, ws: WebSocket, hello: dict[str, Any]) -> None:
+        """Run one client until it disconnects: a sender and a receiver task."""
+        await ws.accept()
+        client = ClientQueue(self.queue_size)
+        client.offer(json.dumps(hello, allow_nan=False))
+        self.clients.add(client)
+        sender = asyncio.create_task(self._send(ws, client))
+        try:
+            while True:
+                msg = await ws.receive_json()
+                if isinstance(msg, dict) and "window_s" in msg:
+                    w = msg["window_s"]
+                    client.window_s = float(w) if isinstance(w, int | float) and \
+                        0.005 <= w <= 10 else None
+        except (WebSocketDisconnect, RuntimeError, ValueError):
+            pass
+        finally:
+            self.clients.discard(client)
+            self.dropped_closed += client.dropped
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await sender
+
+    @staticmethod
+    async def _send(ws: WebSocket, client: ClientQueue) -> None:
+        with contextlib.suppress(WebSocketDisconnect, RuntimeError, OSError):
+            while True:
+                text = await client.queue.get()
+                await ws.send_text(text)
+                client.sent += 1

@@ -1,0 +1,133 @@
+"""JSON frames for the browser, built from a LabView snapshot at a bounded rate.
+
+`status_frame` (services, controller, task, counters, new events) and `live_frame` (time
+window, spectrum, line estimates, all in mg and mrad/s^2, reduced to a bounded number of
+points) are plain dicts; `web.py` serialises each once and fans it out to every client.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from microvib.master_ui.core import results as res
+from microvib.master_ui.core.live import auto_window_s, enabled_buttons, envelope, reduce_spectrum
+from microvib.master_ui.core.units import SCALE_SI
+from microvib.master_ui.shell.hub import LabView
+from microvib.proto import messages as m
+from microvib.proto.messages import to_builtins
+
+SERVICES = ("controller", "plant", "daq", "ui")
+
+
+def _r(a: np.ndarray, digits: int = 5) -> list[Any]:
+    """An array as nested lists with `digits` significant digits (JSON size)."""
+    out = np.asarray(a, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(out == 0, 1.0, 10.0 ** (digits - 1 - np.floor(np.log10(np.abs(out)))))
+    rounded = np.where(np.isfinite(out), np.round(out * scale) / scale, 0.0)
+    return rounded.tolist()
+
+
+def controller_json(st: m.ControllerStatus | None) -> dict[str, Any] | None:
+    return None if st is None else to_builtins(st)  # type: ignore[return-value]
+
+
+def status_frame(view: LabView, since_event: int, ui_counters: dict[str, int]
+                 ) -> dict[str, Any]:
+    """Everything the status panels show; events newer than `since_event`."""
+    with view.lock:
+        alive = set(view.alive)
+        events = [e for e in view.events if e["id"] > since_event]
+        plant_status = to_builtins(view.plant_status) if view.plant_status else None
+        daq_status = to_builtins(view.daq_status) if view.daq_status else None
+        versions = dict(view.versions)
+        received = dict(view.received)
+    st = view.follower.status
+    ctl_alive = "controller" in alive
+    return {
+        "type": "status",
+        "services": {s: s in alive for s in SERVICES},
+        "others": sorted(alive - set(SERVICES)),
+        "controller": controller_json(st) if ctl_alive else None,
+        "buttons": enabled_buttons(st.sequencer_state if st else None, ctl_alive),
+        "plant_status": plant_status, "daq_status": daq_status,
+        "events": events, "versions": versions,
+        "ui": {**ui_counters, "commands_sent": view.client.sent,
+               "decode_errors": dict(view.link.decode_errors), "received": received},
+    }
+
+
+def live_frame(view: LabView, window_s: float | None, max_points: int = 800,
+               f_max_hz: float | None = None) -> dict[str, Any]:
+    """Time window and spectrum in operator units, at most max_points per axis."""
+    freqs = _active_freqs(view)
+    with view.lock:
+        win = window_s or auto_window_s(freqs)
+        t0, y = view.stream.window(win)
+        rate = view.stream.rate_hz
+        spec, lines = view.spectrum, view.lines
+        band = view.plant_info.band_hz if view.plant_info else [0.0, 300.0]
+    frame: dict[str, Any] = {"type": "live", "window_s": win, "freqs_hz": freqs}
+    if y.shape[0]:
+        idx, yv = envelope(y, max_points)
+        frame["time"] = {"t0_s": t0, "t_s": _r(idx / rate, 6), "y": _r(yv.T)}
+    if spec is not None:
+        amp = np.frombuffer(spec.amplitude, dtype="<f8").reshape(spec.n_bins, 6)
+        fmax = f_max_hz or 1.2 * float(band[1])
+        f, a = reduce_spectrum(spec.df_hz, amp, fmax, max_points)
+        frame["spectrum"] = {"f_hz": _r(f, 6), "y": _r(a.T), "k_end": spec.k_end,
+                             "window": spec.window}
+    if lines is not None:
+        frame["lines"] = [{"freq_hz": ln.freq_hz,
+                           "amplitude": _r(np.asarray(ln.amplitude) / SCALE_SI)}
+                          for ln in lines.lines]
+    return frame
+
+
+def _active_freqs(view: LabView) -> list[float]:
+    st = view.follower.status
+    if view.loaded_spec_json and st is not None:
+        import json
+
+        try:
+            return [float(ln["freq_hz"]) for ln in json.loads(view.loaded_spec_json)["lines"]]
+        except (ValueError, KeyError, TypeError):
+            return []
+    return []
+
+
+def frf_json(view: LabView) -> dict[str, Any] | None:
+    """The FRF for the identification panel: |H| and phase (deg) per element, cond, coherence."""
+    with view.lock:
+        msg, table = view.frf_msg, view.frf
+    if msg is None or table is None:
+        return None
+    n = len(msg.freqs_hz)
+    cond = np.frombuffer(msg.cond, dtype="<f8")
+    order = np.argsort(np.asarray(msg.freqs_hz))
+    out: dict[str, Any] = {
+        "run_uid": msg.run_uid, "method": msg.method, "emulated_s": msg.emulated_s,
+        "freqs_hz": _r(table.freqs_hz, 6),
+        "mag": _r(np.abs(table.h).transpose(1, 2, 0)),  # [i][j][f]
+        "phase_deg": _r(np.degrees(np.angle(table.h)).transpose(1, 2, 0), 4),
+        "cond": _r(cond[order]),
+    }
+    if msg.coherence:
+        coh = np.frombuffer(msg.coherence, dtype="<f8").reshape(n, 6, 6)[order]
+        out["coherence"] = _r(coh.transpose(1, 2, 0), 4)
+    return out
+
+
+def results_json(view: LabView) -> dict[str, Any] | None:
+    with view.lock:
+        r = view.results
+    if r is None:
+        return None
+    rows = res.rows_from_results(r)
+    return {"run_uid": r.run_uid, "test": r.test_name, "iteration": r.iteration,
+            "final": r.final, "emulated_s": r.emulated_s,
+            "rows": [{k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+                      for k, v in row.items()} for row in res.row_dicts(rows)],
+            "identification": r.identification}

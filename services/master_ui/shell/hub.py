@@ -1,0 +1,179 @@
+"""What the UI knows about the lab, gathered from Zenoh into one thread-safe view.
+
+Zenoh callbacks only decode, store and count (a few microseconds): they never block, so
+the UI can never slow the lab through back-pressure. The web side reads snapshots at its
+own bounded rate (`frames.py`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import zenoh
+from microvib.master_ui.core.live import StreamRing
+from microvib.master_ui.core.validation import FrfTable, frf_table
+from microvib.master_ui.shell.client import ControllerClient, Follower
+from microvib.master_ui.shell.plant import fetch_plant_info
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec
+from microvib.proto.transport import Link
+
+log = logging.getLogger("microvib.ui")
+MAX_EVENTS = 500
+MAX_HISTORY = 200
+
+
+class LabView:
+    """Latest state of every service, the FRF, results, run history and the live stream."""
+
+    def __init__(self, link: Link, stream_capacity: int = 32768) -> None:
+        self.link = link
+        self.keys = link.keys
+        self.lock = threading.Lock()
+        self.alive: dict[str, float] = {}  # service -> wall time it appeared
+        self.plant_info: m.PlantInfo | None = None
+        self.plant_status: m.PlantStatus | None = None
+        self.daq_status: m.DaqStatus | None = None
+        self.lines: m.LinesMsg | None = None
+        self.spectrum: m.SpectrumMsg | None = None
+        self.frf_msg: m.FrfMsg | None = None
+        self.frf: FrfTable | None = None
+        self.events: deque[dict[str, Any]] = deque(maxlen=MAX_EVENTS)
+        self.event_id = 0
+        self.runs: dict[str, dict[str, Any]] = {}  # run_uid -> history entry
+        self.results: m.ResultsMsg | None = None
+        self.stream = StreamRing(stream_capacity)
+        self.versions = {"plant_info": 0, "frf": 0, "results": 0, "runs": 0}
+        self.received: dict[str, int] = {}
+        self.loaded_spec_json = ""  # what the UI last loaded successfully
+        self.client = ControllerClient(link.session, link.keys)
+        self.follower = Follower(link)
+        self.follower.listeners.append(self._on_controller)
+        self._stop = threading.Event()
+        self._declare()
+        self._info_thread = threading.Thread(target=self._fetch_info_loop, daemon=True,
+                                             name="plant-info")
+        self._info_thread.start()
+
+    # --- subscriptions ------------------------------------------------------------------
+
+    def _declare(self) -> None:
+        k, link = self.keys, self.link
+        self._subs = [
+            link.subscribe(k.daq_stream, Codec(m.StreamMsg), self._on_stream),
+            link.subscribe(k.daq_spectrum, Codec(m.SpectrumMsg), self._store("spectrum")),
+            link.subscribe(k.daq_lines, Codec(m.LinesMsg), self._store("lines")),
+            link.subscribe(k.daq_status, Codec(m.DaqStatus), self._store("daq_status")),
+            link.subscribe(k.plant_status, Codec(m.PlantStatus), self._store("plant_status")),
+            link.subscribe(k.events("plant"), Codec(m.Event), self._on_event),
+            link.subscribe(k.events("daq"), Codec(m.Event), self._on_event),
+            link.session.liveliness().declare_subscriber(k.alive_all, self._on_presence,
+                                                         history=True),
+        ]
+
+    def _count(self, what: str) -> None:
+        self.received[what] = self.received.get(what, 0) + 1
+
+    def _store(self, attr: str):
+        def handler(msg: Any) -> None:
+            with self.lock:
+                setattr(self, attr, msg)
+                self._count(attr)
+        return handler
+
+    def _on_stream(self, msg: m.StreamMsg) -> None:
+        accel = np.frombuffer(msg.accel, dtype="<f8").reshape(msg.n, 6)
+        with self.lock:
+            self.stream.append(msg.k0, msg.decimation, accel)
+            self._count("stream")
+
+    def _on_presence(self, sample: zenoh.Sample) -> None:
+        service = str(sample.key_expr).rsplit("/", 1)[-1]
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        with self.lock:
+            if gone:
+                self.alive.pop(service, None)
+            else:
+                self.alive[service] = time.time()
+        self._add_event({"source": "ui", "kind": "presence",
+                         "severity": "warning" if gone else "info",
+                         "message": f"{service} {'gone' if gone else 'alive'}", "k": None})
+        if service == "plant" and sample.kind == zenoh.SampleKind.PUT:
+            with self.lock:
+                self.plant_info = None  # a (re)started plant may describe another rig
+
+    def _on_event(self, ev: m.Event) -> None:
+        self._add_event({"source": ev.source, "kind": ev.kind, "severity": ev.severity,
+                         "message": ev.message, "k": ev.k})
+
+    def _add_event(self, entry: dict[str, Any]) -> None:
+        with self.lock:
+            self.event_id += 1
+            self.events.append({"id": self.event_id, "wall": time.time(), **entry})
+
+    def _on_controller(self, msg: Any) -> None:
+        match msg:
+            case m.Event():
+                self._on_event(msg)
+            case m.FrfMsg():
+                table = frf_table(msg)
+                with self.lock:
+                    self.frf_msg, self.frf = msg, table
+                    self.versions["frf"] += 1
+            case m.ResultsMsg():
+                with self.lock:
+                    self.results = msg
+                    self.versions["results"] += 1
+                    run = self.runs.get(msg.run_uid)
+                    if run is not None:
+                        run["results"] = msg
+                        self.versions["runs"] += 1
+            case m.RunDoc():
+                self._on_run_doc(msg)
+
+    def _on_run_doc(self, doc: m.RunDoc) -> None:
+        with self.lock:
+            run = self.runs.setdefault(doc.run_uid, {"run_uid": doc.run_uid,
+                                                     "test": doc.test_name, "results": None,
+                                                     "exit_status": "", "reason": "",
+                                                     "started": time.time(), "spec_json": ""})
+            if doc.kind == "start":
+                run["spec_json"] = doc.spec_json
+                run["metadata"] = doc.metadata
+            else:
+                run["exit_status"], run["reason"] = doc.exit_status, doc.reason
+                run["stopped"] = time.time()
+            while len(self.runs) > MAX_HISTORY:
+                self.runs.pop(next(iter(self.runs)))
+            self.versions["runs"] += 1
+
+    # --- plant description ----------------------------------------------------------------
+
+    def _fetch_info_loop(self) -> None:
+        """Keep asking plant/info until a plant answers; again after the plant restarts."""
+        while not self._stop.is_set():
+            if self.plant_info is None:
+                try:
+                    info = fetch_plant_info(self.link, timeout_s=1.0)
+                except Exception:  # the session is closing
+                    log.debug("plant/info query failed", exc_info=True)
+                    info = None
+                if info is not None:
+                    with self.lock:
+                        self.plant_info = info
+                        self.versions["plant_info"] += 1
+            self._stop.wait(0.5)
+
+    def close(self) -> None:
+        self._stop.set()
+        self.follower.close()
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:  # already closed with the session
+                log.debug("undeclare failed", exc_info=True)

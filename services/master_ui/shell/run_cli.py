@@ -1,0 +1,213 @@
+"""`microvib run SPEC`: a headless test on a private lab, results as table, JSON, CSV, HTML.
+
+The lab (router, plant, DAQ, controller) runs on a free loopback port under a rig key of
+its own, so it never meets another lab. Each row of a multi-row preset (paper-table3,
+paper-table4) runs as its own test: load, identify, start, wait for the end.
+
+Exit codes: 0 every line within its bands; 1 a line out of band; 2 usage or spec error;
+3 the run aborted, faulted or could not complete (the lab did not start, a timeout).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from microvib.master_ui.core import results as res
+from microvib.master_ui.core.progress import ProgressView, render
+from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
+from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions
+from microvib.master_ui.shell.net import free_port, unique_rig_key
+from microvib.master_ui.shell.runner import Outcome, RunStuck, TestRunner
+from microvib.proto import messages as m
+from microvib.proto.testspec import SpecError, TestSpec, load_tests
+
+EXIT_PASS, EXIT_OUT_OF_BAND, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
+
+
+class _Usage(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _Usage(f"{self.prog}: {message}")
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = _Parser(prog="microvib run", description=__doc__.split("\n\n")[0])
+    p.add_argument("spec", help="test spec TOML file or preset name (e.g. paper-table5)")
+    p.add_argument("--rig", dest="rig_file", help="rig description TOML (default: paper rig)")
+    p.add_argument("--pace", choices=["fast", "realtime"], default="fast")
+    p.add_argument("--iterate", type=int, metavar="N", help="eq. (15) iterations (0-20)")
+    p.add_argument("--identify", choices=["stepped", "multisine"],
+                   help="identification method (default: the spec's)")
+    p.add_argument("--json", dest="json_file", type=Path, help="write results JSON here")
+    p.add_argument("--csv", dest="csv_file", type=Path, help="write results CSV here")
+    p.add_argument("--html", dest="html_file", type=Path, help="write the HTML report here")
+    p.add_argument("--stall-timeout", type=float, default=30.0, metavar="S",
+                   help="give up when the controller makes no progress for S s (wall)")
+    p.add_argument("--log-dir", type=Path, help="service logs (default: a temporary "
+                   "directory, kept only when the run fails)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    if args.iterate is not None and not 0 <= args.iterate <= 20:
+        raise _Usage("microvib run: --iterate: 0 to 20")
+    if args.rig_file and not Path(args.rig_file).is_file():
+        raise _Usage(f"microvib run: --rig {args.rig_file}: no such file")
+    return args
+
+
+class Progress:
+    """The progress bar on stderr: redrawn in place on a terminal, one line per phase else."""
+
+    def __init__(self, n_rows: int, quiet: bool) -> None:
+        self.n_rows, self.quiet = n_rows, quiet
+        self.tty = sys.stderr.isatty()
+        self.row, self.test, self.k0 = 0, "", 0
+        self._last = ("", "")
+
+    def begin(self, row: int, spec: TestSpec, k0: int) -> None:
+        self.row, self.test, self.k0 = row, spec.name, k0
+
+    def __call__(self, st: m.ControllerStatus) -> None:
+        if self.quiet:
+            return
+        view = ProgressView(self.row, self.n_rows, self.test, st.sequencer_state, st.phase,
+                            st.progress, (st.k - self.k0) * m.TICK_S)
+        if self.tty:
+            sys.stderr.write("\r" + render(view) + "\x1b[K")
+        elif (st.sequencer_state, st.phase) != self._last:
+            sys.stderr.write(render(view) + "\n")
+        self._last = (st.sequencer_state, st.phase)
+        sys.stderr.flush()
+
+    def end(self) -> None:
+        if self.tty and not self.quiet:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def command(name: str, argv: list[str]) -> int:
+    try:
+        args = parse_args(argv)
+        specs = load_tests(args.spec)
+    except _Usage as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_USAGE
+    except SpecError as exc:
+        print(f"microvib run: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="microvib-run-"))
+    opts = LabOptions(port=free_port(), rig_key=unique_rig_key("run"), pace=args.pace,
+                      rig_file=args.rig_file, log_dir=log_dir,
+                      services=("plant", "daq", "controller"))
+    try:
+        code = _run_lab(args, specs, opts)
+    except (OSError, TimeoutError, ChildDied, CommandError) as exc:
+        print(f"\nmicrovib run: {exc}\nmicrovib run: service logs in {log_dir}",
+              file=sys.stderr)
+        return EXIT_ABORTED
+    if code != EXIT_ABORTED and args.log_dir is None:
+        shutil.rmtree(log_dir, ignore_errors=True)
+    elif code == EXIT_ABORTED:
+        print(f"microvib run: service logs in {log_dir}", file=sys.stderr)
+    return code
+
+
+def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) -> int:
+    progress = Progress(len(specs), args.quiet)
+    with Lab(opts) as lab:
+        assert lab.link is not None
+        follower = Follower(lab.link)
+        recording = _RecordingWatch(lab.link)
+        client = ControllerClient(lab.link.session, lab.link.keys)
+        runner = TestRunner(client, follower, identify=args.identify,
+                            iterations=args.iterate, stall_s=args.stall_timeout,
+                            on_progress=progress, recording_of=recording.latest)
+        runner.wait_ready()
+        outcomes: list[Outcome] = []
+        t0 = time.perf_counter()
+        try:
+            for i, spec in enumerate(specs, 1):
+                progress.begin(i, spec, follower.status.k if follower.status else 0)
+                outcomes.append(runner.run(spec))
+                if not outcomes[-1].completed:
+                    break
+        except RunStuck as exc:
+            progress.end()
+            print(f"microvib run: {exc}", file=sys.stderr)
+            return EXIT_ABORTED
+        wall_s = time.perf_counter() - t0
+        progress.end()
+        plant_info = recording.plant_info()
+        follower.close()
+        recording.close()
+    return _report(args, specs, outcomes, wall_s, plant_info)
+
+
+def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outcome],
+            wall_s: float, plant_info: m.PlantInfo | None) -> int:
+    rows = [r for o in outcomes if o.results for r in res.rows_from_results(o.results)]
+    summary = res.RunSummary(
+        test=args.spec if len(specs) > 1 else specs[0].name,
+        iterations=args.iterate if args.iterate is not None else max(
+            s.iteration.count for s in specs),
+        ident_method=outcomes[0].ident_method if outcomes else "",
+        ident_emulated_s=sum(o.ident_emulated_s for o in outcomes),
+        emulated_s=sum(o.emulated_s for o in outcomes), wall_s=wall_s)
+    print(res.table_text(rows))
+    print(f"emulated {summary.emulated_s:.2f} s in {wall_s:.2f} s wall "
+          f"(x{summary.emulated_s / max(wall_s, 1e-9):.0f}); identification "
+          f"{summary.ident_method} {summary.ident_emulated_s:.2f} s emulated")
+    if args.json_file:
+        args.json_file.write_text(json.dumps(res.run_json(summary, rows), indent=2) + "\n")
+    if args.csv_file:
+        args.csv_file.write_text(res.csv_text(rows))
+    if args.html_file:
+        from microvib.master_ui.shell.reports import report_for_outcomes
+
+        args.html_file.write_text(report_for_outcomes(outcomes, plant_info, summary))
+    failed = [o for o in outcomes if not o.completed]
+    if failed or len(outcomes) < len(specs):
+        o = failed[0] if failed else outcomes[-1]
+        print(f"microvib run: {o.spec.name} ended {o.state or 'incomplete'}"
+              f"{': ' + o.reason if o.reason else ''}", file=sys.stderr)
+        return EXIT_ABORTED
+    return EXIT_PASS if all(r.passed for r in rows) and res.all_within_bands(
+        o.results for o in outcomes if o.results) else EXIT_OUT_OF_BAND
+
+
+class _RecordingWatch:
+    """Follows daq/status for the path of the recording in progress, and fetches plant/info."""
+
+    def __init__(self, link) -> None:
+        from microvib.proto.codec import Codec
+
+        self.link = link
+        self._latest = ""
+        self._sub = link.subscribe(link.keys.daq_status, Codec(m.DaqStatus), self._on)
+
+    def _on(self, st: m.DaqStatus) -> None:
+        if st.recording:
+            self._latest = st.recording
+
+    def latest(self) -> str:
+        return self._latest
+
+    def plant_info(self) -> m.PlantInfo | None:
+        from microvib.master_ui.shell.plant import fetch_plant_info
+
+        return fetch_plant_info(self.link, timeout_s=2.0)
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+if __name__ == "__main__":
+    sys.exit(command("run", sys.argv[1:]))

@@ -1,0 +1,24 @@
+"""Settings of the UI process (TOML keys = field names; env MICROVIB_UI_<FIELD>)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from microvib.proto.settings import Frozen, LinkSettings
+from pydantic import Field
+
+
+class UiSettings(Frozen):
+    """host/port: where the web app listens (loopback by default). status_hz / live_hz:
+    frame rates to each browser (bounded). max_points: points per axis in a live plot.
+    recordings_dir: where the DAQ writes runs (for the history's downloads)."""
+
+    link: LinkSettings = LinkSettings()
+    host: str = "127.0.0.1"
+    port: Annotated[int, Field(ge=0, le=65535)] = 8080
+    status_hz: Annotated[float, Field(gt=0, le=20)] = 4.0
+    live_hz: Annotated[float, Field(gt=0, le=30)] = 5.0
+    max_points: Annotated[int, Field(ge=50, le=5000)] = 800
+    queue_size: Annotated[int, Field(ge=1, le=64)] = 4
+    recordings_dir: str = "runs"
+    log_level: str = "INFO"
