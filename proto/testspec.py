@@ -227,6 +227,9 @@ def tests_from_toml(text: str, where: str = "spec") -> list[TestSpec]:
     return specs
 
 
+tests_from_toml.__test__ = False  # type: ignore[attr-defined]  (not a pytest test)
+
+
 def preset_names() -> list[str]:
     """Names of the bundled presets (file stems in proto/presets)."""
     return sorted(p.stem for p in PRESET_DIR.glob("*.toml"))

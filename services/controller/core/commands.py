@@ -208,7 +208,8 @@ class CommandsMixin:
                         Eq15(spec.iteration.gain), n_iter, spec.iteration.tolerance_pct,
                         Eq15(self.s.online_gain) if spec.iteration.online else None,
                         round(spec.ramp_s * self.fs), round(spec.settle_s * self.fs),
-                        round(spec.dwell_s * self.fs), self._window(freqs))
+                        round(spec.dwell_s * self.fs), self._window(freqs),
+                        self.s.offaxis_ref_radius_m)
         self.engine.start(test_plan(cfg, self._report, self._force_check(freqs, targets)),
                           self.k_next)
         self.peak_limit = peak_limits(spec, self.s)

@@ -89,8 +89,13 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
     return LineEval(results, worst, max_err, max_off, worst_text)
 
 
-def max_rel_error_pct(targets_si: np.ndarray, measured: np.ndarray) -> float:
-    """Largest |A_meas - A| over targeted axes in % of the target (for tolerance checks)."""
-    amp = np.abs(targets_si)
-    mask = amp > 0
-    return float(100.0 * np.max(np.abs(measured - targets_si)[mask] / amp[mask]))
+def max_rel_error_pct(targets_si: np.ndarray, measured: np.ndarray, ref_radius_m: float
+                      ) -> float:
+    """Largest |A_meas - A| over all axes and lines, in % of the axis's target (or, for a
+    zero-target axis, of its off-axis reference): the iteration's tolerance measure."""
+    worst = 0.0
+    for i in range(targets_si.shape[0]):
+        amp = np.abs(targets_si[i])
+        ref = np.where(amp > 0, amp, _refs(amp, ref_radius_m))
+        worst = max(worst, float(np.max(np.abs(measured[i] - targets_si[i]) / ref)))
+    return 100.0 * worst

@@ -35,6 +35,7 @@ class RunConfig:
     settle_ticks: int
     dwell_ticks: int
     window_ticks: int
+    ref_radius_m: float = 0.15
 
 
 class DriveRefused(RuntimeError):
@@ -62,7 +63,7 @@ def test_plan(cfg: RunConfig, report: Callable[[int, np.ndarray, bool], None],
         hs = yield _seg(cfg, f, 0, w, f"iteration {it + 1}", n_win=1)
         (h,) = yield Wait(hs)
         report(it, h.phasors, False)
-        if max_rel_error_pct(cfg.targets, h.phasors) <= cfg.tolerance_pct:
+        if max_rel_error_pct(cfg.targets, h.phasors, cfg.ref_radius_m) <= cfg.tolerance_pct:
             break
         f = _checked(cfg.law.update(f, h.phasors, cfg.targets, cfg.h_inv), check)
         done = it + 1

@@ -45,13 +45,13 @@ class PlcSettings(BaseModel):
     ident_peak_abort_mrad_s2: Annotated[float, Field(gt=0.0)] = 200_000.0
     offaxis_ref_radius_m: Annotated[float, Field(gt=0.0)] = 0.15
     default_ident_method: Literal["stepped", "multisine"] = "stepped"
-    stepped_blend_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.1
+    stepped_blend_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     stepped_min_measure_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.1
     multisine_lines: Annotated[int, Field(ge=6, le=120)] = 64
     multisine_band_hz: tuple[float, float] = (5.0, 300.0)
     multisine_period_s: Annotated[float, Field(ge=0.1, le=60.0)] = 1.0
-    multisine_blend_s: Annotated[float, Field(ge=0.0, le=10.0)] = 0.2
-    multisine_settle_s: Annotated[float, Field(ge=0.0, le=60.0)] = 1.0
+    multisine_blend_s: Annotated[float, Field(ge=0.0, le=10.0)] = 2.0
+    multisine_settle_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
     multisine_periods: Annotated[int, Field(ge=1, le=100)] = 2
     ident_ramp_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     ident_quiet_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
