@@ -81,10 +81,8 @@ def mck(p: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     w = dyn.Work()
     q = np.zeros(6)
     dyn.generalized_force(x0, f0, *dyn.kernel_args(p), w.rot, w.jac, w.dl, q)
-    jac = w.jac.copy()
-    dyn.mass_matrix(w.rot, w.jac, p.legp, p.body, p.com_m, p.inertia_o, w.mass)
     # A conservative system's K is symmetric at equilibrium; the residue is rounding.
-    return w.mass.copy(), 0.5 * (c + c.T), 0.5 * (k + k.T), jac
+    return dyn.mass_at(p, x0), 0.5 * (c + c.T), 0.5 * (k + k.T), w.jac.copy()
 
 
 def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,146 @@
+"""Block kernels: n ticks of the nonlinear (RK4) or linear (ZOH) plant, allocation-free.
+
+Tick convention (shared with linear.frf_model): tick k covers [t_k, t_k + dt). Its outputs
+(true acceleration at O, applied force, sensor volts) are sampled at t_k, before the tick's
+command acts; the command demand u[k] is then held over the tick (ZOH) while the coil
+current relaxes towards it: i(t_k + tau) = i_cmd + (i_k - i_cmd) exp(-w_amp tau), exactly.
+
+Nonlinear: classic RK4 of the 12 mechanical states with the actuator force evaluated from
+that exact current at tau = 0, dt/2, dt. Linear: z[k+1] = Ad z[k] + Bd u[k] (linear.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from microvib.plant_sim.core import dynamics as dyn
+from microvib.plant_sim.core import sensors as sn
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _endstops(dl, stroke, mask):
+    for i in range(6):
+        if dl[i] > stroke or dl[i] < -stroke:
+            mask |= 1 << i
+    return mask
+
+
+@njit(cache=True, error_model="numpy")
+def nonlinear_block(x, cur, dem, n, mech, act, sens, scal, seed, k0, w, sc,
+                    acc_out, fapp_out, volts_out):
+    """Advance n ticks of the nonlinear plant; returns the end-stop leg bitmask.
+
+    x (12,) state and cur (6,) coil currents A, updated in place; dem (>= n, 6) force
+    demand N; mech = (top, base, legp, body, com, inertia_o, springs, mover, ainv) (see
+    dynamics.deriv); act = (kf (6,), kf_nominal (1,), e_half (6,), e_full (6,)) with
+    e = exp(-w_amp tau); sens = (pos, dirs, sens_v); scal as in sensors.digitise;
+    w = (rot, jac, dl, q, s3); sc = scratch(C) (separate 1-D arrays: no views per tick).
+    Outputs (>= n rows): acc_out (6,) [a_O, alpha], fapp_out (6,) N, volts_out (C,) V.
+    """
+    top, base, legp, body, com, inertia_o, springs, mover, ainv = mech
+    kf, kf_nom, e_half, e_full = act
+    rot, jac, dl, q, s3 = w
+    k1, k2, k3, k4, xt, f0, fh, f1, rd = sc
+    pos, dirs, sens_v = sens
+    h = 1.0 / 5000.0
+    mask = 0
+    for t in range(n):
+        for i in range(6):
+            ic = dem[t, i] / kf_nom[0]
+            c0 = cur[i]
+            f0[i] = kf[i] * c0
+            fh[i] = kf[i] * (ic + (c0 - ic) * e_half[i])
+            f1[i] = kf[i] * (ic + (c0 - ic) * e_full[i])
+            cur[i] = ic + (c0 - ic) * e_full[i]
+        dyn.deriv(x, f0, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+                  rot, jac, dl, q, s3, k1)
+        for j in range(6):
+            acc_out[t, j] = k1[6 + j]
+            fapp_out[t, j] = f0[j]
+        mask = _endstops(dl, body[3], mask)
+        sn.reading_nonlinear(k1, x, rot, pos, dirs, scal[3], rd)
+        sn.digitise(rd, pos.shape[0], sens_v, scal, seed, k0 + t, volts_out, t)
+        for j in range(12):
+            xt[j] = x[j] + 0.5 * h * k1[j]
+        dyn.deriv(xt, fh, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+                  rot, jac, dl, q, s3, k2)
+        for j in range(12):
+            xt[j] = x[j] + 0.5 * h * k2[j]
+        dyn.deriv(xt, fh, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+                  rot, jac, dl, q, s3, k3)
+        for j in range(12):
+            xt[j] = x[j] + h * k3[j]
+        dyn.deriv(xt, f1, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+                  rot, jac, dl, q, s3, k4)
+        for j in range(12):
+            x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    return mask
+
+
+@njit(cache=True, error_model="numpy")
+def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, scal, seed, k0,
+                 zt, rd, acc_out, fapp_out, volts_out):
+    """Advance n ticks of the linear plant; returns the end-stop leg bitmask.
+
+    z (18,) state, updated in place; dem (>= n, 6) force demand N; ad (18, 18), bd (18, 6),
+    cacc (6, 18); kf (6,) N/A; jac (6, 6) at home (leg extension = jac q); smat (C, 6),
+    gmat (C, 3) the linear readout; sens (C,) V/(m/s^2); zt (18,), rd (>= C,) scratch.
+    """
+    nc = smat.shape[0]
+    mask = 0
+    for t in range(n):
+        for j in range(6):
+            s = 0.0
+            for k in range(18):
+                s += cacc[j, k] * z[k]
+            acc_out[t, j] = s
+            fapp_out[t, j] = kf[j] * z[12 + j]
+            e = 0.0
+            for k in range(6):
+                e += jac[j, k] * z[k]
+            if e > stroke or e < -stroke:
+                mask |= 1 << j
+        for c in range(nc):
+            s = gmat[c, 0] * z[3] + gmat[c, 1] * z[4] + gmat[c, 2] * z[5]
+            for k in range(6):
+                s += smat[c, k] * acc_out[t, k]
+            rd[c] = s
+        sn.digitise(rd, nc, sens, scal, seed, k0 + t, volts_out, t)
+        for r in range(18):
+            s = 0.0
+            for k in range(18):
+                s += ad[r, k] * z[k]
+            for k in range(6):
+                s += bd[r, k] * dem[t, k]
+            zt[r] = s
+        for r in range(18):
+            z[r] = zt[r]
+    return mask
+
+
+@njit(cache=True, error_model="numpy")
+def passthrough_block(dem, n, gain, smat, sens, scal, seed, k0, rd, acc_out, fapp_out,
+                      volts_out):
+    """Trivial physics for pipeline benchmarks: acc = gain (6, 6) @ demand, no state."""
+    nc = smat.shape[0]
+    for t in range(n):
+        for j in range(6):
+            s = 0.0
+            for k in range(6):
+                s += gain[j, k] * dem[t, k]
+            acc_out[t, j] = s
+            fapp_out[t, j] = dem[t, j]
+        for c in range(nc):
+            s = 0.0
+            for k in range(6):
+                s += smat[c, k] * acc_out[t, k]
+            rd[c] = s
+        sn.digitise(rd, nc, sens, scal, seed, k0 + t, volts_out, t)
+    return 0
+
+
+def scratch(n_channels: int) -> tuple[np.ndarray, ...]:
+    """The scratch arrays nonlinear_block needs: k1-k4, x_trial (12,), forces at tau = 0,
+    dt/2, dt (6,), channel readings (C,)."""
+    return (*(np.zeros(12) for _ in range(5)), *(np.zeros(6) for _ in range(3)),
+            np.zeros(max(1, n_channels)))
