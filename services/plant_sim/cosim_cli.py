@@ -1,7 +1,9 @@
 """`microvib cosim [--rig FILE] [--json]`: the paper's Section 3.2 co-simulation.
 
-Eq. (9) leg forces for each line of Table 2 drive our nonlinear plant and the MuJoCo
-model; each axis's amplitude at O is compared with the target. Exit code 0 when every
+Eq. (9) leg forces for each line of Table 2 (pre-compensated for the amplifier's lag unless
+--no-amplifier-compensation) drive our nonlinear plant and the MuJoCo model; each axis's
+amplitude at O is compared with the target. JSON rows also carry `plant_error` and
+`mujoco_error` (relative, judged by the rule below). Exit code 0 when every
 axis of every line is within 1 % (issue 3's rule), 1 when one is not, 2 on a bad rig or
 bad arguments.
 """
@@ -12,8 +14,9 @@ import argparse
 import json
 import sys
 
-from microvib.plant_sim.core.cosim import AXES, CosimLine, CosimSettings, run_table2
+from microvib.plant_sim.core.cosim import CosimLine, CosimSettings, run_table2
 from microvib.plant_sim.core.rig import RigError, load_rig
+from microvib.proto.messages import AXES
 
 ENGINES = ("plant", "mujoco")
 
@@ -42,7 +45,9 @@ def lines_table(doc: dict) -> str:
     """A human table of `lines_json`'s document."""
     head = (f"{'f Hz':>6} {'axis':>4} {'target':>11} {'plant':>11} {'err %':>7} "
             f"{'mujoco':>11} {'err %':>7}  unit")
-    out = ["Co-simulation (paper Section 3.2): eq. (9) forces for Table 2", head,
+    comp = "amplifier lag pre-compensated" if doc.get("amplifier_compensated", True) else (
+        "bare eq. (9) forces, amplifier lag not compensated")
+    out = [f"Co-simulation (paper Section 3.2): eq. (9) forces for Table 2 ({comp})", head,
            "-" * len(head)]
     for r in doc["lines"]:
         out.append(f"{r['freq_hz']:6.0f} {r['axis']:>4} {r['target']:11.4e} {r['plant']:11.4e} "
@@ -61,6 +66,9 @@ def command(name: str, argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog=f"microvib {name}", description=__doc__.split("\n\n")[0])
     p.add_argument("--rig", default=None, help="rig TOML file (default: the paper rig)")
     p.add_argument("--json", action="store_true", help="print one JSON document")
+    p.add_argument("--no-amplifier-compensation", action="store_true",
+                   help="drive the bare eq. (9) forces, as the paper does (the amplifier's "
+                        "lag then costs amplitude: 0.6 %% at 120 Hz on the paper rig)")
     try:
         args = p.parse_args(argv)
     except SystemExit as exc:
@@ -71,6 +79,8 @@ def command(name: str, argv: list[str]) -> int:
         print(f"microvib {name}: {exc}", file=sys.stderr)
         return 2
     settings = CosimSettings()
-    doc = lines_json(run_table2(rig, settings), settings.tol)
+    compensate = not args.no_amplifier_compensation
+    doc = lines_json(run_table2(rig, settings, compensate), settings.tol)
+    doc["amplifier_compensated"] = compensate
     print(json.dumps(doc) if args.json else lines_table(doc))
     return 0 if doc["pass"] else 1

@@ -10,7 +10,9 @@ Why a Hann window over the integer-period record: it rejects DC and every harmon
 line exactly (as a rectangular window does) and also suppresses the small residue of the
 suspension modes (1.6-4.2 Hz, lightly damped) that the ramp leaves, which a rectangular
 window leaks at a few % of its size. Above the suspension modes that residue is small in
-acceleration anyway (about (f_n/f)^2 of the target), so a short ramp and settle suffice.
+acceleration anyway (about f_n/f of the target at worst), so a short ramp and settle
+suffice: on the paper rig 0.16 s per line measures the same amplitudes to 5e-6 as 2.5 s
+(the default timing was checked against ramp 0.5 s, settle 1 s, window 1 s).
 
 Acceptance rule (issue 3): each axis within `tol` of its target, where an axis whose target
 is under a tenth of the largest target of its kind (translation, rotation) on that line is
@@ -31,7 +33,6 @@ from microvib.plant_sim.core.rig import Rig
 from pydantic import BaseModel, ConfigDict, Field
 
 MM_S2 = 1e-3  # m/s^2 per mm/s^2
-AXES = ("x", "y", "z", "rx", "ry", "rz")
 
 # Table 2: frequency (Hz), [Ax Ay Az] mm/s^2, [Arx Ary Arz] rad/s^2.
 TABLE2 = (
@@ -63,9 +64,9 @@ class CosimSettings(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     tick_hz: float = Field(5000.0, gt=0, description="task rate, Hz")
-    ramp_s: float = Field(0.08, ge=0, description="cosine ramp-in duration, s")
-    settle_s: float = Field(0.04, ge=0, description="hold after the ramp before measuring, s")
-    window_s: float = Field(0.2, gt=0, description="minimum demodulation window, s")
+    ramp_s: float = Field(0.04, ge=0, description="cosine ramp-in duration, s")
+    settle_s: float = Field(0.02, ge=0, description="hold after the ramp before measuring, s")
+    window_s: float = Field(0.1, gt=0, description="minimum demodulation window, s")
     block: int = Field(250, ge=1, le=100000, description="ticks per step_block call")
     tol: float = Field(0.01, gt=0, lt=1, description="acceptance, relative")
 
