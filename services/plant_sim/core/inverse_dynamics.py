@@ -90,13 +90,8 @@ def amplifier_command_n(
 
 
 def model_mck(model: LinearModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(M, C, K, J), each (6, 6), of a LinearModel, M made symmetric from its lower triangle.
-
-    dynamics.mass_matrix may fill only the lower triangle (its Cholesky reads no more), so
-    M is rebuilt from it; for a full symmetric M this changes nothing.
-    """
-    m = np.tril(model.m) + np.tril(model.m, -1).T
-    return m, model.c, model.k, model.jac
+    """(M, C, K, J), each (6, 6), of a LinearModel: what eq. (9) needs."""
+    return model.m, model.c, model.k, model.jac
 
 
 def rig_line_forces_n(rig: Rig, freqs_hz: np.ndarray, accel: np.ndarray) -> np.ndarray:

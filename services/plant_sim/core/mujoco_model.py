@@ -126,59 +126,69 @@ def _tendon(name: str, s0: str, s1: str, k: float, c: float, l0: float, arm: flo
     )
 
 
-def build_mjcf(spec: MjRigSpec) -> str:
-    """The MJCF text of the hexapod described by `spec`."""
+def _platform_xml(spec: MjRigSpec) -> list[str]:
+    """The platform body: slides + hinges, inertia (excess on the hinges), sites."""
     inertia, armature = split_inertia(spec.inertia_com_kg_m2)
-    joints = [f'   <joint name="{n}" type="slide" axis="{a}"/>'
-              for n, a in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))]
-    joints += [f'   <joint name="{n}" type="hinge" axis="{a}" armature="{arm:.17g}"/>'
-               for (n, a), arm in zip((("rx", "1 0 0"), ("ry", "0 1 0"), ("rz", "0 0 1")),
-                                      armature, strict=True)]
-    full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
-            inertia[1, 2]]
-    world = [f'  <site name="b{i + 1}" pos="{_v(b)}"/>' for i, b in enumerate(spec.base_joints_m)]
-    world += [f'  <site name="sb{i + 1}" pos="{_v(b)}"/>' for i, b in enumerate(spec.spring_base_m)]
-    plat = [f'   <site name="a{i + 1}" pos="{_v(a)}"/>' for i, a in enumerate(spec.top_joints_m)]
-    plat += [f'   <site name="st{i + 1}" pos="{_v(a)}"/>' for i, a in enumerate(spec.spring_top_m)]
-    tendons = []
+    out = ['  <body name="platform" pos="0 0 0">']
+    out += [f'   <joint name="{n}" type="slide" axis="{a}"/>'
+            for n, a in (("x", "1 0 0"), ("y", "0 1 0"), ("z", "0 0 1"))]
+    out += [f'   <joint name="{n}" type="hinge" axis="{a}" armature="{arm:.17g}"/>'
+            for (n, a), arm in zip((("rx", "1 0 0"), ("ry", "0 1 0"), ("rz", "0 0 1")),
+                                   armature, strict=True)]
+    full = np.array([inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1],
+                     inertia[0, 2], inertia[1, 2]])
+    out.append(f'   <inertial pos="{_v(spec.com_m)}" mass="{spec.mass_kg:.17g}" '
+               f'fullinertia="{_v(full)}"/>')
+    out.append('   <site name="O" pos="0 0 0"/>')
+    out += [f'   <site name="a{i + 1}" pos="{_v(a)}"/>' for i, a in enumerate(spec.top_joints_m)]
+    out += [f'   <site name="st{i + 1}" pos="{_v(a)}"/>' for i, a in enumerate(spec.spring_top_m)]
+    return [*out, "  </body>"]
+
+
+def _tendons_xml(spec: MjRigSpec) -> list[str]:
+    """Six legs (plates k, c, mover armature) and the unloading springs."""
+    out = []
     preload = np.zeros(6) if spec.leg_preload_n is None else np.asarray(spec.leg_preload_n)
     for i in range(6):
         k = float(spec.leg_stiffness_n_m[i])
         # the plates' rest length: a preload f0 extends, k (L - L0) = -f0 at home
         rest = float(np.linalg.norm(spec.top_joints_m[i] - spec.base_joints_m[i]))
         rest += float(preload[i]) / k
-        tendons.append(_tendon(f"leg{i + 1}", f"b{i + 1}", f"a{i + 1}", k,
-                               float(spec.leg_damping_n_s_m[i]), rest,
-                               float(spec.mover_mass_kg[i])))
+        out.append(_tendon(f"leg{i + 1}", f"b{i + 1}", f"a{i + 1}", k,
+                           float(spec.leg_damping_n_s_m[i]), rest, float(spec.mover_mass_kg[i])))
     for s in range(len(spec.spring_top_m)):
         length = float(np.linalg.norm(spec.spring_top_m[s] - spec.spring_base_m[s]))
-        tendons.append(_tendon(f"unload{s + 1}", f"sb{s + 1}", f"st{s + 1}",
-                               float(spec.spring_stiffness_n_m[s]), 0.0, length, 0.0))
+        out.append(_tendon(f"unload{s + 1}", f"sb{s + 1}", f"st{s + 1}",
+                           float(spec.spring_stiffness_n_m[s]), 0.0, length, 0.0))
+    return out
+
+
+def _actuators_xml(spec: MjRigSpec) -> list[str]:
+    """Leg motors (ctrl 0-5, through the amplifier filter) and spring preloads (ctrl 6-)."""
     if spec.amp_tau_s > 0:
         motor = f'dyntype="filter" dynprm="{spec.amp_tau_s:.17g}" gainprm="1" biastype="none"'
-        actuators = [f'  <general name="leg{i + 1}" tendon="leg{i + 1}" {motor}/>'
-                     for i in range(6)]
+        out = [f'  <general name="leg{i + 1}" tendon="leg{i + 1}" {motor}/>' for i in range(6)]
     else:
-        actuators = [f'  <motor name="leg{i + 1}" tendon="leg{i + 1}" gear="1"/>'
-                     for i in range(6)]
+        out = [f'  <motor name="leg{i + 1}" tendon="leg{i + 1}" gear="1"/>' for i in range(6)]
     # the springs' preloads: constant forces on their tendons (ctrl set in reset)
-    actuators += [f'  <motor name="preload{s + 1}" tendon="unload{s + 1}" gear="1"/>'
-                  for s in range(len(spec.spring_top_m))]
+    out += [f'  <motor name="preload{s + 1}" tendon="unload{s + 1}" gear="1"/>'
+            for s in range(len(spec.spring_top_m))]
+    return out
+
+
+def build_mjcf(spec: MjRigSpec) -> str:
+    """The MJCF text of the hexapod described by `spec`."""
+    world = [f'  <site name="b{i + 1}" pos="{_v(b)}"/>' for i, b in enumerate(spec.base_joints_m)]
+    world += [f'  <site name="sb{i + 1}" pos="{_v(b)}"/>' for i, b in enumerate(spec.spring_base_m)]
     return "\n".join([
         '<mujoco model="microvib-hexapod">',
         f' <option timestep="{spec.timestep_s:.17g}" integrator="RK4" '
         f'gravity="0 0 {-spec.gravity_m_s2:.17g}">',
         '  <flag contact="disable"/>',
         ' </option>',
-        ' <worldbody>', *world,
-        '  <body name="platform" pos="0 0 0">',
-        *joints,
-        f'   <inertial pos="{_v(spec.com_m)}" mass="{spec.mass_kg:.17g}" '
-        f'fullinertia="{_v(np.array(full))}"/>',
-        '   <site name="O" pos="0 0 0"/>', *plat,
-        '  </body>', ' </worldbody>',
-        ' <tendon>', *tendons, ' </tendon>',
-        ' <actuator>', *actuators, ' </actuator>',
+        ' <worldbody>', *world, *_platform_xml(spec), ' </worldbody>',
+        ' <tendon>', *_tendons_xml(spec), ' </tendon>',
+        ' <actuator>', *_actuators_xml(spec), ' </actuator>',
         ' <sensor><frameangacc name="alpha_o" objtype="site" objname="O"/></sensor>',
         '</mujoco>',
     ])
@@ -188,9 +198,10 @@ class MujocoHexapod:
     """The MuJoCo hexapod stepped tick by tick with held leg force commands.
 
     `step_block(force_cmd_n (B, 6), accel_out (B, 6))`: accel_out[b] is the acceleration of O
-    at tick b (m/s^2 then rad/s^2, base frame) with command force_cmd_n[b] applied, then the
-    model advances one tick. The model starts at its static equilibrium (home for a rig
-    whose unloading springs carry the weight).
+    at the start of tick b (m/s^2 then rad/s^2, base frame) with command force_cmd_n[b] set
+    (an ideal motor applies it at once; through the amplifier the force is the filter state,
+    i.e. commands up to b - 1), then the model advances one tick with the command held.
+    The model starts at its static equilibrium (home: the preloads carry the weight).
     """
 
     def __init__(self, spec: MjRigSpec, substeps: int | None = None) -> None:
