@@ -24,6 +24,7 @@ from microvib.proto.transport import Link
 S = m.SCHEMA_VERSION
 TERMINAL = frozenset({"DONE", "ABORTED", "FAULT"})
 BUSY = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN"})
+READ_ONLY = (m.GetStatus, m.GetFrf, m.CheckTest)
 
 
 class CommandError(RuntimeError):
@@ -45,7 +46,8 @@ class ControllerClient:
         self.timeout_s = timeout_s
         self._encoder = Codec(m.Command)
         self._reply_codec: Codec[m.CmdReply] = Codec(m.CmdReply)
-        self.sent = 0  # commands sent (the UI shows it; tests check nothing was sent)
+        self.sent = 0  # commands that can change state (the UI shows it: tests check it)
+        self.queries = 0  # read-only commands (status, FRF, check)
 
     def send(self, cmd: Any, timeout_s: float | None = None) -> m.CmdReply:
         """Send one command and return the controller's reply.
@@ -55,7 +57,10 @@ class ControllerClient:
         """
         timeout = self.timeout_s if timeout_s is None else timeout_s
         payload = self._encoder.encode(cmd)
-        self.sent += 1
+        if isinstance(cmd, READ_ONLY):
+            self.queries += 1
+        else:
+            self.sent += 1
         for reply in self.session.get(self.keys.controller_cmd, payload=payload,
                                       timeout=timeout):
             if reply.ok is None:

@@ -13,6 +13,7 @@ import time
 from collections import deque
 from typing import Any
 
+import msgspec
 import numpy as np
 import zenoh
 from microvib.master_ui.core.live import StreamRing
@@ -20,7 +21,7 @@ from microvib.master_ui.core.validation import FrfTable, frf_table
 from microvib.master_ui.shell.client import ControllerClient, Follower
 from microvib.master_ui.shell.plant import fetch_plant_info
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec
+from microvib.proto.codec import Codec, ProtoError, check_arrays
 from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.ui")
@@ -55,6 +56,7 @@ class LabView:
         self.follower = Follower(link)
         self.follower.listeners.append(self._on_controller)
         self._stop = threading.Event()
+        self._frf_wanted = True  # ask the controller for its FRF once it is there
         self._declare()
         self._info_thread = threading.Thread(target=self._fetch_info_loop, daemon=True,
                                              name="plant-info")
@@ -103,9 +105,11 @@ class LabView:
         self._add_event({"source": "ui", "kind": "presence",
                          "severity": "warning" if gone else "info",
                          "message": f"{service} {'gone' if gone else 'alive'}", "k": None})
-        if service == "plant" and sample.kind == zenoh.SampleKind.PUT:
+        if service == "plant" and not gone:
             with self.lock:
                 self.plant_info = None  # a (re)started plant may describe another rig
+        if service == "controller" and not gone:
+            self._frf_wanted = True
 
     def _on_event(self, ev: m.Event) -> None:
         self._add_event({"source": ev.source, "kind": ev.kind, "severity": ev.severity,
@@ -167,7 +171,30 @@ class LabView:
                     with self.lock:
                         self.plant_info = info
                         self.versions["plant_info"] += 1
+            if self._frf_wanted and "controller" in self.alive:
+                self._frf_wanted = False
+                self._sync_frf()
             self._stop.wait(0.5)
+
+    def _sync_frf(self) -> None:
+        """The controller's current FRF (GetFrf, read-only), if the UI has none yet."""
+        if self.frf_msg is not None:
+            return
+        try:
+            reply = self.client.get_frf()
+        except TimeoutError:
+            self._frf_wanted = True
+            return
+        raw = reply.data.get("frf") if reply.ok else None
+        if raw is None:
+            return
+        try:
+            msg = msgspec.convert(raw, m.FrfMsg)
+            check_arrays(msg)
+        except (msgspec.ValidationError, ProtoError) as exc:
+            self.link.count_error(f"{self.keys.controller_cmd}#get_frf", exc)
+            return
+        self._on_controller(msg)
 
     def close(self) -> None:
         self._stop.set()

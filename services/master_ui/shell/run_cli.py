@@ -15,6 +15,7 @@ import json
 import shutil
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -23,9 +24,12 @@ from microvib.master_ui.core.progress import ProgressView, render
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions
 from microvib.master_ui.shell.net import free_port, unique_rig_key
+from microvib.master_ui.shell.plant import fetch_plant_info
 from microvib.master_ui.shell.runner import Outcome, RunStuck, TestRunner
 from microvib.proto import messages as m
+from microvib.proto.codec import Codec
 from microvib.proto.testspec import SpecError, TestSpec, load_tests
+from microvib.proto.transport import Link
 
 EXIT_PASS, EXIT_OUT_OF_BAND, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
 
@@ -129,7 +133,7 @@ def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) 
         client = ControllerClient(lab.link.session, lab.link.keys)
         runner = TestRunner(client, follower, identify=args.identify,
                             iterations=args.iterate, stall_s=args.stall_timeout,
-                            on_progress=progress, recording_of=recording.latest)
+                            on_progress=progress, recording_of=recording.path_of)
         runner.wait_ready()
         outcomes: list[Outcome] = []
         t0 = time.perf_counter()
@@ -184,25 +188,27 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
 
 
 class _RecordingWatch:
-    """Follows daq/status for the path of the recording in progress, and fetches plant/info."""
+    """Follows the DAQ's events for the recording of each run (run uid -> file path)."""
 
-    def __init__(self, link) -> None:
-        from microvib.proto.codec import Codec
-
+    def __init__(self, link: Link) -> None:
         self.link = link
-        self._latest = ""
-        self._sub = link.subscribe(link.keys.daq_status, Codec(m.DaqStatus), self._on)
+        self._paths: dict[str, str] = {}
+        self._cond = threading.Condition()
+        self._sub = link.subscribe(link.keys.events("daq"), Codec(m.Event), self._on)
 
-    def _on(self, st: m.DaqStatus) -> None:
-        if st.recording:
-            self._latest = st.recording
+    def _on(self, ev: m.Event) -> None:
+        if ev.kind == "recording_opened" and isinstance(ev.data.get("path"), str):
+            with self._cond:
+                self._paths[str(ev.data.get("run_uid", ""))] = ev.data["path"]
+                self._cond.notify_all()
 
-    def latest(self) -> str:
-        return self._latest
+    def path_of(self, run_uid: str, timeout_s: float = 1.0) -> str:
+        """The recording of run_uid ('' when the DAQ announced none within timeout_s)."""
+        with self._cond:
+            self._cond.wait_for(lambda: run_uid in self._paths, timeout_s)
+            return self._paths.get(run_uid, "")
 
     def plant_info(self) -> m.PlantInfo | None:
-        from microvib.master_ui.shell.plant import fetch_plant_info
-
         return fetch_plant_info(self.link, timeout_s=2.0)
 
     def close(self) -> None:

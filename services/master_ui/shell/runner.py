@@ -58,17 +58,23 @@ class TestRunner:
     stall_s: float = 30.0
     max_wait_s: float = 3600.0
     on_progress: ProgressFn | None = None
-    recording_of: Callable[[], str] | None = None
+    recording_of: Callable[[str], str] | None = None
 
     def wait_ready(self, timeout_s: float = 30.0) -> m.ControllerStatus:
-        """Wait for the controller's first status (it publishes once it is configured)."""
-        return self.follower.wait_for(lambda: self.follower.status, timeout_s,
-                                      "the controller's first status")
+        """Wait until the controller runs with its outputs enabled (runtime RUN, I/O OP):
+        it has the plant's description and valid feedback flows."""
+        def ready() -> m.ControllerStatus | None:
+            st = self.follower.status
+            ok = st is not None and st.runtime_state == "RUN" and st.io_state == "OP"
+            return st if ok else None
+
+        return self.follower.wait_for(ready, timeout_s, "the controller to be ready "
+                                      "(runtime RUN, I/O OP)")
 
     def run(self, spec: TestSpec) -> Outcome:
         out = Outcome(spec=spec, ident_method=self.identify or spec.identification.method)
         status = self.wait_ready()
-        if status.sequencer_state not in ("IDLE",):
+        if status.sequencer_state in ("ABORTED", "FAULT"):
             self.client.must(m.Reset(schema=m.SCHEMA_VERSION))
         k_start = self._k()
         mark = self.follower.mark()
@@ -82,18 +88,19 @@ class TestRunner:
                                 else (st.k - k_ident) * m.TICK_S)
         if st.sequencer_state == "READY":
             run_mark = self.follower.mark()
-            self.client.must(m.Start(schema=m.SCHEMA_VERSION, iterations=self.iterations))
+            reply = self.client.must(m.Start(schema=m.SCHEMA_VERSION,
+                                             iterations=self.iterations))
+            out.run_uid = str(reply.data.get("run_uid", ""))
             st = self._wait(TERMINAL, run_mark, "the run")
             out.results = self._final_results(run_mark, st)
         out.state = st.sequencer_state
         out.reason = st.fault_cause or self._stop_reason(mark)
         out.emulated_s = (st.k - k_start) * m.TICK_S
         out.events = self.follower.events_after(mark)
-        start_doc = self.follower.run_doc("start", mark)
-        out.run_uid = (out.results.run_uid if out.results else
-                       start_doc.run_uid if start_doc else "")
-        if self.recording_of is not None:
-            out.recording = self.recording_of()
+        if out.results is not None:
+            out.run_uid = out.results.run_uid
+        if self.recording_of is not None and out.run_uid:
+            out.recording = self.recording_of(out.run_uid)
         return out
 
     def _k(self) -> int:

@@ -220,13 +220,15 @@
     out.textContent = name + " …"; out.className = "message";
     const {status, data} = await api("/api/cmd/" + name, body);
     if (!data) { out.textContent = `${name}: HTTP ${status}`; out.className = "message error"; return; }
+    const failed = (data.steps || []).find(s => !s.ok);
+    if (failed && failed.cmd === "load_test" && !data.error) data.error = failed.error;
     if (data.issues) { showVerdict(data, ""); out.textContent = `${name}: not sent (invalid test)`; out.className = "message error"; return; }
     MVEditor.clearIssues();
     if (data.ok) { out.textContent = `${name}: ok`; out.className = "message ok"; $("editor-message").textContent = ""; }
     else {
       out.textContent = `${name} refused: ${data.error}${data.field ? " [" + data.field + "]" : ""}`;
       out.className = "message error";
-      if (data.field) MVEditor.showIssues([{field: data.field, message: data.error}]);
+      if (data.field) MVEditor.showIssues([{field: data.field.replace(/^spec\./, ""), message: "controller: " + data.error}]);
     }
   }
 
