@@ -1,5 +1,7 @@
 """Drive accuracy in closed loop (paper Tables 3-5), iteration, and the paper's argument."""
 
+import itertools
+
 import numpy as np
 import pytest
 from microvib.controller.core.drive import evaluate, forces_for, regularised_inverse
@@ -90,7 +92,7 @@ def test_iterations_converge_from_a_wrong_frf():
     errs = [max(abs(r.error_pct) for r in s.lines if r.target > 0) for s in steps]
     assert errs[0] > 5.0  # the first estimate shows the model error
     assert out.errors().max() < 0.2
-    assert all(b < a for a, b in zip(errs, errs[1:], strict=False))
+    assert all(b < a for a, b in itertools.pairwise(errs))
 
 
 def test_online_mode_corrects_while_running():

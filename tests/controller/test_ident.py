@@ -59,7 +59,7 @@ def test_multisine_meets_half_a_percent_over_the_band(multisine):
 
 
 def test_multisine_forces_stay_within_the_level(multisine):
-    plc, _, frf = multisine
+    _plc, _, _frf = multisine
     # level 0.25 of 45 N: the loop recorded the largest force it sent
     # (checked on a fresh loop to keep the fixture's history clean)
     plc2, loop2 = make_loop()
@@ -72,7 +72,7 @@ def test_stepped_is_the_papers_method_and_ten_times_slower(multisine, monkeypatc
     """The same accuracy costs the stepped method >10x the emulated time: its error at
     the hard low lines with 2 s settle is still no better than multisine's, and its
     plan over the same 64 lines takes > 10x longer."""
-    plc_ms, plant, frf_ms = multisine
+    _plc_ms, plant, frf_ms = multisine
     monkeypatch.setattr(commands, "IdentSpec", lambda: IdentSpec(settle_s=2.0, periods=10))
     plc, loop = make_loop(plant=LinearPlant(paper_rig()))
     low = np.array([5.0, 6.0, 7.0, 8.0])

@@ -79,8 +79,9 @@ def test_invalid_specs_are_refused_naming_the_field(data, field):
 
 
 def test_preset_rows_report_their_index():
-    text = '[defaults]\ndwell_s = 1.0\n[[rows]]\nname = "a"\nlines = [{freq_hz = 5.0, x_mg = 1.0}]' \
-           '\n[[rows]]\nname = "b"\nlines = [{freq_hz = 5.0, x_mg = -1.0}]\n'
+    text = ('[defaults]\ndwell_s = 1.0\n[[rows]]\nname = "a"\n'
+            'lines = [{freq_hz = 5.0, x_mg = 1.0}]\n'
+            '[[rows]]\nname = "b"\nlines = [{freq_hz = 5.0, x_mg = -1.0}]\n')
     with pytest.raises(SpecError) as exc:
         tests_from_toml(text)
     assert exc.value.field == "rows.1.lines.0.x_mg"

@@ -191,10 +191,10 @@ class CommandsMixin:
         return {"lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
 
     def _cmd_start(self: Any, iterations: int | None, k: int) -> dict:
-        self._movable((Seq.READY, Seq.DONE))
         spec: TestSpec | None = self.spec
         if spec is None:
             raise Refused("no test loaded", "spec")
+        self._movable((Seq.READY, Seq.DONE))
         freqs = spec.freqs_hz()
         if self.frf is None or self.frf.covers(freqs):
             raise Refused("the FRF does not cover the test's lines: Identify or LoadFrf")

@@ -224,6 +224,8 @@ class Plc(CommandsMixin):
     def _abort(self, cause: str, end: Seq, exit_status: str, k: int, ramp_s: float | None
                = None) -> None:
         """Ramp down from the next tick and end the run in `end` (ABORTED or FAULT)."""
+        if self.pending is not None and _SEVERITY[end] <= _SEVERITY[self.pending[0]]:
+            return  # already ramping down to an end at least this severe
         ramp = round((self.s.abort_ramp_s if ramp_s is None else ramp_s) * self.fs)
         if end == Seq.ABORTED:
             self.counters["aborts"] += 1
@@ -235,9 +237,7 @@ class Plc(CommandsMixin):
             self.phase = "abort ramp down"
             if is_active(self.seq):
                 self._seq_to(Seq.RAMP_DOWN, k, cause)
-            old = self.pending
-            if old is None or _SEVERITY.get(end, 0) >= _SEVERITY.get(old[0], 0):
-                self.pending = (end, exit_status, cause)
+            self.pending = (end, exit_status, cause)
         elif end == Seq.FAULT:
             self._seq_to(Seq.FAULT, k, cause)
 

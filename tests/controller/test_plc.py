@@ -1,0 +1,146 @@
+"""The PLC as the shell sees it: lifecycle, command replies, documents, determinism."""
+
+import numpy as np
+import pytest
+from microvib.controller.core.plc import Plc
+from microvib.controller.core.settings import PlcSettings
+from microvib.proto import messages as m
+from microvib.proto.testspec import load_tests, parse_spec
+
+from tests.controller.closedloop import S, make_loop, model_frf_msg, run_spec
+from tests.controller.fakes import LinearPlant, Loop, paper_rig, plant_info
+
+SPEC = parse_spec({"name": "p", "lines": [{"freq_hz": 40.0, "x_mg": 5.0, "rz_mrad_s2": 300},
+                                          {"freq_hz": 120.0, "z_mg": 2.0}],
+                   "ramp_s": 0.2, "settle_s": 0.4, "dwell_s": 1.0})
+NOMINAL = LinearPlant(paper_rig())
+
+
+def test_io_lifecycle_outputs_zero_until_op():
+    plc = Plc(PlcSettings(), 250)
+    loop = Loop(plc, NOMINAL, 250, 3)
+    assert (plc.runtime.value, plc.io.value) == ("CONFIG", "INIT")
+    r = plc.command(m.Identify(schema=S), 0)
+    assert not r.ok and "CONFIG" in r.error
+    loop.step(5)
+    assert plc.io.value == "INIT" and loop.max_force == 0.0
+    plc.configure(plant_info())
+    assert (plc.runtime.value, plc.io.value) == ("RUN", "PREOP")
+    out = np.ones((250, 6))
+    plc.drive(loop.k, out)  # process data runs, but no feedback yet: outputs held at zero
+    assert plc.io.value == "SAFEOP" and np.all(out == 0.0)
+    r = plc.command(m.Identify(schema=S), loop.k)
+    assert not r.ok and "SAFEOP" in r.error
+    plc.feedback(loop.k, np.zeros((250, 6)), True)
+    assert plc.io.value == "OP"
+    kinds = [e.data.get("to") for e in plc.take_outbox() if isinstance(e, m.Event)]
+    assert kinds == ["RUN", "PREOP", "SAFEOP", "OP"]
+
+
+def test_bad_jacobian_is_refused():
+    plc = Plc(PlcSettings(), 250)
+    info = plant_info()
+    bad = m.PlantInfo(**{**{f: getattr(info, f) for f in info.__struct_fields__},
+                         "jacobian": np.zeros(36).tobytes()})
+    plc.configure(bad)
+    assert plc.runtime.value == "CONFIG"
+    assert any(isinstance(e, m.Event) and e.kind == "config_refused" for e in plc.take_outbox())
+
+
+@pytest.mark.parametrize("cmd,field,text", [
+    (m.LoadTest(schema=S, spec_json="{not json"), "spec", "JSON"),
+    (m.LoadTest(schema=S, spec_json='{"name": "a", "lines": [{"freq_hz": 400, "x_mg": 1}]}'),
+     "spec.lines.0.freq_hz", "outside the rig's band"),
+    (m.LoadTest(schema=S, spec_json='{"name": "a", "lines": [{"freq_hz": 10, "x_mg": -1}]}'),
+     "spec.lines.0.x_mg", "greater than or equal"),
+    (m.Start(schema=S), "spec", "no test loaded"),
+    (m.Abort(schema=S), "", "nothing to abort"),
+    (m.Stop(schema=S), "", "nothing to stop"),
+    (m.GetFrf(schema=S), "", "no FRF"),
+    (m.StepTicks(schema=S, n_ticks=10), "cmd", "shell"),
+    (m.LoadFrf(schema=S, frf=m.FrfMsg(schema=S, run_uid="", method="x", freqs_hz=[10.0],
+                                      h_re=b"123", h_im=b"", cond=b"")), "frf.h_re", "bytes"),
+])
+def test_refusals_are_explicit(cmd, field, text):
+    plc, loop = make_loop()
+    r = plc.command(cmd, loop.k)
+    assert not r.ok and r.field == field and text in r.error, r
+    assert plc.counters["refused"] == 1
+
+
+def test_status_and_documents_of_a_run():
+    plc, loop = make_loop()
+    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
+                       loop.k).ok
+    out = run_spec(plc, loop, SPEC, method=None)
+    assert out.state == "DONE" and len(out.results) == 12
+    st = plc.command(m.GetStatus(schema=S), loop.k).data
+    assert st["sequencer_state"] == "DONE" and st["io_state"] == "OP"
+    assert {"phase", "progress", "fault_cause", "counters", "test_name"} <= set(st)
+    docs = [x for x in out.outbox if isinstance(x, m.RunDoc)]
+    assert [d.kind for d in docs] == ["start", "stop"]
+    assert docs[0].metadata["lines_hz"] == [40.0, 120.0]
+    assert parse_spec(docs[0].spec_json) == SPEC
+    assert docs[0].run_uid == docs[1].run_uid and docs[1].exit_status == "success"
+    frf = plc.command(m.GetFrf(schema=S), loop.k).data["frf"]
+    assert isinstance(frf, m.FrfMsg) and frf.freqs_hz == [40.0, 120.0]
+    states = [e.data["to"] for e in out.outbox if isinstance(e, m.Event)
+              and e.kind == "sequencer_state"]
+    assert states == ["RAMP_UP", "RUNNING", "RAMP_DOWN", "DONE"]
+
+
+def test_identification_run_publishes_its_frf_and_documents():
+    plc, loop = make_loop()
+    assert plc.command(m.LoadTest(schema=S, spec_json=SPEC.model_dump_json()), loop.k).ok
+    r = plc.command(m.Identify(schema=S, method="stepped"), loop.k)
+    assert r.ok and r.data["lines_hz"] == [40.0, 120.0]
+    assert loop.run_until(lambda: plc.seq.value == "READY", 200)
+    out = plc.take_outbox()
+    frfs = [x for x in out if isinstance(x, m.FrfMsg)]
+    docs = [x for x in out if isinstance(x, m.RunDoc)]
+    assert len(frfs) == 1 and frfs[0].run_uid == docs[0].run_uid
+    assert docs[0].metadata["kind"] == "identification" and docs[1].exit_status == "success"
+
+
+def test_frf_interpolated_to_test_lines():
+    plc, loop = make_loop()
+    grid = np.arange(30.0, 131.0, 1.0)
+    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, grid)), loop.k).ok
+    spec = parse_spec({**SPEC.model_dump(), "lines": [{"freq_hz": 40.5, "x_mg": 5.0}]})
+    out = run_spec(plc, loop, spec, method=None)
+    assert out.state == "DONE" and out.errors().max() < 1.0
+
+
+def test_runs_are_deterministic():
+    def once():
+        plc, loop = make_loop(LinearPlant(paper_rig(), noise_m_s2=1e-3, seed=5))
+        assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
+                           loop.k).ok
+        return run_spec(plc, loop, SPEC, method=None)
+    a, b = once(), once()
+    assert a.results == b.results
+    assert [d.run_uid for d in a.outbox if isinstance(d, m.RunDoc)] == \
+           [d.run_uid for d in b.outbox if isinstance(d, m.RunDoc)]
+
+
+def test_missing_feedback_blocks_are_counted_and_survived():
+    plc, loop = make_loop()
+    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
+                       loop.k).ok
+    assert plc.command(m.LoadTest(schema=S, spec_json=SPEC.model_dump_json()), loop.k).ok
+    assert plc.command(m.Start(schema=S), loop.k).ok
+    loop.seconds(0.8)
+    loop.drop_feedback = True
+    loop.step(1)
+    loop.drop_feedback = False
+    plc.feedback_missing(loop.k - loop.w * loop.b)
+    assert loop.run_until(lambda: plc.seq.value == "DONE", 10)
+    assert plc.counters["feedback_missing"] == 1
+
+
+def test_table3_row_through_the_sequencer_with_multisine():
+    spec = load_tests("paper-table3")[9]  # y 100 Hz 70 mg
+    plc, loop = make_loop()
+    out = run_spec(plc, loop, spec, method="multisine")
+    assert out.state == "DONE" and out.frf.method == "multisine"
+    assert out.errors().max() < 0.5 and out.offaxis().max() < 0.5
