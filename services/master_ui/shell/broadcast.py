@@ -21,6 +21,7 @@ class ClientQueue:
     def __init__(self, maxsize: int = 4) -> None:
         self.queue: asyncio.Queue[str] = asyncio.Queue(maxsize=maxsize)
         self.window_s: float | None = None
+        self.hold = "auto"
         self.dropped = 0
         self.sent = 0
 
@@ -50,14 +51,16 @@ class Broadcaster:
         for c in list(self.clients):
             c.offer(text)
 
-    def windows(self) -> set[float | None]:
-        return {c.window_s for c in self.clients}
+    def views(self) -> set[tuple[float | None, str]]:
+        """The distinct (time window, hold) views the clients asked for."""
+        return {(c.window_s, c.hold) for c in self.clients}
 
-    def offer_by_window(self, frames: dict[float | None, dict[str, Any]]) -> None:
-        texts = {w: json.dumps(f, separators=(",", ":"), allow_nan=False)
-                 for w, f in frames.items()}
+    def offer_by_view(self, frames: dict[tuple[float | None, str], dict[str, Any]]) -> None:
+        """Each client gets the frame of its view (each frame serialised once)."""
+        texts = {v: json.dumps(f, separators=(",", ":"), allow_nan=False)
+                 for v, f in frames.items()}
         for c in list(self.clients):
-            text = texts.get(c.window_s)
+            text = texts.get((c.window_s, c.hold))
             if text is not None:
                 c.offer(text)
 
@@ -71,10 +74,12 @@ class Broadcaster:
         try:
             while True:
                 msg = await ws.receive_json()
-                if isinstance(msg, dict) and "window_s" in msg:
-                    w = msg["window_s"]
+                if isinstance(msg, dict):
+                    w = msg.get("window_s")
                     client.window_s = float(w) if isinstance(w, int | float) and \
                         0.005 <= w <= 10 else None
+                    hold = msg.get("hold")
+                    client.hold = hold if hold in ("auto", "live", "dwell") else "auto"
         except (WebSocketDisconnect, RuntimeError, ValueError):
             pass
         finally:

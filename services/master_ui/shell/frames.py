@@ -7,6 +7,7 @@ points) are plain dicts; `web.py` serialises each once and fans it out to every 
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -14,6 +15,7 @@ import numpy as np
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.live import auto_window_s, enabled_buttons, envelope, reduce_spectrum
 from microvib.master_ui.core.units import SCALE_SI
+from microvib.master_ui.shell.client import BUSY
 from microvib.master_ui.shell.hub import LabView
 from microvib.proto import messages as m
 from microvib.proto.messages import to_builtins
@@ -59,17 +61,28 @@ def status_frame(view: LabView, since_event: int, ui_counters: dict[str, int]
     }
 
 
-def live_frame(view: LabView, window_s: float | None, max_points: int = 800,
-               f_max_hz: float | None = None) -> dict[str, Any]:
-    """Time window and spectrum in operator units, at most max_points per axis."""
+def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
+               max_points: int = 800, f_max_hz: float | None = None) -> dict[str, Any]:
+    """Time window and spectrum in operator units, at most max_points per axis.
+
+    hold: "live" (the newest data), "dwell" (the steady state of the last run) or "auto"
+    (live while something moves, the last dwell once the run has ended).
+    """
     freqs = _active_freqs(view)
+    st = view.follower.status
+    moving = st is not None and st.sequencer_state in BUSY
     with view.lock:
+        use_dwell = hold == "dwell" or (hold == "auto" and not moving
+                                        and view.dwell_stream.size > 0)
+        ring = view.dwell_stream if use_dwell else view.stream
+        spec = view.dwell_spectrum if use_dwell and view.dwell_spectrum else view.spectrum
         win = window_s or auto_window_s(freqs)
-        t0, y = view.stream.window(win)
-        rate = view.stream.rate_hz
-        spec, lines = view.spectrum, view.lines
+        t0, y = ring.window(win)
+        rate = ring.rate_hz
+        lines = view.lines
         band = view.plant_info.band_hz if view.plant_info else [0.0, 300.0]
-    frame: dict[str, Any] = {"type": "live", "window_s": win, "freqs_hz": freqs}
+    frame: dict[str, Any] = {"type": "live", "window_s": win, "freqs_hz": freqs,
+                             "source": "dwell" if use_dwell else "live"}
     if y.shape[0]:
         idx, yv = envelope(y, max_points)
         frame["time"] = {"t0_s": t0, "t_s": _r(idx / rate, 6), "y": _r(yv.T)}
@@ -87,15 +100,13 @@ def live_frame(view: LabView, window_s: float | None, max_points: int = 800,
 
 
 def _active_freqs(view: LabView) -> list[float]:
-    st = view.follower.status
-    if view.loaded_spec_json and st is not None:
-        import json
-
-        try:
-            return [float(ln["freq_hz"]) for ln in json.loads(view.loaded_spec_json)["lines"]]
-        except (ValueError, KeyError, TypeError):
-            return []
-    return []
+    """Line frequencies of the test the UI loaded last (for the automatic time window)."""
+    if not view.loaded_spec_json:
+        return []
+    try:
+        return [float(ln["freq_hz"]) for ln in json.loads(view.loaded_spec_json)["lines"]]
+    except (ValueError, KeyError, TypeError):
+        return []
 
 
 def frf_json(view: LabView) -> dict[str, Any] | None:

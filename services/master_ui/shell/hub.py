@@ -49,6 +49,10 @@ class LabView:
         self.runs: dict[str, dict[str, Any]] = {}  # run_uid -> history entry
         self.results: m.ResultsMsg | None = None
         self.stream = StreamRing(stream_capacity)
+        # The steady state of the last run (sequencer RUNNING), held for the page after the
+        # run ends, as the paper's Figures 9-11 show it.
+        self.dwell_stream = StreamRing(stream_capacity)
+        self.dwell_spectrum: m.SpectrumMsg | None = None
         self.versions = {"plant_info": 0, "frf": 0, "results": 0, "runs": 0}
         self.received: dict[str, int] = {}
         self.loaded_spec_json = ""  # what the UI last loaded successfully
@@ -68,7 +72,7 @@ class LabView:
         k, link = self.keys, self.link
         self._subs = [
             link.subscribe(k.daq_stream, Codec(m.StreamMsg), self._on_stream),
-            link.subscribe(k.daq_spectrum, Codec(m.SpectrumMsg), self._store("spectrum")),
+            link.subscribe(k.daq_spectrum, Codec(m.SpectrumMsg), self._on_spectrum),
             link.subscribe(k.daq_lines, Codec(m.LinesMsg), self._store("lines")),
             link.subscribe(k.daq_status, Codec(m.DaqStatus), self._store("daq_status")),
             link.subscribe(k.plant_status, Codec(m.PlantStatus), self._store("plant_status")),
@@ -88,11 +92,26 @@ class LabView:
                 self._count(attr)
         return handler
 
+    def _running(self) -> bool:
+        st = self.follower.status
+        return st is not None and st.sequencer_state == "RUNNING"
+
     def _on_stream(self, msg: m.StreamMsg) -> None:
         accel = np.frombuffer(msg.accel, dtype="<f8").reshape(msg.n, 6)
+        running = self._running()
         with self.lock:
             self.stream.append(msg.k0, msg.decimation, accel)
+            if running:
+                self.dwell_stream.append(msg.k0, msg.decimation, accel)
             self._count("stream")
+
+    def _on_spectrum(self, msg: m.SpectrumMsg) -> None:
+        running = self._running()
+        with self.lock:
+            self.spectrum = msg
+            if running:
+                self.dwell_spectrum = msg
+            self._count("spectrum")
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -139,6 +158,10 @@ class LabView:
                         self.versions["runs"] += 1
             case m.RunDoc():
                 self._on_run_doc(msg)
+            case m.ControllerStatus(sequencer_state="RAMP_UP"):
+                with self.lock:  # a new test: forget the previous steady state
+                    self.dwell_stream.clear()
+                    self.dwell_spectrum = None
 
     def _on_run_doc(self, doc: m.RunDoc) -> None:
         with self.lock:

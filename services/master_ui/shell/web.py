@@ -100,8 +100,9 @@ class UiApp:
                     self.bus.offer_all(frame)
                     last_status = now
                 if now - last_live >= 1.0 / s.live_hz - 1e-3:
-                    self.bus.offer_by_window({w: frames.live_frame(self.view, w, s.max_points)
-                                              for w in self.bus.windows()})
+                    self.bus.offer_by_view({
+                        (w, hold): frames.live_frame(self.view, w, hold, s.max_points)
+                        for w, hold in self.bus.views()})
                     last_live = now
             except Exception:  # a bad frame must not end the loop
                 log.exception("frame loop")

@@ -86,7 +86,7 @@
     if (f.time) {
       const x = f.time.t_s.map(t => t + f.time.t0_s);
       MVPlot.stack(tp, f.time.y.map((ys, i) => ({x, ys: [ys], label: LABELS[i], colors: ["#1f4e79"]})), "time (s)");
-      $("live-info").textContent = `window ${f.window_s.toFixed(3)} s ending at ${(x[x.length - 1] || 0).toFixed(2)} s`;
+      $("live-info").textContent = `${f.source === "dwell" ? "last dwell" : "live"}: window ${f.window_s.toFixed(3)} s ending at ${(x[x.length - 1] || 0).toFixed(2)} s`;
     } else MVPlot.stack(tp, [], "", "waiting for daq/stream");
     if (f.spectrum) {
       const logy = $("spec-log").checked;
@@ -108,7 +108,7 @@
   }
   function sendWindow() {
     const w = $("window").value;
-    if (state.ws && state.ws.readyState === 1) state.ws.send(JSON.stringify({window_s: w ? +w : null}));
+    if (state.ws && state.ws.readyState === 1) state.ws.send(JSON.stringify({window_s: w ? +w : null, hold: $("hold").value}));
   }
 
   // --- rig, FRF, results, history ---------------------------------------------------------
@@ -240,6 +240,7 @@
     $("frf-out").addEventListener("change", drawFrf);
     $("frf-leg").addEventListener("change", drawFrf);
     $("window").addEventListener("change", sendWindow);
+    $("hold").addEventListener("change", sendWindow);
     $("preset").addEventListener("change", presetChanged);
     $("btn-apply-preset").addEventListener("click", applyPreset);
     $("btn-validate").addEventListener("click", validateOnly);
