@@ -25,11 +25,12 @@ def triax_channels(radius_m: float = 0.12, angles_deg: Sequence[float] = (45, 13
     out = []
     for s, ang in enumerate(angles_deg):
         a = np.deg2rad(ang)
-        pos = [radius_m * np.cos(a), radius_m * np.sin(a), z_m]
+        pos = [float(radius_m * np.cos(a)), float(radius_m * np.sin(a)), float(z_m)]
         for axis, d in zip("xyz", np.eye(3), strict=True):
             out.append(m.ChannelInfo(name=f"s{s + 1}{axis}", position_m=pos,
-                                     direction=list(d), sensitivity_v_per_m_s2=sensitivity,
-                                     range_v=range_v, bits=bits, noise_density_m_s2_rthz=noise))
+                                     direction=[float(x) for x in d],
+                                     sensitivity_v_per_m_s2=sensitivity, range_v=range_v,
+                                     bits=bits, noise_density_m_s2_rthz=noise))
     return out
 
 

@@ -149,3 +149,28 @@ def test_same_bytes_in_same_bytes_out() -> None:
     a, _, _ = _run(Accel6Pipeline(_table()), 16, kill, noise=1e-4, seed=9)
     b, _, _ = _run(Accel6Pipeline(_table()), 16, kill, noise=1e-4, seed=9)
     assert a.tobytes() == b.tobytes()
+
+
+def test_channels_orthogonal_to_the_motion_are_not_dead() -> None:
+    """x-only motion without noise: the z channels read exactly 0 V and are right to."""
+    pipe = Accel6Pipeline(_table())
+    x_only = [(5.0, np.array([90, 0, 0, 0, 0, 0]) * MG, [0.0] * 6)]
+    for b in range(40):
+        acc, _ = rigid_motion(b * B, B, x_only)
+        volts = sensor_volts(pipe.table, acc)
+        assert np.all(volts[:, 2::3] == 0.0)
+        _, rep = pipe.process(b * B, volts)
+        assert rep.valid and not rep.changes
+
+
+def test_channel_dead_from_the_start_on_a_moving_axis_is_caught() -> None:
+    pipe = Accel6Pipeline(_table())
+    x_only = [(5.0, np.array([90, 0, 0, 0, 0, 0]) * MG, [0.0] * 6)]
+    changes = []
+    for b in range(10):
+        acc, _ = rigid_motion(b * B, B, x_only)
+        volts = sensor_volts(pipe.table, acc)
+        volts[:, 3] = 0.0  # s2x never worked
+        changes += pipe.process(b * B, volts)[1].changes
+    assert [(c.channel, c.cause) for c in changes] == [(3, "flat")]
+    assert changes[0].k <= 0.1 * FS

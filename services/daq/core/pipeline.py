@@ -14,7 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.health import ChannelHealth, HealthChange, HealthSettings
-from microvib.daq.core.reduction import Reduction, build_reduction, reduce_block, require_span
+from microvib.daq.core.reduction import (
+    Reduction,
+    build_reduction,
+    prediction_matrix,
+    reduce_block,
+    require_span,
+)
 
 
 @dataclass(frozen=True)
@@ -41,7 +47,9 @@ class Accel6Pipeline:
         self.cond_max = cond_max
         self.health = ChannelHealth(table, health or HealthSettings())
         self._cache: dict[tuple[int, ...], Reduction] = {}
+        self._pred: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self.reduction = require_span(self._reduction(()), table)
+        self._set_health_peers(())
         self.initial_cond = self.reduction.cond
         self._out = np.zeros((max_block_ticks, 6))
         self._steady = BlockReport(True, self.reduction.cond, ())
@@ -52,6 +60,15 @@ class Accel6Pipeline:
             red = build_reduction(self.table, excluded, self.cond_max)
             self._cache[excluded] = red
         return red
+
+    def _set_health_peers(self, excluded: tuple[int, ...]) -> None:
+        red = self.reduction
+        pred = self._pred.get(excluded)
+        if pred is None:
+            pred = prediction_matrix(self.table, red.active, self.cond_max)
+            self._pred[excluded] = pred
+        self.health.set_active(red.active, *pred)
+        self.health.reset_predictions()
 
     @property
     def valid(self) -> bool:
@@ -72,6 +89,7 @@ class Accel6Pipeline:
             excluded = self.health.excluded()
             if excluded != self.reduction.excluded:
                 self.reduction = self._reduction(excluded)
+                self._set_health_peers(excluded)
                 switched = True
                 self._steady = BlockReport(self.reduction.spans, self.reduction.cond,
                                            excluded)

@@ -136,3 +136,29 @@ def reduce_block(volts: np.ndarray, active: np.ndarray, matrix_v: np.ndarray,
             for j in range(n_a):
                 acc += matrix_v[i, j] * volts[t, active[j]]
             out[t, i] = acc
+
+
+def prediction_matrix(table: ChannelTable, active: np.ndarray, cond_max: float = 1e6
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """What each channel should read, predicted from the OTHER active channels.
+
+    Returns H (C, n_active), V per V: predicted volts of channel c = H[c] @ volts[active]
+    (the rigid-body fit of the active channels other than c, projected on c's axis), and
+    critical (C,) bool: True where the active channels other than c do not span six DOF,
+    so c cannot be checked against them.
+    """
+    c_all = table.n_channels
+    h = np.zeros((c_all, len(active)))
+    critical = np.zeros(c_all, dtype=np.bool_)
+    g_all = geometry_matrix(table.position_m, table.direction)
+    sens = table.sensitivity_v_per_m_s2
+    for c in range(c_all):
+        others = [i for i in range(c_all) if i != c and i in set(active.tolist())]
+        red = build_reduction(table, [i for i in range(c_all) if i not in others], cond_max)
+        if not red.spans:
+            critical[c] = True
+            continue
+        row = sens[c] * (g_all[c] @ red.matrix_m_s2) / sens[red.active]  # (n_others,)
+        cols = np.searchsorted(active, red.active)
+        h[c, cols] = row
+    return h, critical

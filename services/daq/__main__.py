@@ -1,0 +1,96 @@
+"""`microvib-daq`: the signal acquisition process.
+
+Exit codes: 0 after SIGTERM/SIGINT (recording closed cleanly), 2 bad settings, 3 the plant
+never described itself, 4 the plant's channels cannot resolve six DOF (or its channel table
+is invalid).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+
+from microvib.proto.settings import SettingsError, load_settings
+
+log = logging.getLogger("microvib.daq")
+
+
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="microvib-daq", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", help="settings TOML (env MICROVIB_DAQ_CONFIG)")
+    p.add_argument("--rig", help="rig key name (the <rig> in microvib/<rig>/...)")
+    p.add_argument("--connect", help="router endpoint(s), comma separated")
+    p.add_argument("--recordings-dir", help="where run files go (default ./runs)")
+    p.add_argument("--log-level", default="INFO")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parse(argv)
+    logging.basicConfig(level=args.log_level,
+                        format="%(asctime)s daq %(levelname)s %(message)s")
+    from microvib.daq.shell.settings import DaqSettings
+
+    link = {k: v for k, v in {"rig": args.rig,
+                              "connect": args.connect.split(",") if args.connect else None
+                              }.items() if v is not None}
+    try:
+        settings = load_settings(DaqSettings, args.config or os.environ.get("MICROVIB_DAQ_CONFIG"),
+                                 "MICROVIB_DAQ_",
+                                 overrides={"recordings_dir": args.recordings_dir, "link": link})
+    except SettingsError as exc:
+        print(f"microvib-daq: {exc}", file=sys.stderr)
+        return 2
+    return serve(settings)
+
+
+def serve(settings) -> int:  # DaqSettings, imported lazily
+    """Run the DAQ until SIGTERM or SIGINT."""
+    from microvib.daq.core.channels import ChannelTableError
+    from microvib.daq.core.reduction import SpanError
+    from microvib.daq.shell.plantinfo import fetch_plant_info
+    from microvib.daq.shell.service import DaqService
+    from microvib.proto.transport import Link
+
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    with Link(settings.link, "daq") as link:
+        try:
+            info = fetch_plant_info(link, settings.plant_info_timeout_s, stop)
+        except TimeoutError as exc:
+            log.error("%s", exc)
+            return 0 if stop.is_set() else 3
+        try:
+            service = DaqService(link, settings, info)
+        except (SpanError, ChannelTableError) as exc:
+            log.error("plant %s refused: %s", info.rig, exc)
+            return 4
+        service.start()
+        gc.collect()
+        gc.freeze()  # start-up objects leave the collector's view: shorter GC pauses
+        log.info("daq ready: %d channels, cond %.3g, recordings in %s",
+                 service.table.n_channels, service.pipe.reduction.cond,
+                 settings.recordings_dir)
+        period = min(1.0 / settings.ui_rate_hz, settings.recording.flush_interval_s)
+        next_t = time.monotonic()
+        try:
+            while not stop.is_set():
+                service.tick()
+                next_t = max(next_t + period, time.monotonic())
+                stop.wait(max(0.0, next_t - time.monotonic()))
+        finally:
+            service.close("terminated", "DAQ stopped (signal)")
+        log.info("daq stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,316 @@
+"""One HDF5 file per run, written incrementally in SWMR mode (layout: `layout.py`).
+
+Why SWMR: a file written without it and killed mid-write is marked "open for write" and
+may hold half-written metadata; h5py then refuses to open it. In SWMR mode (libver
+'latest') HDF5 orders its metadata writes so that the file is always consistent on disk,
+and after a SIGKILL `h5py.File(path, "r", swmr=True)` opens it with every dataset as of the
+last flush (tests/daq/test_service.py kills a real DAQ process to check this). SWMR forbids
+creating objects once it is on, so every dataset is created (empty, chunked, resizable) when
+the run starts; the final status goes into /run/status and, after a clean close, also into
+the root attributes (the file is reopened without SWMR for that).
+
+Memory is bounded: each stream holds at most `buffer_ticks` rows before writing them out,
+tables at most 256 rows; `flush()` (called at least every flush_interval_s of wall time)
+writes the buffers and flushes the file.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+from microvib.daq.core.channels import ChannelTable
+from microvib.daq.core.ticks import TickTracker
+from microvib.daq.shell import layout as L
+from microvib.daq.shell.settings import RecordingSettings
+from microvib.proto import messages as m
+
+log = logging.getLogger("microvib.daq.recorder")
+TABLE_BUFFER = 256
+
+
+@dataclass(frozen=True)
+class RunMeta:
+    """What a run file says about itself (root attributes)."""
+
+    run_uid: str
+    test_name: str
+    start_k: int
+    start_wall_time: str
+    rig: str
+    software_version: str
+    spec_json: str = ""
+    rig_toml: str = ""
+    plant_kind: str = ""
+    plant_software_version: str = ""
+    lines_hz: tuple[float, ...] = ()
+    metadata: dict[str, Any] = field(default_factory=dict)
+    seeds: dict[str, Any] = field(default_factory=dict)
+
+
+def _resizable(g: h5py.Group, name: str, width: tuple[int, ...], dtype: Any, chunk: int,
+               units: str, **kw: Any) -> h5py.Dataset:
+    ds = g.create_dataset(name, shape=(0, *width), maxshape=(None, *width),
+                          chunks=(chunk, *width), dtype=dtype, **kw)
+    ds.attrs["units"] = units
+    return ds
+
+
+class _Rows:
+    """A sample stream: data (n, width) plus tick index k (n,), with a block table."""
+
+    def __init__(self, g: h5py.Group, name: str, width: int, units: str, columns: str,
+                 block_dtype: np.dtype, s: RecordingSettings) -> None:
+        comp = {"compression": "gzip", "compression_opts": 1} if s.compression == "gzip" \
+            else {}
+        self.data = _resizable(g, name, (width,), "<f8", s.chunk_ticks, units, **comp)
+        self.data.attrs["columns"] = columns
+        self.k = _resizable(g, "k", (), "<i8", s.chunk_ticks, "tick", fillvalue=-1,
+                            shuffle=True, compression="gzip", compression_opts=1)
+        self.k.attrs["tick_rate_hz"] = m.TICK_RATE_HZ
+        self.blocks = _Table(g, "blocks", block_dtype, "1")
+        self._buf = np.empty((s.buffer_ticks, width))
+        self._kbuf = np.empty(s.buffer_ticks, np.int64)
+        self._n = 0
+        self.rows = 0  # rows taken (written or buffered)
+        self.tracker = TickTracker()
+
+    def append(self, k0: int, x: np.ndarray) -> int:
+        """Take rows x (B, width) for ticks [k0, k0 + B); return the first row index."""
+        row = self.rows
+        n = x.shape[0]
+        if self._n + n > self._buf.shape[0]:
+            self.write()
+        if n > self._buf.shape[0]:
+            self._write(x, np.arange(k0, k0 + n, dtype=np.int64))
+        else:
+            self._buf[self._n:self._n + n] = x
+            self._kbuf[self._n:self._n + n] = np.arange(k0, k0 + n)
+            self._n += n
+        self.rows += n
+        return row
+
+    def _write(self, x: np.ndarray, k: np.ndarray) -> None:
+        n0 = self.data.shape[0]
+        n = x.shape[0]
+        self.data.resize(n0 + n, axis=0)
+        self.data[n0:] = x
+        self.k.resize(n0 + n, axis=0)
+        self.k[n0:] = k
+
+    def write(self) -> None:
+        if self._n:
+            self._write(self._buf[:self._n], self._kbuf[:self._n])
+            self._n = 0
+        self.blocks.write()
+
+
+class _Table:
+    """A resizable compound dataset with a small row buffer."""
+
+    def __init__(self, g: h5py.Group, name: str, dtype: np.dtype, units: str,
+                 chunk: int = 256) -> None:
+        self.ds = _resizable(g, name, (), dtype, chunk, units)
+        self._rows: list[tuple[Any, ...]] = []
+
+    def add(self, row: tuple[Any, ...]) -> None:
+        self._rows.append(row)
+        if len(self._rows) >= TABLE_BUFFER:
+            self.write()
+
+    def write(self) -> None:
+        if self._rows:
+            n0 = self.ds.shape[0]
+            self.ds.resize(n0 + len(self._rows), axis=0)
+            self.ds[n0:] = np.array(self._rows, dtype=self.ds.dtype)
+            self._rows.clear()
+
+
+def _json(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, default=str)
+
+
+class RunRecorder:
+    """Writes one run. Not thread-safe: the service serialises calls with its lock."""
+
+    def __init__(self, path: Path, meta: RunMeta, table: ChannelTable, matrix_v: np.ndarray,
+                 cond: float, with_applied: bool, settings: RecordingSettings) -> None:
+        self.path = path
+        self.meta = meta
+        self.closed = False
+        self.f = h5py.File(path, "w", libver="latest")
+        self._write_meta(meta)
+        self._write_channels(table, matrix_v, cond)
+        s = settings
+        c = table.n_channels
+        self.sensors = _Rows(self.f.create_group("sensors"), "volts", c, "V",
+                             ",".join(table.names), L.SENSOR_BLOCK, s)
+        self._applied_buf: _Rows | None = None
+        if with_applied:
+            self._applied_buf = _Rows(self.f.create_group("applied"), "force_n", 6,
+                                      "N", L.LEG_COLUMNS, L.SENSOR_BLOCK, s)
+        self.accel6 = _Rows(self.f.create_group("accel6"), "accel", 6, L.ACCEL_UNITS,
+                            L.ACCEL_COLUMNS, L.ACCEL_BLOCK, s)
+        self._excluded = _Table(self.f["accel6"], "excluded",
+                                np.dtype([("excluded", np.bool_, (c,))]), "1")
+        self.drive = _Rows(self.f.create_group("drive"), "force_n", 6, "N", L.LEG_COLUMNS,
+                           L.DRIVE_BLOCK, s)
+        self.gaps = _Table(self.f, "gaps", L.GAP, "tick")
+        self.events = _Table(self.f, "events", L.EVENT, "1")
+        self.results = _Table(self.f, "results", L.RESULT, "SI (m/s^2, rad/s^2), %, rad")
+        self._create_frf()
+        self.f.swmr_mode = True
+        self.f.flush()
+
+    # --- creation ------------------------------------------------------------------------
+
+    def _write_meta(self, meta: RunMeta) -> None:
+        a = self.f.attrs
+        a.update({"format": L.FORMAT, "format_version": L.FORMAT_VERSION,
+                  "run_uid": meta.run_uid, "test_name": meta.test_name, "rig": meta.rig,
+                  "start_k": meta.start_k, "start_wall_time": meta.start_wall_time,
+                  "tick_rate_hz": m.TICK_RATE_HZ, "software_version": meta.software_version,
+                  "spec_json": meta.spec_json, "rig_toml": meta.rig_toml,
+                  "plant_kind": meta.plant_kind,
+                  "plant_software_version": meta.plant_software_version,
+                  "metadata_json": _json(meta.metadata), "seeds_json": _json(meta.seeds),
+                  "lines_hz": np.asarray(meta.lines_hz, dtype=np.float64)})
+        st = self.f.create_group("run").create_dataset("status", shape=(1,), dtype=L.STATUS)
+        st.attrs["units"] = "1"
+        st[0] = (b"running", b"", -1, b"")
+
+    def _write_channels(self, table: ChannelTable, matrix_v: np.ndarray, cond: float) -> None:
+        g = self.f.create_group("channels")
+        for name, data, units in [
+            ("name", np.array([n.encode() for n in table.names], dtype="S64"), "1"),
+            ("position_m", table.position_m, "m"), ("direction", table.direction, "1"),
+            ("sensitivity_v_per_m_s2", table.sensitivity_v_per_m_s2, "V/(m/s^2)"),
+            ("range_v", table.range_v, "V"), ("bits", table.bits, "1"),
+            ("noise_density_m_s2_rthz", table.noise_density_m_s2_rthz, "(m/s^2)/sqrt(Hz)")]:
+            g.create_dataset(name, data=data).attrs["units"] = units
+        red = self.f.create_group("reduction")
+        ds = red.create_dataset("matrix_v", data=matrix_v)
+        ds.attrs.update({"units": "(m/s^2 or rad/s^2)/V", "cond": cond,
+                         "rows": L.ACCEL_COLUMNS})
+
+    def _create_frf(self) -> None:
+        g = self.f.create_group("frf")
+        g.attrs["convention"] = "H[f, i, j] = DOF i (x..rz at O) per N on leg j"
+        self._frf = {
+            "freqs_hz": _resizable(g, "freqs_hz", (), "<f8", 64, "Hz"),
+            "h_re": _resizable(g, "h_re", (6, 6), "<f8", 64, "(m/s^2 or rad/s^2)/N"),
+            "h_im": _resizable(g, "h_im", (6, 6), "<f8", 64, "(m/s^2 or rad/s^2)/N"),
+            "cond": _resizable(g, "cond", (), "<f8", 64, "1"),
+            "coherence": _resizable(g, "coherence", (6, 6), "<f8", 64, "1"),
+        }
+        info = g.create_dataset("info", shape=(1,), dtype=L.FRF_INFO)
+        info.attrs["units"] = "1"
+        info[0] = (b"", b"", 0.0, 0)
+        self._frf_info = info
+
+    # --- data ----------------------------------------------------------------------------
+
+    def _admit(self, stream: str, rows: _Rows, k0: int, n: int) -> int:
+        adm = rows.tracker.admit(k0, n)
+        if adm.gap is not None:
+            self.gaps.add((stream.encode(), *adm.gap))
+        return adm.skip
+
+    def add_sensors(self, blk: m.SensorBlock, volts: np.ndarray,
+                    applied: np.ndarray | None) -> None:
+        skip = self._admit("sensors", self.sensors, blk.k0, blk.n_ticks)
+        if skip >= blk.n_ticks:
+            return
+        row = self.sensors.append(blk.k0 + skip, volts[skip:])
+        info = (blk.seq, blk.k0, blk.n_ticks, row, blk.n_ticks - skip, blk.saturated_legs & 255,
+                blk.endstop_legs & 255, blk.watchdog_tripped, blk.free_running,
+                blk.drive_epoch)
+        self.sensors.blocks.add(info)
+        if self._applied_buf is not None:
+            data = applied[skip:] if applied is not None else np.full((blk.n_ticks - skip, 6),
+                                                                       np.nan)
+            arow = self._applied_buf.append(blk.k0 + skip, data)
+            self._applied_buf.blocks.add((*info[:3], arow, *info[4:]))
+
+    def add_accel6(self, blk: m.Accel6Block, accel: np.ndarray, excluded_mask: np.ndarray
+                   ) -> None:
+        skip = self._admit("accel6", self.accel6, blk.k0, blk.n_ticks)
+        if skip >= blk.n_ticks:
+            return
+        row = self.accel6.append(blk.k0 + skip, accel[skip:])
+        self.accel6.blocks.add((blk.seq, blk.source_seq, blk.k0, blk.n_ticks, row,
+                                blk.n_ticks - skip, blk.valid, blk.cond))
+        self._excluded.add((excluded_mask.copy(),))
+
+    def add_drive(self, blk: m.DriveBlock, force: np.ndarray) -> None:
+        skip = self._admit("drive", self.drive, blk.k0, blk.n_ticks)
+        if skip >= blk.n_ticks:
+            return
+        row = self.drive.append(blk.k0 + skip, force[skip:])
+        self.drive.blocks.add((blk.seq, blk.epoch, blk.k0, blk.n_ticks, row,
+                               blk.n_ticks - skip, blk.realtime))
+
+    def add_event(self, ev: m.Event) -> None:
+        self.events.add((ev.k, L.fixed(ev.source, 32), L.fixed(ev.kind, 64),
+                         L.fixed(ev.severity, 8), L.fixed(ev.message, 512),
+                         L.fixed(_json(ev.data), 2048)))
+
+    def set_frf(self, msg: m.FrfMsg, h_re: np.ndarray, h_im: np.ndarray, cond: np.ndarray,
+                coherence: np.ndarray | None) -> None:
+        n = len(msg.freqs_hz)
+        values = {"freqs_hz": np.asarray(msg.freqs_hz, dtype=np.float64), "h_re": h_re,
+                  "h_im": h_im, "cond": cond,
+                  "coherence": coherence if coherence is not None
+                  else np.full((n, 6, 6), np.nan)}
+        for name, ds in self._frf.items():
+            ds.resize(n, axis=0)
+            ds[:] = values[name]
+        count = int(self._frf_info[0]["count"]) + 1
+        self._frf_info[0] = (L.fixed(msg.run_uid, 64), L.fixed(msg.method, 32),
+                             msg.emulated_s, count)
+
+    def add_results(self, msg: m.ResultsMsg) -> None:
+        for r in msg.lines:
+            self.results.add((msg.iteration, msg.final, msg.k, L.fixed(r.axis, 4), r.freq_hz,
+                              r.target, r.actual, r.phase_rad, r.error_pct, r.offaxis_pct,
+                              L.fixed(r.status, 8)))
+
+    # --- lifecycle -----------------------------------------------------------------------
+
+    def _streams(self) -> list[_Rows]:
+        out = [self.sensors, self.accel6, self.drive]
+        return out + ([self._applied_buf] if self._applied_buf is not None else [])
+
+    def flush(self) -> None:
+        """Write every buffer and flush the file (readable after a crash from here on)."""
+        for rows in self._streams():
+            rows.write()
+        for tab in (self._excluded, self.gaps, self.events, self.results):
+            tab.write()
+        self.f.flush()
+
+    def counters(self) -> dict[str, int]:
+        main = (self.sensors, self.accel6, self.drive)
+        return {"gaps": sum(r.tracker.gaps for r in main),
+                "dropped_ticks": sum(r.tracker.dropped_ticks for r in main),
+                "ticks": self.accel6.rows}
+
+    def close(self, status: str, reason: str, stop_k: int, wall_time: str) -> None:
+        """Flush, write the final status, close; then stamp the root attributes."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            self.flush()
+            self.f["run/status"][0] = (L.fixed(status, 16), L.fixed(reason, 256), stop_k,
+                                       L.fixed(wall_time, 32))
+        finally:
+            self.f.close()
+        with h5py.File(self.path, "a") as f:  # SWMR is off now: attributes may be added
+            f.attrs.update({"status": status, "reason": reason, "stop_k": stop_k,
+                            "stop_wall_time": wall_time, **self.counters()})

@@ -1,0 +1,247 @@
+"""The DAQ process: Zenoh wiring around the pipeline, the UI products and the recorder.
+
+Hot path (zenoh callback of plant/sensors): decode -> health scan + reduction -> publish
+accel6 (same k0 and n_ticks, source_seq = the sensor block's seq) -> ring + recorder. The
+other callbacks (drive, run documents, FRF, results, events) only record or reconfigure.
+The main thread calls `tick()` a few times per second (lines, spectrum, stream, status,
+flush). One lock serialises everything that touches shared state; computing the UI
+products happens outside it on a copy.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import zenoh
+from microvib.daq.core.channels import ChannelTable
+from microvib.daq.core.pipeline import Accel6Pipeline, BlockReport
+from microvib.daq.core.ring import TickRing
+from microvib.daq.core.ticks import TickTracker
+from microvib.daq.shell.products import Products
+from microvib.daq.shell.recording import Recording, lines_from
+from microvib.daq.shell.settings import DaqSettings
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec, ProtoError, pack_array, unpack_array
+from microvib.proto.transport import Link
+
+log = logging.getLogger("microvib.daq")
+S = m.SCHEMA_VERSION
+
+
+class DaqService:
+    """Built from an open Link and the plant's description; `start()` subscribes."""
+
+    def __init__(self, link: Link, settings: DaqSettings, info: m.PlantInfo) -> None:
+        self.link = link
+        self.settings = settings
+        self.info = info
+        self.table = ChannelTable.from_channels(info.channels)
+        self.pipe = Accel6Pipeline(self.table, settings.health, settings.cond_max)
+        self.ring = TickRing(round(settings.ring_s * m.TICK_RATE_HZ))
+        self.products = Products(settings)
+        self.lock = threading.Lock()
+        self.recording = Recording(settings, info, self.table, self._emit)
+        self.tracker = TickTracker()
+        self.accel_seq = 0
+        self.k_now = 0
+        self._excluded_list: list[int] = []
+        self._mask = np.zeros(self.table.n_channels, dtype=bool)
+        self._last_valid = True
+        self._codec: Codec[Any] = Codec(object)
+        keys = link.keys
+        self._pub_accel = link.publisher(keys.accel6, express=True)
+        self._pubs = {name: link.publisher(getattr(keys, f"daq_{name}"))
+                      for name in ("lines", "spectrum", "stream", "status")}
+        self._pub_events = link.publisher(keys.events("daq"))
+        self._subs: list[Any] = []
+        self._next_flush = 0.0
+        self._next_ui = 0.0
+
+    # --- wiring --------------------------------------------------------------------------
+
+    def start(self) -> None:
+        keys, link = self.link.keys, self.link
+        self._subs = [
+            link.subscribe(keys.sensors, Codec(m.SensorBlock), self.on_sensors),
+            link.subscribe(keys.drive, Codec(m.DriveBlock), self.on_drive),
+            link.subscribe(keys.controller_run, Codec(m.RunDoc), self.on_run),
+            link.subscribe(keys.controller_frf, Codec(m.FrfMsg), self.on_frf),
+            link.subscribe(keys.controller_results, Codec(m.ResultsMsg), self.on_results),
+            link.subscribe(keys.events("*"), Codec(m.Event), self.on_event),
+            link.session.liveliness().declare_subscriber(keys.alive("controller"),
+                                                         self._on_presence),
+        ]
+        red = self.pipe.reduction
+        level = "warning" if red.cond > self.settings.cond_warn else "info"
+        self._emit("reduction", f"{self.table.n_channels} channels, reduction condition "
+                   f"number {red.cond:.3g}", level, {"cond": red.cond})
+
+    def close(self, status: str = "terminated", reason: str = "DAQ stopped") -> None:
+        with self.lock:
+            self.recording.close(status, reason, self.k_now)
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:  # the session may already be closing
+                log.debug("undeclare failed", exc_info=True)
+        self._subs = []
+
+    def _emit(self, kind: str, message: str, severity: str = "info",
+              data: dict[str, Any] | None = None) -> None:
+        ev = m.Event(schema=S, k=self.k_now, source="daq", kind=kind, message=message,
+                     severity=severity, data=data or {})  # type: ignore[arg-type]
+        log.log({"info": logging.INFO, "warning": logging.WARNING}.get(severity, logging.ERROR),
+                message)
+        self._pub_events.put(self._codec.encode(ev))
+        rec = self.recording.rec
+        if rec is not None:
+            self.recording.guard("event", rec.add_event, ev)
+
+    # --- hot path ------------------------------------------------------------------------
+
+    def on_sensors(self, blk: m.SensorBlock) -> None:
+        key = self.link.keys.sensors
+        if blk.n_channels != self.table.n_channels:
+            self.link.count_error(key, ProtoError(
+                f"n_channels {blk.n_channels}, the channel table has {self.table.n_channels}"))
+            return
+        volts = unpack_array(blk.volts, (blk.n_ticks, blk.n_channels), "volts")
+        with self.lock:
+            accel, rep = self.pipe.process(blk.k0, volts)
+            if rep.switched:
+                self._excluded_list = list(rep.excluded)  # a new list: sent ones stay intact
+                self._mask[:] = False
+                self._mask[self._excluded_list] = True
+            out = m.Accel6Block(schema=S, seq=self.accel_seq, k0=blk.k0, n_ticks=blk.n_ticks,
+                                accel=pack_array(accel), valid=rep.valid,
+                                excluded_channels=self._excluded_list, cond=rep.cond,
+                                source_seq=blk.seq)
+            self._pub_accel.put(self._codec.encode(out))
+            self.accel_seq += 1
+            self._after_block(blk, volts, accel, out, rep)
+
+    def _after_block(self, blk: m.SensorBlock, volts: np.ndarray, accel: np.ndarray,
+                     out: m.Accel6Block, rep: BlockReport) -> None:
+        adm = self.tracker.admit(blk.k0, blk.n_ticks)
+        self.k_now = max(self.k_now, blk.k0 + blk.n_ticks)
+        if adm.gap is not None:
+            self._emit("gap", f"sensor ticks {adm.gap[0]}..{adm.gap[1]} missing", "warning",
+                       {"k_start": adm.gap[0], "k_end": adm.gap[1]})
+        if rep.changes:
+            self._health_events(rep)
+        self.ring.push(blk.k0, accel)
+        self.recording.applied_seen = bool(blk.force_applied_n)
+        rec = self.recording.rec
+        if rec is not None:
+            applied = unpack_array(blk.force_applied_n, (blk.n_ticks, 6)) \
+                if blk.force_applied_n else None
+            self.recording.guard("sensors", rec.add_sensors, blk, volts, applied)
+            self.recording.guard("accel6", rec.add_accel6, out, accel, self._mask)
+
+    def _health_events(self, rep: BlockReport) -> None:
+        was_valid = self._last_valid
+        for ch in rep.changes:
+            name = self.table.names[ch.channel]
+            if ch.kind == "fault":
+                self._emit("channel_excluded", f"channel {ch.channel} ({name}) {ch.cause} at "
+                           f"tick {ch.k}: excluded", "warning",
+                           {"channel": ch.channel, "name": name, "cause": ch.cause, "k": ch.k})
+            else:
+                self._emit("channel_restored", f"channel {ch.channel} ({name}) healthy again "
+                           f"at tick {ch.k}: included", "info",
+                           {"channel": ch.channel, "name": name, "k": ch.k})
+        if rep.switched:
+            red = self.pipe.reduction
+            if not red.spans and was_valid:
+                self._emit("measurement_invalid", f"measurement invalid: {red.reason}",
+                           "error", {"excluded": list(rep.excluded), "reason": red.reason})
+            elif red.spans and not was_valid:
+                self._emit("measurement_valid", "measurement valid again", "info",
+                           {"excluded": list(rep.excluded)})
+            elif red.spans:
+                self._emit("reduction", f"reduction recomputed without channels "
+                           f"{list(rep.excluded)}: cond {red.cond:.3g}", "info",
+                           {"excluded": list(rep.excluded), "cond": red.cond})
+        self._last_valid = self.pipe.reduction.spans
+
+    # --- other subscriptions -------------------------------------------------------------
+
+    def on_drive(self, blk: m.DriveBlock) -> None:
+        with self.lock:
+            rec = self.recording.rec
+            if rec is not None:
+                force = unpack_array(blk.force_n, (blk.n_ticks, m.N_LEGS), "force_n")
+                self.recording.guard("drive", rec.add_drive, blk, force)
+
+    def on_run(self, doc: m.RunDoc) -> None:
+        with self.lock:
+            if doc.kind == "start":
+                self.products.set_lines(lines_from(doc))
+                red = self.pipe.reduction
+                self.recording.open(doc, red.matrix_v, red.cond)
+            else:
+                rec = self.recording.rec
+                if rec is not None and rec.meta.run_uid not in ("", doc.run_uid):
+                    log.warning("stop for run %s while recording %s", doc.run_uid,
+                                rec.meta.run_uid)
+                self.products.set_lines(())
+                self.recording.close(doc.exit_status or "stopped", doc.reason, doc.k)
+
+    def on_frf(self, msg: m.FrfMsg) -> None:
+        with self.lock:
+            self.recording.frf(msg)
+
+    def on_results(self, msg: m.ResultsMsg) -> None:
+        with self.lock:
+            rec = self.recording.rec
+            if rec is not None:
+                self.recording.guard("results", rec.add_results, msg)
+
+    def on_event(self, ev: m.Event) -> None:
+        if ev.source == "daq":
+            return  # our own events are recorded where they are emitted
+        with self.lock:
+            rec = self.recording.rec
+            if rec is not None:
+                self.recording.guard("event", rec.add_event, ev)
+
+    def _on_presence(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            with self.lock:
+                if self.recording.rec is not None:
+                    self.recording.close("fault", "controller lost", self.k_now)
+
+    # --- periodic (main thread) ----------------------------------------------------------
+
+    def tick(self, now_s: float | None = None) -> None:
+        """Publish lines, spectrum, stream and status; flush the recording when due."""
+        now_s = time.monotonic() if now_s is None else now_s
+        ui_due = now_s >= self._next_ui
+        with self.lock:
+            if now_s >= self._next_flush:
+                self.recording.flush()
+                self._next_flush = now_s + self.settings.recording.flush_interval_s
+            if not ui_due:
+                return
+            self._next_ui = now_s + 1.0 / self.settings.ui_rate_hz
+            snap = self.products.snapshot(self.ring, self.products.snapshot_ticks())
+            status = self._status()
+        if snap is not None:
+            k_start, x = snap
+            for name, msg in (("lines", self.products.lines(k_start, x)),
+                              ("spectrum", self.products.spectrum_msg(k_start, x)),
+                              ("stream", self.products.stream(k_start, x))):
+                if msg is not None:
+                    self._pubs[name].put(self._codec.encode(msg))
+        self._pubs["status"].put(self._codec.encode(status))
+
+    def _status(self) -> m.DaqStatus:
+        red = self.pipe.reduction
+        return m.DaqStatus(schema=S, k=self.k_now, excluded_channels=list(red.excluded),
+                           cond=red.cond, valid=red.spans, recording=self.recording.path,
+                           blocks_in=self.tracker.blocks, gaps=self.tracker.gaps,
+                           decode_errors=dict(self.link.decode_errors))
