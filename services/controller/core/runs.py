@@ -67,13 +67,17 @@ def peak_limits(spec: TestSpec | None, settings: PlcSettings) -> np.ndarray:
     """Instantaneous peak-acceleration aborts per axis, SI, (6,). spec None: identification.
 
     Default (spec sets none): factor * largest per-axis sum of line targets of the kind
-    + floor, so noise and off-axis residuals never trip it but a runaway does."""
+    (a kind without targets uses the other kind's through offaxis_ref_radius_m) + floor,
+    so noise and off-axis residuals never trip it but a runaway does."""
     if spec is None:
         t, r = settings.ident_peak_abort_mg * MG_M_S2, settings.ident_peak_abort_mrad_s2 * MRAD
         return np.array([t] * 3 + [r] * 3)
     sums = np.abs(spec.targets_si()).sum(axis=0)
+    rad = settings.offaxis_ref_radius_m  # a kind without targets borrows the other's
+    s_t = max(sums[:3].max(), sums[3:].max() * rad)
+    s_r = max(sums[3:].max(), sums[:3].max() / rad)
     t = (spec.peak_abort_mg * MG_M_S2 if spec.peak_abort_mg is not None else
-         settings.peak_abort_factor * sums[:3].max() + settings.peak_abort_floor_mg * MG_M_S2)
+         settings.peak_abort_factor * s_t + settings.peak_abort_floor_mg * MG_M_S2)
     r = (spec.peak_abort_mrad_s2 * MRAD if spec.peak_abort_mrad_s2 is not None else
-         settings.peak_abort_factor * sums[3:].max() + settings.peak_abort_floor_mrad_s2 * MRAD)
+         settings.peak_abort_factor * s_r + settings.peak_abort_floor_mrad_s2 * MRAD)
     return np.array([t] * 3 + [r] * 3)
