@@ -39,7 +39,7 @@ def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float) -> tuple[float,
 
     def on_status(st: m.ControllerStatus) -> None:
         status.set(st)
-        if st.sequencer_state not in ("RAMP_UP", "RUNNING", "RAMP_DOWN", "IDENTIFYING"):
+        if st.sequencer_state not in ("RAMP_UP", "RUNNING", "RAMP_DOWN", "IDENTIFYING", "JOGGING"):
             done.set()
 
     sub = lab.link.subscribe(lab.link.keys.controller_status, Codec(m.ControllerStatus),

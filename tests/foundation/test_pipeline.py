@@ -77,7 +77,7 @@ def run_jog(tmp_path: Path, name: str) -> tuple[Observer, str]:
         assert reply.ok, reply.error
         n_ticks = int(JOG_S * m.TICK_RATE_HZ)
         wait_for(lambda: obs.status is not None and obs.status.k >= k_before + n_ticks
-                 and obs.status.sequencer_state not in ("RUNNING", "RAMP_UP", "RAMP_DOWN")
+                 and obs.status.sequencer_state not in ("RUNNING", "RAMP_UP", "RAMP_DOWN", "JOGGING")
                  and len(obs.ticks("accel6")) == len(obs.ticks("drive")), 120, "jog done")
         st = obs.status
         assert st is not None

@@ -12,6 +12,7 @@ import numpy as np
 from microvib.controller.core.drive import forces_for, regularised_inverse
 from microvib.controller.core.frf import frf_from_msg
 from microvib.controller.core.ident import IdentConfig, band_grid, multisine_plan, stepped_plan
+from microvib.controller.core.jog import jog_plan
 from microvib.controller.core.kernels import window_ticks
 from microvib.controller.core.laws import Eq15
 from microvib.controller.core.run import RunConfig, test_plan
@@ -26,6 +27,7 @@ from microvib.proto.messages import (
     GetFrf,
     GetStatus,
     Identify,
+    Jog,
     LoadFrf,
     LoadTest,
     Reset,
@@ -90,6 +92,8 @@ class CommandsMixin:
                 return None
             case Reset():
                 return self._cmd_reset(k)
+            case Jog():
+                return self._cmd_jog(cmd, k)
             case GetStatus():
                 return self.snapshot()
             case GetFrf():
@@ -153,6 +157,24 @@ class CommandsMixin:
         run = self._begin_run("identification", name, cfg.freqs_hz, k, {"method": method})
         self._seq_to(Seq.IDENTIFYING, k, f"{method}, {len(cfg.freqs_hz)} lines")
         return {"run_uid": run.uid, "lines_hz": cfg.freqs_hz.tolist(), "method": method}
+
+    def _cmd_jog(self: Any, cmd: Jog, k: int) -> dict:
+        self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
+        limits = self.info.limits
+        if cmd.amplitude_n > limits.peak_force_n:
+            raise Refused(f"amplitude_n {cmd.amplitude_n:g} N exceeds the leg's peak force "
+                          f"{limits.peak_force_n:g} N", "amplitude_n")
+        lo, hi = self.info.band_hz
+        if not 0.5 * lo <= cmd.freq_hz <= hi:
+            raise Refused(f"freq_hz {cmd.freq_hz:g} outside {0.5 * lo:g}..{hi:g} Hz", "freq_hz")
+        duration = round(cmd.duration_s * self.fs)
+        self.engine.start(jog_plan(cmd.leg, cmd.freq_hz, cmd.amplitude_n, duration,
+                                   round(self.s.ident_ramp_s * self.fs)), self.k_next)
+        self.peak_limit = peak_limits(None, self.s)
+        run = self._begin_run("jog", f"jog-leg{cmd.leg}", np.array([cmd.freq_hz]), k,
+                              {"leg": cmd.leg, "amplitude_n": cmd.amplitude_n})
+        self._seq_to(Seq.JOGGING, k, f"jog leg {cmd.leg} at {cmd.freq_hz:g} Hz")
+        return {"run_uid": run.uid, "duration_ticks": duration}
 
     def _ident_config(self: Any, method: str) -> IdentConfig:
         ident = self.spec.identification if self.spec is not None else IdentSpec()

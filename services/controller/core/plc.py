@@ -260,8 +260,8 @@ class Plc(CommandsMixin):
         if run is not None:
             self._emit(stop_doc(run, k, exit_status, reason, self.fs))
         if end == Seq.DONE:
-            if run is not None and run.kind == "identification":
-                self._seq_to(self._idle_state(), k, "identification complete")
+            if run is not None and run.kind in ("identification", "jog"):
+                self._seq_to(self._idle_state(), k, f"{run.kind} complete")
             else:
                 self._seq_to(Seq.DONE, k, "test complete")
         else:

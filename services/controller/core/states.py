@@ -4,7 +4,8 @@
 - IO (EtherCAT-like): INIT -> PREOP (plant described) -> SAFEOP (process data running,
   outputs held at zero) -> OP (valid feedback: outputs reach the plant); back to SAFEOP on
   a lost or invalid measurement (after the ramp down), to INIT on re-configuration.
-- Sequencer: IDLE, IDENTIFYING, READY, RAMP_UP, RUNNING, RAMP_DOWN, DONE, ABORTED, FAULT
+- Sequencer: IDLE, IDENTIFYING, READY, RAMP_UP, RUNNING, RAMP_DOWN, DONE, ABORTED, FAULT,
+  and JOGGING (the maintenance Jog: a sine on one leg, from and back to rest)
   (FAULT latched until Reset).
 Illegal moves raise IllegalTransition; legal ones return an Event for the outbox.
 """
@@ -35,6 +36,7 @@ class Seq(StrEnum):
     READY = "READY"
     RAMP_UP = "RAMP_UP"
     RUNNING = "RUNNING"
+    JOGGING = "JOGGING"
     RAMP_DOWN = "RAMP_DOWN"
     DONE = "DONE"
     ABORTED = "ABORTED"
@@ -54,16 +56,20 @@ IO_TABLE: dict[Io, frozenset[Io]] = {
     Io.OP: frozenset({Io.SAFEOP, Io.PREOP, Io.INIT}),
 }
 
-_ACTIVE = frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.RUNNING, Seq.RAMP_DOWN})
+_ACTIVE = frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.RUNNING, Seq.RAMP_DOWN, Seq.JOGGING})
 _ENDS = frozenset({Seq.DONE, Seq.ABORTED, Seq.FAULT})
 SEQ_TABLE: dict[Seq, frozenset[Seq]] = {
-    Seq.IDLE: frozenset({Seq.IDENTIFYING, Seq.READY, Seq.FAULT}),
-    Seq.READY: frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.IDLE, Seq.READY, Seq.FAULT}),
+    Seq.IDLE: frozenset({Seq.IDENTIFYING, Seq.READY, Seq.JOGGING, Seq.FAULT}),
+    Seq.READY: frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.IDLE, Seq.READY, Seq.JOGGING,
+                          Seq.FAULT}),
     Seq.IDENTIFYING: frozenset({Seq.READY, Seq.IDLE, Seq.ABORTED, Seq.FAULT}),
     Seq.RAMP_UP: frozenset({Seq.RUNNING, Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
     Seq.RUNNING: frozenset({Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
+    # Jog (maintenance sine on one leg): from any rest state, back to rest when done.
+    Seq.JOGGING: frozenset({Seq.IDLE, Seq.READY, Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
     Seq.RAMP_DOWN: frozenset({Seq.DONE, Seq.ABORTED, Seq.FAULT}),
-    Seq.DONE: frozenset({Seq.IDLE, Seq.READY, Seq.IDENTIFYING, Seq.RAMP_UP, Seq.FAULT}),
+    Seq.DONE: frozenset({Seq.IDLE, Seq.READY, Seq.IDENTIFYING, Seq.RAMP_UP, Seq.JOGGING,
+                         Seq.FAULT}),
     Seq.ABORTED: frozenset({Seq.IDLE, Seq.READY, Seq.FAULT}),
     Seq.FAULT: frozenset({Seq.IDLE, Seq.READY}),
 }

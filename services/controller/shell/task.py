@@ -18,13 +18,12 @@ from typing import Any, Protocol
 
 import msgspec
 import numpy as np
-
+from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
 from microvib.proto import messages as m
 from microvib.proto.codec import pack_array
-from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
 
 log = logging.getLogger("microvib.controller")
-BUSY_STATES = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN"})
+BUSY_STATES = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN", "JOGGING"})
 S = m.SCHEMA_VERSION
 
 
