@@ -8,12 +8,19 @@ callbacks without zenoh.
 from __future__ import annotations
 
 from collections import Counter
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import numpy as np
 import zenoh
-from microvib.proto.codec import ProtoError
+from microvib.daq.shell.service import DaqService
+from microvib.daq.shell.settings import DaqSettings
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec, ProtoError, pack_array
 from microvib.proto.keys import Keys
+
+from tests.daq.helpers import MG, plant_info, triax_channels
 
 
 class FakePublisher:
@@ -72,3 +79,43 @@ class FakeLink:
         except Exception:
             self.decode_errors[f"{key}#handler"] += 1
             raise
+
+
+# --- an in-process DAQ service on a fake link, and the controller's messages ---------------
+
+S = m.SCHEMA_VERSION
+ENC = Codec(object)
+
+
+def make_service(tmp_path: Path, keep: bool = True, **kw) -> tuple[DaqService, FakeLink]:
+    link = FakeLink(keep=keep)
+    settings = DaqSettings(recordings_dir=str(tmp_path / "runs"), **kw)
+    svc = DaqService(link, settings, plant_info(triax_channels()))  # type: ignore[arg-type]
+    svc.start()
+    return svc, link
+
+
+def run_doc(kind: str, k: int, **kw) -> bytes:
+    return ENC.encode(m.RunDoc(schema=S, kind=kind, run_uid="run-0001", k=k,
+                               test_name="paper-table5", **kw))
+
+
+def frf_h() -> np.ndarray:
+    rng = np.random.default_rng(1)
+    return rng.normal(size=(4, 6, 6)) + 1j * rng.normal(size=(4, 6, 6))
+
+
+def frf_msg() -> m.FrfMsg:
+    h = frf_h()
+    return m.FrfMsg(schema=S, run_uid="id-1", method="stepped", freqs_hz=[5.0, 20.0, 150.0,
+                    300.0], h_re=pack_array(h.real), h_im=pack_array(h.imag),
+                    cond=pack_array(np.array([85.0, 30, 29.6, 29.6])))
+
+
+def results_msg() -> m.ResultsMsg:
+    lines = [m.LineResult(axis="x", freq_hz=20.0, target=3 * MG, actual=2.91 * MG,
+                          phase_rad=0.1, error_pct=-3.0, offaxis_pct=0.0, status="pass"),
+             m.LineResult(axis="rz", freq_hz=20.0, target=0.6, actual=0.5866, phase_rad=0.2,
+                          error_pct=-2.23, offaxis_pct=0.0, status="pass")]
+    return m.ResultsMsg(schema=S, run_uid="run-0001", test_name="paper-table5", k=2000,
+                        iteration=0, lines=lines)

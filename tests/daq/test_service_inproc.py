@@ -11,19 +11,16 @@ import numpy as np
 import pytest
 from microvib.daq.shell import reader
 from microvib.daq.shell.service import DaqService
-from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, pack_array, unpack_array
 from numpy.testing import assert_allclose
 
-from tests.daq.fakes import FakeLink
+from tests.daq.fakes import FakeLink, frf_h, frf_msg, make_service, results_msg, run_doc
 from tests.daq.helpers import (
     MG,
-    plant_info,
     rigid_motion,
     sensor_block,
     sensor_volts,
-    triax_channels,
 )
 
 S = m.SCHEMA_VERSION
@@ -33,14 +30,6 @@ LINES = [(20.0, np.array([3, 3, 3, 0, 0, 0]) * MG + np.array([0, 0, 0, 0.3, 0.5,
           [0.1] * 6), (150.0, np.array([3, 2, 1, 0, 0, 0]) * MG, [0.2] * 6)]
 
 
-def make_service(tmp_path: Path, keep: bool = True, **kw) -> tuple[DaqService, FakeLink]:
-    link = FakeLink(keep=keep)
-    settings = DaqSettings(recordings_dir=str(tmp_path / "runs"), **kw)
-    svc = DaqService(link, settings, plant_info(triax_channels()))  # type: ignore[arg-type]
-    svc.start()
-    return svc, link
-
-
 def volts_for(svc: DaqService, k0: int, n: int = B) -> np.ndarray:
     acc, w = rigid_motion(k0, n, LINES)
     return sensor_volts(svc.table, acc, w)
@@ -48,11 +37,6 @@ def volts_for(svc: DaqService, k0: int, n: int = B) -> np.ndarray:
 
 def feed(svc: DaqService, link: FakeLink, seq: int, k0: int, volts: np.ndarray) -> None:
     link.deliver(link.keys.sensors, ENC.encode(sensor_block(seq, k0, volts)))
-
-
-def run_doc(kind: str, k: int, **kw) -> bytes:
-    return ENC.encode(m.RunDoc(schema=S, kind=kind, run_uid="run-0001", k=k,
-                               test_name="paper-table5", **kw))
 
 
 def accel_blocks(link: FakeLink) -> list[m.Accel6Block]:
@@ -182,27 +166,6 @@ def test_recording_lifecycle_with_frf_results_and_events(tmp_path: Path) -> None
         _, x = reader.read_stream(f, "sensors")
         assert_allclose(x[:B], volts_for(svc, B))
         assert "applied" not in f
-
-
-def frf_h() -> np.ndarray:
-    rng = np.random.default_rng(1)
-    return rng.normal(size=(4, 6, 6)) + 1j * rng.normal(size=(4, 6, 6))
-
-
-def frf_msg() -> m.FrfMsg:
-    h = frf_h()
-    return m.FrfMsg(schema=S, run_uid="id-1", method="stepped", freqs_hz=[5.0, 20.0, 150.0,
-                    300.0], h_re=pack_array(h.real), h_im=pack_array(h.imag),
-                    cond=pack_array(np.array([85.0, 30, 29.6, 29.6])))
-
-
-def results_msg() -> m.ResultsMsg:
-    lines = [m.LineResult(axis="x", freq_hz=20.0, target=3 * MG, actual=2.91 * MG,
-                          phase_rad=0.1, error_pct=-3.0, offaxis_pct=0.0, status="pass"),
-             m.LineResult(axis="rz", freq_hz=20.0, target=0.6, actual=0.5866, phase_rad=0.2,
-                          error_pct=-2.23, offaxis_pct=0.0, status="pass")]
-    return m.ResultsMsg(schema=S, run_uid="run-0001", test_name="paper-table5", k=2000,
-                        iteration=0, lines=lines)
 
 
 def test_close_on_sigterm_and_on_lost_controller(tmp_path: Path) -> None:

@@ -17,7 +17,7 @@ class RecordingSettings(Frozen):
 
     enabled: bool = True
     flush_interval_s: Annotated[float, Field(gt=0, le=1.0)] = 0.5
-    buffer_ticks: Annotated[int, Field(ge=1, le=1_000_000)] = 5000
+    buffer_ticks: Annotated[int, Field(ge=1, le=1_000_000)] = 25_000
     chunk_ticks: Annotated[int, Field(ge=64, le=1_000_000)] = 5000
     compression: Literal["none", "gzip"] = "none"
 

@@ -1,0 +1,148 @@
+"""DAQ benchmarks (`microvib bench --only daq`): per-block costs of the hot path.
+
+Keys (microseconds of wall time per sensor block of B ticks, 12 channels, unless noted):
+- daq_us_per_block_b250: core pipeline only (health scan + reduction), B = 250.
+- daq_us_per_block_b5: the same at B = 5 (realtime pacing).
+- daq_hot_path_us_per_block_b250: the service callback without zenoh: decode the sensor
+  block, pipeline, encode and hand over the accel6 block, ring buffer.
+- daq_record_us_per_block_b250: the same plus a drive block, both recorded to HDF5
+  (flushes included), i.e. the DAQ's whole per-block work while a run is recorded.
+- daq_blocks_per_s_recording: 1e6 / daq_record_us_per_block_b250 (the lab needs ~2000).
+- daq_ui_tick_ms: one UI update (lines of Table 5, 8192-point spectrum, stream, status).
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from collections import Counter
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+from microvib.daq.core.channels import ChannelTable
+from microvib.daq.core.pipeline import Accel6Pipeline
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec, pack_array
+from microvib.proto.keys import Keys
+
+S = m.SCHEMA_VERSION
+
+
+def _channels() -> list[m.ChannelInfo]:
+    out = []
+    for s, ang in enumerate((45.0, 135.0, 225.0, 315.0)):
+        a = np.deg2rad(ang)
+        pos = [float(0.12 * np.cos(a)), float(0.12 * np.sin(a)), 0.0]
+        for i, axis in enumerate("xyz"):
+            d = [0.0, 0.0, 0.0]
+            d[i] = 1.0
+            out.append(m.ChannelInfo(name=f"A{s + 1}{axis}", position_m=pos, direction=d,
+                                     sensitivity_v_per_m_s2=0.10197, range_v=10.0, bits=24,
+                                     noise_density_m_s2_rthz=5e-6))
+    return out
+
+
+def _info() -> m.PlantInfo:
+    return m.PlantInfo(schema=S, rig="bench", kind="bench", tick_rate_hz=m.TICK_RATE_HZ,
+                       channels=_channels(),
+                       limits=m.LegLimits(peak_force_n=45, continuous_force_n=16,
+                                          stroke_m=2e-3, max_speed_m_s=0.015),
+                       jacobian=pack_array(np.eye(6)), band_hz=[5.0, 300.0], watchdog_s=0.1)
+
+
+def _volts(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / m.TICK_RATE_HZ
+    base = np.sin(2 * np.pi * 20 * t)[:, None] * rng.uniform(0.01, 0.1, 12)[None, :]
+    return base + rng.normal(scale=3e-5, size=(n, 12))
+
+
+def _time_per_call(fn: Any, n: int) -> float:
+    fn(0)  # warm-up (numba compiles or loads its cache)
+    t0 = time.perf_counter()
+    for i in range(1, n + 1):
+        fn(i)
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def _pipeline_us(block: int, n: int) -> float:
+    pipe = Accel6Pipeline(ChannelTable.from_channels(_channels()))
+    volts = _volts(block)
+    return _time_per_call(lambda i: pipe.process(i * block, volts), n)
+
+
+class _NullPub:
+    def put(self, payload: bytes) -> None:
+        pass
+
+
+class _NullLink:
+    """Enough of `Link` for DaqService without zenoh: publishers that drop everything."""
+
+    def __init__(self) -> None:
+        self.keys = Keys("bench")
+        self.decode_errors: Counter[str] = Counter()
+        self.session = SimpleNamespace(liveliness=lambda: SimpleNamespace(
+            declare_subscriber=lambda *a: SimpleNamespace(undeclare=lambda: None)))
+
+    def publisher(self, key: str, *, express: bool = False) -> _NullPub:
+        return _NullPub()
+
+    def subscribe(self, key: str, codec: Any, handler: Any) -> Any:
+        return SimpleNamespace(undeclare=lambda: None)
+
+    def count_error(self, key: str, exc: Exception) -> None:
+        self.decode_errors[key] += 1
+
+
+def _service(tmp: str) -> Any:
+    from microvib.daq.shell.service import DaqService
+    from microvib.daq.shell.settings import DaqSettings
+
+    svc = DaqService(_NullLink(), DaqSettings(recordings_dir=tmp), _info())  # type: ignore[arg-type]
+    svc.start()
+    return svc
+
+
+def _service_us(n: int, record: bool) -> tuple[float, float]:
+    enc, dec = Codec(object), Codec(m.SensorBlock)
+    volts = _volts(250)
+    force = pack_array(np.full((250, 6), 0.3))
+    with tempfile.TemporaryDirectory() as tmp:
+        svc = _service(tmp)
+        if record:
+            svc.on_run(m.RunDoc(schema=S, kind="start", run_uid="bench", k=0,
+                                test_name="bench", metadata={"lines_hz": [20.0, 150.0, 300.0]}))
+
+        def one(i: int) -> None:
+            payload = enc.encode(m.SensorBlock(schema=S, seq=i, k0=i * 250, n_ticks=250,
+                                               n_channels=12, volts=pack_array(volts)))
+            svc.on_sensors(dec.decode(payload))
+            if record:
+                svc.on_drive(m.DriveBlock(schema=S, seq=i, epoch=1, k0=i * 250, n_ticks=250,
+                                          force_n=force))
+                if i % 200 == 0:
+                    svc.tick(now_s=float(i))  # a flush every 200 blocks (0.1 s at 2000/s)
+
+        us = _time_per_call(one, n)
+        t0 = time.perf_counter()
+        svc.products.set_lines((20.0, 150.0, 300.0))
+        svc.tick(now_s=1e9)
+        ui_ms = (time.perf_counter() - t0) * 1e3
+        svc.close("terminated", "bench")
+    return us, ui_ms
+
+
+def run_bench(quick: bool = False) -> dict[str, float]:
+    n = 500 if quick else 4000
+    hot, ui_ms = _service_us(n, record=False)
+    rec, _ = _service_us(n, record=True)
+    return {
+        "daq_us_per_block_b250": _pipeline_us(250, n),
+        "daq_us_per_block_b5": _pipeline_us(5, n),
+        "daq_hot_path_us_per_block_b250": hot,
+        "daq_record_us_per_block_b250": rec,
+        "daq_blocks_per_s_recording": 1e6 / rec,
+        "daq_ui_tick_ms": ui_ms,
+    }
