@@ -2,7 +2,7 @@
 
 Exit codes: 0 after SIGTERM/SIGINT (recording closed cleanly), 2 bad settings, 3 the plant
 never described itself, 4 the plant's channels cannot resolve six DOF (or its channel table
-is invalid).
+is invalid), 5 the router cannot be reached.
 """
 
 from __future__ import annotations
@@ -62,7 +62,12 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    with Link(settings.link, "daq") as link:
+    try:
+        link = Link(settings.link, "daq")
+    except Exception as exc:  # zenoh raises its own error type when no router answers
+        log.error("cannot open the zenoh session (%s): %s", settings.link.connect, exc)
+        return 5
+    with link:
         try:
             info = fetch_plant_info(link, settings.plant_info_timeout_s, stop)
         except TimeoutError as exc:
@@ -83,7 +88,10 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
         next_t = time.monotonic()
         try:
             while not stop.is_set():
-                service.tick()
+                try:
+                    service.tick()
+                except Exception:  # a failed UI update must not end the acquisition
+                    log.exception("periodic update failed")
                 next_t = max(next_t + period, time.monotonic())
                 stop.wait(max(0.0, next_t - time.monotonic()))
         finally:
