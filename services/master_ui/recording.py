@@ -14,6 +14,8 @@ from typing import Any
 import h5py
 import numpy as np
 from microvib.master_ui.core import results as res
+from microvib.master_ui.core.live import DwellView
+from microvib.master_ui.core.spectra import amplitude_spectrum
 from microvib.master_ui.core.validation import FrfTable
 from microvib.master_ui.report import RunData
 from microvib.proto import messages as m
@@ -31,12 +33,14 @@ def _text(v: Any) -> str:
 
 
 def open_recording(path: str | Path) -> h5py.File:
-    """Open read-only; a file whose writer died opens in SWMR-read mode."""
+    """Open read-only without a file lock (so a reader never keeps the DAQ from reopening
+    a file to stamp its final status); a file still or last written in SWMR mode opens in
+    SWMR-read mode."""
     try:
-        return h5py.File(path, "r")
+        return h5py.File(path, "r", locking=False)
     except OSError as first:
         try:
-            return h5py.File(path, "r", swmr=True)
+            return h5py.File(path, "r", swmr=True, locking=False)
         except OSError:
             raise RecordingError(f"{path}: cannot open as HDF5 ({first})") from None
 
@@ -48,11 +52,15 @@ def summary(path: str | Path) -> dict[str, Any]:
         if _text(a.get("format", "")) != FORMAT:
             raise RecordingError(f"{path}: not a {FORMAT} file")
         status = _text(a["status"]) if "status" in a else _status_row(f)[0]
+        try:
+            kind = str(json.loads(_text(a.get("metadata_json", "{}"))).get("kind", ""))
+        except ValueError:
+            kind = ""
         return {"path": str(path), "name": Path(path).name, "run_uid": _text(a["run_uid"]),
                 "test": _text(a.get("test_name", "")),
                 "start": _text(a.get("start_wall_time", "")), "status": status,
                 "reason": _text(a["reason"]) if "reason" in a else _status_row(f)[1],
-                "size_bytes": Path(path).stat().st_size}
+                "size_bytes": Path(path).stat().st_size, "kind": kind}
 
 
 def _status_row(f: h5py.File) -> tuple[str, str]:
@@ -122,6 +130,24 @@ def _frf(f: h5py.File) -> tuple[FrfTable | None, np.ndarray | None, str]:
     return FrfTable(freqs_hz=freqs[order], h=h), cond, method
 
 
+def dwell_end_k(f: h5py.File) -> int | None:
+    """The tick the steady state ended: the controller's last RUNNING -> RAMP_DOWN (or
+    -> ABORTED) transition among the recorded events; None if there is none."""
+    if "events" not in f:
+        return None
+    end = None
+    for ev in f["events"][:]:
+        if _text(ev["kind"]) != "sequencer_state":
+            continue
+        try:
+            data = json.loads(_text(ev["data_json"]) or "{}")
+        except ValueError:
+            continue
+        if data.get("from") == "RUNNING" and data.get("to") in ("RAMP_DOWN", "ABORTED"):
+            end = int(ev["k"])
+    return end
+
+
 def _accel(f: h5py.File, k_end: int | None, keep_s: float, fs_hz: float
            ) -> tuple[np.ndarray | None, float, int | None]:
     """accel6 rows up to k_end (the dwell's end), at most keep_s seconds of them."""
@@ -150,7 +176,8 @@ def load_recording(path: str | Path) -> RunData:
         spec = json.loads(_text(a["spec_json"])) if _text(a.get("spec_json", "")) else None
         rows, k_res = _results(f, run_uid, test)
         dwell = float((spec or {}).get("dwell_s", 2.0))
-        accel, t0, end_index = _accel(f, k_res, dwell, fs)
+        k_end = dwell_end_k(f)
+        accel, t0, end_index = _accel(f, k_end if k_end is not None else k_res, dwell, fs)
         frf, cond, method = _frf(f)
         status, reason = (_text(a["status"]), _text(a.get("reason", ""))) \
             if "status" in a else _status_row(f)
@@ -161,3 +188,12 @@ def load_recording(path: str | Path) -> RunData:
                        rig={"rig": _text(a.get("rig", ""))},
                        rig_toml=_text(a.get("rig_toml", "")), versions=versions,
                        source=f"recording {Path(path).name}")
+
+
+def load_dwell(path: str | Path, run_uid: str) -> DwellView | None:
+    """The dwell of `run_uid`'s test and its flattop amplitude spectrum (None if absent)."""
+    run = load_recording(path)
+    if run.run_uid != run_uid or run.accel_si is None or run.accel_si.shape[0] < 16:
+        return None
+    f, amp = amplitude_spectrum(run.accel_si, run.fs_hz)
+    return DwellView(run_uid, run.t0_s, run.fs_hz, run.accel_si, float(f[1]), amp)

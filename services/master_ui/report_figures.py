@@ -12,6 +12,7 @@ import io
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 from microvib.master_ui.core.units import LABELS, UNITS
 
 DPI = 80
@@ -75,13 +76,20 @@ def frf_figure(freqs_hz: np.ndarray, h: np.ndarray, cond: np.ndarray | None, tit
     si_units = ("(m/s^2)/N",) * 3 + ("(rad/s^2)/N",) * 3
     for i in range(6):
         ax = grid[i]
+        mag = np.abs(h[:, i, :])
+        positive = mag[mag > 0]
+        log = positive.size > 0 and positive.max() / positive.min() > 10
         for j in range(6):
-            ax.semilogy(freqs_hz, np.abs(h[:, i, j]) + 1e-300, marker, ms=3, lw=0.8,
-                        color=LEG_COLOURS[j], label=f"leg {j + 1}")
+            (ax.semilogy if log else ax.plot)(freqs_hz, mag[:, j] if not log else
+                                              mag[:, j] + 1e-300, marker, ms=3, lw=0.8,
+                                              color=LEG_COLOURS[j], label=f"leg {j + 1}")
         ax.set_ylabel(f"|H| {LABELS[i]}\n{si_units[i]}", fontsize=7)
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.grid(True, which="both", lw=0.3)
         ax.tick_params(labelsize=7)
-    grid[0].legend(fontsize=6, ncol=3)
+    handles, labels = grid[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=6, fontsize=7,
+               bbox_to_anchor=(0.5, 0.955))
     ax = grid[6]
     for j in range(6):
         ax.plot(freqs_hz, np.degrees(np.angle(h[:, 0, j])), marker, ms=3, lw=0.8,
@@ -92,8 +100,11 @@ def frf_figure(freqs_hz: np.ndarray, h: np.ndarray, cond: np.ndarray | None, tit
     ax.tick_params(labelsize=7)
     ax = grid[7]
     if cond is not None and len(cond):
-        ax.semilogy(freqs_hz, cond, marker, ms=3, lw=0.9, color="#444444")
+        log = cond.min() > 0 and cond.max() / cond.min() > 10
+        (ax.semilogy if log else ax.plot)(freqs_hz, cond, marker, ms=3, lw=0.9,
+                                          color="#444444")
     ax.set_ylabel("cond(H)", fontsize=8)
+    ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("frequency (Hz)", fontsize=8)
     ax.grid(True, which="both", lw=0.3)
     ax.tick_params(labelsize=7)

@@ -88,6 +88,31 @@ class StreamRing:
         return t0, self._buf[idx]
 
 
+class DwellView:
+    """The steady state of the last test, read from its recording: accel_si (n, 6) SI at
+    fs_hz from t0_s (emulated s), and its amplitude spectrum (bin spacing df_hz, SI)."""
+
+    def __init__(self, run_uid: str, t0_s: float, fs_hz: float, accel_si: np.ndarray,
+                 df_hz: float, spectrum_si: np.ndarray) -> None:
+        self.run_uid = run_uid
+        self.t0_s, self.fs_hz = t0_s, fs_hz
+        self.y = np.asarray(accel_si, dtype=float) / SCALE_SI
+        self.df_hz, self.spectrum_si = df_hz, spectrum_si
+
+    @property
+    def size(self) -> int:
+        return self.y.shape[0]
+
+    @property
+    def rate_hz(self) -> float:
+        return self.fs_hz
+
+    def window(self, duration_s: float) -> tuple[float, np.ndarray]:
+        """The last duration_s of the dwell (operator units) and the time of its start."""
+        m = min(self.size, max(2, math.ceil(duration_s * self.fs_hz)))
+        return self.t0_s + (self.size - m) / self.fs_hz, self.y[self.size - m:]
+
+
 def envelope(y: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray]:
     """Reduce y (n, c) to at most max_points rows keeping each bucket's min and max in time
     order (a sinusoid keeps its peaks). Returns (sample indices (m,), values (m, c))."""

@@ -72,13 +72,16 @@ def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
     st = view.follower.status
     moving = st is not None and st.sequencer_state in BUSY
     with view.lock:
-        use_dwell = hold == "dwell" or (hold == "auto" and not moving
-                                        and view.dwell_stream.size > 0)
-        ring = view.dwell_stream if use_dwell else view.stream
-        spec = view.dwell_spectrum if use_dwell and view.dwell_spectrum else view.spectrum
+        dwell = view.dwell
+        use_dwell = dwell is not None and (hold == "dwell" or (hold == "auto" and not moving))
         win = window_s or auto_window_s(freqs)
-        t0, y = ring.window(win)
-        rate = ring.rate_hz
+        if use_dwell:
+            t0, y = dwell.window(win)
+            rate = dwell.rate_hz
+        else:
+            t0, y = view.stream.window(win)
+            rate = view.stream.rate_hz
+        spec = view.spectrum
         lines = view.lines
         band = view.plant_info.band_hz if view.plant_info else [0.0, 300.0]
     frame: dict[str, Any] = {"type": "live", "window_s": win, "freqs_hz": freqs,
@@ -86,9 +89,12 @@ def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
     if y.shape[0]:
         idx, yv = envelope(y, max_points)
         frame["time"] = {"t0_s": t0, "t_s": _r(idx / rate, 6), "y": _r(yv.T)}
-    if spec is not None:
+    fmax = f_max_hz or 1.2 * float(band[1])
+    if use_dwell:
+        f, a = reduce_spectrum(dwell.df_hz, dwell.spectrum_si, fmax, max_points)
+        frame["spectrum"] = {"f_hz": _r(f, 6), "y": _r(a.T), "window": "flattop"}
+    elif spec is not None:
         amp = np.frombuffer(spec.amplitude, dtype="<f8").reshape(spec.n_bins, 6)
-        fmax = f_max_hz or 1.2 * float(band[1])
         f, a = reduce_spectrum(spec.df_hz, amp, fmax, max_points)
         frame["spectrum"] = {"f_hz": _r(f, 6), "y": _r(a.T), "k_end": spec.k_end,
                              "window": spec.window}

@@ -24,6 +24,7 @@ def history_json(view: LabView, recordings_dir: Path) -> dict[str, Any]:
         rec = by_uid.pop(r["run_uid"], None)
         runs.append({
             "run_uid": r["run_uid"], "test": r["test"], "exit_status": r["exit_status"],
+            "kind": str((r.get("metadata") or {}).get("kind", "")),
             "reason": r["reason"], "started": r["started"],
             "max_error_pct": max((abs(x.error_pct) for x in rows), default=None),
             "passed": bool(rows) and all(x.passed for x in rows),
@@ -32,7 +33,7 @@ def history_json(view: LabView, recordings_dir: Path) -> dict[str, Any]:
         })
     for f in files:  # recordings of runs this UI did not follow
         if f["run_uid"] in by_uid:
-            runs.append({"run_uid": f["run_uid"], "test": f["test"],
+            runs.append({"run_uid": f["run_uid"], "test": f["test"], "kind": f.get("kind", ""),
                          "exit_status": f["status"], "reason": f["reason"],
                          "started": f["start"], "max_error_pct": None, "passed": None,
                          "recording": f["name"], "report": f"/api/report/{f['name']}"})

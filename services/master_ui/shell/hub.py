@@ -11,13 +11,15 @@ import logging
 import threading
 import time
 from collections import deque
+from pathlib import Path
 from typing import Any
 
 import msgspec
 import numpy as np
 import zenoh
-from microvib.master_ui.core.live import StreamRing
+from microvib.master_ui.core.live import DwellView, StreamRing
 from microvib.master_ui.core.validation import FrfTable, frf_table
+from microvib.master_ui.recording import load_dwell
 from microvib.master_ui.shell.client import ControllerClient, Follower
 from microvib.master_ui.shell.plant import fetch_plant_info
 from microvib.proto import messages as m
@@ -32,7 +34,8 @@ MAX_HISTORY = 200
 class LabView:
     """Latest state of every service, the FRF, results, run history and the live stream."""
 
-    def __init__(self, link: Link, stream_capacity: int = 32768) -> None:
+    def __init__(self, link: Link, recordings_dir: str = "runs",
+                 stream_capacity: int = 32768) -> None:
         self.link = link
         self.keys = link.keys
         self.lock = threading.Lock()
@@ -49,10 +52,13 @@ class LabView:
         self.runs: dict[str, dict[str, Any]] = {}  # run_uid -> history entry
         self.results: m.ResultsMsg | None = None
         self.stream = StreamRing(stream_capacity)
-        # The steady state of the last run (sequencer RUNNING), held for the page after the
-        # run ends, as the paper's Figures 9-11 show it.
-        self.dwell_stream = StreamRing(stream_capacity)
-        self.dwell_spectrum: m.SpectrumMsg | None = None
+        # The steady state of the last test, from its recording once the DAQ has closed it:
+        # the page shows it after the run as the paper's Figures 9-11 do. (In fast pacing
+        # the 5 Hz wall-clock stream rarely samples a dwell that lasts 0.1 s of wall time.)
+        self.dwell: DwellView | None = None
+        self.recordings_dir = Path(recordings_dir)
+        self.recording_paths: dict[str, str] = {}  # run uid -> file, from DAQ events
+        self.closed_recordings: deque[str] = deque(maxlen=MAX_HISTORY)
         self.versions = {"plant_info": 0, "frf": 0, "results": 0, "runs": 0}
         self.received: dict[str, int] = {}
         self.loaded_spec_json = ""  # what the UI last loaded successfully
@@ -92,25 +98,15 @@ class LabView:
                 self._count(attr)
         return handler
 
-    def _running(self) -> bool:
-        st = self.follower.status
-        return st is not None and st.sequencer_state == "RUNNING"
-
     def _on_stream(self, msg: m.StreamMsg) -> None:
         accel = np.frombuffer(msg.accel, dtype="<f8").reshape(msg.n, 6)
-        running = self._running()
         with self.lock:
             self.stream.append(msg.k0, msg.decimation, accel)
-            if running:
-                self.dwell_stream.append(msg.k0, msg.decimation, accel)
             self._count("stream")
 
     def _on_spectrum(self, msg: m.SpectrumMsg) -> None:
-        running = self._running()
         with self.lock:
             self.spectrum = msg
-            if running:
-                self.dwell_spectrum = msg
             self._count("spectrum")
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
@@ -131,6 +127,15 @@ class LabView:
             self._frf_wanted = True
 
     def _on_event(self, ev: m.Event) -> None:
+        path = ev.data.get("path") if ev.source == "daq" else None
+        if ev.kind == "recording_opened" and isinstance(path, str):
+            with self.lock:
+                self.recording_paths[str(ev.data.get("run_uid", ""))] = path
+                while len(self.recording_paths) > MAX_HISTORY:
+                    self.recording_paths.pop(next(iter(self.recording_paths)))
+        elif ev.kind == "recording_closed" and isinstance(path, str):
+            with self.lock:
+                self.closed_recordings.append(path)
         self._add_event({"source": ev.source, "kind": ev.kind, "severity": ev.severity,
                          "message": ev.message, "k": ev.k})
 
@@ -158,10 +163,9 @@ class LabView:
                         self.versions["runs"] += 1
             case m.RunDoc():
                 self._on_run_doc(msg)
-            case m.ControllerStatus(sequencer_state="RAMP_UP"):
+            case m.ControllerStatus(sequencer_state="RAMP_UP") if self.dwell is not None:
                 with self.lock:  # a new test: forget the previous steady state
-                    self.dwell_stream.clear()
-                    self.dwell_spectrum = None
+                    self.dwell = None
 
     def _on_run_doc(self, doc: m.RunDoc) -> None:
         with self.lock:
@@ -175,9 +179,37 @@ class LabView:
             else:
                 run["exit_status"], run["reason"] = doc.exit_status, doc.reason
                 run["stopped"] = time.time()
+                if doc.metadata.get("kind") == "test":
+                    threading.Thread(target=self._load_dwell, args=(doc.run_uid,),
+                                     daemon=True, name="dwell").start()
             while len(self.runs) > MAX_HISTORY:
                 self.runs.pop(next(iter(self.runs)))
             self.versions["runs"] += 1
+
+    def _load_dwell(self, run_uid: str, timeout_s: float = 15.0) -> None:
+        """Read the dwell of a finished test from its recording, once the DAQ has announced
+        that it closed the file (never while the DAQ may still write it)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not self._stop.is_set():
+            with self.lock:
+                path = self.recording_paths.get(run_uid)
+                closed = path is not None and path in self.closed_recordings
+            if closed:
+                if not Path(path).exists():  # the DAQ runs elsewhere: try our directory
+                    path = str(self.recordings_dir / Path(path).name)
+                break
+            self._stop.wait(0.05)
+        else:
+            log.info("no closed recording of %s: the page keeps the live view", run_uid)
+            return
+        try:
+            dwell = load_dwell(path, run_uid)
+        except Exception as exc:  # a file the DAQ wrote otherwise than expected
+            log.warning("dwell of %s from %s: %s", run_uid, path, exc)
+            return
+        if dwell is not None:
+            with self.lock:
+                self.dwell = dwell
 
     # --- plant description ----------------------------------------------------------------
 

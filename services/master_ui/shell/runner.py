@@ -1,9 +1,10 @@
 """Drive tests through a running lab: load, identify, start, wait, collect (no printing).
 
-`TestRunner` runs one TestSpec after another on a controller (reset between them) and
-returns an `Outcome` per test: final state, results, identification and emulated times.
-Waiting is bounded by a stall timeout: while the controller is busy its tick counter must
-advance, else the run is declared stuck.
+`TestRunner` runs one TestSpec after another on a controller and returns an `Outcome` per
+test: how it ended, results, FRF, identification and emulated times. The end of each phase
+is the controller's stop document for the run uid its command reply named, so a status
+from before the command can never be mistaken for its end. Waiting is bounded: while the
+controller works its tick counter must advance (stall_s), and max_wait_s bounds the rest.
 """
 
 from __future__ import annotations
@@ -12,9 +13,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from microvib.master_ui.shell.client import TERMINAL, CommandError, ControllerClient, Follower
+from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.proto import messages as m
 from microvib.proto.testspec import TestSpec
+
+S = m.SCHEMA_VERSION
+END_STATE = {"success": "DONE", "abort": "ABORTED", "fault": "FAULT"}
 
 
 class RunStuck(TimeoutError):
@@ -23,7 +27,7 @@ class RunStuck(TimeoutError):
 
 @dataclass
 class Outcome:
-    """How one test ended. Times in s; k in ticks."""
+    """How one test ended. Times in s."""
 
     spec: TestSpec
     state: str = ""
@@ -75,61 +79,75 @@ class TestRunner:
         out = Outcome(spec=spec, ident_method=self.identify or spec.identification.method)
         status = self.wait_ready()
         if status.sequencer_state in ("ABORTED", "FAULT"):
-            self.client.must(m.Reset(schema=m.SCHEMA_VERSION))
-        k_start = self._k()
+            self.client.must(m.Reset(schema=S))
+        k_start = status.k
         mark = self.follower.mark()
-        self.client.must(m.LoadTest(schema=m.SCHEMA_VERSION, spec_json=spec.model_dump_json()))
-        k_ident = self._k()
-        self.client.must(m.Identify(schema=m.SCHEMA_VERSION,
-                                    method=out.ident_method))  # type: ignore[arg-type]
-        st = self._wait({"READY", *TERMINAL}, mark, "identification")
-        out.frf = self.follower.latest_frf(mark)
-        out.ident_emulated_s = (out.frf.emulated_s if out.frf and out.frf.emulated_s
-                                else (st.k - k_ident) * m.TICK_S)
-        if st.sequencer_state == "READY":
-            run_mark = self.follower.mark()
-            reply = self.client.must(m.Start(schema=m.SCHEMA_VERSION,
-                                             iterations=self.iterations))
+        self.client.must(m.LoadTest(schema=S, spec_json=spec.model_dump_json()))
+        reply = self.client.must(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
+        ident_uid = str(reply.data.get("run_uid", ""))
+        doc = self._wait_end(ident_uid, mark, "identification")
+        out.frf = self._frf_of(ident_uid)
+        out.ident_emulated_s = out.frf.emulated_s if out.frf and out.frf.emulated_s else \
+            max(0.0, (doc.k - k_start) * m.TICK_S)
+        if doc.exit_status == "success":
+            reply = self.client.must(m.Start(schema=S, iterations=self.iterations))
             out.run_uid = str(reply.data.get("run_uid", ""))
-            st = self._wait(TERMINAL, run_mark, "the run")
-            out.results = self._final_results(run_mark, st)
-        out.state = st.sequencer_state
-        out.reason = st.fault_cause or self._stop_reason(mark)
-        out.emulated_s = (st.k - k_start) * m.TICK_S
+            doc = self._wait_end(out.run_uid, mark, "the run")
+            out.results = self._final_results(out.run_uid, doc)
+        else:
+            out.run_uid = ident_uid
+        out.state = END_STATE.get(doc.exit_status, doc.exit_status.upper())
+        out.reason = doc.reason
+        out.emulated_s = (doc.k - k_start) * m.TICK_S
         out.events = self.follower.events_after(mark)
-        if out.results is not None:
-            out.run_uid = out.results.run_uid
         if self.recording_of is not None and out.run_uid:
             out.recording = self.recording_of(out.run_uid)
         return out
 
-    def _k(self) -> int:
-        st = self.follower.status
-        return st.k if st is not None else 0
+    def _frf_of(self, run_uid: str) -> m.FrfMsg | None:
+        with self.follower._cond:
+            for _, msg in reversed(self.follower.frfs):
+                if msg.run_uid == run_uid:
+                    return msg
+        return None
 
-    def _stop_reason(self, mark: int) -> str:
-        doc = self.follower.run_doc("stop", mark)
-        return doc.reason if doc is not None else ""
+    def _final_results(self, run_uid: str, doc: m.RunDoc) -> m.ResultsMsg | None:
+        def final() -> m.ResultsMsg | None:
+            for _, msg in reversed(self.follower.results):
+                if msg.run_uid == run_uid and msg.final:
+                    return msg
+            return None
 
-    def _final_results(self, mark: int, st: m.ControllerStatus) -> m.ResultsMsg | None:
-        if st.sequencer_state != "DONE":
-            return self.follower.final_results(mark)
+        if doc.exit_status != "success":
+            with self.follower._cond:
+                return final()
         try:  # published at the end of the dwell, so normally already here
-            return self.follower.wait_for(lambda: self.follower.final_results(mark), 5.0,
-                                          "the final results")
+            return self.follower.wait_for(final, 5.0, "the final results")
         except TimeoutError:
             return None
 
-    def _wait(self, states: set[str] | frozenset[str], after: int, what: str
-              ) -> m.ControllerStatus:
-        """Wait for a state in `states`, reporting progress; fail when the tick counter stands
-        still for stall_s (in fast pacing an idle controller holds its clock) or after
-        max_wait_s in all."""
+    def _stop_doc(self, run_uid: str, mark: int) -> m.RunDoc | None:
+        for seq, doc in self.follower.run_docs:
+            if seq > mark and doc.kind == "stop" and doc.run_uid == run_uid:
+                return doc
+        st = self.follower.status
+        if st is not None and self.follower.status_seq > mark and \
+                st.sequencer_state == "FAULT":
+            # a fault outside any run ends it too (the run may have no stop document)
+            return m.RunDoc(schema=S, kind="stop", run_uid=run_uid, k=st.k, test_name="",
+                            exit_status="fault", reason=st.fault_cause)
+        return None
+
+    def _wait_end(self, run_uid: str, mark: int, what: str) -> m.RunDoc:
+        """The stop document of run_uid, reporting progress; fail when the tick counter
+        stands still for stall_s (in fast pacing an idle controller holds its clock) or
+        after max_wait_s in all."""
         started = last_change = time.monotonic()
         last_k = -1
         while True:
             try:
-                return self.follower.wait_status(states, after, timeout_s=0.25)
+                return self.follower.wait_for(lambda: self._stop_doc(run_uid, mark), 0.1,
+                                              f"the end of {what}")
             except TimeoutError:
                 pass
             st = self.follower.status

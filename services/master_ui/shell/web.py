@@ -242,7 +242,7 @@ def _refusal(reply: dict[str, Any]) -> dict[str, Any]:
 def serve(settings: UiSettings) -> int:
     """Open the link (the 'ui' liveliness token goes up first), then serve until signalled."""
     link = Link(settings.link, "ui")
-    view = LabView(link)
+    view = LabView(link, settings.recordings_dir)
     ui = UiApp(view, settings)
     server = uvicorn.Server(uvicorn.Config(ui.app, host=settings.host, port=settings.port,
                                            log_level="warning", lifespan="on"))

@@ -167,7 +167,7 @@
     const {data: h} = await api("/api/history");
     if (!h) return;
     $("history-info").textContent = "recordings in " + h.recordings_dir;
-    $("history-table").tBodies[0].innerHTML = h.runs.map(r => `<tr><td class=l>${esc(r.test)}</td><td class=l>${esc(r.run_uid.slice(0, 12))}</td>
+    $("history-table").tBodies[0].innerHTML = h.runs.map(r => `<tr><td class=l>${esc(r.test)}</td><td class=l>${esc(r.kind || "")}</td><td class=l>${esc(r.run_uid)}</td>
       <td class=l>${esc(r.exit_status || "running")}${r.reason ? ": " + esc(r.reason) : ""}</td><td>${r.max_error_pct === null ? "-" : num(r.max_error_pct, 2)}</td>
       <td class=l>${r.recording ? `<a href="/api/recordings/${encodeURIComponent(r.recording)}" download>${esc(r.recording)}</a>` : "-"}</td>
       <td class=l><a href="${r.report}" download>report</a></td></tr>`).join("");

@@ -18,10 +18,12 @@ const MVPlot = (() => {
     return out;
   }
 
-  function fmt(v) {
+  // A tick label with as many decimals as the tick step needs (90.15, 90.20, ...).
+  function fmt(v, step) {
     const a = Math.abs(v);
     if (a === 0) return "0";
-    if (a >= 1e4 || a < 1e-3) return v.toExponential(0);
+    if (a >= 1e5 || a < 1e-4) return v.toExponential(1);
+    if (step) return v.toFixed(Math.max(0, Math.min(6, -Math.floor(Math.log10(step) + 1e-9))));
     return +v.toPrecision(3) + "";
   }
 
@@ -54,18 +56,21 @@ const MVPlot = (() => {
     ctx.font = "10px sans-serif"; ctx.fillStyle = "#444";
     ctx.textAlign = "right"; ctx.textBaseline = "middle";
     const yt = logy ? Array.from({length: Math.round(b - a) + 1}, (_, i) => Math.pow(10, a + i)) : ticks(ylo, yhi, 3);
+    const ystep = logy || yt.length < 2 ? 0 : yt[1] - yt[0];
     ctx.strokeStyle = "#e5e5e5";
     for (const v of yt) {
       const yy = Y(v);
       if (yy < y0 - 1 || yy > y0 + h + 1) continue;
       ctx.beginPath(); ctx.moveTo(x0, yy); ctx.lineTo(x0 + w, yy); ctx.stroke();
-      ctx.fillText(fmt(v), x0 - 3, yy);
+      ctx.fillText(fmt(v, ystep), x0 - 3, yy);
     }
     ctx.textAlign = "center"; ctx.textBaseline = "top";
-    for (const v of ticks(xlo, xhi, 6)) {
+    const xt = ticks(xlo, xhi, 6);
+    const xstep = xt.length > 1 ? xt[1] - xt[0] : 0;
+    for (const v of xt) {
       const xx = X(v);
       ctx.beginPath(); ctx.moveTo(xx, y0); ctx.lineTo(xx, y0 + h); ctx.stroke();
-      if (p.showX !== false) ctx.fillText(fmt(v), xx, y0 + h + 2);
+      if (p.showX !== false) ctx.fillText(fmt(v, xstep), xx, y0 + h + 2);
     }
     ctx.save(); ctx.beginPath(); ctx.rect(x0, y0, w, h); ctx.clip();
     p.ys.forEach((ys, k) => {

@@ -1,0 +1,80 @@
+"""`microvib run`: usage errors without a lab, and real runs on a private lab."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from microvib.master_ui.shell import run_cli
+
+
+@pytest.mark.parametrize("argv", [
+    ["no-such-preset"], ["paper-table5", "--iterate", "50"],
+    ["paper-table5", "--rig", "/nonexistent.toml"], ["paper-table5", "--pace", "warp"], [],
+])
+def test_usage_and_spec_errors_exit_2(argv, capsys) -> None:
+    assert run_cli.command("run", argv) == 2
+    assert capsys.readouterr().err
+
+
+def test_invalid_spec_file_names_the_field(tmp_path, capsys) -> None:
+    spec = tmp_path / "bad.toml"
+    spec.write_text('name = "bad"\n[[lines]]\nfreq_hz = 0.0\nx_mg = 1.0\n')
+    assert run_cli.command("run", [str(spec)]) == 2
+    assert "lines.0.freq_hz" in capsys.readouterr().err
+
+
+def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "microvib.cli", "run", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=240)
+
+
+@pytest.mark.integration
+def test_table5_json_csv_html(tmp_path) -> None:
+    out = _run(["paper-table5", "--json", "r.json", "--csv", "r.csv", "--html", "r.html"],
+               tmp_path)
+    assert out.returncode == 0, out.stdout + out.stderr
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["test"] == "table5" and len(doc["lines"]) == 18
+    assert max(abs(x["error_pct"]) for x in doc["lines"]) <= 1.0
+    assert {x["unit"] for x in doc["lines"]} == {"mg", "mrad/s^2"}
+    assert doc["identification"]["method"] == "stepped"
+    assert doc["identification"]["emulated_s"] > 0
+    assert doc["timing"]["emulated_s"] > doc["timing"]["wall_s"] > 0
+    assert "18/18 pass" in out.stdout and "[1/1] table5" in out.stderr
+    assert len((tmp_path / "r.csv").read_text().splitlines()) == 19
+    html = (tmp_path / "r.html").read_text()
+    assert html.count("data:image/png") == 3 and "table5" in html
+
+
+@pytest.mark.integration
+def test_alarm_then_abort_rows(tmp_path) -> None:
+    """Row 1 ends DONE outside its (tiny) alarm band; row 2 crosses its abort band: exit 3,
+    and the JSON still holds row 1."""
+    (tmp_path / "two.toml").write_text("""
+[defaults]
+ramp_s = 0.2
+settle_s = 0.5
+dwell_s = 0.5
+identification = { method = "stepped", settle_s = 0.5, periods = 10 }
+
+[[rows]]
+name = "alarm"
+alarm_pct = 0.0001
+lines = [{ freq_hz = 40.0, x_mg = 20.0 }]
+
+[[rows]]
+name = "abort"
+alarm_pct = 0.0001
+abort_pct = 0.0001
+lines = [{ freq_hz = 40.0, x_mg = 20.0 }]
+""")
+    out = _run(["two.toml", "--json", "r.json"], tmp_path)
+    assert out.returncode == 3, out.stdout + out.stderr
+    assert "abort ended ABORTED" in out.stderr
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert [x["axis"] for x in doc["lines"]][:1] == ["x"]
+    assert "ALARM" in out.stdout
