@@ -117,11 +117,44 @@ def run_figures(run: RunData) -> list[str]:
     return out
 
 
-def _frf_section(run: RunData) -> str:
+def merged_frf(runs: Sequence[RunData]) -> tuple[FrfTable, np.ndarray | None, str] | None:
+    """Every run's FRF lines in one table, sorted by frequency (a later run's line wins
+    where two runs identified the same frequency), with cond and the methods used."""
+    lines: dict[float, tuple[np.ndarray, float]] = {}
+    methods: list[str] = []
+    for run in runs:
+        if run.frf is None:
+            continue
+        if run.frf_method and run.frf_method not in methods:
+            methods.append(run.frf_method)
+        for i, f in enumerate(run.frf.freqs_hz):
+            c = float(run.cond[i]) if run.cond is not None and i < len(run.cond) else np.nan
+            lines[round(float(f), 6)] = (run.frf.h[i], c)
+    if not lines:
+        return None
+    freqs = np.array(sorted(lines))
+    h = np.array([lines[f][0] for f in freqs])
+    cond = np.array([lines[f][1] for f in freqs])
+    return FrfTable(freqs_hz=freqs, h=h), cond, "+".join(methods) or "identified"
+
+
+def frf_section(runs: Sequence[RunData]) -> str:
+    """One FRF figure for the whole report (all identified lines of all runs)."""
+    merged = merged_frf(runs)
+    if merged is None:
+        return "<p class=note>No FRF recorded.</p>"
+    table, cond, method = merged
+    title = f"FRF ({method}, {table.freqs_hz.size} lines)"
+    return _img(figs.frf_figure(table.freqs_hz, table.h, cond, title), "FRF")
+
+
+def _frf_note(run: RunData) -> str:
     if run.frf is None or run.frf.freqs_hz.size == 0:
         return "<p class=note>No FRF in this run.</p>"
-    title = f"FRF ({run.frf_method or 'identified'}, {run.frf.freqs_hz.size} lines)"
-    return _img(figs.frf_figure(run.frf.freqs_hz, run.frf.h, run.cond, title), "FRF")
+    cond = "" if run.cond is None or not len(run.cond) else \
+        f", cond {np.nanmin(run.cond):.3g} - {np.nanmax(run.cond):.3g}"
+    return (f"<p class=note>FRF: {_e(run.frf_method or 'identified')}, "
+            f"{run.frf.freqs_hz.size} line(s){cond}.</p>")
 
 
 def _rig_section(run: RunData) -> str:
@@ -149,7 +182,7 @@ def run_section(run: RunData, index: int) -> str:
     body = [head, rows_table(run.rows) if run.rows else "<p class=note>No results.</p>"]
     body += run_figures(run) or ["<p class=note>No recorded samples: no time-domain or "
                                  "spectrum figure.</p>"]
-    body.append(_frf_section(run))
+    body.append(_frf_note(run))
     body += [f"<p class=note>{_e(n)}</p>" for n in run.notes]
     if run.spec:
         body.append("<details><summary>test spec</summary><pre>"
@@ -174,6 +207,7 @@ def render_html(runs: Sequence[RunData], title: str) -> str:
         "<h2>Results</h2>", rows_table(all_rows) if all_rows else "<p>No results.</p>",
         f"<pre>{_e(res.table_text(all_rows))}</pre>" if all_rows else "",
         f"<ol>{toc}</ol>" if len(runs) > 1 else "",
+        "<h2>Identification</h2>", frf_section(runs),
         *(run_section(run, i) for i, run in enumerate(runs, 1)),
         "<h2>Rig</h2>", _rig_section(runs[0]) if runs else "",
         "</body></html>",

@@ -58,7 +58,8 @@ def test_report_cli_by_uid_and_multi_run(tmp_path, capsys):
                                          "-o", str(out)])
     assert code == 0
     html = out.read_text()
-    assert "1. one" in html and "2. table5" in html and html.count("data:image/png") == 6
+    assert "1. one" in html and "2. table5" in html and html.count("data:image/png") == 5
+    assert "FRF: stepped, 1 line(s)" in html and "FRF: stepped, 3 line(s)" in html
     assert report_cli.command("report", ["nope", "--recordings-dir", str(tmp_path)]) == 2
     assert "nope: no run" in capsys.readouterr().err
 

@@ -47,7 +47,7 @@ def test_table5_json_csv_html(tmp_path) -> None:
     assert "18/18 pass" in out.stdout and "[1/1] table5" in out.stderr
     assert len((tmp_path / "r.csv").read_text().splitlines()) == 19
     html = (tmp_path / "r.html").read_text()
-    assert html.count("data:image/png") == 3 and "table5" in html
+    assert html.count("data:image/png") == 3 and "table5" in html  # time, spectrum, FRF
 
 
 @pytest.mark.integration

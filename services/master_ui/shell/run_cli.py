@@ -141,8 +141,8 @@ def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) 
             for i, spec in enumerate(specs, 1):
                 progress.begin(i, spec, follower.status.k if follower.status else 0)
                 outcomes.append(runner.run(spec))
-                if not outcomes[-1].completed:
-                    break
+                if outcomes[-1].state == "FAULT":
+                    break  # latched: the lab needs attention; an abort ends only its row
         except RunStuck as exc:
             progress.end()
             print(f"microvib run: {exc}", file=sys.stderr)
@@ -178,10 +178,13 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
 
         args.html_file.write_text(report_for_outcomes(outcomes, plant_info, summary))
     failed = [o for o in outcomes if not o.completed]
-    if failed or len(outcomes) < len(specs):
-        o = failed[0] if failed else outcomes[-1]
+    for o in failed:
         print(f"microvib run: {o.spec.name} ended {o.state or 'incomplete'}"
               f"{': ' + o.reason if o.reason else ''}", file=sys.stderr)
+    if len(outcomes) < len(specs):
+        print(f"microvib run: {len(specs) - len(outcomes)} row(s) not run after the fault",
+              file=sys.stderr)
+    if failed or len(outcomes) < len(specs):
         return EXIT_ABORTED
     return EXIT_PASS if all(r.passed for r in rows) and res.all_within_bands(
         o.results for o in outcomes if o.results) else EXIT_OUT_OF_BAND
