@@ -35,9 +35,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     logging.basicConfig(level=settings.log_level,
                         format="%(asctime)s ui %(levelname)s %(message)s")
+    from microvib.proto.transport import Link
+
+    link = Link(settings.link, "ui")  # presence first: the lab waits for this token
     from microvib.master_ui.shell.web import serve
 
-    return serve(settings)
+    return serve(settings, link)
 
 
 if __name__ == "__main__":

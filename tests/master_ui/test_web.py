@@ -137,3 +137,21 @@ def test_frames_go_to_clients_by_window():
         return a.queue.get_nowait(), b.queue.get_nowait()
 
     assert asyncio.run(run()) == ('{"w":null}', '{"w":0.5}')
+
+
+def _request(method: str, headers: dict[str, str]):
+    from starlette.requests import Request
+
+    return Request({"type": "http", "method": method, "path": "/api/cmd/start",
+                    "headers": [(k.encode(), v.encode()) for k, v in headers.items()]})
+
+
+def test_commands_only_from_this_pages_origin_and_as_json():
+    host = {"host": "127.0.0.1:8080"}
+    json_ct = {"content-type": "application/json"}
+    assert UiApp._foreign(_request("POST", {**host, **json_ct,
+                                            "origin": "http://127.0.0.1:8080"})) == ""
+    assert UiApp._foreign(_request("POST", {**host, **json_ct})) == ""  # curl, scripts
+    assert "origin" in UiApp._foreign(_request("POST", {**host, **json_ct,
+                                                        "origin": "http://evil.example"}))
+    assert "JSON" in UiApp._foreign(_request("POST", {**host, "content-type": "text/plain"}))

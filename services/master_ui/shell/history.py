@@ -8,7 +8,6 @@ from typing import Any
 from microvib.master_ui.core import results as res
 from microvib.master_ui.recording import SUFFIXES, list_recordings
 from microvib.master_ui.shell.hub import LabView
-from microvib.master_ui.shell.reports import report_for_ref
 
 
 def history_json(view: LabView, recordings_dir: Path) -> dict[str, Any]:
@@ -51,6 +50,8 @@ def safe_recording(recordings_dir: Path, name: str) -> Path | None:
 
 
 def report_for(view: LabView, recordings_dir: Path, ref: str) -> tuple[str, str]:
+    from microvib.master_ui.shell.reports import report_for_ref  # matplotlib: on demand
+
     with view.lock:
         runs = {uid: dict(r) for uid, r in view.runs.items()}
         info, frf = view.plant_info, view.frf_msg

@@ -11,6 +11,7 @@ Exit codes: 0 every line within its bands; 1 a line out of band; 2 usage or spec
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import sys
@@ -113,6 +114,9 @@ def command(name: str, argv: list[str]) -> int:
                       services=("plant", "daq", "controller"))
     try:
         code = _run_lab(args, specs, opts)
+    except KeyboardInterrupt:
+        print("\nmicrovib run: interrupted", file=sys.stderr)
+        return EXIT_ABORTED
     except (OSError, TimeoutError, ChildDied, CommandError) as exc:
         print(f"\nmicrovib run: {exc}\nmicrovib run: service logs in {log_dir}",
               file=sys.stderr)
@@ -133,7 +137,8 @@ def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) 
         client = ControllerClient(lab.link.session, lab.link.keys)
         runner = TestRunner(client, follower, identify=args.identify,
                             iterations=args.iterate, stall_s=args.stall_timeout,
-                            on_progress=progress, recording_of=recording.path_of)
+                            on_progress=progress, recording_of=recording.path_of,
+                            health=lambda: _check_children(lab))
         runner.wait_ready()
         outcomes: list[Outcome] = []
         t0 = time.perf_counter()
@@ -143,9 +148,16 @@ def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) 
                 outcomes.append(runner.run(spec))
                 if outcomes[-1].state == "FAULT":
                     break  # latched: the lab needs attention; an abort ends only its row
-        except RunStuck as exc:
+        except (RunStuck, ChildDied) as exc:
             progress.end()
             print(f"microvib run: {exc}", file=sys.stderr)
+            return EXIT_ABORTED
+        except KeyboardInterrupt:
+            progress.end()
+            with contextlib.suppress(Exception):  # ramp down before the lab goes away
+                client.send(m.Abort(schema=m.SCHEMA_VERSION, reason="microvib run "
+                                    "interrupted"), timeout_s=2.0)
+            print("microvib run: interrupted", file=sys.stderr)
             return EXIT_ABORTED
         wall_s = time.perf_counter() - t0
         progress.end()
@@ -188,6 +200,13 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
         return EXIT_ABORTED
     return EXIT_PASS if all(r.passed for r in rows) and res.all_within_bands(
         o.results for o in outcomes if o.results) else EXIT_OUT_OF_BAND
+
+
+def _check_children(lab: Lab) -> None:
+    """Raise ChildDied as soon as a lab process has exited."""
+    for name, proc in lab.children.items():
+        if proc.poll() is not None:
+            raise ChildDied(name, proc.returncode)
 
 
 class _RecordingWatch:

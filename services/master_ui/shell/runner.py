@@ -63,6 +63,7 @@ class TestRunner:
     max_wait_s: float = 3600.0
     on_progress: ProgressFn | None = None
     recording_of: Callable[[str], str] | None = None
+    health: Callable[[], None] | None = None  # raises when a lab process died
 
     def wait_ready(self, timeout_s: float = 30.0) -> m.ControllerStatus:
         """Wait until the controller runs with its outputs enabled (runtime RUN, I/O OP):
@@ -150,6 +151,8 @@ class TestRunner:
                                               f"the end of {what}")
             except TimeoutError:
                 pass
+            if self.health is not None:
+                self.health()
             st = self.follower.status
             if st is None:
                 continue

@@ -145,17 +145,35 @@ class UiApp:
             return {}
         return body if isinstance(body, dict) else {}
 
+    @staticmethod
+    def _foreign(request: Request | WebSocket) -> str:
+        """Why a request may not act on the lab ('' if it may): commands must come as JSON
+        from this page's own origin, so another web page in the operator's browser can
+        neither post a command (a JSON POST from elsewhere needs a CORS preflight, which
+        this app never grants) nor read the live stream."""
+        origin = request.headers.get("origin")
+        if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
+            return f"origin {origin} is not this UI"
+        if isinstance(request, Request) and request.method == "POST" and \
+                request.headers.get("content-type", "").split(";")[0] != "application/json":
+            return "commands are JSON (Content-Type: application/json)"
+        return ""
+
     def _check(self, spec_data: Any) -> tuple[Any, dict[str, Any]]:
         spec, issues, notes = validate(spec_data, self.view.plant_info, self.view.frf)
         return spec, {"ok": spec is not None, "issues": issues_json(issues), "notes": notes}
 
     async def validate(self, request: Request) -> Response:
+        if why := self._foreign(request):
+            return _json({"ok": False, "error": why, "sent": False}, 403)
         body = await self._body(request)
         _, verdict = await asyncio.to_thread(self._check, body.get("spec"))
         return _json(verdict)
 
     async def cmd(self, request: Request) -> Response:
         name = request.path_params["name"]
+        if why := self._foreign(request):
+            return _json({"ok": False, "error": why, "sent": False}, 403)
         body = await self._body(request)
         if name not in ("load", "identify", "start", "abort", *SIMPLE):
             return _json({"ok": False, "error": f"unknown command {name!r}"}, 404)
@@ -228,6 +246,9 @@ class UiApp:
             "Content-Disposition": f'attachment; filename="{name}"'})
 
     async def ws(self, websocket: WebSocket) -> None:
+        if self._foreign(websocket):
+            await websocket.close(code=1008)
+            return
         hello = {"type": "hello", "rig": self.view.keys.rig,
                  "status_hz": self.settings.status_hz, "live_hz": self.settings.live_hz}
         await self.bus.serve(websocket, hello)
@@ -239,9 +260,10 @@ def _refusal(reply: dict[str, Any]) -> dict[str, Any]:
     return {"error": reply.get("error", ""), "field": reply.get("field", ""), "sent": True}
 
 
-def serve(settings: UiSettings) -> int:
-    """Open the link (the 'ui' liveliness token goes up first), then serve until signalled."""
-    link = Link(settings.link, "ui")
+def serve(settings: UiSettings, link: Link | None = None) -> int:
+    """Serve until signalled. The link (with the 'ui' liveliness token) should be opened
+    by the caller before the heavy imports, so the lab sees the UI early."""
+    link = link or Link(settings.link, "ui")
     view = LabView(link, settings.recordings_dir)
     ui = UiApp(view, settings)
     server = uvicorn.Server(uvicorn.Config(ui.app, host=settings.host, port=settings.port,
