@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import socket
 import sys
 
 from microvib.proto.settings import SettingsError, load_settings
@@ -35,12 +36,30 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     logging.basicConfig(level=settings.log_level,
                         format="%(asctime)s ui %(levelname)s %(message)s")
+    # Bind the HTTP port before the liveliness token goes up: once the lab sees 'ui', a
+    # browser's connection is accepted (it waits in the backlog until the app runs).
+    try:
+        sock = listen_socket(settings.host, settings.port)
+    except OSError as exc:
+        print(f"microvib-ui: cannot listen on {settings.host}:{settings.port}: {exc}",
+              file=sys.stderr)
+        return 2
     from microvib.proto.transport import Link
 
-    link = Link(settings.link, "ui")  # presence first: the lab waits for this token
+    link = Link(settings.link, "ui")  # presence early: the lab waits for this token
     from microvib.master_ui.shell.web import serve
 
-    return serve(settings, link)
+    return serve(settings, link, sock)
+
+
+def listen_socket(host: str, port: int) -> socket.socket:
+    """A listening TCP socket for uvicorn (port 0: any free port)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(128)
+    sock.set_inheritable(True)
+    return sock
 
 
 if __name__ == "__main__":

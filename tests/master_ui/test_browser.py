@@ -101,6 +101,22 @@ def test_table5_from_the_page(page, lab) -> None:
     assert page.errors == []  # type: ignore[attr-defined]
 
 
+def test_history_offers_the_recording_and_the_report(page, lab) -> None:
+    """After the table5 run: its row in the history links the recording and the report
+    (the same self-contained HTML `microvib report` writes)."""
+    page.wait_for_function("document.querySelectorAll('#history-table tbody tr').length >= 2",
+                           timeout=10_000)
+    test_row = page.locator("#history-table tbody tr", has_text="test").first
+    assert test_row.locator("a[download]").count() == 2
+    with page.expect_download(timeout=60_000) as dl:
+        test_row.locator("a", has_text="report").click()
+    html = Path(dl.value.path()).read_text()
+    assert html.count("data:image/png") == 3 and html.count("<td class=l>table5</td>") >= 18
+    with page.expect_download(timeout=60_000) as dl:
+        test_row.locator("a[href^='/api/recordings/']").click()
+    assert Path(dl.value.path()).read_bytes()[:8] == b"\x89HDF\r\n\x1a\n"
+
+
 @pytest.mark.parametrize("field, value, expected", [
     ("lines.0.freq_hz", "0", "greater than 0"),
     ("lines.1.x_mg", "abc", "valid number"),

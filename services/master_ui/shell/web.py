@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import socket
 from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
@@ -260,18 +261,20 @@ def _refusal(reply: dict[str, Any]) -> dict[str, Any]:
     return {"error": reply.get("error", ""), "field": reply.get("field", ""), "sent": True}
 
 
-def serve(settings: UiSettings, link: Link | None = None) -> int:
-    """Serve until signalled. The link (with the 'ui' liveliness token) should be opened
-    by the caller before the heavy imports, so the lab sees the UI early."""
+def serve(settings: UiSettings, link: Link | None = None,
+          sock: socket.socket | None = None) -> int:
+    """Serve until signalled. The caller should bind `sock` and open the link (with the
+    'ui' liveliness token) before the heavy imports, so the lab sees the UI early and a
+    browser is never refused."""
     link = link or Link(settings.link, "ui")
     view = LabView(link, settings.recordings_dir)
     ui = UiApp(view, settings)
     server = uvicorn.Server(uvicorn.Config(ui.app, host=settings.host, port=settings.port,
                                            log_level="warning", lifespan="on"))
-    log.info("ui up on http://%s:%d/ (rig %s)", settings.host, settings.port,
-             settings.link.rig)
+    port = sock.getsockname()[1] if sock is not None else settings.port
+    log.info("ui up on http://%s:%d/ (rig %s)", settings.host, port, settings.link.rig)
     try:
-        server.run()
+        server.run(sockets=[sock] if sock is not None else None)
     finally:
         view.close()
         link.close()

@@ -173,19 +173,28 @@ const MVEditor = (() => {
     document.querySelectorAll("input.invalid, select.invalid").forEach(e => e.classList.remove("invalid"));
   }
 
-  // Show each issue beside the field it names (or its nearest named parent).
+  // Show each issue beside the field it names (or its nearest named parent); several
+  // issues of one field show the first and how many more there are.
   function showIssues(issues) {
     clearIssues();
     const unplaced = [];
+    const byField = new Map();
     for (const {field, message} of issues) {
+      if (!byField.has(field)) byField.set(field, []);
+      byField.get(field).push(message);
+    }
+    for (const [field, messages] of byField) {
       let path = field, span = null;
       while (path && !(span = document.querySelector(`[data-err-for="${path}"]`))) {
         path = path.includes(".") ? path.slice(0, path.lastIndexOf(".")) : "";
       }
       const input = document.querySelector(`[data-field="${field}"]`);
       if (input) input.classList.add("invalid");
-      if (span) span.textContent = (span.textContent ? span.textContent + "; " : "") + message;
-      else unplaced.push(`${field}: ${message}`);
+      const text = messages[0] + (messages.length > 1 ? ` (and ${messages.length - 1} more)` : "");
+      if (span) {
+        span.textContent = (span.textContent ? span.textContent + "; " : "") + text;
+        span.title = messages.join("\n");
+      } else unplaced.push(`${field}: ${text}`);
     }
     return unplaced;
   }
