@@ -16,8 +16,6 @@ import time
 from typing import Annotated, Any, Literal
 
 import zenoh
-from pydantic import Field, model_validator
-
 from microvib.controller.core.plc import Plc, PlcSettings
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Inbox, Task, TaskConfig
@@ -25,6 +23,7 @@ from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
 from microvib.proto.transport import Link
+from pydantic import Field, model_validator
 
 log = logging.getLogger("microvib.controller")
 S = m.SCHEMA_VERSION
@@ -141,9 +140,15 @@ class ControllerService:
             query.drop()
 
     def fetch_plant_info(self) -> None:
-        """Ask plant/info until the plant answers (bounded), then hand it to the task."""
+        """Wait until the plant and the DAQ are present (like an EtherCAT master that brings
+        the bus up only when its slaves answer), ask plant/info until the plant answers
+        (bounded), then hand it to the task."""
         deadline = time.monotonic() + self.settings.plant_info_timeout_s
         codec = Codec(m.PlantInfo)
+        while time.monotonic() < deadline and not self.task._stop.is_set():
+            if {"plant", "daq"} <= self.link.alive_services(timeout_s=0.5):
+                break
+            time.sleep(0.1)
         while time.monotonic() < deadline and not self.task._stop.is_set():
             for reply in self.link.session.get(self.link.keys.plant_info, timeout=1.0):
                 if reply.ok is None:
