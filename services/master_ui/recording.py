@@ -13,6 +13,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.live import DwellView
 from microvib.master_ui.core.spectra import amplitude_spectrum

@@ -16,6 +16,7 @@ from importlib import metadata
 from typing import Any
 
 import numpy as np
+
 from microvib.master_ui import report_figures as figs
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.spectra import amplitude_spectrum, plot_window, steady_segment

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+
 from microvib.master_ui.core.validation import FrfTable
 from microvib.proto import messages as m
 from microvib.proto.codec import pack_array

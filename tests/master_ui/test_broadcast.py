@@ -14,10 +14,11 @@ import time
 
 import pytest
 import uvicorn
-from microvib.master_ui.shell.broadcast import Broadcaster
-from microvib.master_ui.shell.net import free_port
 from starlette.applications import Starlette
 from starlette.routing import WebSocketRoute
+
+from microvib.master_ui.shell.broadcast import Broadcaster
+from microvib.master_ui.shell.net import free_port
 
 FRAME_BYTES = 200_000
 PERIOD_S = 0.02

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from microvib.master_ui.shell.lab import Lab, LabOptions
 from microvib.master_ui.shell.net import free_port, unique_rig_key
 

@@ -1,4 +1,6 @@
 import numpy as np
+from numpy.testing import assert_allclose
+
 from microvib.master_ui.core.live import (
     StreamRing,
     auto_window_s,
@@ -7,7 +9,6 @@ from microvib.master_ui.core.live import (
     reduce_spectrum,
 )
 from microvib.master_ui.core.units import SCALE_SI
-from numpy.testing import assert_allclose
 
 
 def _samples(n, start=0):

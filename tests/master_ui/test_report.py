@@ -3,11 +3,11 @@ import re
 
 import numpy as np
 import pytest
+
 from microvib.master_ui import report_cli
 from microvib.master_ui.core.spectra import amplitude_spectrum, plot_window, steady_segment
 from microvib.master_ui.recording import RecordingError, find_recording, load_recording
 from microvib.master_ui.report import render_html
-
 from tests.master_ui.helpers import TABLE5, write_recording
 
 

@@ -1,6 +1,7 @@
 import json
 
 import pytest
+
 from microvib.master_ui.core import results as res
 from microvib.proto import messages as m
 

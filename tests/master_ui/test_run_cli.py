@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from microvib.master_ui.shell import run_cli
 
 

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
-from microvib.master_ui.core import units
 from numpy.testing import assert_allclose
+
+from microvib.master_ui.core import units
 
 
 def test_mg_and_mrad_round_trip():

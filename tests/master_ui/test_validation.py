@@ -2,9 +2,9 @@ import copy
 
 import numpy as np
 import pytest
-from microvib.master_ui.core import validation as v
 from numpy.testing import assert_allclose
 
+from microvib.master_ui.core import validation as v
 from tests.master_ui.helpers import TABLE5, diagonal_frf, plant_info
 
 

@@ -5,11 +5,11 @@ import copy
 import json
 
 import pytest
+
 from microvib.master_ui.shell.broadcast import Broadcaster, ClientQueue
 from microvib.master_ui.shell.settings import UiSettings
 from microvib.master_ui.shell.web import UiApp
 from microvib.proto import messages as m
-
 from tests.master_ui.helpers import TABLE5, diagonal_frf, plant_info
 
 S = m.SCHEMA_VERSION

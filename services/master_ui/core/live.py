@@ -4,10 +4,10 @@ apply in which sequencer state."""
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
+
 from microvib.master_ui.core.units import SCALE_SI
 from microvib.proto.messages import TICK_RATE_HZ
 
@@ -115,21 +115,23 @@ class DwellView:
 
 def envelope(y: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray]:
     """Reduce y (n, c) to at most max_points rows keeping each bucket's min and max in time
-    order (a sinusoid keeps its peaks). Returns (sample indices (m,), values (m, c))."""
+    order (a sinusoid keeps its peaks). Returns (sample indices (m,), values (m, c)).
+
+    The extremes are those of the column that varies most in the bucket; buckets hold
+    ceil(n / (max_points // 2)) samples (the last one may be shorter)."""
     n = y.shape[0]
     if n <= max_points:
         return np.arange(n), y
-    buckets = max(1, max_points // 2)
-    edges = np.linspace(0, n, buckets + 1).astype(int)
-    idx = []
-    for a, b in itertools.pairwise(edges):
-        seg = y[a:b]
-        # the extreme rows of the most varying column keep the shape of that column
-        col = int(np.argmax(np.ptp(seg, axis=0)))
-        lo, hi = a + int(np.argmin(seg[:, col])), a + int(np.argmax(seg[:, col]))
-        idx += sorted({lo, hi})
-    ix = np.asarray(idx)
-    return ix, y[ix]
+    size = math.ceil(n / max(1, max_points // 2))
+    pad = (-n) % size
+    yp = np.concatenate([y, np.repeat(y[-1:], pad, axis=0)]) if pad else y
+    blocks = yp.reshape(-1, size, y.shape[1])  # (buckets, size, c)
+    col = np.argmax(np.ptp(blocks, axis=1), axis=1)  # (buckets,)
+    sel = np.take_along_axis(blocks, col[:, None, None], axis=2)[:, :, 0]  # (buckets, size)
+    base = np.arange(blocks.shape[0]) * size
+    lo, hi = base + np.argmin(sel, axis=1), base + np.argmax(sel, axis=1)
+    idx = np.unique(np.minimum(np.concatenate([lo, hi]), n - 1))
+    return idx, y[idx]
 
 
 def reduce_spectrum(df_hz: float, amp_si: np.ndarray, f_max_hz: float, max_points: int

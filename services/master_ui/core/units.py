@@ -7,6 +7,7 @@ converted, here, per axis in the order of `AXES` (x, y, z, rx, ry, rz).
 from __future__ import annotations
 
 import numpy as np
+
 from microvib.proto.messages import AXES
 from microvib.proto.testspec import AXIS_SCALE, AXIS_UNIT, MG_M_S2, MRAD
 

@@ -12,6 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from pydantic import ValidationError
+
 from microvib.proto import messages as m
 from microvib.proto.testspec import (
     TARGET_FIELDS,
@@ -20,7 +22,6 @@ from microvib.proto.testspec import (
     check_drive_limits,
     check_for_rig,
 )
-from pydantic import ValidationError
 
 REL_MATCH = 1e-6  # an FRF line within this relative distance is the same frequency
 RCOND = 1e-6  # pseudo-inverse cut-off relative to the largest singular value

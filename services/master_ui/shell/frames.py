@@ -12,6 +12,7 @@ import math
 from typing import Any
 
 import numpy as np
+
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.live import auto_window_s, enabled_buttons, envelope, reduce_spectrum
 from microvib.master_ui.core.units import SCALE_SI

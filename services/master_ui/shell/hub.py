@@ -17,6 +17,7 @@ from typing import Any
 import msgspec
 import numpy as np
 import zenoh
+
 from microvib.master_ui.core.live import DwellView, StreamRing
 from microvib.master_ui.core.validation import FrfTable, frf_table
 from microvib.master_ui.recording import load_dwell

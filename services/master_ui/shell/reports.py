@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.validation import frf_table
 from microvib.master_ui.recording import RecordingError, find_recording, load_recording

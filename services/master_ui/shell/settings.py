@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from microvib.proto.settings import Frozen, LinkSettings
 from pydantic import Field
+
+from microvib.proto.settings import Frozen, LinkSettings
 
 
 class UiSettings(Frozen):

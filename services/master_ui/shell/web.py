@@ -17,6 +17,13 @@ from pathlib import Path
 from typing import Any
 
 import uvicorn
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.routing import Mount, Route, WebSocketRoute
+from starlette.staticfiles import StaticFiles
+from starlette.websockets import WebSocket
+
 from microvib.master_ui.core.validation import issues_json, validate
 from microvib.master_ui.shell import frames, history
 from microvib.master_ui.shell.broadcast import Broadcaster
@@ -27,12 +34,6 @@ from microvib.proto import messages as m
 from microvib.proto.messages import to_builtins
 from microvib.proto.testspec import SpecError, load_tests, preset_names
 from microvib.proto.transport import Link
-from starlette.applications import Starlette
-from starlette.requests import Request
-from starlette.responses import FileResponse, JSONResponse, Response
-from starlette.routing import Mount, Route, WebSocketRoute
-from starlette.staticfiles import StaticFiles
-from starlette.websockets import WebSocket
 
 log = logging.getLogger("microvib.ui")
 STATIC = Path(__file__).resolve().parent.parent / "static"
