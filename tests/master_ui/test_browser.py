@@ -140,3 +140,27 @@ def test_invalid_input_shows_the_message_and_sends_nothing(page, lab, field, val
     page.wait_for_timeout(300)
     assert expected in err.text_content()
     assert _sent(base) == before
+
+
+def test_single_line_editor_validates_on_the_server(page, lab) -> None:
+    base = lab[1]
+    page.wait_for_function("!document.getElementById('btn-load').disabled", timeout=60_000)
+    page.select_option("#editor-mode", "single")
+    page.select_option("#single-axis", "3")  # rx
+    assert page.text_content("#single-unit") == "mrad/s²"
+    before = _sent(base)
+    page.fill("#single-freq", "0")
+    page.fill("#single-amp", "100")
+    page.click("#btn-load")
+    err = page.locator('[data-err-for="lines.0.freq_hz"]')
+    err.wait_for(state="visible", timeout=10_000)
+    assert "greater than 0" in err.text_content()
+    assert _sent(base) == before
+    page.fill("#single-freq", "40")
+    page.click("#btn-load")
+    page.wait_for_function("document.getElementById('cmd-message').textContent === 'load: ok'",
+                           timeout=10_000)
+    assert _sent(base)[0] == before[0] + 1
+    loaded = json.loads(_api_state(base)["loaded_spec"])
+    assert loaded["lines"] == [{**loaded["lines"][0], "freq_hz": 40.0, "rx_mrad_s2": 100.0}]
+    assert loaded["lines"][0]["x_mg"] == 0.0
