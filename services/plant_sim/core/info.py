@@ -1,0 +1,41 @@
+"""The plant's self-description (the reply of plant/info) built from a Rig.
+
+The channel table carries what a datasheet and a mounting drawing give: nominal positions
+(relative to O, platform frame), nominal sensing directions and sensitivities. The emulated
+misalignment and sensitivity spread are not in it, just as a real rig's are unknown.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from microvib import __version__ as _version
+from microvib.plant_sim.core.kinematics import jacobian
+from microvib.plant_sim.core.rig import Rig, rig_to_toml
+from microvib.proto import messages as m
+
+
+def channel_infos(rig: Rig) -> list[m.ChannelInfo]:
+    """One ChannelInfo per channel, in the order of the volts columns."""
+    s = rig.sensors
+    return [m.ChannelInfo(name=name, position_m=[float(v) for v in pos],
+                          direction=[float(v) for v in d],
+                          sensitivity_v_per_m_s2=s.sensitivity_v_per_m_s2,
+                          range_v=s.adc_range_v, bits=s.adc_bits,
+                          noise_density_m_s2_rthz=s.noise_density_m_s2_rthz)
+            for name, pos, d in rig.channels()]
+
+
+def plant_info(rig: Rig, kind: str, key_rig: str | None = None) -> m.PlantInfo:
+    """The PlantInfo of `rig` run as `kind`; `key_rig` names the rig key (default rig.name)."""
+    a = rig.actuator
+    top, base = rig.joints()
+    return m.PlantInfo(
+        schema=m.SCHEMA_VERSION, rig=key_rig or rig.name, kind=kind,
+        tick_rate_hz=m.TICK_RATE_HZ, channels=channel_infos(rig),
+        limits=m.LegLimits(peak_force_n=a.peak_force_n, continuous_force_n=a.continuous_force_n,
+                           stroke_m=a.stroke_m, max_speed_m_s=a.max_speed_m_s),
+        jacobian=np.ascontiguousarray(jacobian(top, base), dtype="<f8").tobytes(),
+        band_hz=[float(rig.band_hz[0]), float(rig.band_hz[1])], watchdog_s=a.watchdog_s,
+        seed=rig.seed, rig_toml=rig_to_toml(rig),
+        software_version=f"microvib-plant_sim {_version}")
