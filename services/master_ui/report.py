@@ -75,10 +75,15 @@ def _e(x: object) -> str:
     return html.escape(str(x))
 
 
-def rows_table(rows: Sequence[res.Row]) -> str:
+def rows_table(rows: Sequence[res.Row], without: Sequence[RunData] = ()) -> str:
+    """The results table; runs in `without` (no results) get one row saying how they ended."""
     head = ("test", "axis", "freq (Hz)", "target", "actual", "unit", "error (%)",
             "off-axis (%)", "status")
     out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
+    for run in without:
+        why = f"{run.exit_status or 'no results'}{': ' + run.reason if run.reason else ''}"
+        out.append(f"<tr><td class=l>{_e(run.test)}</td><td colspan=8 class='l fail'>"
+                   f"{_e(why)}</td></tr>")
     for r in rows:
         cls = "pass" if r.passed else "fail"
         out.append(
@@ -205,7 +210,7 @@ def render_html(runs: Sequence[RunData], title: str) -> str:
         f"<h1>{_e(title)}</h1>",
         f"<p>generated {time.strftime('%Y-%m-%d %H:%M:%S')}; software " + ", ".join(
             f"{_e(k)} {_e(v)}" for k, v in versions.items()) + "</p>",
-        "<h2>Results</h2>", rows_table(all_rows) if all_rows else "<p>No results.</p>",
+        "<h2>Results</h2>", rows_table(all_rows, [r for r in runs if not r.rows]),
         f"<pre>{_e(res.table_text(all_rows))}</pre>" if all_rows else "",
         f"<ol>{toc}</ol>" if len(runs) > 1 else "",
         "<h2>Identification</h2>", frf_section(runs),
