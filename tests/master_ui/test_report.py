@@ -70,3 +70,13 @@ def test_find_recording_refuses_ambiguous_prefix(tmp_path):
     with pytest.raises(RecordingError, match="2 runs"):
         find_recording("abc", tmp_path)
     assert find_recording("abc2", tmp_path).name == "b.h5"
+
+
+def test_a_run_without_results_gets_a_row_saying_how_it_ended(tmp_path):
+    from microvib.master_ui.report import RunData
+
+    done = load_recording(write_recording(tmp_path / "r.h5", TABLE5))
+    aborted = RunData(test="table3-x-5hz", exit_status="abort", reason="peak acceleration rx")
+    html = render_html([done, aborted], "t")
+    assert "<td colspan=8 class='l fail'>abort: peak acceleration rx</td>" in html
+    assert "2. table3-x-5hz" in html and "No recorded samples" in html
