@@ -5,16 +5,22 @@ Tick convention (shared with linear.frf_model): tick k covers [t_k, t_k + dt). I
 command acts; the command demand u[k] is then held over the tick (ZOH) while the coil
 current relaxes towards it: i(t_k + tau) = i_cmd + (i_k - i_cmd) exp(-w_amp tau), exactly.
 
-Nonlinear: classic RK4 of the 12 mechanical states with the actuator force evaluated from
-that exact current at tau = 0, dt/2, dt. Linear: z[k+1] = Ad z[k] + Bd u[k] (linear.py).
+Nonlinear: classic RK4 of the 12 mechanical states. The actuator force within a tick is
+c + b exp(-w tau) (c the demand, b its distance from the current at t_k), too fast for RK4's
+Simpson-like quadrature (w dt = 1.26 at 1 kHz: 0.3 % velocity error at 300 Hz, 14 % for a
+fast amplifier). So the stage forces at dt/2 and dt are moment-matched instead of sampled:
+chosen so that RK4's increments of velocity (int F) and position (int (dt - tau) F) are
+exact for that force shape; the force at tau = 0 (the sampled output) stays the true one.
+See `stage_gains`. Linear: z[k+1] = Ad z[k] + Bd u[k] (linear.py), exact.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
 from microvib.plant_sim.core import dynamics as dyn
 from microvib.plant_sim.core import sensors as sn
-from numba import njit
 
 
 @njit(cache=True, inline="always")
@@ -32,13 +38,13 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, scal, seed, k0, w, sc,
 
     x (12,) state and cur (6,) coil currents A, updated in place; dem (>= n, 6) force
     demand N; mech = (top, base, legp, body, com, inertia_o, springs, mover, ainv) (see
-    dynamics.deriv); act = (kf (6,), kf_nominal (1,), e_half (6,), e_full (6,)) with
-    e = exp(-w_amp tau); sens = (pos, dirs, sens_v); scal as in sensors.digitise;
+    dynamics.deriv); act = (kf (6,), kf_nominal (1,), g_half (6,), g_full (6,), e_full (6,)):
+    stage_gains and exp(-w_amp dt); sens = (pos, dirs, sens_v); scal as in sensors.digitise;
     w = (rot, jac, dl, q, s3); sc = scratch(C) (separate 1-D arrays: no views per tick).
     Outputs (>= n rows): acc_out (6,) [a_O, alpha], fapp_out (6,) N, volts_out (C,) V.
     """
     top, base, legp, body, com, inertia_o, springs, mover, ainv = mech
-    kf, kf_nom, e_half, e_full = act
+    kf, kf_nom, g_half, g_full, e_full = act
     rot, jac, dl, q, s3 = w
     k1, k2, k3, k4, xt, f0, fh, f1, rd = sc
     pos, dirs, sens_v = sens
@@ -49,8 +55,8 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, scal, seed, k0, w, sc,
             ic = dem[t, i] / kf_nom[0]
             c0 = cur[i]
             f0[i] = kf[i] * c0
-            fh[i] = kf[i] * (ic + (c0 - ic) * e_half[i])
-            f1[i] = kf[i] * (ic + (c0 - ic) * e_full[i])
+            fh[i] = kf[i] * (ic + (c0 - ic) * g_half[i])
+            f1[i] = kf[i] * (ic + (c0 - ic) * g_full[i])
             cur[i] = ic + (c0 - ic) * e_full[i]
         dyn.deriv(x, f0, top, base, legp, body, com, inertia_o, springs, mover, ainv,
                   rot, jac, dl, q, s3, k1)
@@ -137,6 +143,19 @@ def passthrough_block(dem, n, gain, smat, sens, scal, seed, k0, rd, acc_out, fap
             rd[c] = s
         sn.digitise(rd, nc, sens, scal, seed, k0 + t, volts_out, t)
     return 0
+
+
+def stage_gains(w_amp_rad_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(g_half, g_full) (6,): RK4 stage forces c + b g at dt/2 and dt for a force
+    c + b exp(-w tau), such that h/6 (F0 + 4 Fh + F1) = int_0^h F and
+    h^2/6 (F0 + 2 Fh) = int_0^h (h - tau) F (F0 = c + b). g -> 1 as w -> 0."""
+    lh = np.maximum(w_amp_rad_s * dt_s, 1e-12)
+    i0 = -np.expm1(-lh) / lh             # int e^(-w tau) dtau / h
+    i1 = (1.0 - i0) / lh                 # int (h - tau) e^(-w tau) dtau / h^2
+    small = lh < 1e-6                    # series limits (no cancellation at tiny w h)
+    i0 = np.where(small, 1.0 - lh / 2, i0)
+    i1 = np.where(small, 0.5 - lh / 6, i1)
+    return (6.0 * i1 - 1.0) / 2.0, 6.0 * i0 + 1.0 - 12.0 * i1
 
 
 def scratch(n_channels: int) -> tuple[np.ndarray, ...]:

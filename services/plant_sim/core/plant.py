@@ -25,6 +25,7 @@ from __future__ import annotations
 from typing import Literal, NamedTuple
 
 import numpy as np
+
 from microvib.plant_sim.core import actuator, kernels
 from microvib.plant_sim.core import dynamics as dyn
 from microvib.plant_sim.core.linear import linear_model_from_params
@@ -60,7 +61,7 @@ class Plant:
         self._wd = (round(a.watchdog_s / dt), max(1, round(a.ramp_down_s / dt)))
         self._mech = (*dyn.kernel_args(p), dyn.mover_mass(p), dyn.translational_inverse(p))
         self._act = (p.kf_n_a, np.array([p.kf_nominal_n_a]),
-                     np.exp(-p.amp_w_rad_s * dt / 2), np.exp(-p.amp_w_rad_s * dt))
+                     *kernels.stage_gains(p.amp_w_rad_s, dt), np.exp(-p.amp_w_rad_s * dt))
         g = p.body[1] if p.measure_gravity else 0.0
         self._sens = (p.pos_m, p.dir_true, p.sens_true_v_per_m_s2)
         self._scal = np.array([p.noise_sigma_m_s2, p.adc_lsb_v, p.adc_range_v, g])
