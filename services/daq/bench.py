@@ -20,6 +20,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.pipeline import Accel6Pipeline
 from microvib.proto import messages as m

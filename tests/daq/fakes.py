@@ -14,12 +14,12 @@ from typing import Any
 
 import numpy as np
 import zenoh
+
 from microvib.daq.shell.service import DaqService
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError, pack_array
 from microvib.proto.keys import Keys
-
 from tests.daq.helpers import MG, plant_info, triax_channels
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.proto import messages as m
 from microvib.proto.codec import pack_array

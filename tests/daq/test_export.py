@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from microvib.daq import cli
-from microvib.daq.shell.export import export_uff58, read_uff58
 from numpy.testing import assert_allclose
 
+from microvib.daq import cli
+from microvib.daq.shell.export import export_uff58, read_uff58
 from tests.daq.fakes import ENC, frf_h, frf_msg, make_service, results_msg, run_doc
 from tests.daq.helpers import sensor_block
 

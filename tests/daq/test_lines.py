@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.lines import (
     LinePlan,
@@ -14,8 +16,6 @@ from microvib.daq.core.lines import (
     phase_at,
 )
 from microvib.daq.core.pipeline import Accel6Pipeline
-from numpy.testing import assert_allclose
-
 from tests.daq.helpers import FS, MG, rigid_motion, sensor_volts, triax_channels
 
 TABLE5 = [

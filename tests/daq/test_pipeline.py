@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.health import HealthSettings
 from microvib.daq.core.lines import demodulate
 from microvib.daq.core.pipeline import Accel6Pipeline
 from microvib.daq.core.reduction import SpanError
-
 from tests.daq.helpers import FS, MG, rigid_motion, sensor_volts, triax_channels
 
 B = 250

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.lines import demodulate, line_sigma
 from microvib.daq.core.pipeline import Accel6Pipeline
@@ -14,7 +15,6 @@ from microvib.plant_sim.core.info import plant_info
 from microvib.plant_sim.core.inverse_dynamics import rig_line_forces_n
 from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import load_rig
-
 from tests.daq.helpers import FS, MG
 
 B = 250

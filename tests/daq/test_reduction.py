@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from microvib.daq.core.channels import ChannelTable, ChannelTableError, volts_to_m_s2
 from microvib.daq.core.reduction import (
     SpanError,
@@ -13,8 +15,6 @@ from microvib.daq.core.reduction import (
     require_span,
 )
 from microvib.proto import messages as m
-from numpy.testing import assert_allclose
-
 from tests.daq.helpers import MG, rigid_motion, sensor_volts, triax_channels
 
 # The paper's largest levels (Tables 3-5): z 100.71 mg at 100 Hz, rz 7316 mrad/s^2 at 20 Hz,

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from microvib.daq.shell import reader
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, pack_array
 from microvib.proto.settings import LinkSettings
 from microvib.proto.transport import Link
-
 from tests.conftest import Processes, wait_for
 from tests.daq.helpers import (
     MG,

@@ -9,12 +9,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from microvib.daq.shell import reader
 from microvib.daq.shell.service import DaqService
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, pack_array, unpack_array
-from numpy.testing import assert_allclose
-
 from tests.daq.fakes import FakeLink, frf_h, frf_msg, make_service, results_msg, run_doc
 from tests.daq.helpers import (
     MG,

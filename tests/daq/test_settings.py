@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+
 from microvib.daq.core.reduction import SpanError
 from microvib.daq.shell.service import DaqService
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto.settings import SettingsError, load_settings
-
 from tests.daq.fakes import FakeLink
 from tests.daq.helpers import plant_info, triax_channels
 

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from microvib.daq.core.ring import TickRing, decimate
 from microvib.daq.core.spectrum import AmplitudeSpectrum
 from microvib.daq.core.ticks import TickTracker
-from numpy.testing import assert_allclose
 
 FS = 5000
 

@@ -23,9 +23,10 @@ from dataclasses import dataclass
 from typing import Annotated
 
 import numpy as np
-from microvib.daq.core.channels import ChannelTable
 from numba import njit
 from pydantic import BaseModel, ConfigDict, Field
+
+from microvib.daq.core.channels import ChannelTable
 
 FAULT_OK, FAULT_FLAT, FAULT_CLIPPED, FAULT_NONFINITE = 0, 1, 2, 3
 CAUSES = ("ok", "flat", "clipped", "non-finite")
@@ -127,14 +128,18 @@ class ChannelHealth:
         return tuple(changes)
 
 
-@njit(cache=True, nogil=True)
-def _update_tick(volts, t, tol, clip_v, flat_ticks, ref, lo, hi, flat_run, clip_run,
-                 nonfinite):
+@njit(cache=True)
+def _update_tick(volts, t, tol, clip_v, limits, ref, lo, hi, flat_run, clip_run,
+                 nonfinite, fault) -> tuple[int, int]:
+    """Advance every channel's runs by tick t; (live channels, channels needing a decision)."""
+    flat_ticks, clip_ticks = limits[0], limits[1]
     n_live = 0
+    n_attention = 0
     for c in range(volts.shape[1]):
         v = volts[t, c]
         if not np.isfinite(v):
             nonfinite[c] = True
+            n_attention += 1
             continue
         nonfinite[c] = False
         if abs(v - ref[c]) > tol[c] or not np.isfinite(ref[c]):
@@ -145,11 +150,14 @@ def _update_tick(volts, t, tol, clip_v, flat_ticks, ref, lo, hi, flat_run, clip_
         else:
             flat_run[c] += 1
         clip_run[c] = clip_run[c] + 1 if abs(v) >= clip_v[c] else 0
-        n_live += 1 if flat_run[c] < flat_ticks else 0
-    return n_live
+        if flat_run[c] < flat_ticks:
+            n_live += 1
+        if fault[c] != 0 or clip_run[c] >= clip_ticks or flat_run[c] >= flat_ticks:
+            n_attention += 1
+    return n_live, n_attention
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _predict_tick(volts, t, active, h, lo, hi, flat_run, nonfinite):
     """Track the range of the peer prediction of every channel that is not moving."""
     for c in range(volts.shape[1]):
@@ -162,7 +170,7 @@ def _predict_tick(volts, t, active, h, lo, hi, flat_run, nonfinite):
         hi[c] = max(hi[c], p)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _flat_score(c, n_live, critical, lo, hi, expect) -> float:
     """> 0 when channel c, flat for long enough, should have moved (larger = surer)."""
     if critical[c]:
@@ -171,7 +179,7 @@ def _flat_score(c, n_live, critical, lo, hi, expect) -> float:
     return r if r >= 1.0 else 0.0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _scan(volts, k0, limits, tol, expect, clip_v, active, h, critical,
           state_f, state_i, nonfinite, ev_tick, ev_code) -> int:
     flat_ticks, clip_ticks, recover_ticks = limits[0], limits[1], limits[2]
@@ -183,9 +191,11 @@ def _scan(volts, k0, limits, tol, expect, clip_v, active, h, critical,
     # peer predictions of the others, so only the most inconsistent one is taken, and the
     # rest are judged again against the reduced set from the next block on
     for t in range(volts.shape[0]):
-        n_live = _update_tick(volts, t, tol, clip_v, flat_ticks, ref, lo, hi, flat_run,
-                              clip_run, nonfinite)
+        n_live, n_attention = _update_tick(volts, t, tol, clip_v, limits, ref, lo, hi,
+                                           flat_run, clip_run, nonfinite, fault)
         _predict_tick(volts, t, active, h, lo, hi, flat_run, nonfinite)
+        if n_attention == 0:
+            continue  # every channel healthy and moving: nothing to decide at this tick
         best, best_score = -1, 0.0
         for c in range(volts.shape[1]):
             code = 3 if nonfinite[c] else (2 if clip_run[c] >= clip_ticks else 0)
@@ -201,9 +211,11 @@ def _scan(volts, k0, limits, tol, expect, clip_v, active, h, critical,
                     ev_code[c] = code
                     n_events += 1
                 continue
+            if fault[c] == 0:
+                continue  # alive_run only matters for excluded channels (recovery)
             alive = clip_run[c] == 0 and flat_run[c] < flat_ticks
             alive_run[c] = alive_run[c] + 1 if alive else 0
-            if fault[c] != 0 and ev_tick[c] < 0 and alive_run[c] >= recover_ticks:
+            if ev_tick[c] < 0 and alive_run[c] >= recover_ticks:
                 fault[c] = 0
                 ev_tick[c] = k0 + t
                 ev_code[c] = -1

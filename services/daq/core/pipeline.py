@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.health import ChannelHealth, HealthChange, HealthSettings
 from microvib.daq.core.reduction import (

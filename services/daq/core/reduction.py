@@ -27,9 +27,10 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.proto.messages import AXES
-from numba import njit
 
 RANK_RTOL = 1e-9  # singular values below this fraction of the largest count as zero
 
@@ -120,7 +121,7 @@ def require_span(red: Reduction, table: ChannelTable) -> Reduction:
     return red
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def reduce_block(volts: np.ndarray, active: np.ndarray, matrix_v: np.ndarray,
                  out: np.ndarray) -> None:
     """out[t, i] = sum_j matrix_v[i, j] volts[t, active[j]] for (B, C) volts, (B, 6) out.

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pyuff
+
 from microvib.daq.shell.reader import open_run, read_frf, read_results
 from microvib.proto.messages import AXES
 

@@ -8,6 +8,7 @@ computing happens outside the lock.
 from __future__ import annotations
 
 import numpy as np
+
 from microvib.daq.core.lines import LinePlan, estimate_lines
 from microvib.daq.core.ring import TickRing, decimate
 from microvib.daq.core.spectrum import AmplitudeSpectrum

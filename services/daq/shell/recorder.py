@@ -24,6 +24,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.ticks import TickTracker
 from microvib.daq.shell import layout as L

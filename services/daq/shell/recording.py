@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.shell.recorder import RunMeta, RunRecorder
 from microvib.daq.shell.settings import DaqSettings

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 import zenoh
+
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.pipeline import Accel6Pipeline, BlockReport
 from microvib.daq.core.ring import TickRing

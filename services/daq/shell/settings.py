@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+from pydantic import Field, model_validator
+
 from microvib.daq.core.health import HealthSettings
 from microvib.proto.messages import TICK_RATE_HZ
 from microvib.proto.settings import Frozen, LinkSettings
-from pydantic import Field, model_validator
 
 
 class RecordingSettings(Frozen):
