@@ -6,7 +6,9 @@ Keys (microseconds of wall time per sensor block of B ticks, 12 channels, unless
 - daq_hot_path_us_per_block_b250: the service callback without zenoh: decode the sensor
   block, pipeline, encode and hand over the accel6 block, ring buffer.
 - daq_record_us_per_block_b250: the same plus a drive block, both recorded to HDF5
-  (flushes included), i.e. the DAQ's whole per-block work while a run is recorded.
+  (flushes included, one per 1000 blocks), i.e. the DAQ's own per-block work while a run
+  is recorded (zenoh's delivery and publishing cost come on top: about 100-200 us per
+  block pair in the DAQ process on this machine).
 - daq_blocks_per_s_recording: 1e6 / daq_record_us_per_block_b250 (the lab needs ~2000).
 - daq_ui_tick_ms: one UI update (lines of Table 5, 8192-point spectrum, stream, status).
 """
@@ -123,8 +125,9 @@ def _service_us(n: int, record: bool) -> tuple[float, float]:
             if record:
                 svc.on_drive(m.DriveBlock(schema=S, seq=i, epoch=1, k0=i * 250, n_ticks=250,
                                           force_n=force))
-                if i % 200 == 0:
-                    svc.tick(now_s=float(i))  # a flush every 200 blocks (0.1 s at 2000/s)
+                if i % 1000 == 0:
+                    svc.tick(now_s=float(i))  # a flush every 1000 blocks: every 0.5 s of
+                    # wall time (the default flush interval) at the lab's 2000 blocks/s
 
         us = _time_per_call(one, n)
         t0 = time.perf_counter()

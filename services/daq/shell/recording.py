@@ -37,7 +37,7 @@ def wall_time_iso() -> str:
 def run_file_name(start_iso: str, test_name: str, run_uid: str) -> str:
     stamp = re.sub(r"[^0-9T]", "", start_iso.split(".")[0])
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", test_name).strip("-")[:40] or "run"
-    uid = re.sub(r"[^A-Za-z0-9]", "", run_uid)[:8] or "nouid"
+    uid = re.sub(r"[^A-Za-z0-9_-]+", "-", run_uid).strip("-")[:32] or "nouid"
     return f"{stamp}_{safe}_{uid}.h5"
 
 
