@@ -155,3 +155,10 @@ def test_commands_only_from_this_pages_origin_and_as_json():
     assert "origin" in UiApp._foreign(_request("POST", {**host, **json_ct,
                                                         "origin": "http://evil.example"}))
     assert "JSON" in UiApp._foreign(_request("POST", {**host, "content-type": "text/plain"}))
+
+
+def test_nan_in_a_frame_becomes_null_not_a_dead_stream():
+    from microvib.master_ui.shell.broadcast import dumps
+
+    assert dumps({"cond": float("nan"), "x": [1.0, float("inf")], "k": 3}) == \
+        '{"cond":null,"x":[1.0,null],"k":3}'

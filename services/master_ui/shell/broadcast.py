@@ -10,9 +10,29 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import math
 from typing import Any
 
 from starlette.websockets import WebSocket, WebSocketDisconnect
+
+
+def finite(obj: Any) -> Any:
+    """obj with every NaN or infinite float replaced by None (JSON has neither)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [finite(v) for v in obj]
+    return obj
+
+
+def dumps(obj: Any) -> str:
+    """Compact JSON; a NaN anywhere (a sensor gone bad) becomes null instead of an error."""
+    try:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except ValueError:
+        return json.dumps(finite(obj), separators=(",", ":"), allow_nan=False)
 
 
 class ClientQueue:
@@ -47,7 +67,7 @@ class Broadcaster:
                 "ws_sent": sum(c.sent for c in self.clients)}
 
     def offer_all(self, frame: dict[str, Any]) -> None:
-        text = json.dumps(frame, separators=(",", ":"), allow_nan=False)
+        text = dumps(frame)
         for c in list(self.clients):
             c.offer(text)
 
@@ -57,8 +77,7 @@ class Broadcaster:
 
     def offer_by_view(self, frames: dict[tuple[float | None, str], dict[str, Any]]) -> None:
         """Each client gets the frame of its view (each frame serialised once)."""
-        texts = {v: json.dumps(f, separators=(",", ":"), allow_nan=False)
-                 for v, f in frames.items()}
+        texts = {v: dumps(f) for v, f in frames.items()}
         for c in list(self.clients):
             text = texts.get((c.window_s, c.hold))
             if text is not None:
@@ -68,7 +87,7 @@ class Broadcaster:
         """Run one client until it disconnects: a sender and a receiver task."""
         await ws.accept()
         client = ClientQueue(self.queue_size)
-        client.offer(json.dumps(hello, allow_nan=False))
+        client.offer(dumps(hello))
         self.clients.add(client)
         sender = asyncio.create_task(self._send(ws, client))
         try:

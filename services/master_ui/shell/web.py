@@ -19,14 +19,14 @@ from typing import Any
 import uvicorn
 from starlette.applications import Starlette
 from starlette.requests import Request
-from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.responses import FileResponse, Response
 from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket
 
 from microvib.master_ui.core.validation import issues_json, validate
 from microvib.master_ui.shell import frames, history
-from microvib.master_ui.shell.broadcast import Broadcaster
+from microvib.master_ui.shell.broadcast import Broadcaster, dumps
 from microvib.master_ui.shell.hub import LabView
 from microvib.master_ui.shell.plant import info_json
 from microvib.master_ui.shell.settings import UiSettings
@@ -41,8 +41,8 @@ S = m.SCHEMA_VERSION
 SIMPLE = {"stop": m.Stop, "estop": m.EStop, "reset": m.Reset}
 
 
-def _json(data: Any, status: int = 200) -> JSONResponse:
-    return JSONResponse(data, status_code=status)
+def _json(data: Any, status: int = 200) -> Response:
+    return Response(dumps(data), status_code=status, media_type="application/json")
 
 
 class UiApp:
