@@ -11,8 +11,8 @@ Public interface:
   H[f, i, j] = acceleration DOF i at O (m/s^2 for x, y, z; rad/s^2 for rx, ry, rz) per N of
   force command on leg j. By default this is what the emulated rig shows at the sample
   instants t_k = k / 5000 Hz: the ZOH-held command at tick k, the amplifier's first-order lag
-  and the mechanics, sampled at the start of each tick (so volts[k] depends on commands up to
-  k - 1: one tick of transport delay, like an EtherCAT cycle), i.e.
+  and the mechanics, sampled at the start of each tick (volts[k] depends on commands up to
+  k - 1; against the continuous response that is the hold's half-tick delay), i.e.
   H(z) = C_acc (z I - Ad)^-1 Bd at z = exp(j 2 pi f dt). `continuous=True` gives the
   continuous-time H(j 2 pi f) of the same chain without ZOH or delay. The rig's per-leg
   spread is deterministic (seeded) and included; sensor noise never enters an FRF.
@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+
 from microvib.plant_sim.core import dynamics as dyn
 from microvib.plant_sim.core.params import PlantParams, plant_params
 from microvib.plant_sim.core.rig import Rig

@@ -47,7 +47,7 @@ def _normal(key, channel):
     s = (h1 & _LANE) + ((h1 >> uint64(16)) & _LANE) + ((h1 >> uint64(32)) & _LANE) \
         + (h1 >> uint64(48)) + (h2 & _LANE) + ((h2 >> uint64(16)) & _LANE) \
         + ((h2 >> uint64(32)) & _LANE) + (h2 >> uint64(48))
-    return (float(s) - 4.0 * 65535.0 / 2.0) * _IH_SCALE
+    return (float(s) - 4.0 * 65535.0) * _IH_SCALE  # 8 lanes, each of mean 65535 / 2
 
 
 @njit(cache=True, inline="always")
