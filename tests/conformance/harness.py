@@ -1,0 +1,124 @@
+"""The conformance harness: talks to a plant implementation through the contract alone.
+
+It plays the master (controller): publishes DriveBlocks on plant/drive under a liveliness
+token `alive/controller`, and observes plant/sensors, plant/status, plant/events and
+plant/info. Nothing here knows how the plant is implemented.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from microvib.proto import messages as m
+from microvib.proto.codec import Codec, pack_array
+from microvib.proto.settings import LinkSettings
+from microvib.proto.transport import Link, query
+
+S = m.SCHEMA_VERSION
+FS = m.TICK_RATE_HZ
+
+
+class Harness:
+    """One connection to the plant under test (rig key `rig`, router `endpoint`)."""
+
+    def __init__(self, endpoint: str, rig: str) -> None:
+        self.settings = LinkSettings(rig=rig, connect=[endpoint])
+        self.obs = Link(self.settings, "conformance")
+        self.keys = self.obs.keys
+        self.lock = threading.Lock()
+        self.sensors: list[m.SensorBlock] = []
+        self.status: m.PlantStatus | None = None
+        self.events: list[m.Event] = []
+        self.subs = [
+            self.obs.subscribe(self.keys.sensors, Codec(m.SensorBlock), self._on_sensors),
+            self.obs.subscribe(self.keys.plant_status, Codec(m.PlantStatus), self._on_status),
+            self.obs.subscribe(self.keys.events("plant"), Codec(m.Event), self.events.append),
+        ]
+        self.master: Link | None = None
+        self.pub = None
+        self.codec = Codec(m.DriveBlock)
+        self.become_master()
+
+    def _on_sensors(self, b: m.SensorBlock) -> None:
+        with self.lock:
+            self.sensors.append(b)
+
+    def _on_status(self, st: m.PlantStatus) -> None:
+        self.status = st
+
+    # --- the master -----------------------------------------------------------------------
+
+    def become_master(self) -> None:
+        self.master = Link(self.settings, "controller")
+        self.pub = self.master.publisher(self.keys.drive)
+
+    def lose_master(self) -> None:
+        """The controller process dies: its liveliness token goes away."""
+        assert self.master is not None
+        self.master.close()
+        self.master, self.pub = None, None
+
+    def put_raw(self, payload: bytes) -> None:
+        assert self.pub is not None
+        self.pub.put(payload)
+
+    def drive(self, epoch: int, k0: int, force_n: np.ndarray, *, seq: int = 0,
+              realtime: bool = False) -> None:
+        self.put_raw(self.codec.encode(m.DriveBlock(
+            schema=S, seq=seq, epoch=epoch, k0=k0, n_ticks=force_n.shape[0],
+            force_n=pack_array(force_n), realtime=realtime)))
+
+    # --- observations ---------------------------------------------------------------------
+
+    def info(self, timeout_s: float = 20.0) -> m.PlantInfo:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                return Codec(m.PlantInfo).decode(
+                    query(self.obs.session, self.keys.plant_info, b"", 1.0))
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+
+    def answers(self, k0: int, epoch: int) -> list[m.SensorBlock]:
+        """Sensor blocks stamped k0 of drive epoch `epoch` that were not free-running."""
+        with self.lock:
+            return [b for b in self.sensors if b.k0 == k0 and not b.free_running
+                    and b.drive_epoch == epoch]
+
+    def since(self, n: int) -> list[m.SensorBlock]:
+        with self.lock:
+            return list(self.sensors[n:])
+
+    def count(self) -> int:
+        with self.lock:
+            return len(self.sensors)
+
+    def run_blocks(self, epoch: int, k0: int, blocks: list[np.ndarray], window: int = 4,
+                   timeout_s: float = 20.0, realtime: bool = False) -> list[m.SensorBlock]:
+        """Send blocks from k0 on with a credit window; the answer to each, in order."""
+        ks = np.cumsum([k0] + [b.shape[0] for b in blocks])[:-1]
+        deadline = time.monotonic() + timeout_s
+        for n, (k, f) in enumerate(zip(ks, blocks, strict=True)):
+            while n >= window and not self.answers(int(ks[n - window]), epoch):
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"no answer to the block at k0={ks[n - window]}")
+                time.sleep(0.001)
+            self.drive(epoch, int(k), f, seq=n, realtime=realtime)
+        out = []
+        for k in ks:
+            while not self.answers(int(k), epoch):
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"no answer to the block at k0={k}")
+                time.sleep(0.001)
+            out.append(self.answers(int(k), epoch)[0])
+        return out
+
+    def close(self) -> None:
+        if self.master is not None:
+            self.master.close()
+        self.obs.close()
