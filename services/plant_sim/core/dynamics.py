@@ -22,8 +22,9 @@ scratch arrays one caller needs.
 from __future__ import annotations
 
 import numpy as np
-from microvib.plant_sim.core.params import PlantParams
 from numba import njit
+
+from microvib.plant_sim.core.params import PlantParams
 
 
 class Work:
@@ -43,13 +44,29 @@ def rotation(th: np.ndarray, rot: np.ndarray) -> tuple[float, float, float, floa
     return rotation_of(th[0], th[1], th[2], rot)
 
 
+_SMALL_RAD = 0.01
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def cos_sin(a: float) -> tuple[float, float]:
+    """(cos a, sin a). Below 0.01 rad (micro-vibration) by Taylor series to a^8 / a^9,
+    whose truncation (< 3e-24) is below double precision (measured: within 1 ulp); else
+    libm. Saves a few percent of the nonlinear tick (12 sin/cos per RK4 stage)."""
+    if abs(a) < _SMALL_RAD:
+        a2 = a * a
+        c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24 - a2 * (1.0 / 720 - a2 * (1.0 / 40320))))
+        s = a * (1.0 - a2 * (1.0 / 6 - a2 * (1.0 / 120 - a2 * (1.0 / 5040 - a2 / 362880))))
+        return c, s
+    return np.cos(a), np.sin(a)
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def rotation_of(ax: float, ay: float, az: float, rot: np.ndarray
                 ) -> tuple[float, float, float, float]:
     """rot (3, 3) <- Rz(az) Ry(ay) Rx(ax); returns (cos ay, sin ay, cos az, sin az)."""
-    cx, sx = np.cos(ax), np.sin(ax)
-    cy, sy = np.cos(ay), np.sin(ay)
-    cz, sz = np.cos(az), np.sin(az)
+    cx, sx = cos_sin(ax)
+    cy, sy = cos_sin(ay)
+    cz, sz = cos_sin(az)
     rot[0, 0] = cz * cy
     rot[0, 1] = cz * sy * sx - sz * cx
     rot[0, 2] = cz * sy * cx + sz * sx
@@ -157,7 +174,7 @@ def generalized_force(x, f_act, top, base, legp, body, com, inertia_o, springs,
 
 @njit(cache=True, inline="always", error_model="numpy")
 def mass_matrix(rot, mover, body, com, inertia_o, mass):
-    """mass (6, 6) <- M(x) (lower triangle and diagonal only; solve_spd reads no more)
+    """mass (6, 6) <- M(x) (lower triangle and diagonal only)
     for the rotation rot at state x; mover (6, 6) is M_a."""
     m = body[0]
     rc0 = rot[0, 0] * com[0] + rot[0, 1] * com[1] + rot[0, 2] * com[2]
@@ -183,33 +200,6 @@ def mass_matrix(rot, mover, body, com, inertia_o, mass):
         t2 = rot[a, 0] * inertia_o[0, 2] + rot[a, 1] * inertia_o[1, 2] + rot[a, 2] * inertia_o[2, 2]
         for b in range(a + 1):
             mass[3 + a, 3 + b] += t0 * rot[b, 0] + t1 * rot[b, 1] + t2 * rot[b, 2]
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def solve_spd(mass, rhs, out):
-    """out (6,) <- mass^-1 rhs by an in-place Cholesky of mass's lower triangle (6, 6)."""
-    n = 6
-    for j in range(n):
-        s = mass[j, j]
-        for k in range(j):
-            s -= mass[j, k] * mass[j, k]
-        inv = 1.0 / np.sqrt(s)
-        mass[j, j] = inv  # the diagonal holds 1 / L_jj from here on
-        for i in range(j + 1, n):
-            s = mass[i, j]
-            for k in range(j):
-                s -= mass[i, k] * mass[j, k]
-            mass[i, j] = s * inv
-    for i in range(n):
-        s = rhs[i]
-        for k in range(i):
-            s -= mass[i, k] * out[k]
-        out[i] = s * mass[i, i]
-    for i in range(n - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, n):
-            s -= mass[k, i] * out[k]
-        out[i] = s * mass[i, i]
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -32,7 +32,7 @@ def _endstops(dl, stroke, mask):
 
 
 @njit(cache=True, error_model="numpy")
-def nonlinear_block(x, cur, dem, n, mech, act, sens, scal, seed, k0, w, sc,
+def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, sc,
                     acc_out, fapp_out, volts_out):
     """Advance n ticks of the nonlinear plant; returns the end-stop leg bitmask.
 
@@ -46,8 +46,8 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, scal, seed, k0, w, sc,
     top, base, legp, body, com, inertia_o, springs, mover, ainv = mech
     kf, kf_nom, g_half, g_full, e_full = act
     rot, jac, dl, q, s3 = w
-    k1, k2, k3, k4, xt, f0, fh, f1, rd = sc
-    pos, dirs, sens_v = sens
+    k1, k2, k3, k4, xt, f0, fh, f1 = sc
+    smat, dirs, dr = sens
     h = 1.0 / 5000.0
     mask = 0
     for t in range(n):
@@ -64,8 +64,7 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, scal, seed, k0, w, sc,
             acc_out[t, j] = k1[6 + j]
             fapp_out[t, j] = f0[j]
         mask = _endstops(dl, body[3], mask)
-        sn.reading_nonlinear(k1, x, rot, pos, dirs, scal[3], rd)
-        sn.digitise(rd, pos.shape[0], sens_v, scal, seed, k0 + t, volts_out, t)
+        sn.reading_nonlinear(k1, x, rot, smat, dirs, dr, scal[3], volts_out, t)
         for j in range(12):
             xt[j] = x[j] + 0.5 * h * k1[j]
         dyn.deriv(xt, fh, top, base, legp, body, com, inertia_o, springs, mover, ainv,
@@ -80,17 +79,18 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, scal, seed, k0, w, sc,
                   rot, jac, dl, q, s3, k4)
         for j in range(12):
             x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    sn.digitise_block(volts_out, n, sens_v, scal, seed, k0)
     return mask
 
 
 @njit(cache=True, error_model="numpy")
 def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, scal, seed, k0,
-                 zt, rd, acc_out, fapp_out, volts_out):
+                 zt, acc_out, fapp_out, volts_out):
     """Advance n ticks of the linear plant; returns the end-stop leg bitmask.
 
     z (18,) state, updated in place; dem (>= n, 6) force demand N; ad (18, 18), bd (18, 6),
     cacc (6, 18); kf (6,) N/A; jac (6, 6) at home (leg extension = jac q); smat (C, 6),
-    gmat (C, 3) the linear readout; sens (C,) V/(m/s^2); zt (18,), rd (>= C,) scratch.
+    gmat (C, 3) the linear readout; sens (C,) V/(m/s^2); zt (18,) scratch.
     """
     nc = smat.shape[0]
     mask = 0
@@ -110,8 +110,7 @@ def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, sca
             s = gmat[c, 0] * z[3] + gmat[c, 1] * z[4] + gmat[c, 2] * z[5]
             for k in range(6):
                 s += smat[c, k] * acc_out[t, k]
-            rd[c] = s
-        sn.digitise(rd, nc, sens, scal, seed, k0 + t, volts_out, t)
+            volts_out[t, c] = s
         for r in range(18):
             s = 0.0
             for k in range(18):
@@ -121,11 +120,12 @@ def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, sca
             zt[r] = s
         for r in range(18):
             z[r] = zt[r]
+    sn.digitise_block(volts_out, n, sens, scal, seed, k0)
     return mask
 
 
 @njit(cache=True, error_model="numpy")
-def passthrough_block(dem, n, gain, smat, sens, scal, seed, k0, rd, acc_out, fapp_out,
+def passthrough_block(dem, n, gain, smat, sens, scal, seed, k0, acc_out, fapp_out,
                       volts_out):
     """Trivial physics for pipeline benchmarks: acc = gain (6, 6) @ demand, no state."""
     nc = smat.shape[0]
@@ -140,8 +140,8 @@ def passthrough_block(dem, n, gain, smat, sens, scal, seed, k0, rd, acc_out, fap
             s = 0.0
             for k in range(6):
                 s += smat[c, k] * acc_out[t, k]
-            rd[c] = s
-        sn.digitise(rd, nc, sens, scal, seed, k0 + t, volts_out, t)
+            volts_out[t, c] = s
+    sn.digitise_block(volts_out, n, sens, scal, seed, k0)
     return 0
 
 
@@ -158,8 +158,7 @@ def stage_gains(w_amp_rad_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.nd
     return (6.0 * i1 - 1.0) / 2.0, 6.0 * i0 + 1.0 - 12.0 * i1
 
 
-def scratch(n_channels: int) -> tuple[np.ndarray, ...]:
+def scratch() -> tuple[np.ndarray, ...]:
     """The scratch arrays nonlinear_block needs: k1-k4, x_trial (12,), forces at tau = 0,
-    dt/2, dt (6,), channel readings (C,)."""
-    return (*(np.zeros(12) for _ in range(5)), *(np.zeros(6) for _ in range(3)),
-            np.zeros(max(1, n_channels)))
+    dt/2, dt (6,)."""
+    return (*(np.zeros(12) for _ in range(5)), *(np.zeros(6) for _ in range(3)))

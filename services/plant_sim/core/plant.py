@@ -31,7 +31,7 @@ from microvib.plant_sim.core import dynamics as dyn
 from microvib.plant_sim.core.linear import linear_model_from_params
 from microvib.plant_sim.core.params import plant_params
 from microvib.plant_sim.core.rig import Rig
-from microvib.plant_sim.core.sensors import linear_readout
+from microvib.plant_sim.core.sensors import linear_readout, quadratic_readout
 
 PlantKind = Literal["nonlinear", "linear", "passthrough"]
 KINDS: tuple[str, ...] = ("nonlinear", "linear", "passthrough")
@@ -63,17 +63,16 @@ class Plant:
         self._act = (p.kf_n_a, np.array([p.kf_nominal_n_a]),
                      *kernels.stage_gains(p.amp_w_rad_s, dt), np.exp(-p.amp_w_rad_s * dt))
         g = p.body[1] if p.measure_gravity else 0.0
-        self._sens = (p.pos_m, p.dir_true, p.sens_true_v_per_m_s2)
         self._scal = np.array([p.noise_sigma_m_s2, p.adc_lsb_v, p.adc_range_v, g])
         self._smat, self._gmat = linear_readout(p.pos_m, p.dir_true, g)
+        self._sens = (self._smat, p.dir_true, quadratic_readout(p.pos_m, p.dir_true))
         lm = self.model
         self._pass_gain = np.linalg.solve(lm.m, lm.jac.T * p.kf_n_a / p.kf_nominal_n_a)
         self._work = dyn.Work()
         self._w = (self._work.rot, self._work.jac, self._work.dl, self._work.q,
                    self._work.mass)
-        self._scr = kernels.scratch(self.n_channels)
+        self._scr = kernels.scratch()
         self._zt = np.zeros(18)
-        self._rd = np.zeros(max(12, self.n_channels))
         self._alloc(max_block)
         self.reset()
 
@@ -124,17 +123,18 @@ class Plant:
         p = self.params
         if self.kind == "nonlinear":
             return kernels.nonlinear_block(self.x, self.cur, self._dem, n, self._mech,
-                                           self._act, self._sens, self._scal, p.seed, k0,
-                                           self._w, self._scr, self.accel_true, fapp, volts)
+                                           self._act, self._sens, p.sens_true_v_per_m_s2,
+                                           self._scal, p.seed, k0, self._w, self._scr,
+                                           self.accel_true, fapp, volts)
         if self.kind == "linear":
             lm = self.model
             return kernels.linear_block(self.z, self._dem, n, lm.ad, lm.bd, lm.c_acc,
                                         p.kf_n_a, lm.jac, p.body[3], self._smat, self._gmat,
                                         p.sens_true_v_per_m_s2, self._scal, p.seed, k0,
-                                        self._zt, self._rd, self.accel_true, fapp, volts)
+                                        self._zt, self.accel_true, fapp, volts)
         return kernels.passthrough_block(self._dem, n, self._pass_gain, self._smat,
                                          p.sens_true_v_per_m_s2, self._scal, p.seed, k0,
-                                         self._rd, self.accel_true, fapp, volts)
+                                         self.accel_true, fapp, volts)
 
     def energy_j(self) -> float:
         """Mechanical energy of the nonlinear state (J), 0 at rest at home."""

@@ -57,53 +57,62 @@ def _tick_key(seed, tick):
 
 @njit(cache=True)
 def normal(seed, tick, channel):
-    """The noise deviate (unit variance) of (seed, tick, channel) (ints), as digitise uses."""
+    """The noise deviate (unit variance) of (seed, tick, channel) (ints), as digitise_block uses."""
     return _normal(_tick_key(seed, tick), channel)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def digitise(reading, nc, sens, scal, seed, tick, out, row):
-    """out[row, :nc] V <- the acquisition chain applied to reading[:nc] m/s^2.
+@njit(cache=True, error_model="numpy")
+def digitise_block(volts, n, sens, scal, seed, k0):
+    """volts[:n] (n, C): readings in m/s^2 in, volts out (in place): the acquisition chain.
 
     sens (C,) V/(m/s^2); scal = [noise sigma m/s^2 per sample, ADC LSB V (0: off),
-    ADC range V, g m/s^2 (0: gravity not measured)].
+    ADC range V, g m/s^2 (0: gravity not measured)]. Row t is tick k0 + t. A separate pass
+    over the block (not inside the integrator's loop), so it vectorises.
     """
     sigma, lsb, rng = scal[0], scal[1], scal[2]
-    if sigma > 0.0:
-        key = _tick_key(seed, tick)
+    nc = volts.shape[1]
+    for t in range(n):
+        if sigma > 0.0:
+            key = _tick_key(seed, k0 + t)
+            for c in range(nc):
+                volts[t, c] = sens[c] * (volts[t, c] + sigma * _normal(key, c))
+        else:
+            for c in range(nc):
+                volts[t, c] = sens[c] * volts[t, c]
         for c in range(nc):
-            out[row, c] = sens[c] * (reading[c] + sigma * _normal(key, c))
-    else:
-        for c in range(nc):
-            out[row, c] = sens[c] * reading[c]
-    for c in range(nc):
-        v = min(max(out[row, c], -rng), rng)
-        if lsb > 0.0:
-            v = np.floor(v / lsb + 0.5) * lsb
-        out[row, c] = v
+            v = min(max(volts[t, c], -rng), rng)
+            if lsb > 0.0:
+                v = np.floor(v / lsb + 0.5) * lsb
+            volts[t, c] = v
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def reading_nonlinear(xdot, x, rot, pos, dirs, g, out):
-    """out (C,) <- each channel's kinematic acceleration (m/s^2) along its axis, nonlinear.
+def reading_nonlinear(xdot, x, rot, smat, dirs, dr, g, out, row):
+    """out[row, :] <- each channel's kinematic acceleration (m/s^2) along its axis.
 
-    xdot (12,) the state derivative (xdot[6:12] = [a_O, alpha]); x (12,) the state
-    (omega = x[9:12]); rot (3, 3) platform->base; pos, dirs (C, 3) platform frame;
-    g: gravity m/s^2 when measured, else 0.
+    xdot (12,) the state derivative (xdot[6:12] = [a_O, alpha], base axes); x (12,) the
+    state (omega = x[9:12]); rot (3, 3) platform->base; smat (C, 6) rows [d, r x d]; dirs
+    (C, 3); dr (C, 4) [d . r, r] (quadratic_readout); g: gravity m/s^2 when measured,
+    else 0. In platform axes, d . (a + alpha x r + w x (w x r))
+    = S [a; alpha] + (d . w)(r . w) - |w|^2 (d . r).
     """
-    w0, w1, w2 = x[9], x[10], x[11]
-    for c in range(pos.shape[0]):
-        r0 = rot[0, 0] * pos[c, 0] + rot[0, 1] * pos[c, 1] + rot[0, 2] * pos[c, 2]
-        r1 = rot[1, 0] * pos[c, 0] + rot[1, 1] * pos[c, 1] + rot[1, 2] * pos[c, 2]
-        r2 = rot[2, 0] * pos[c, 0] + rot[2, 1] * pos[c, 1] + rot[2, 2] * pos[c, 2]
-        d0 = rot[0, 0] * dirs[c, 0] + rot[0, 1] * dirs[c, 1] + rot[0, 2] * dirs[c, 2]
-        d1 = rot[1, 0] * dirs[c, 0] + rot[1, 1] * dirs[c, 1] + rot[1, 2] * dirs[c, 2]
-        d2 = rot[2, 0] * dirs[c, 0] + rot[2, 1] * dirs[c, 1] + rot[2, 2] * dirs[c, 2]
-        wr0, wr1, wr2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0
-        a0 = xdot[6] + xdot[10] * r2 - xdot[11] * r1 + w1 * wr2 - w2 * wr1
-        a1 = xdot[7] + xdot[11] * r0 - xdot[9] * r2 + w2 * wr0 - w0 * wr2
-        a2 = xdot[8] + xdot[9] * r1 - xdot[10] * r0 + w0 * wr1 - w1 * wr0
-        out[c] = d0 * a0 + d1 * a1 + d2 * a2 + g * (d2 - dirs[c, 2])
+    a0 = rot[0, 0] * xdot[6] + rot[1, 0] * xdot[7] + rot[2, 0] * xdot[8]
+    a1 = rot[0, 1] * xdot[6] + rot[1, 1] * xdot[7] + rot[2, 1] * xdot[8]
+    a2 = rot[0, 2] * xdot[6] + rot[1, 2] * xdot[7] + rot[2, 2] * xdot[8]
+    b0 = rot[0, 0] * xdot[9] + rot[1, 0] * xdot[10] + rot[2, 0] * xdot[11]
+    b1 = rot[0, 1] * xdot[9] + rot[1, 1] * xdot[10] + rot[2, 1] * xdot[11]
+    b2 = rot[0, 2] * xdot[9] + rot[1, 2] * xdot[10] + rot[2, 2] * xdot[11]
+    w0 = rot[0, 0] * x[9] + rot[1, 0] * x[10] + rot[2, 0] * x[11]
+    w1 = rot[0, 1] * x[9] + rot[1, 1] * x[10] + rot[2, 1] * x[11]
+    w2 = rot[0, 2] * x[9] + rot[1, 2] * x[10] + rot[2, 2] * x[11]
+    ww = w0 * w0 + w1 * w1 + w2 * w2
+    for c in range(smat.shape[0]):
+        d0, d1, d2 = dirs[c, 0], dirs[c, 1], dirs[c, 2]
+        v = (smat[c, 0] * a0 + smat[c, 1] * a1 + smat[c, 2] * a2
+             + smat[c, 3] * b0 + smat[c, 4] * b1 + smat[c, 5] * b2)
+        dw = d0 * w0 + d1 * w1 + d2 * w2
+        out[row, c] = v + dw * (dr[c, 1] * w0 + dr[c, 2] * w1 + dr[c, 3] * w2) \
+            - ww * dr[c, 0] + g * (rot[2, 0] * d0 + rot[2, 1] * d1 + rot[2, 2] * d2 - d2)
 
 
 def linear_readout(pos_m: np.ndarray, dirs: np.ndarray, g: float
@@ -112,3 +121,8 @@ def linear_readout(pos_m: np.ndarray, dirs: np.ndarray, g: float
     s = np.hstack([dirs, np.cross(pos_m, dirs)])
     gmat = g * np.stack([dirs[:, 1], -dirs[:, 0], np.zeros(len(dirs))], axis=1)
     return s, gmat
+
+
+def quadratic_readout(pos_m: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    """(C, 4) [d . r, r] per channel: what reading_nonlinear needs for w x (w x r)."""
+    return np.column_stack([np.einsum("ij,ij->i", dirs, pos_m), pos_m])
