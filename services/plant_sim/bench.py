@@ -10,6 +10,9 @@
 - plant_rk4_state_error / plant_solve_ivp_state_error: each method's largest relative
   state error after 0.1 s of a 300 Hz + 20 Hz drive, against DOP853 at rtol 1e-12: the
   "same accuracy" claim, measured.
+- plant_service_rtf_b250_<model>: emulated seconds per wall second through a router and a
+  `microvib-plant` process, B = 250, 8 blocks in flight, start-up excluded (the plant's
+  share of the lab's fast pacing; the lab needs >= 100).
 """
 
 from __future__ import annotations
@@ -109,7 +112,78 @@ def run_bench(quick: bool = False) -> dict[str, float]:
     out.update(solve_ivp_peer(100 if quick else 500))
     out["plant_solve_ivp_over_nonlinear"] = (out["plant_solve_ivp_us_per_tick"]
                                              / out["plant_nonlinear_us_per_tick"])
+    for model in ("nonlinear", "passthrough"):
+        out[f"plant_service_rtf_b250_{model}"] = service_rtf(model,
+                                                             n_blocks=100 if quick else 400)
     return out
+
+
+
+def service_rtf(model: str, block_ticks: int = B, n_blocks: int = 400, window: int = 8
+                ) -> float:
+    """Emulated s per wall s through a router and a `microvib-plant` process: a master
+    publishes drive blocks with a credit window and waits for the sensor blocks."""
+    import os
+    import socket
+    import subprocess
+    import sys
+    import threading
+
+    from microvib.proto import messages as m
+    from microvib.proto.codec import Codec, pack_array
+    from microvib.proto.settings import LinkSettings
+    from microvib.proto.transport import Link, query
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    rig = f"bench{os.getpid()}"
+    env = {**os.environ, "MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig}
+    procs = [subprocess.Popen([sys.executable, "-m", "microvib.router", "--listen", endpoint],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)]
+    try:
+        time.sleep(1.0)
+        procs.append(subprocess.Popen([sys.executable, "-m", "microvib.plant_sim", "--model",
+                                       model], env=env, stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL, start_new_session=True))
+        with Link(LinkSettings(rig=rig, connect=[endpoint]), "controller") as link:
+            cond, got = threading.Condition(), [0]
+
+            def on_sensors(_b: m.SensorBlock) -> None:
+                with cond:
+                    got[0] += 1
+                    cond.notify()
+
+            def wait_for(n: int) -> None:
+                with cond:
+                    if not cond.wait_for(lambda: got[0] >= n, timeout=30):
+                        raise TimeoutError(f"plant answered {got[0]} of {n} blocks")
+
+            link.subscribe(link.keys.sensors, Codec(m.SensorBlock), on_sensors)
+            for _ in range(300):
+                try:
+                    query(link.session, link.keys.plant_info, b"", 1.0)
+                    break
+                except TimeoutError:
+                    time.sleep(0.1)
+            pub, codec = link.publisher(link.keys.drive), Codec(m.DriveBlock)
+            force = pack_array(np.random.default_rng(0).standard_normal((block_ticks, 6)))
+            warm = 20
+            for n in range(n_blocks + warm):
+                if n == warm:
+                    wait_for(warm)
+                    t0 = time.perf_counter()
+                wait_for(n - window + 1)  # credit: at most `window` blocks in flight
+                pub.put(codec.encode(m.DriveBlock(schema=1, seq=n, epoch=1, k0=n * block_ticks,
+                                                  n_ticks=block_ticks, force_n=force)))
+            wait_for(n_blocks + warm)
+            wall = time.perf_counter() - t0
+        return n_blocks * block_ticks / m.TICK_RATE_HZ / wall
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+            p.wait(10)
 
 
 if __name__ == "__main__":
