@@ -91,25 +91,26 @@ def test_misalignment_tilts_axes_by_about_the_given_angle(paper: Rig) -> None:
 
 
 def test_gravity_tilt_term_when_measured(paper: Rig) -> None:
-    """measure_gravity: a static tilt rx shows as g sin(rx) on y axes (linear: g rx);
-    off by default (AC-coupled IEPE sensors see no static 1 g, and we ignore the tilt)."""
-    readings = {}
-    for kind, measure in (("nonlinear", True), ("linear", True), ("nonlinear", False)):
-        rig = _quiet(paper, measure_gravity=measure)
-        plant = Plant(rig, kind, max_block=1)
-        x = np.zeros(12)
-        x[3] = 1e-3  # 1 mrad about x, at rest: no kinematic acceleration at t = 0
-        plant.set_state(x)
-        volts, fapp = np.zeros((1, 12)), np.zeros((1, 6))
-        plant.step_block(0, np.zeros((1, 6)), volts, fapp)
-        kin = np.array([c[2] for c in rig.channels()]) @ plant.accel_true[0, :3] \
-            + np.einsum("ij,ij->i", np.array([c[2] for c in rig.channels()]),
-                        np.cross(plant.accel_true[0, 3:], [c[1] for c in rig.channels()]))
-        readings[(kind, measure)] = volts[0] / rig.sensors.sensitivity_v_per_m_s2 - kin
+    """measure_gravity: a static tilt rx adds g sin(rx) on y axes (linear: g rx) and
+    g (cos(rx) - 1) on z axes; off by default (AC-coupled IEPE sensors see no static 1 g,
+    and the tilt term is left out)."""
+    volts = {}
+    for kind in ("nonlinear", "linear"):
+        for measure in (True, False):
+            rig = _quiet(paper, measure_gravity=measure)
+            plant = Plant(rig, kind, max_block=1)
+            x = np.zeros(12)
+            x[3] = 1e-3  # 1 mrad about x, at rest
+            plant.set_state(x)
+            out, fapp = np.zeros((1, 12)), np.zeros((1, 6))
+            plant.step_block(0, np.zeros((1, 6)), out, fapp)
+            volts[(kind, measure)] = out[0] / rig.sensors.sensitivity_v_per_m_s2
     g = paper.gravity_m_s2
-    y_axes = [1, 4, 7, 10]
-    # (the restoring acceleration of the tilted plate is seen on tilted axes: 1e-5 effects)
-    np.testing.assert_allclose(readings[("nonlinear", True)][y_axes], g * np.sin(1e-3),
-                               rtol=1e-4)
-    np.testing.assert_allclose(readings[("linear", True)][y_axes], g * 1e-3, rtol=1e-9)
-    np.testing.assert_allclose(readings[("nonlinear", False)], 0.0, atol=1e-12)
+    y_axes, z_axes, x_axes = [1, 4, 7, 10], [2, 5, 8, 11], [0, 3, 6, 9]
+    nl = volts[("nonlinear", True)] - volts[("nonlinear", False)]
+    np.testing.assert_allclose(nl[y_axes], g * np.sin(1e-3), rtol=1e-9)
+    np.testing.assert_allclose(nl[z_axes], g * (np.cos(1e-3) - 1), rtol=1e-6)
+    np.testing.assert_allclose(nl[x_axes], 0.0, atol=1e-15)
+    lin = volts[("linear", True)] - volts[("linear", False)]
+    np.testing.assert_allclose(lin[y_axes], g * 1e-3, rtol=1e-9)
+    np.testing.assert_allclose(lin[z_axes + x_axes], 0.0, atol=1e-15)
