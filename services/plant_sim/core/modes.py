@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+
 from microvib.plant_sim.core.rig import Rig
 from microvib.proto.messages import AXES
 

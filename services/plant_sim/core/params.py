@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from microvib.plant_sim.core.rig import Rig
 from microvib.proto.messages import TICK_RATE_HZ
 

@@ -27,8 +27,9 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
-from microvib.plant_sim.core import toml_out
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from microvib.plant_sim.core import toml_out
 
 BUNDLED_DIR = Path(__file__).resolve().parent.parent / "rigs"
 PAPER_RIG = BUNDLED_DIR / "paper.toml"
