@@ -51,7 +51,7 @@ class PlantSettings(Frozen):
     free_run_block_ticks: Annotated[int, Field(ge=1, le=5000)] = 50
     status_period_s: Annotated[float, Field(gt=0, le=60)] = 0.2
     max_gap_ticks: Annotated[int, Field(ge=0, le=10_000_000)] = 50_000
-    max_block_ticks: Annotated[int, Field(ge=1, le=50_000)] = 5000
+    max_block_ticks: Annotated[int, Field(ge=1, le=50_000)] = 50_000
 
 
 class _Edges:
