@@ -44,7 +44,12 @@ def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float) -> tuple[float,
 
     sub = lab.link.subscribe(lab.link.keys.controller_status, Codec(m.ControllerStatus),
                              on_status)
-    first = send_command(lab.link, m.GetStatus(schema=S))
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # the I/O comes up to OP once blocks flow
+        st = status.get()
+        if st is not None and st.io_state == "OP":
+            break
+        time.sleep(0.05)
     reply = send_command(lab.link, m.Jog(schema=S, leg=1, freq_hz=20.0, amplitude_n=1.0,
                                          duration_s=duration_s))
     if not reply.ok:
@@ -57,7 +62,6 @@ def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float) -> tuple[float,
     wall = time.perf_counter() - t0
     st = status.get()
     sub.undeclare()
-    del first
     return (st.k - k_start) / m.TICK_RATE_HZ / wall, st
 
 

@@ -52,3 +52,14 @@ def test_jog_can_be_aborted_and_ramps_down() -> None:
     assert loop.run_until(lambda: plc.seq.value == "ABORTED", 2.0)
     loop.step(2)
     assert np.abs(loop.out).max() == 0.0
+
+
+def test_a_watchdog_abort_during_identification_ramps_down_to_aborted() -> None:
+    plc, loop = make_loop()
+    assert plc.command(m.Identify(schema=S, method="stepped"), loop.k).ok
+    loop.step(10)
+    loop.drop_feedback = True  # feedback stops: the emulated-time watchdog must trip
+    assert loop.run_until(lambda: plc.seq.value in ("ABORTED", "FAULT"), 3.0), plc.seq
+    loop.step(2)
+    assert np.abs(loop.out).max() == 0.0
+    assert "feedback" in plc.fault_cause or "watchdog" in plc.fault_cause

@@ -62,7 +62,8 @@ SEQ_TABLE: dict[Seq, frozenset[Seq]] = {
     Seq.IDLE: frozenset({Seq.IDENTIFYING, Seq.READY, Seq.JOGGING, Seq.FAULT}),
     Seq.READY: frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.IDLE, Seq.READY, Seq.JOGGING,
                           Seq.FAULT}),
-    Seq.IDENTIFYING: frozenset({Seq.READY, Seq.IDLE, Seq.ABORTED, Seq.FAULT}),
+    # An abort during identification ramps down like one during a test.
+    Seq.IDENTIFYING: frozenset({Seq.READY, Seq.IDLE, Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
     Seq.RAMP_UP: frozenset({Seq.RUNNING, Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
     Seq.RUNNING: frozenset({Seq.RAMP_DOWN, Seq.ABORTED, Seq.FAULT}),
     # Jog (maintenance sine on one leg): from any rest state, back to rest when done.
