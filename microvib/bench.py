@@ -17,7 +17,10 @@ SUITES: dict[str, str] = {
     "plant": "microvib.plant_sim.bench",
     "daq": "microvib.daq.bench",
     "controller": "microvib.controller.bench",
+    "ident": "microvib.bench_ident",
+    "ui": "microvib.master_ui.bench",
     "pipeline": "microvib.bench_pipeline",
+    "soak": "microvib.bench_soak",
 }
 
 
