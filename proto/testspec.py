@@ -25,8 +25,9 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from microvib.proto.messages import AXES, LegLimits
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from microvib.proto.messages import AXES, LegLimits
 
 MG_M_S2 = 9.80665e-3  # 1 mg in m/s^2
 MRAD = 1e-3  # 1 mrad/s^2 in rad/s^2

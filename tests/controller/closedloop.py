@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.plc import Plc
 from microvib.controller.core.settings import PlcSettings
 from microvib.proto import messages as m
 from microvib.proto.testspec import TestSpec
-
 from tests.controller.fakes import FS, LinearPlant, Loop, paper_rig, plant_info
 
 S = m.SCHEMA_VERSION

@@ -14,9 +14,10 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from microvib.proto.messages import SCHEMA_VERSION, ChannelInfo, LegLimits, PlantInfo
 from numba import njit
 from scipy.linalg import eigh, expm
+
+from microvib.proto.messages import SCHEMA_VERSION, ChannelInfo, LegLimits, PlantInfo
 
 A_MM = np.array([[74.456, -90.621, -40.0], [74.456, 90.621, -40.0], [41.252, 109.791, -40.0],
                  [-115.708, 19.170, -40.0], [-115.708, -19.170, -40.0],

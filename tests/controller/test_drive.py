@@ -4,10 +4,10 @@ import itertools
 
 import numpy as np
 import pytest
+
 from microvib.controller.core.drive import evaluate, forces_for, regularised_inverse
 from microvib.controller.core.laws import Eq15
 from microvib.proto.testspec import load_tests, parse_spec
-
 from tests.controller.closedloop import make_loop, model_frf_msg, run_spec
 from tests.controller.fakes import LinearPlant, paper_rig
 

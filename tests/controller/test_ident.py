@@ -1,12 +1,12 @@
 """FRF identification against a known linear plant: stepped (the paper) and multisine."""
 
-import microvib.controller.core.commands as commands
 import numpy as np
 import pytest
+
+import microvib.controller.core.commands as commands
 from microvib.controller.core.engine import Segment, Wait
 from microvib.proto import messages as m
 from microvib.proto.testspec import IdentSpec
-
 from tests.controller.closedloop import identify, make_loop
 from tests.controller.fakes import LinearPlant, paper_rig
 

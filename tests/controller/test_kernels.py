@@ -1,6 +1,7 @@
 """Synthesis and demodulation kernels: exact phase over long runs, accurate estimates."""
 
 import numpy as np
+
 from microvib.controller.core import kernels as K
 
 FS = 5000

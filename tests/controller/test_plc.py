@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+
 from microvib.controller.core.plc import Plc
 from microvib.controller.core.settings import PlcSettings
 from microvib.proto import messages as m
 from microvib.proto.testspec import load_tests, parse_spec
-
 from tests.controller.closedloop import S, make_loop, model_frf_msg, run_spec
 from tests.controller.fakes import LinearPlant, Loop, paper_rig, plant_info
 

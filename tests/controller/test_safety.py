@@ -1,9 +1,9 @@
 """Safety: refusals before motion, aborts that ramp down and record their cause."""
 
 import numpy as np
+
 from microvib.proto import messages as m
 from microvib.proto.testspec import parse_spec
-
 from tests.controller.closedloop import END, S, make_loop, model_frf_msg, run_spec
 from tests.controller.fakes import LinearPlant, paper_rig, plant_info
 

@@ -1,6 +1,7 @@
 """State tables and transition(): legal moves give events, illegal ones raise."""
 
 import pytest
+
 from microvib.controller.core.states import (
     IO_TABLE,
     RUNTIME_TABLE,

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from microvib.proto.messages import LegLimits
 from microvib.proto.testspec import (
     MG_M_S2,

@@ -3,8 +3,8 @@ parameter spread), in process: Plc.drive -> Plant.step_block -> true accel6 -> f
 
 import numpy as np
 import pytest
-from microvib.proto.testspec import load_tests
 
+from microvib.proto.testspec import load_tests
 from tests.controller.closedloop import make_loop, run_spec
 
 core = pytest.importorskip("microvib.plant_sim.core.plant")

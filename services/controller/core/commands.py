@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
 from microvib.controller.core.drive import forces_for, regularised_inverse
 from microvib.controller.core.frf import frf_from_msg
 from microvib.controller.core.ident import IdentConfig, band_grid, multisine_plan, stepped_plan
@@ -182,11 +183,16 @@ class CommandsMixin:
         s, fs = self.s, self.fs
         band = (max(s.multisine_band_hz[0], self.info.band_hz[0]),
                 min(s.multisine_band_hz[1], self.info.band_hz[1]))
-        common = dict(fs=fs, peak_force_n=self.info.limits.peak_force_n, level=ident.level,
+        lim = self.info.limits
+        common = dict(fs=fs, peak_force_n=lim.peak_force_n, level=ident.level,
                       max_window_ticks=round(s.max_window_s * fs),
                       ramp_ticks=round(s.ident_ramp_s * fs),
                       quiet_ticks=round(s.ident_quiet_s * fs),
-                      min_measure_ticks=round(s.stepped_min_measure_s * fs))
+                      min_measure_ticks=round(s.stepped_min_measure_s * fs),
+                      jacobian=self.jacobian, stroke_m=lim.stroke_m,
+                      max_speed_m_s=lim.max_speed_m_s,
+                      stroke_fraction=s.ident_stroke_fraction,
+                      probe_fraction=s.ident_probe_fraction)
         if method == "stepped":
             freqs = lines if lines is not None else band_grid(band, s.multisine_lines, 1.0)
             return IdentConfig(freqs_hz=np.sort(freqs), settle_ticks=round(ident.settle_s * fs),

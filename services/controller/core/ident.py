@@ -2,6 +2,13 @@
 
 stepped (the paper's eq. 10-13): one leg at a time, a sine at each line; crossfade from
 the previous sine, settle, demodulate an integer number of periods; H[:, j] = A / f.
+The excitation keeps the legs inside their stroke: near the suspension modes a leg
+force of level * peak moves a leg far more than the tests do (paper rig, 5 Hz: 0.17 mm
+per N, so 9 N is 1.6 mm of the +/-2 mm stroke, and the blend transients then hit the
+end stops, whose impacts corrupt H by up to 170 % and leave the platform ringing).
+So a short probe pass (leg 1 at every line at probe_fraction of the level) measures the
+leg displacement per N, J (-A / w^2) / f, and each line's amplitude is the largest that
+keeps the predicted leg displacement and speed within stroke_fraction of the limits.
 
 multisine (beyond the paper): all six legs at once, the same lines on every leg with
 Schroeder phases, in six sub-blocks phase-coded by the orthogonal 6x6 DFT code
@@ -17,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from microvib.controller.core import kernels as K
 from microvib.controller.core.engine import Measurement, Plan, Segment, Wait, Window
 from microvib.controller.core.frf import Frf
@@ -38,6 +46,11 @@ class IdentConfig:
     ramp_ticks: int
     base_period_ticks: int = 5000
     quiet_ticks: int = 0
+    jacobian: np.ndarray | None = None  # (6, 6) leg rate per pose rate; None: no probe
+    stroke_m: float = np.inf
+    max_speed_m_s: float = np.inf
+    stroke_fraction: float = 0.25
+    probe_fraction: float = 0.1
 
 
 def band_grid(band_hz: tuple[float, float], n_lines: int, period_s: float,
@@ -60,22 +73,61 @@ def band_grid(band_hz: tuple[float, float], n_lines: int, period_s: float,
     return grid
 
 
-def _measure_ticks(f_hz: float, cfg: IdentConfig) -> int:
-    want = max(cfg.periods / f_hz, cfg.min_measure_ticks / cfg.fs)
+def _measure_ticks(f_hz: float, cfg: IdentConfig, periods: int | None = None) -> int:
+    want = max((periods or cfg.periods) / f_hz, cfg.min_measure_ticks / cfg.fs)
     return K.window_ticks(np.array([f_hz]), cfg.fs, want, cfg.max_window_ticks / cfg.fs)
+
+
+def leg_motion_per_n(freqs_hz: np.ndarray, accel: np.ndarray, jacobian: np.ndarray
+                     ) -> np.ndarray:
+    """Largest leg displacement amplitude (m) per phasor: accel (n, 6, ...) SI -> (n, ...)."""
+    w2 = (2 * np.pi * np.asarray(freqs_hz, float)) ** 2
+    disp = -accel / w2.reshape((-1,) + (1,) * (accel.ndim - 1))
+    return np.abs(np.einsum("ij,nj...->ni...", jacobian, disp)).max(axis=1)
+
+
+def _probe_amplitudes(cfg: IdentConfig, amp_max: float) -> Plan:
+    """Probe pass (leg 1 at every line, low level); the safe amplitude per line (n,), N."""
+    n_lines = len(cfg.freqs_hz)
+    if cfg.jacobian is None or not np.isfinite(min(cfg.stroke_m, cfg.max_speed_m_s)):
+        return np.full(n_lines, amp_max), np.full(n_lines, np.nan), None
+    a_p = amp_max * cfg.probe_fraction
+    handles: list[Measurement] = []
+    k_begin = None
+    for m, f in enumerate(cfg.freqs_hz):
+        coeffs = np.zeros((1, 6), complex)
+        coeffs[0, 0] = a_p
+        blend = cfg.ramp_ticks if m == 0 else cfg.blend_ticks
+        settle = max(blend, cfg.settle_ticks // 2)
+        n = _measure_ticks(f, cfg, min(cfg.periods, 10))
+        (h,) = yield Segment(np.array([f]), coeffs, blend, settle + n,
+                             [Window(settle, n, np.array([f]), "ident")],
+                             label=f"stepped probe {f:g} Hz", progress=0.0)
+        handles.append(h)
+        k_begin = h.ka - settle if k_begin is None else k_begin
+    yield Wait(handles)
+    y = np.array([h.phasors[0] for h in handles])  # (n, 6)
+    d_per_n = leg_motion_per_n(cfg.freqs_hz, y, cfg.jacobian) / a_p  # m per N
+    v_per_n = d_per_n * 2 * np.pi * cfg.freqs_hz
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lim = np.minimum(cfg.stroke_fraction * cfg.stroke_m / d_per_n,
+                         cfg.stroke_fraction * cfg.max_speed_m_s / v_per_n)
+    lim = np.where(np.isfinite(lim), lim, a_p)  # a lost probe: stay at the probe level
+    return np.minimum(amp_max, np.maximum(lim, a_p)), d_per_n, k_begin
 
 
 def stepped_plan(cfg: IdentConfig) -> Plan:
     """The paper's method; returns an Frf (method "stepped")."""
-    amp = cfg.level * cfg.peak_force_n
+    amp_max = cfg.level * cfg.peak_force_n
+    amps, d_per_n, k_begin = yield from _probe_amplitudes(cfg, amp_max)
     handles: list[tuple[int, int, Measurement]] = []
     n_steps = 6 * len(cfg.freqs_hz)
-    first = True
+    probed = k_begin is not None
     for leg in range(6):
         for m, f in enumerate(cfg.freqs_hz):
             coeffs = np.zeros((1, 6), complex)
-            coeffs[0, leg] = amp
-            blend = cfg.ramp_ticks if first else cfg.blend_ticks
+            coeffs[0, leg] = amps[m]
+            blend = cfg.ramp_ticks if not handles and not probed else cfg.blend_ticks
             settle = max(cfg.settle_ticks, blend)
             n = _measure_ticks(f, cfg)
             seg = Segment(np.array([f]), coeffs, blend, settle + n,
@@ -84,15 +136,16 @@ def stepped_plan(cfg: IdentConfig) -> Plan:
                           progress=len(handles) / n_steps)
             (h,) = yield seg
             handles.append((leg, m, h))
-            first = False
+            k_begin = h.ka - settle if k_begin is None else k_begin
     yield _ramp_down(cfg, "stepped")
     yield Wait([h for _, _, h in handles])
     h_frf = np.zeros((len(cfg.freqs_hz), 6, 6), complex)
     for leg, m, h in handles:
-        h_frf[m, :, leg] = h.phasors[0] / amp
-    t_s = (handles[-1][2].kb - handles[0][2].ka + _first_lead(cfg)) / cfg.fs
+        h_frf[m, :, leg] = h.phasors[0] / amps[m]
+    t_s = (handles[-1][2].kb - k_begin) / cfg.fs
     gaps = sum(h.gaps for _, _, h in handles)
-    return Frf(cfg.freqs_hz, h_frf, "stepped", emulated_s=t_s, info={"gaps": gaps})
+    return Frf(cfg.freqs_hz, h_frf, "stepped", emulated_s=t_s, info={
+        "gaps": gaps, "amplitude_n": amps.tolist(), "leg_disp_m_per_n": d_per_n.tolist()})
 
 
 def _ramp_down(cfg: IdentConfig, method: str) -> Segment:

@@ -14,6 +14,7 @@ Shell faults and the emergency stop do the same and latch FAULT until Reset.
 from __future__ import annotations
 
 import numpy as np
+
 from microvib.controller.core import kernels as K
 from microvib.controller.core.commands import CommandsMixin
 from microvib.controller.core.engine import Engine

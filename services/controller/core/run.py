@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
 from microvib.controller.core.drive import max_rel_error_pct
 from microvib.controller.core.engine import Plan, Segment, Wait, Window
 from microvib.controller.core.laws import ControlLaw

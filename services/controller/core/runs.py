@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from microvib.controller.core.drive import LineEval, evaluate
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.settings import PlcSettings

@@ -27,6 +27,9 @@ class PlcSettings(BaseModel):
     window_min_s / window_min_periods: a test's demodulation window holds at least this
     long and this many periods of its lowest line (integer periods of every line if <=
     max_window_s). ident_ramp_s: ramp in and out of identification.
+    ident_stroke_fraction: stepped identification keeps each line's predicted leg
+    displacement and speed within this fraction of the stroke and speed limits (measured
+    by a probe pass at ident_probe_fraction of the level); the rest is transient margin.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -55,6 +58,8 @@ class PlcSettings(BaseModel):
     multisine_periods: Annotated[int, Field(ge=1, le=100)] = 2
     ident_ramp_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     ident_quiet_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
+    ident_stroke_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
+    ident_probe_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1
     online_gain: Annotated[float, Field(gt=0.0, le=1.0)] = 0.3
     max_window_s: Annotated[float, Field(gt=0.0, le=60.0)] = 2.0
     window_min_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.2
