@@ -2,7 +2,9 @@
 
 Subscriptions and the command queryable only put mail into the task's Inbox; the task
 thread is the only one that touches the PLC. Presence: the controller declares its own
-liveliness token and watches the plant's and the DAQ's; losing either is a fault.
+liveliness token and watches the plant's and the DAQ's; losing either is a fault. A plant
+that comes back (restarted or reconnected) is asked for plant/info again: the PLC
+re-configures (I/O back through INIT and PREOP) before anything drives it.
 """
 
 from __future__ import annotations
@@ -102,6 +104,7 @@ class ControllerService:
                          TaskStats(window=settings.stats_window_blocks),
                          extra_counters=self._decode_counters)
         self._cmd_codec: Codec[Any] = Codec(m.Command)
+        self._plant_lost = False
         self._declare()
 
     def _decode_counters(self) -> dict[str, int]:
@@ -119,7 +122,18 @@ class ControllerService:
     def _on_presence(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
         if sample.kind == zenoh.SampleKind.DELETE and service in ("plant", "daq"):
+            self._plant_lost = self._plant_lost or service == "plant"
             self.inbox.put(self.inbox.alerts, f"{service} lost")
+        elif service == "plant" and self._plant_lost:
+            # A restarted (or reconnected) plant may describe another rig: ask again before
+            # driving it (off the zenoh callback thread).
+            self._plant_lost = False
+            threading.Thread(target=self._refetch_plant_info, daemon=True).start()
+
+    def _refetch_plant_info(self) -> None:
+        deadline = time.monotonic() + self.settings.plant_info_timeout_s
+        if not self._ask_plant_info(deadline):
+            log.error("the plant came back but did not answer %s", self.link.keys.plant_info)
 
     def _on_query(self, query: zenoh.Query) -> None:
         key = self.link.keys.controller_cmd
@@ -144,11 +158,18 @@ class ControllerService:
         the bus up only when its slaves answer), ask plant/info until the plant answers
         (bounded), then hand it to the task."""
         deadline = time.monotonic() + self.settings.plant_info_timeout_s
-        codec = Codec(m.PlantInfo)
         while time.monotonic() < deadline and not self.task._stop.is_set():
             if {"plant", "daq"} <= self.link.alive_services(timeout_s=0.5):
                 break
             time.sleep(0.1)
+        if self._ask_plant_info(deadline):
+            return
+        raise TimeoutError(f"no plant answered {self.link.keys.plant_info} within "
+                           f"{self.settings.plant_info_timeout_s} s")
+
+    def _ask_plant_info(self, deadline: float) -> bool:
+        """Query plant/info until a valid PlantInfo arrives (True) or the deadline passes."""
+        codec = Codec(m.PlantInfo)
         while time.monotonic() < deadline and not self.task._stop.is_set():
             for reply in self.link.session.get(self.link.keys.plant_info, timeout=1.0):
                 if reply.ok is None:
@@ -159,10 +180,9 @@ class ControllerService:
                     self.link.count_error(self.link.keys.plant_info, exc)
                     continue
                 self.inbox.put(self.inbox.plant_info, info)
-                return
+                return True
             time.sleep(0.2)
-        raise TimeoutError(f"no plant answered {self.link.keys.plant_info} within "
-                           f"{self.settings.plant_info_timeout_s} s")
+        return False
 
     def run(self) -> None:
         info_thread = threading.Thread(target=self._fetch_guarded, daemon=True)

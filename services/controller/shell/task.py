@@ -94,7 +94,7 @@ class Task:
         self.n = 0                      # next block to produce
         self.next_feedback_k = 0        # first tick whose feedback has not been consumed
         self.counters: dict[str, int] = {"feedback_missing": 0, "feedback_stale": 0,
-                                         "feedback_invalid": 0}
+                                         "feedback_invalid": 0, "feedback_foreign": 0}
         self.granted_k = 0              # step pacing: ticks granted so far
         self._step_waiters: list[tuple[int, Reply]] = []
         self._force = np.zeros((cfg.block_ticks, m.N_LEGS))
@@ -203,6 +203,11 @@ class Task:
             if block.k0 < self.next_feedback_k:
                 self.counters["feedback_stale"] += 1
                 continue
+            if block.k0 + block.n_ticks > self.k:
+                # Ticks not driven yet: a free-running plant's own clock, not our feedback
+                # (taken, it would mark every block up to it missing and open the window).
+                self.counters["feedback_foreign"] += 1
+                continue
             while block.k0 > self.next_feedback_k:
                 self._missing(self.next_feedback_k)
             if not block.valid:
@@ -219,6 +224,7 @@ class Task:
     # --- mail: commands, alerts, plant description ---------------------------------------
 
     def _handle_mail(self) -> None:
+        news = bool(self.inbox.plant_info or self.inbox.alerts)
         while self.inbox.plant_info:
             self.plc.configure(self.inbox.plant_info.popleft())
             self._configured = True
@@ -226,6 +232,10 @@ class Task:
         while self.inbox.commands:
             cmd, reply = self.inbox.commands.popleft()
             self._command(cmd, reply)
+        if news:  # a re-configuration or a fault while idle: its events must not wait
+            for msg in self.plc.take_outbox():  # for the next block or command
+                self.out.publish(msg)
+            self._publish_status(force=True)
 
     def _handle_alerts(self) -> None:
         while self.inbox.alerts:
