@@ -18,21 +18,23 @@ def _step(plant: Plant, k0: int, cmd: np.ndarray | None, n: int, fresh: bool = T
 
 def test_watchdog_holds_then_ramps_to_zero_and_reports(ideal: Rig) -> None:
     plant = Plant(ideal, "linear", max_block=FS)
+    wd = round(ideal.actuator.watchdog_s * FS)
     cmd = np.full((500, 6), 3.0)
     flags, _, _ = _step(plant, 0, cmd, 500)
     assert not flags.watchdog_tripped
-    # 0.1 s without fresh drive: the held command stays applied, no trip yet
-    flags, _, fapp = _step(plant, 500, None, 499, fresh=False)
+    # watchdog_s without fresh drive: the held command stays applied, no trip yet
+    flags, _, fapp = _step(plant, 500, None, wd - 1, fresh=False)
     assert not flags.watchdog_tripped
     np.testing.assert_allclose(fapp[-1], 3.0, rtol=1e-3)
-    # then it trips, and the force is gone within 100 ms (ramp 50 ms + amplifier)
-    flags, _, fapp = _step(plant, 999, None, 500, fresh=False)
+    # then it trips, and the force is gone within 100 ms of the last fresh tick (hold,
+    # ramp and the amplifier's tail)
+    flags, _, fapp = _step(plant, 499 + wd, None, 500, fresh=False)
     assert flags.watchdog_tripped
     ramp = fapp[:, 0]
-    assert np.all(np.diff(ramp[5:260]) <= 1e-12)  # monotonic ramp down
-    np.testing.assert_allclose(fapp[int(0.1 * FS):], 0.0, atol=1e-9)
+    assert np.all(np.diff(ramp[5:round(ideal.actuator.ramp_down_s * FS)]) <= 1e-12)  # monotonic
+    np.testing.assert_allclose(fapp[round(0.1 * FS) - wd + 1:], 0.0, atol=1e-9)
     # fresh drive clears it
-    flags, _, _ = _step(plant, 1499, np.zeros((10, 6)), 10)
+    flags, _, _ = _step(plant, 999 + wd, np.zeros((10, 6)), 10)
     assert not flags.watchdog_tripped
 
 

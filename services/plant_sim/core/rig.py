@@ -182,7 +182,8 @@ class Actuator(_Frozen):
     first-order amplifier of bandwidth f_amp; the command is clamped at the peak force.
 
     The drive watchdog (emulated time) trips after `watchdog_s` without fresh drive ticks and
-    then ramps the force to zero over `ramp_down_s`.
+    then ramps the force to zero over `ramp_down_s`. The defaults keep the whole sequence
+    (hold, ramp, the amplifier's tail) within 100 ms of the last fresh drive tick.
     """
 
     force_constant_n_a: Annotated[float, Field(gt=0, le=1e4)]
@@ -191,8 +192,8 @@ class Actuator(_Frozen):
     continuous_force_n: Annotated[float, Field(gt=0, le=1e5)]
     stroke_m: Annotated[float, Field(gt=0, le=0.5)]
     max_speed_m_s: Annotated[float, Field(gt=0, le=100)]
-    watchdog_s: Annotated[float, Field(gt=0, le=10)] = 0.1
-    ramp_down_s: Annotated[float, Field(gt=0, le=10)] = 0.05
+    watchdog_s: Annotated[float, Field(gt=0, le=10)] = 0.05
+    ramp_down_s: Annotated[float, Field(gt=0, le=10)] = 0.045
 
     @model_validator(mode="after")
     def _forces(self) -> Actuator:

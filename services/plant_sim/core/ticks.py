@@ -7,7 +7,10 @@ The plant expects contiguous drive blocks on the controller's tick counter:
   a link recovery): drop it and count it; a stale force is never applied;
 - k0 at or after that end but below the plant's next tick: the plant free-ran past k0 while
   the master paused (its ticks were provisional): the master's clock wins, the plant's tick
-  label moves back to k0 ("rewind") and the block is applied;
+  label moves back to k0 ("rewind") and the block is applied; except a block paced in real
+  time that arrives after the watchdog tripped (`late_is_stale`): it was held up on the way
+  (a link that came back), its ticks are over, and applying it would re-energise the legs
+  with an old command, so it is stale too;
 - k0 above the next tick (blocks lost, or the controller ran ahead of a free-running plant):
   first integrate the missing ticks on the held command (not fresh, so the watchdog counts
   them) and publish them as free-running, then apply; a gap longer than `max_gap_ticks`
@@ -40,14 +43,17 @@ class TickKeeper:
         self.resyncs = 0
         self.gaps = 0
 
-    def on_drive(self, epoch: int, k0: int) -> Decision:
-        """Classify a drive block; on resync or jump `k_next` already moved to k0."""
+    def on_drive(self, epoch: int, k0: int, late_is_stale: bool = False) -> Decision:
+        """Classify a drive block; on resync or jump `k_next` already moved to k0.
+
+        late_is_stale: a block below the next tick is stale rather than a rewind (a realtime
+        block after a watchdog trip, see the module docstring)."""
         if self.epoch is None or epoch != self.epoch:
             self.epoch = epoch
             self.k_next = k0
             self.resyncs += 1
             return Decision("resync")
-        if k0 < self.k_drive:
+        if k0 < self.k_drive or (late_is_stale and k0 < self.k_next):
             self.stale += 1
             return Decision("stale")
         if k0 < self.k_next:
