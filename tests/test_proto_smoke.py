@@ -4,17 +4,17 @@ import threading
 
 import numpy as np
 
+from microvib.credentials import link_settings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, pack_array
-from microvib.proto.settings import LinkSettings
 from microvib.proto.transport import Link
 
 
 def test_two_links_exchange_through_router(router: str, rig_name: str) -> None:
-    link = LinkSettings(rig=rig_name, connect=[router])
     got: list[m.DriveBlock] = []
     done = threading.Event()
-    with Link(link, "a") as a, Link(link, "b") as b:
+    with Link(link_settings("controller", rig_name, [router]), "controller") as a, \
+            Link(link_settings("plant", rig_name, [router]), "plant") as b:
         codec = Codec(m.DriveBlock)
 
         def on_drive(msg: m.DriveBlock) -> None:
@@ -31,4 +31,4 @@ def test_two_links_exchange_through_router(router: str, rig_name: str) -> None:
                 break
         pub.put(b"\x00garbage")
         assert got and got[0].k0 == 0
-        assert "a" in b.alive_services() and "b" in a.alive_services()
+        assert "controller" in b.alive_services() and "plant" in a.alive_services()

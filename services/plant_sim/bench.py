@@ -129,16 +129,17 @@ def service_rtf(model: str, block_ticks: int = B, n_blocks: int = 400, window: i
     import sys
     import threading
 
+    from microvib.credentials import link_settings, role_env
     from microvib.proto import messages as m
     from microvib.proto.codec import Codec, pack_array
-    from microvib.proto.settings import LinkSettings
     from microvib.proto.transport import Link, query
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
     rig = f"bench{os.getpid()}"
-    env = {**os.environ, "MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig}
+    env = {**os.environ, "MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig,
+           **role_env("plant")}
     procs = [subprocess.Popen([sys.executable, "-m", "microvib.router", "--listen", endpoint],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               start_new_session=True)]
@@ -147,7 +148,10 @@ def service_rtf(model: str, block_ticks: int = B, n_blocks: int = 400, window: i
         procs.append(subprocess.Popen([sys.executable, "-m", "microvib.plant_sim", "--model",
                                        model], env=env, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.DEVNULL, start_new_session=True))
-        with Link(LinkSettings(rig=rig, connect=[endpoint]), "controller") as link:
+        # The master drives as the controller and observes the sensors as the cli role (the
+        # router's access control: config/router.json5).
+        with Link(link_settings("controller", rig, [endpoint]), "controller") as link, \
+                Link(link_settings("cli", rig, [endpoint]), "cli") as observer:
             cond, got = threading.Condition(), [0]
 
             def on_sensors(_b: m.SensorBlock) -> None:
@@ -160,7 +164,7 @@ def service_rtf(model: str, block_ticks: int = B, n_blocks: int = 400, window: i
                     if not cond.wait_for(lambda: got[0] >= n, timeout=30):
                         raise TimeoutError(f"plant answered {got[0]} of {n} blocks")
 
-            link.subscribe(link.keys.sensors, Codec(m.SensorBlock), on_sensors)
+            observer.subscribe(link.keys.sensors, Codec(m.SensorBlock), on_sensors)
             for _ in range(300):
                 try:
                     query(link.session, link.keys.plant_info, b"", 1.0)

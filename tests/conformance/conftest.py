@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from microvib.credentials import role_env
 from tests.conformance.harness import Harness
 from tests.conftest import Processes, free_port, wait_for
 
@@ -49,7 +50,8 @@ def plant(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFacto
                  15.0, "router start")
         rig = f"conf{request.param}{os.getpid() % 10000}"
         proc = procs.start(IMPLS[request.param], "plant",
-                           env={"MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig})
+                           env={"MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig,
+                                **role_env("plant")})
         h = Harness(endpoint, rig)
         try:
             h.info(timeout_s=60.0)  # a cold numba cache compiles first

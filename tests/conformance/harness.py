@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
+from microvib.credentials import link_settings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, pack_array
-from microvib.proto.settings import LinkSettings
 from microvib.proto.transport import Link, query
 
 S = m.SCHEMA_VERSION
@@ -25,8 +25,9 @@ class Harness:
     """One connection to the plant under test (rig key `rig`, router `endpoint`)."""
 
     def __init__(self, endpoint: str, rig: str) -> None:
-        self.settings = LinkSettings(rig=rig, connect=[endpoint])
-        self.obs = Link(self.settings, "conformance")
+        # Observer and master authenticate as the roles whose keys they use (config/router.json5).
+        self.obs = Link(link_settings("cli", rig, [endpoint]), "conformance")
+        self.settings = link_settings("controller", rig, [endpoint])
         self.keys = self.obs.keys
         self.lock = threading.Lock()
         self.sensors: list[m.SensorBlock] = []

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from microvib.credentials import link_settings, role_env
 from microvib.daq.shell import reader
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, pack_array
-from microvib.proto.settings import LinkSettings
 from microvib.proto.transport import Link
 from tests.conftest import Processes, wait_for
 from tests.daq.helpers import (
@@ -34,11 +34,14 @@ ENC = Codec(object)
 
 
 class FakeLab:
-    """The plant's plant/info queryable and sensor stream, and the controller's run
-    documents, from the test process; collects what the DAQ publishes."""
+    """The plant's plant/info queryable and sensor stream, and the controller's drive and run
+    documents, from the test process; collects what the DAQ publishes. One session per role
+    (the router's access control lets each role put only on its own keys)."""
 
     def __init__(self, router: str, rig: str) -> None:
-        self.link = Link(LinkSettings(rig=rig, connect=[router]), "plant")
+        self.link = Link(link_settings("plant", rig, [router]), "plant")
+        self.controller = Link(link_settings("controller", rig, [router]), "controller")
+        self.observer = Link(link_settings("cli", rig, [router]), "cli")
         keys = self.link.keys
         self.info = plant_info(triax_channels(), rig=rig)
         from microvib.daq.core.channels import ChannelTable
@@ -48,11 +51,12 @@ class FakeLab:
         self.raw_accel: list[bytes] = []
         self.status: list[m.DaqStatus] = []
         self.lock = threading.Lock()
-        self._subs = [self.link.subscribe(keys.accel6, Codec(m.Accel6Block), self._on_accel),
-                      self.link.subscribe(keys.daq_status, Codec(m.DaqStatus),
-                                          self._on_status)]
-        self.pub = {k: self.link.publisher(getattr(keys, k))
-                    for k in ("sensors", "drive", "controller_run")}
+        obs = self.observer
+        self._subs = [obs.subscribe(keys.accel6, Codec(m.Accel6Block), self._on_accel),
+                      obs.subscribe(keys.daq_status, Codec(m.DaqStatus), self._on_status)]
+        self.pub = {"sensors": self.link.publisher(keys.sensors),
+                    **{k: self.controller.publisher(getattr(keys, k))
+                       for k in ("drive", "controller_run")}}
 
     def _on_info(self, query) -> None:
         try:
@@ -88,7 +92,8 @@ class FakeLab:
             schema=S, kind=kind, run_uid="run-abc", k=k, test_name="it", **kw)))
 
     def close(self) -> None:
-        self.link.close()
+        for link in (self.observer, self.controller, self.link):
+            link.close()
 
 
 def start_daq(procs: Processes, router: str, rig: str, tmp_path: Path, lab: FakeLab):
@@ -96,7 +101,8 @@ def start_daq(procs: Processes, router: str, rig: str, tmp_path: Path, lab: Fake
     cfg.write_text("ui_rate_hz = 10.0\n[recording]\nflush_interval_s = 0.1\n")
     proc = procs.start([sys.executable, "-m", "microvib.daq", "--config", str(cfg),
                         "--connect", router, "--rig", rig,
-                        "--recordings-dir", str(tmp_path / "runs")], "daq")
+                        "--recordings-dir", str(tmp_path / "runs")], "daq",
+                       env=role_env("daq"))
     wait_for(lambda: lab.n_status() > 0 or proc.poll() is not None, 60.0, "DAQ status")
     assert proc.poll() is None, procs.log_text("daq")
     return proc

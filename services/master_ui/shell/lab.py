@@ -5,6 +5,12 @@ liveliness token is present. Supervision: a child that dies is reported and, unl
 restartable, the lab stops everything and exits non-zero. Ctrl-C or SIGTERM stops every
 child (SIGTERM, then SIGKILL after a grace period). Children are started with a parent-death
 signal, so even a SIGKILLed lab leaves no orphan behind.
+
+Credentials: every process authenticates with the router as its role (`microvib.credentials`):
+the router gets the credentials file as its dictionary, each child its role's user and
+password in MICROVIB_USER / MICROVIB_PASSWORD, the lab's supervisor session is role `lab`
+and `Lab.link` (the operator's session: `microvib run`, tests) role `cli`. In production
+mode the bundled development credentials are refused before anything starts.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from microvib import credentials as cr
 from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings
 from microvib.proto.transport import Link
 
@@ -50,6 +57,9 @@ class LabOptions:
     services: tuple[str, ...] = SERVICES
     start_timeout_s: float = 30.0
     restart: tuple[str, ...] = ()  # services the supervisor restarts when they die
+    credentials_file: str | None = None  # default: $MICROVIB_LAB_CREDENTIALS, else dev file
+    production: bool = False  # also on with MICROVIB_PRODUCTION=1
+    operator_session: bool = True  # open Lab.link (role cli); `microvib lab` has no use for it
 
     @property
     def endpoint(self) -> str:
@@ -61,7 +71,8 @@ def service_argv(name: str, opts: LabOptions) -> list[str]:
     py = [sys.executable, "-m"]
     match name:
         case "router":
-            return [*py, "microvib.router", "--listen", opts.endpoint]
+            return [*py, "microvib.router", "--listen", opts.endpoint, "--credentials",
+                    str(cr.resolve_file(opts.credentials_file))]
         case "plant":
             argv = [*py, "microvib.plant_sim"]
             if opts.rig_file:
@@ -78,9 +89,15 @@ def service_argv(name: str, opts: LabOptions) -> list[str]:
     raise ValueError(f"unknown service {name!r}")
 
 
-def service_env(name: str, opts: LabOptions) -> dict[str, str]:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MICROVIB_CONNECT": opts.endpoint,
-           "MICROVIB_RIG": opts.rig_key, **opts.extra_env}
+def service_env(name: str, opts: LabOptions, creds: dict[str, str] | None = None
+                ) -> dict[str, str]:
+    """A child's environment: the lab's endpoint and rig, its role's credentials."""
+    inherited = {k: v for k, v in os.environ.items() if k != "MICROVIB_CREDENTIALS_FILE"}
+    role: dict[str, str] = {}
+    if name in cr.ROLES:
+        role = cr.role_env(name, creds if creds else cr.load(opts.credentials_file)[1])
+    env = {**inherited, "PYTHONUNBUFFERED": "1", "MICROVIB_CONNECT": opts.endpoint,
+           "MICROVIB_RIG": opts.rig_key, **role, **opts.extra_env}
     if opts.recordings_dir:
         env["MICROVIB_DAQ_RECORDINGS_DIR"] = opts.recordings_dir
     return env
@@ -93,17 +110,37 @@ class Lab:
         self.opts = opts
         self.children: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: list[object] = []
-        self.link: Link | None = None
+        self._supervisor: Link | None = None
+        self._cli: Link | None = None
+        self._creds: dict[str, str] = {}
         self._stopping = threading.Event()
+
+    @property
+    def link(self) -> Link | None:
+        """The operator's session (role cli: commands, subscriptions); None before start,
+        after stop, and without `operator_session`."""
+        return self._cli
+
+    def _link_settings(self, role: str) -> LinkSettings:
+        return cr.link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds)
+
+    def check_credentials(self) -> None:
+        """Load the credentials file; CredentialsError when it is unusable or, in production
+        mode, the bundled development one."""
+        path, self._creds = cr.load(self.opts.credentials_file)
+        if cr.production_requested(self.opts.production):
+            cr.check_production(path, self._creds)
 
     def start(self) -> None:
         from microvib.router import check_port_free
 
+        self.check_credentials()
         check_port_free(self.opts.endpoint)
         self._spawn("router")
         self._wait_router()
-        self.link = Link(LinkSettings(rig=self.opts.rig_key, connect=[self.opts.endpoint]),
-                         "lab")
+        self._supervisor = Link(self._link_settings("lab"), "lab")
+        if self.opts.operator_session:  # before the services, as callers subscribe at once
+            self._cli = Link(self._link_settings("cli"), "cli")
         for name in self.opts.services:
             self._spawn(name)
         self.wait_alive(self.opts.services, self.opts.start_timeout_s)
@@ -115,7 +152,7 @@ class Lab:
             out = open(self.opts.log_dir / f"{name}.log", "ab")  # noqa: SIM115
             self._logs.append(out)
         self.children[name] = subprocess.Popen(
-            service_argv(name, self.opts), env=service_env(name, self.opts),
+            service_argv(name, self.opts), env=service_env(name, self.opts, self._creds),
             stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
 
     def _wait_router(self) -> None:
@@ -133,14 +170,14 @@ class Lab:
         raise TimeoutError(f"router on {self.opts.endpoint} did not come up")
 
     def wait_alive(self, services: tuple[str, ...], timeout_s: float) -> None:
-        assert self.link is not None
+        assert self._supervisor is not None
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             self._check_children()
-            if set(services) <= self.link.alive_services(timeout_s=0.5):
+            if set(services) <= self._supervisor.alive_services(timeout_s=0.5):
                 return
             time.sleep(0.1)
-        missing = set(services) - self.link.alive_services()
+        missing = set(services) - self._supervisor.alive_services()
         raise TimeoutError(f"services not alive after {timeout_s} s: {sorted(missing)}")
 
     def _check_children(self) -> None:
@@ -164,9 +201,10 @@ class Lab:
 
     def stop(self, grace_s: float = 5.0) -> None:
         self._stopping.set()
-        if self.link is not None:
-            self.link.close()
-            self.link = None
+        for link in (self._cli, self._supervisor):
+            if link is not None:
+                link.close()
+        self._cli = self._supervisor = None
         order = [n for n in ("ui", "controller", "daq", "plant", "router") if n in self.children]
         for name in order:
             _terminate(self.children[name], grace_s)
@@ -217,6 +255,11 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--restart", default="", metavar="SVC,...",
                    help="services to restart when they die (default: none; any death ends "
                         "the lab with exit code 1)")
+    p.add_argument("--credentials", metavar="FILE",
+                   help="credentials file, one 'role:password' line per role (default: "
+                        f"${cr.FILE_ENV}, else the development file {cr.DEV_FILE.name})")
+    p.add_argument("--production", action="store_true",
+                   help=f"refuse the development credentials (also {cr.PRODUCTION_ENV}=1)")
     return p.parse_args(argv)
 
 
@@ -224,13 +267,15 @@ def command(name: str, argv: list[str]) -> int:
     args = parse_args(argv)
     opts = LabOptions(port=args.port, rig_key=args.rig_key, pace=args.pace,
                       rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
-                      restart=tuple(s for s in args.restart.split(",") if s))
+                      restart=tuple(s for s in args.restart.split(",") if s),
+                      credentials_file=args.credentials, production=args.production,
+                      operator_session=False)
     lab = Lab(opts)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: lab._stopping.set())
     try:
         lab.start()
-    except (OSError, TimeoutError, ChildDied) as exc:
+    except (OSError, TimeoutError, ChildDied, cr.CredentialsError) as exc:
         print(f"microvib lab: {exc}", file=sys.stderr)
         lab.stop()
         return 2

@@ -20,6 +20,7 @@ import threading
 import time
 from pathlib import Path
 
+from microvib.credentials import CredentialsError
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.progress import ProgressView, render
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
@@ -116,6 +117,11 @@ def command(name: str, argv: list[str]) -> int:
         code = _run_lab(args, specs, opts)
     except KeyboardInterrupt:
         print("\nmicrovib run: interrupted", file=sys.stderr)
+        return EXIT_ABORTED
+    except CredentialsError as exc:  # before anything started: nothing to look at
+        print(f"microvib run: {exc}", file=sys.stderr)
+        if args.log_dir is None:
+            shutil.rmtree(log_dir, ignore_errors=True)
         return EXIT_ABORTED
     except (OSError, TimeoutError, ChildDied, CommandError) as exc:
         print(f"\nmicrovib run: {exc}\nmicrovib run: service logs in {log_dir}",
