@@ -18,6 +18,8 @@ import time
 from typing import Annotated, Any, Literal
 
 import zenoh
+from pydantic import Field, model_validator
+
 from microvib.controller.core.plc import Plc, PlcSettings
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Inbox, Task, TaskConfig
@@ -25,12 +27,11 @@ from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
 from microvib.proto.transport import Link
-from pydantic import Field, model_validator
 
 log = logging.getLogger("microvib.controller")
 S = m.SCHEMA_VERSION
 DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
-DEFAULT_WINDOW = {"fast": 4, "realtime": 4, "step": 1}
+DEFAULT_WINDOW = {"fast": 8, "realtime": 4, "step": 1}
 
 
 class ControllerSettings(Frozen):
@@ -99,7 +100,9 @@ class ControllerService:
                          epoch=int.from_bytes(os.urandom(3), "little") + 1,
                          feedback_timeout_s=settings.feedback_timeout_s,
                          status_period_s=settings.status_period_s)
-        plc = Plc(settings.plc, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
+        # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.
+        plc_settings = settings.plc.model_copy(update={"credit_window_blocks": cfg.window_blocks})
+        plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
         self.task = Task(cfg, plc, self.inbox, ZenohOutput(self.link),
                          TaskStats(window=settings.stats_window_blocks),
                          extra_counters=self._decode_counters)
