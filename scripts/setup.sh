@@ -15,4 +15,6 @@ if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt
   (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium \
      >/dev/null) || echo "setup: chromium not installed; browser tests will be skipped" >&2
 fi
+# Compile the numba kernels once (about 20 s cold), so no service pays it at its first block.
+.venv/bin/python -m microvib.plant_sim --warmup >/dev/null
 echo "setup: done (.venv)"
