@@ -273,6 +273,11 @@ def check_drive_limits(freqs_hz: np.ndarray, force_n: np.ndarray, targets_si: np
     pose accelerations at O; jacobian (6, 6) leg rate per pose rate. The pose amplitude of
     a line is -A / w^2, its leg displacement J q. Peaks add over lines (worst phase).
     A refusal names the leg and the line contributing most.
+
+    `margin` (<= 1) derates the instantaneous limits (peak force, stroke, speed), which
+    a prediction from an imperfect FRF must not reach. The RMS force is checked against
+    the continuous (thermal) rating itself: that rating is already a derated long-term
+    limit, and the paper's own Table 3 row y 10 Hz 95 mg needs 14.4 N RMS of 16 N.
     """
     w = 2 * math.pi * np.asarray(freqs_hz, dtype=float)
     leg_disp = (jacobian @ (-targets_si / (w**2)[:, None]).T).T  # (L, 6) m
@@ -291,8 +296,8 @@ def check_drive_limits(freqs_hz: np.ndarray, force_n: np.ndarray, targets_si: np
                 f"{limit:.4g} {unit} (line {line}, {freqs_hz[line]:g} Hz, contributes "
                 f"{per_line[line, leg]:.4g} {unit})")))
     rms = np.sqrt(0.5 * (np.abs(force_n) ** 2).sum(axis=0))
-    for leg in np.flatnonzero(rms > limits.continuous_force_n * margin):
+    for leg in np.flatnonzero(rms > limits.continuous_force_n):
         issues.append(SpecIssue(field="lines", message=(
-            f"leg {leg + 1}: predicted RMS force {rms[leg]:.4g} N exceeds the continuous "
-            f"limit {limits.continuous_force_n * margin:.4g} N")))
+            f"leg {leg + 1}: predicted RMS force {rms[leg]:.5g} N exceeds the continuous "
+            f"limit {limits.continuous_force_n:.5g} N")))
     return issues

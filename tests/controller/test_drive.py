@@ -48,26 +48,9 @@ def test_evaluate_signs_and_offaxis():
     assert ev.worst == "alarm"
 
 
-def _table(preset, iterations):
-    errs, offs = [], []
-    for spec in load_tests(preset):
-        plc, loop = make_loop()
-        out = run_spec(plc, loop, spec, iterations=iterations)
-        assert out.state == "DONE", (spec.name, out.cause)
-        assert len(out.results) == 6
-        errs.append(out.errors().max())
-        offs.append(out.offaxis().max() if out.offaxis().size else 0.0)
-    return max(errs), max(offs)
-
-
-@pytest.mark.parametrize("preset", ["paper-table3", "paper-table4"])
-def test_single_axis_tables(preset):
-    e0, o0 = _table(preset, 0)
-    e3, o3 = _table(preset, 3)
-    print(f"{preset}: no iteration max err {e0:.3f} % off-axis {o0:.3f} %; "
-          f"3 iterations {e3:.3f} % off-axis {o3:.3f} %")
-    assert e0 <= 2.0 and o0 <= 2.0
-    assert e3 <= 0.5 and o3 <= 2.0
+# The paper's Tables 3-5 and the 10 % stiffness argument run against the emulated rig
+# (nonlinear, noise, spread, DAQ reduction) in test_with_plant_sim.py; this fake plant
+# keeps the controller's own checks independent of plant_sim.
 
 
 def test_table5_six_axes_three_lines_with_noise():
@@ -102,25 +85,3 @@ def test_online_mode_corrects_while_running():
     plc, loop = make_loop()
     out = run_spec(plc, loop, spec, frf_msg=model_frf_msg(wrong, np.array([40.0])))
     assert out.state == "DONE" and out.errors().max() < 1.0
-
-
-def test_ten_percent_stiffness_error_model_vs_identified():
-    """The paper's argument: with the legs 10 % stiffer than nominal, the model FRF misses
-    the 5-6 Hz lines by far more than the FRF identified on the rig."""
-    rows = [s for s in load_tests("paper-table3") + load_tests("paper-table4")
-            if s.lines[0].freq_hz <= 6.0]
-    nominal = LinearPlant(paper_rig())
-    model_errs, ident_errs = [], []
-    for spec in rows:
-        spec = spec.model_copy(update={"abort_pct": 1000.0, "alarm_pct": 100.0})
-        for frf_msg, errs in ((model_frf_msg(nominal, spec.freqs_hz()), model_errs),
-                              (None, ident_errs)):
-            plc, loop = make_loop(LinearPlant(paper_rig(stiffness_factor=1.1)))
-            out = run_spec(plc, loop, spec, frf_msg=frf_msg)
-            assert out.state == "DONE", out.cause
-            errs.append(out.errors().max())
-    print("10 % stiffer legs, 5-6 Hz rows: model FRF errors",
-          [f"{e:.1f}" for e in model_errs], "identified", [f"{e:.2f}" for e in ident_errs])
-    assert max(model_errs) > 10.0
-    assert max(ident_errs) < 2.0
-    assert min(np.array(model_errs) / np.maximum(ident_errs, 1e-3)) > 5.0

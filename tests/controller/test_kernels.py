@@ -52,6 +52,35 @@ def test_demodulation_recovers_amplitude_and_phase():
     np.testing.assert_allclose(2 * acc / n, amp, atol=1e-10)
 
 
+def _demod(kernel, sig, freqs, k0, block=250):
+    acc = np.zeros((len(freqs), sig.shape[1]), complex)
+    z, rot = np.zeros(len(freqs), complex), np.zeros(len(freqs), complex)
+    norm = 0.0
+    for b in range(0, len(sig), block):
+        norm += kernel(k0 + b, sig[b:b + block], K.to_uhz(freqs), k0, k0 + len(sig), FS_UHZ,
+                       acc, z, rot)
+    return 2 * acc / norm
+
+
+def test_hann_demodulation_is_exact_and_rejects_a_ringing_mode():
+    """A 5 Hz line over 20 periods plus a decaying 4.15 Hz ring (a suspension mode
+    excited by a transient) of the same size: the Hann window recovers the line within
+    1 % (0.5 %), the rectangular one misses by 5 %."""
+    freqs = np.array([5.0])
+    k0 = 7_000_000_123
+    k = np.arange(k0, k0 + 20_000)
+    t = (k - k0) / FS
+    c = 0.3 * np.exp(0.7j)  # the line's phasor (cosine reference at absolute tick k)
+    line = c * np.exp(2j * np.pi * ((5 * k) % FS) / FS)
+    ring = 0.3 * np.exp(-t / 2.8) * np.cos(2 * np.pi * 4.15 * t + 1.0)
+    sig = np.stack([line.real, line.real + ring], axis=1)
+    for kernel in (K.demod_block, K.demod_block_hann):
+        np.testing.assert_allclose(_demod(kernel, sig, freqs, k0)[0, 0], c, atol=1e-12)
+    err = {kern.__name__: abs(_demod(kern, sig, freqs, k0)[0, 1] / c - 1)
+           for kern in (K.demod_block, K.demod_block_hann)}
+    assert err["demod_block_hann"] < 0.01 < 0.04 < err["demod_block"], err  # 0.5 %, 5.3 %
+
+
 def test_window_ticks_and_peaks():
     assert K.window_ticks(np.array([6.0]), FS, 0.1, 2.0) == 2500  # 3 periods of 6 Hz
     assert K.window_ticks(np.array([5.0]), FS, 1.0, 2.0) == 5000

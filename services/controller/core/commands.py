@@ -197,7 +197,7 @@ class CommandsMixin:
             freqs = lines if lines is not None else band_grid(band, s.multisine_lines, 1.0)
             return IdentConfig(freqs_hz=np.sort(freqs), settle_ticks=round(ident.settle_s * fs),
                                periods=ident.periods, blend_ticks=round(s.stepped_blend_s * fs),
-                               **common)
+                               taper=s.stepped_taper, **common)
         freqs = band_grid(band, s.multisine_lines, s.multisine_period_s, lines)
         return IdentConfig(freqs_hz=freqs, settle_ticks=round(s.multisine_settle_s * fs),
                            periods=s.multisine_periods,

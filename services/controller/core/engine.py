@@ -27,12 +27,15 @@ from microvib.controller.core import kernels as K
 
 @dataclass
 class Window:
-    """Demodulate `freqs_hz` over [offset, offset + ticks) of its segment; tag for the PLC."""
+    """Demodulate `freqs_hz` over [offset, offset + ticks) of its segment; tag for the PLC.
+    taper "rect" (plain sum over integer periods) or "hann" (rejects transients ringing
+    at nearby frequencies, e.g. suspension modes below a 5 Hz line)."""
 
     offset: int
     ticks: int
     freqs_hz: np.ndarray
     tag: str = ""
+    taper: str = "rect"
 
 
 @dataclass
@@ -57,9 +60,11 @@ class Measurement:
     kb: int
     freqs_hz: np.ndarray
     tag: str
+    taper: str = "rect"
     f_uhz: np.ndarray = field(init=False)
     acc: np.ndarray = field(init=False)
     n: int = 0
+    wsum: float = 0.0
     gaps: int = 0
     done: bool = False
     phasors: np.ndarray | None = None
@@ -70,7 +75,8 @@ class Measurement:
 
     def finish(self) -> None:
         self.done = True
-        self.phasors = 2.0 * self.acc / self.n if self.n else np.full_like(self.acc, np.nan)
+        norm = self.wsum if self.taper == "hann" else self.n
+        self.phasors = 2.0 * self.acc / norm if self.n else np.full_like(self.acc, np.nan)
 
 
 @dataclass
@@ -170,7 +176,7 @@ class Engine:
         self.schedule.append((k_start, seg))
         self.schedule_end = k_start + max(seg.hold, seg.blend)
         handles = [Measurement(k_start + w.offset, k_start + w.offset + w.ticks, w.freqs_hz,
-                               w.tag) for w in seg.windows]
+                               w.tag, w.taper) for w in seg.windows]
         self.windows.extend(handles)
         return handles
 
@@ -216,8 +222,13 @@ class Engine:
         end = k0 + accel.shape[0]
         for w in self.windows:
             if w.ka < end and w.kb > k0:
-                w.n += K.demod_block(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz, w.acc,
-                                     self._z, self._rot)
+                if w.taper == "hann":
+                    w.wsum += K.demod_block_hann(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz,
+                                                 w.acc, self._z, self._rot)
+                else:
+                    w.wsum += K.demod_block(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz,
+                                            w.acc, self._z, self._rot)
+                w.n += min(end, w.kb) - max(k0, w.ka)
         return self._complete(end)
 
     def missing(self, k0: int, n_ticks: int) -> list[Measurement]:

@@ -51,6 +51,7 @@ class IdentConfig:
     max_speed_m_s: float = np.inf
     stroke_fraction: float = 0.25
     probe_fraction: float = 0.1
+    taper: str = "rect"  # demodulation window of the stepped method (engine.Window)
 
 
 def band_grid(band_hz: tuple[float, float], n_lines: int, period_s: float,
@@ -101,7 +102,7 @@ def _probe_amplitudes(cfg: IdentConfig, amp_max: float) -> Plan:
         settle = max(blend, cfg.settle_ticks // 2)
         n = _measure_ticks(f, cfg, min(cfg.periods, 10))
         (h,) = yield Segment(np.array([f]), coeffs, blend, settle + n,
-                             [Window(settle, n, np.array([f]), "ident")],
+                             [Window(settle, n, np.array([f]), "ident", cfg.taper)],
                              label=f"stepped probe {f:g} Hz", progress=0.0)
         handles.append(h)
         k_begin = h.ka - settle if k_begin is None else k_begin
@@ -131,7 +132,7 @@ def stepped_plan(cfg: IdentConfig) -> Plan:
             settle = max(cfg.settle_ticks, blend)
             n = _measure_ticks(f, cfg)
             seg = Segment(np.array([f]), coeffs, blend, settle + n,
-                          [Window(settle, n, np.array([f]), "ident")],
+                          [Window(settle, n, np.array([f]), "ident", cfg.taper)],
                           label=f"stepped leg {leg + 1} {f:g} Hz",
                           progress=len(handles) / n_steps)
             (h,) = yield seg

@@ -97,6 +97,40 @@ def demod_block(k0: int, accel: np.ndarray, f_uhz: np.ndarray, ka: int, kb: int,
 
 
 @njit(cache=True)
+def demod_block_hann(k0: int, accel: np.ndarray, f_uhz: np.ndarray, ka: int, kb: int,
+                     fs_uhz: int, acc: np.ndarray, z: np.ndarray, rot: np.ndarray) -> float:
+    """demod_block with a Hann taper w = 0.5 - 0.5 cos(2 pi (k - ka) / (kb - ka)) over
+    the window; returns the sum of the weights used (the estimate is 2 * acc / sum w).
+
+    Its sidelobes fall as 1 / (df T)^3: a lightly damped mode ringing df = 0.85 Hz from a
+    5 Hz line leaks 0.8 % of its amplitude into a 4 s window instead of 9 % (rectangular).
+    """
+    lo = max(k0, ka)
+    hi = min(k0 + accel.shape[0], kb)
+    if hi <= lo:
+        return 0.0
+    anchor(f_uhz, lo, fs_uhz, z, rot)
+    n = kb - ka
+    ph = 2.0 * np.pi * ((lo - ka) % n) / n
+    wz = np.cos(ph) + 1j * np.sin(ph)
+    wrot = np.cos(2.0 * np.pi / n) + 1j * np.sin(2.0 * np.pi / n)
+    wsum = 0.0
+    for k in range(lo, hi):
+        t = k - k0
+        w = 0.5 - 0.5 * wz.real
+        wsum += w
+        for i in range(f_uhz.shape[0]):
+            zr = w * z[i].real
+            zi = -w * z[i].imag
+            for ch in range(accel.shape[1]):
+                a = accel[t, ch]
+                acc[i, ch] += a * zr + 1j * (a * zi)
+            z[i] = z[i] * rot[i]
+        wz = wz * wrot
+    return wsum
+
+
+@njit(cache=True)
 def block_peaks(accel: np.ndarray, out: np.ndarray) -> bool:
     """Per-column max |accel| into out (C,); False if any sample is not finite."""
     ok = True

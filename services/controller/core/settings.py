@@ -15,7 +15,8 @@ class PlcSettings(BaseModel):
     abort_ramp_s / estop_ramp_s: cosine ramp to zero on abort / emergency stop.
     reg_cond_max: above this condition number (SI) the drive uses a Tikhonov-regularised
     inverse with lambda = sigma_max / reg_cond_max.
-    force_margin: fraction of the actuator limits a predicted drive may use.
+    force_margin: fraction of the instantaneous actuator limits (peak force, stroke,
+    speed) a predicted drive may use (the RMS force is held to the continuous rating).
     peak_abort_factor / peak_abort_floor_*: default instantaneous peak-acceleration abort
     = factor * (largest per-axis sum of targets of the kind) + floor, when the spec sets none.
     ident_peak_abort_*: the same abort during identification.
@@ -30,6 +31,9 @@ class PlcSettings(BaseModel):
     ident_stroke_fraction: stepped identification keeps each line's predicted leg
     displacement and speed within this fraction of the stroke and speed limits (measured
     by a probe pass at ident_probe_fraction of the level); the rest is transient margin.
+    stepped_taper: demodulation window of stepped identification; "hann" rejects the
+    suspension modes still ringing after the settle (at 5 Hz with a 2 s settle: 0.016 %
+    error instead of 0.13 %), "rect" is the paper's plain integral over whole periods.
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -50,6 +54,7 @@ class PlcSettings(BaseModel):
     default_ident_method: Literal["stepped", "multisine"] = "stepped"
     stepped_blend_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     stepped_min_measure_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.1
+    stepped_taper: Literal["rect", "hann"] = "hann"
     multisine_lines: Annotated[int, Field(ge=6, le=120)] = 64
     multisine_band_hz: tuple[float, float] = (5.0, 300.0)
     multisine_period_s: Annotated[float, Field(ge=0.1, le=60.0)] = 1.0

@@ -53,6 +53,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--iterate", type=int, metavar="N", help="eq. (15) iterations (0-20)")
     p.add_argument("--identify", choices=["stepped", "multisine"],
                    help="identification method (default: the spec's)")
+    p.add_argument("--frf", dest="frf_file", type=Path, help="drive from this FRF instead "
+                   "of identifying: JSON with freqs_hz, h_re, h_im (n x 6 x 6), e.g. the "
+                   "output of `microvib frf-model --json`")
     p.add_argument("--json", dest="json_file", type=Path, help="write results JSON here")
     p.add_argument("--csv", dest="csv_file", type=Path, help="write results CSV here")
     p.add_argument("--html", dest="html_file", type=Path, help="write the HTML report here")
@@ -66,7 +69,34 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
         raise _Usage("microvib run: --iterate: 0 to 20")
     if args.rig_file and not Path(args.rig_file).is_file():
         raise _Usage(f"microvib run: --rig {args.rig_file}: no such file")
+    if args.frf_file is not None:
+        if args.identify:
+            raise _Usage("microvib run: --frf and --identify exclude each other")
+        args.frf = load_frf_json(args.frf_file)
+    else:
+        args.frf = None
     return args
+
+
+def load_frf_json(path: Path) -> m.FrfMsg:
+    """An FrfMsg from JSON {"freqs_hz": [n], "h_re": [n][6][6], "h_im": [n][6][6],
+    "method"?: str} (the shape of `microvib frf-model --json`); _Usage if it does not fit."""
+    import numpy as np
+
+    try:
+        data = json.loads(path.read_text())
+        f = np.asarray(data["freqs_hz"], dtype=float)
+        h_re = np.asarray(data["h_re"], dtype="<f8")
+        h_im = np.asarray(data["h_im"], dtype="<f8")
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise _Usage(f"microvib run: --frf {path}: {type(exc).__name__}: {exc}") from None
+    if f.ndim != 1 or h_re.shape != (len(f), 6, 6) or h_im.shape != h_re.shape:
+        raise _Usage(f"microvib run: --frf {path}: need freqs_hz (n) and h_re, h_im "
+                     f"(n x 6 x 6); got {f.shape}, {h_re.shape}, {h_im.shape}")
+    cond = np.linalg.cond(h_re + 1j * h_im).astype("<f8")
+    return m.FrfMsg(schema=m.SCHEMA_VERSION, run_uid="", method=str(data.get("method", "model")),
+                    freqs_hz=f.tolist(), h_re=h_re.tobytes(), h_im=h_im.tobytes(),
+                    cond=cond.tobytes())
 
 
 class Progress:
@@ -142,7 +172,7 @@ def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) 
         recording = _RecordingWatch(lab.link)
         client = ControllerClient(lab.link.session, lab.link.keys)
         runner = TestRunner(client, follower, identify=args.identify,
-                            iterations=args.iterate, stall_s=args.stall_timeout,
+                            iterations=args.iterate, frf=args.frf, stall_s=args.stall_timeout,
                             on_progress=progress, recording_of=recording.path_of,
                             health=lambda: _check_children(lab))
         runner.wait_ready()

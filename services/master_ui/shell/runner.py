@@ -59,6 +59,7 @@ class TestRunner:
     follower: Follower
     identify: str | None = None
     iterations: int | None = None
+    frf: m.FrfMsg | None = None  # drive from this FRF (LoadFrf) instead of identifying
     stall_s: float = 30.0
     max_wait_s: float = 3600.0
     on_progress: ProgressFn | None = None
@@ -84,19 +85,24 @@ class TestRunner:
         k_start = status.k
         mark = self.follower.mark()
         self.client.must(m.LoadTest(schema=S, spec_json=spec.model_dump_json()))
-        reply = self.client.must(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
-        ident_uid = str(reply.data.get("run_uid", ""))
-        doc = self._wait_end(ident_uid, mark, "identification")
-        out.frf = self._frf_of(ident_uid)
-        out.ident_emulated_s = out.frf.emulated_s if out.frf and out.frf.emulated_s else \
-            max(0.0, (doc.k - k_start) * m.TICK_S)
+        if self.frf is not None:  # a given (e.g. model) FRF: no identification
+            self.client.must(m.LoadFrf(schema=S, frf=self.frf))
+            out.frf, out.ident_method = self.frf, self.frf.method
+            doc = m.RunDoc(schema=S, kind="stop", run_uid="", k=k_start, test_name=spec.name,
+                           exit_status="success")
+        else:
+            reply = self.client.must(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
+            ident_uid = str(reply.data.get("run_uid", ""))
+            doc = self._wait_end(ident_uid, mark, "identification")
+            out.frf = self._frf_of(ident_uid)
+            out.ident_emulated_s = out.frf.emulated_s if out.frf and out.frf.emulated_s \
+                else max(0.0, (doc.k - k_start) * m.TICK_S)
+            out.run_uid = ident_uid
         if doc.exit_status == "success":
             reply = self.client.must(m.Start(schema=S, iterations=self.iterations))
             out.run_uid = str(reply.data.get("run_uid", ""))
             doc = self._wait_end(out.run_uid, mark, "the run")
             out.results = self._final_results(out.run_uid, doc)
-        else:
-            out.run_uid = ident_uid
         out.state = END_STATE.get(doc.exit_status, doc.exit_status.upper())
         out.reason = doc.reason
         out.emulated_s = (doc.k - k_start) * m.TICK_S
