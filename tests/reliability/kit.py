@@ -11,6 +11,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
@@ -18,11 +19,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from microvib.master_ui.shell.lab import Lab, LabOptions, service_argv, service_env
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
-from microvib.proto.transport import send_command
+from microvib.proto.settings import LinkSettings
+from microvib.proto.transport import client_config, send_command
 from tests.conftest import free_port, wait_for
 
 S = m.SCHEMA_VERSION
@@ -42,13 +45,15 @@ TOPICS: dict[str, tuple[str, Any]] = {
 class Observer:
     """Every message of the lab's topics, in arrival order, behind one lock."""
 
-    def __init__(self, lab: Lab) -> None:
+    def __init__(self, lab: Lab, topics: tuple[str, ...] | None = None) -> None:
         assert lab.link is not None
         link = lab.link
         self.lock = threading.Lock()
         self.data: dict[str, list[Any]] = {name: [] for name in TOPICS}
         self.subs = []
         for name, (attr, type_) in TOPICS.items():
+            if topics is not None and name not in topics:
+                continue
             key = link.keys.events(attr) if name.endswith("_events") else getattr(link.keys,
                                                                                    attr)
             self.subs.append(link.subscribe(key, Codec(type_), self._adder(name)))
@@ -87,8 +92,10 @@ class Observer:
         return wait_for(ok, timeout_s, f"controller state in {sorted(states)}")
 
     def wait_op(self, timeout_s: float = 30.0) -> m.ControllerStatus:
+        """The controller at rest with its outputs enabled (OP; IDLE, READY or DONE)."""
         return wait_for(lambda: (st := self.status()) is not None and st.io_state == "OP"
-                        and st.sequencer_state not in BUSY and st, timeout_s, "controller OP")
+                        and st.sequencer_state in ("IDLE", "READY", "DONE") and st,
+                        timeout_s, "controller OP at rest")
 
     def events_of(self, name: str, kind: str, after: int = 0) -> list[m.Event]:
         return [e for e in self.since(name, after) if e.kind == kind]
@@ -99,7 +106,7 @@ class Observer:
                 sub.undeclare()
 
 
-def lab_options(tmp_path: Path, name: str, *, pace: str = "fast", block_ticks: int | None = 50,
+def lab_options(tmp_path: Path, name: str, *, pace: str = "fast", block_ticks: int | None = 25,
                 services: tuple[str, ...] = ("plant", "daq", "controller"),
                 env: dict[str, str] | None = None, **kw: Any) -> LabOptions:
     """A private lab: free ports, a rig key unique to this test, logs under tmp_path."""
@@ -113,14 +120,15 @@ def lab_options(tmp_path: Path, name: str, *, pace: str = "fast", block_ticks: i
 
 
 @contextmanager
-def running_lab(opts: LabOptions) -> Iterator[tuple[Lab, Observer]]:
+def running_lab(opts: LabOptions, topics: tuple[str, ...] | None = None
+                ) -> Iterator[tuple[Lab, Observer]]:
     """A started lab with an observer; every child ended by pid on the way out."""
     lab = Lab(opts)
     extra: list[subprocess.Popen[bytes]] = []
     lab.extra_children = extra  # type: ignore[attr-defined]
     try:
         lab.start()
-        obs = Observer(lab)
+        obs = Observer(lab, topics)
         try:
             yield lab, obs
         finally:
@@ -155,12 +163,28 @@ def respawn(lab: Lab, name: str, env: dict[str, str] | None = None) -> subproces
     """Start a new process of service `name` for the same rig key (the lab's entry point)."""
     assert lab.opts.log_dir is not None
     log = open(lab.opts.log_dir / f"{name}-respawn.log", "ab")  # noqa: SIM115
-    full_env = {**service_env(name, lab.opts), **(env or {})}
+    full_env = {**service_env(name, lab.opts), **(env or {})}  # with its role's credentials
     proc = subprocess.Popen(service_argv(name, lab.opts), env=full_env, stdout=log,
                             stderr=subprocess.STDOUT, start_new_session=True)
     log.close()
     lab.children[name] = proc
     return proc
+
+
+def role_settings(lab: Lab, role: str) -> LinkSettings:
+    """Link settings that authenticate as `role` with the lab's credentials (if any)."""
+    try:
+        from microvib import credentials as cr
+    except ImportError:  # a tree without authentication
+        return LinkSettings(rig=lab.opts.rig_key, connect=[lab.opts.endpoint])
+    creds = cr.load(getattr(lab.opts, "credentials_file", None))[1]
+    return cr.link_settings(role, lab.opts.rig_key, [lab.opts.endpoint], creds)
+
+
+def raw_session(lab: Lab, role: str) -> zenoh.Session:
+    """A session as `role` without any liveliness token (an injector must not look like a
+    service: the plant would take a second controller token's end for its master's)."""
+    return zenoh.open(client_config(role_settings(lab, role)))
 
 
 def command(lab: Lab, cmd: Any, timeout_s: float = 10.0) -> m.CmdReply:
@@ -202,75 +226,42 @@ def first_zero_tick(blocks: list[m.SensorBlock], threshold_n: float) -> int | No
 
 
 class LinkCutter:
-    """A TCP proxy between one service and the router, whose link the test can cut.
+    """A TCP proxy process between one service and the router, whose link the test cuts.
 
-    cut(): every connection through it stops moving bytes (nobody reads, so nothing is
-    lost and nothing is reset: a link that went down) and new connections are refused;
-    restore(): bytes move again and connections are accepted. Zenoh notices a cut only by
-    its lease (no keep-alives), as with a pulled cable.
+    cut() stops the proxy process (SIGSTOP): bytes stop moving in both directions, nothing
+    is lost or reset, as with a link that went down; Zenoh notices only by its lease.
+    restore() lets it go on (SIGCONT). A process of its own, so that the test's observer
+    never slows the link down.
     """
 
-    def __init__(self, upstream_port: int) -> None:
-        self.upstream = ("127.0.0.1", upstream_port)
+    def __init__(self, upstream_port: int, log_dir: Path) -> None:
         self.port = free_port()
-        self._server = socket.create_server(("127.0.0.1", self.port))
-        self._open = threading.Event()
-        self._open.set()
-        self._stop = threading.Event()
-        self._conns: list[socket.socket] = []
-        self._lock = threading.Lock()
-        threading.Thread(target=self._accept, daemon=True).start()
+        log = open(log_dir / "proxy.log", "wb")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tests.reliability.proxy", str(self.port),
+             str(upstream_port)], stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True, cwd=Path(__file__).resolve().parents[2])
+        log.close()
+        wait_for(lambda: _port_open(self.port) or self.proc.poll() is not None, 10,
+                 "the proxy to listen")
+        assert self.proc.poll() is None
 
     @property
     def endpoint(self) -> str:
         return f"tcp/127.0.0.1:{self.port}"
 
     def cut(self) -> None:
-        self._open.clear()
+        os.kill(self.proc.pid, signal.SIGSTOP)
 
     def restore(self) -> None:
-        self._open.set()
-
-    def _accept(self) -> None:
-        while not self._stop.is_set():
-            try:
-                client, _ = self._server.accept()
-            except OSError:
-                return
-            if not self._open.is_set():
-                client.close()  # link down: nothing gets through
-                continue
-            try:
-                up = socket.create_connection(self.upstream, timeout=2.0)
-            except OSError:
-                client.close()
-                continue
-            up.settimeout(None)
-            with self._lock:
-                self._conns += [client, up]
-            for a, b in ((client, up), (up, client)):
-                threading.Thread(target=self._pump, args=(a, b), daemon=True).start()
-
-    def _pump(self, src: socket.socket, dst: socket.socket) -> None:
-        try:
-            while not self._stop.is_set():
-                self._open.wait()
-                data = src.recv(65536)
-                if not data:
-                    break
-                self._open.wait()  # a cut while this chunk was read: hold it
-                dst.sendall(data)
-        except OSError:
-            pass
-        finally:
-            for s in (src, dst):
-                with suppress(OSError):
-                    s.shutdown(socket.SHUT_RDWR)
+        os.kill(self.proc.pid, signal.SIGCONT)
 
     def close(self) -> None:
-        self._stop.set()
-        self._open.set()
-        self._server.close()
-        with self._lock:
-            for s in self._conns:
-                s.close()
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGCONT)
+            _end(self.proc)
+
+
+def _port_open(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0

@@ -1,9 +1,9 @@
 """Process crashes mid-run (SIGKILL by pid), checked from the data in emulated ticks.
 
-Fast pacing with B = 50 ticks and the default credit window (W = 4): the controller can be
-at most W * B = 200 ticks (40 ms) ahead of the feedback it has, so "noticed within 100 ms
+Fast pacing with B = 25 ticks and the default credit window (W = 8 blocks): the controller
+is at most W * B = 200 ticks (40 ms) ahead of the feedback it has, so "noticed within 100 ms
 emulated" is a claim about detection, not about the pipeline's depth. (With the default
-B = 250 the window alone is 200 ms of emulated time in flight.)
+B = 250 the window alone is 400 ms of emulated time in flight.)
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ pytestmark = pytest.mark.integration
 LIMIT_TICKS = round(0.1 * FS)  # 100 ms emulated
 # A dead peer answers no credit: each ramp-down block then waits this long (wall) for
 # feedback before the task counts it missing; shorter than the default 0.5 s, so the
-# 100 ms abort ramp (10 blocks) takes 2 s of wall time instead of 5.
+# 100 ms abort ramp (20 blocks) takes 4 s of wall time instead of 10.
 FAST_TIMEOUT = {"MICROVIB_CONTROLLER_FEEDBACK_TIMEOUT_S": "0.2"}
 
 
