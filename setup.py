@@ -4,7 +4,6 @@ setuptools cannot discover sub-packages under a `package-dir` mapping by itself,
 folder with an `__init__.py` below a mapped root is listed here under its import name.
 """
 
-from pathlib import Path
 
 from setuptools import find_packages, setup
 

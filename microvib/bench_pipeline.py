@@ -31,7 +31,8 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float) -> tuple[float, m.ControllerStatus]:
+def _jog_and_time(lab: Lab, duration_s: float,
+                  timeout_s: float) -> tuple[float, m.ControllerStatus]:
     """Run a Jog; returns (emulated s / wall s, last status)."""
     assert lab.link is not None
     status = LatestValue()

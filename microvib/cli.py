@@ -11,14 +11,16 @@ import importlib
 import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "lab": ("microvib.master_ui.shell.lab", "Start the router and the four services, supervise them"),
+    "lab": ("microvib.master_ui.shell.lab",
+            "Start the router and the four services, supervise them"),
     "run": ("microvib.master_ui.shell.run_cli", "Run a test headless (identify, drive, results)"),
     "report": ("microvib.master_ui.report_cli", "Write a self-contained HTML report of a run"),
     "bench": ("microvib.bench", "Benchmarks: prints numbers (--json for one object)"),
     "rig": ("microvib.plant_sim.cli", "Show or check a rig description"),
     "modes": ("microvib.plant_sim.cli", "Natural frequencies and mode descriptions of a rig"),
     "frf-model": ("microvib.plant_sim.cli", "The model FRF H (6x6) from the linearisation"),
-    "cosim": ("microvib.plant_sim.cosim_cli", "Paper's Section 3.2: eq. (9) forces into our plant and MuJoCo"),
+    "cosim": ("microvib.plant_sim.cosim_cli",
+              "Paper's Section 3.2: eq. (9) forces into our plant and MuJoCo"),
     "recordings": ("microvib.daq.cli", "List recorded runs"),
     "export": ("microvib.daq.cli", "Export a run's FRF (UFF58) or line results (CSV)"),
 }

@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "new":
             creds = new_file(args.file)
             print(f"# wrote {args.file} (mode 0600); for docker-compose (.env):")
-            print(f"MICROVIB_CREDENTIALS={args.file.resolve()}")
+            print(f"{FILE_ENV}={args.file.resolve()}")
             for role in ROLES[:4]:
                 print(f"MICROVIB_PASSWORD_{role.upper()}={creds[role]}")
             return 0

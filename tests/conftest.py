@@ -3,6 +3,7 @@ always ended by pid, whether the test passes or fails."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -55,10 +56,8 @@ class Processes:
 
     def stop_all(self) -> None:
         for proc in reversed(self.children):
-            try:
+            with contextlib.suppress(ProcessLookupError, subprocess.TimeoutExpired):
                 self.stop(proc)
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                pass
 
 
 @pytest.fixture
@@ -70,7 +69,7 @@ def procs(tmp_path: Path) -> Iterator[Processes]:
         p.stop_all()
 
 
-def wait_for(predicate, timeout_s: float, what: str, poll_s: float = 0.02):  # noqa: ANN001
+def wait_for(predicate, timeout_s: float, what: str, poll_s: float = 0.02):
     """Poll `predicate` (bounded by timeout_s of wall clock) until it returns a truthy value."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

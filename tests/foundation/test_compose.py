@@ -1,17 +1,26 @@
 """docker-compose.yml, checked without a Docker engine: valid YAML, every service command is
 a real entry point, every environment variable is one the service reads (and its value
-passes the service's settings validation), ports and endpoints agree."""
+passes the service's settings validation), ports and endpoints agree, and the router runs the
+same authentication and access control as the embedded one, with each service's credentials
+in its dictionary."""
 
 from __future__ import annotations
 
 import importlib
+import json
+import re
 import tomllib
 from pathlib import Path
 
 import pytest
 import yaml
+import zenoh
 
-from microvib.proto.settings import LINK_ENV, load_settings
+from microvib import credentials as cr
+from microvib.proto.settings import LINK_ENV, LinkSettings, load_settings
+from microvib.proto.transport import client_config
+from microvib.router import DEFAULT_CONFIG
+from tests.conftest import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = yaml.safe_load((REPO / "docker-compose.yml").read_text())
@@ -27,6 +36,23 @@ SETTINGS = {
 
 def _env(name: str) -> dict[str, str]:
     return {k: str(v) for k, v in (COMPOSE["services"][name].get("environment") or {}).items()}
+
+
+_VAR = re.compile(r"\$\{(\w+):-([^}]*)\}")
+
+
+def _default(value: str) -> str:
+    """A compose value with every ${VAR:-default} replaced by its default."""
+    return _VAR.sub(lambda mt: mt.group(2), value)
+
+
+def _mounts(name: str) -> dict[str, Path]:
+    """Container path -> host path (defaults interpolated) of a service's volumes."""
+    out = {}
+    for v in COMPOSE["services"][name].get("volumes", []):
+        host, container = _default(v).split(":")[:2]
+        out[container] = (REPO / host).resolve()
+    return out
 
 
 def test_services_present() -> None:
@@ -63,9 +89,8 @@ def test_endpoints_and_ports_agree() -> None:
     command = router["command"]
     config_path = command[command.index("-c") + 1]
     listen = command[command.index("-l") + 1]
-    mounts = dict(v.split(":")[:2][::-1] for v in router["volumes"])
-    host_dir = mounts[str(Path(config_path).parent)]
-    assert (REPO / host_dir / Path(config_path).name).is_file()
+    host_dir = _mounts("router")[str(Path(config_path).parent)]
+    assert (host_dir / Path(config_path).name).is_file()
     port = listen.rsplit(":", 1)[1]
     for name in SETTINGS:
         assert _env(name)["MICROVIB_CONNECT"] == f"tcp/router:{port}"
@@ -79,3 +104,56 @@ def test_endpoints_and_ports_agree() -> None:
 def test_dockerfile_installs_the_project() -> None:
     text = (REPO / "Dockerfile").read_text()
     assert "pip install" in text and "COPY . /app" in text
+
+
+def _router_cfg() -> dict[str, str]:
+    """The router's --cfg KEY:VALUE overrides."""
+    command = COMPOSE["services"]["router"]["command"]
+    pairs = [command[i + 1] for i, a in enumerate(command) if a == "--cfg"]
+    return dict(p.split(":", 1) for p in pairs)
+
+
+def test_the_router_uses_the_shared_acl_and_a_mounted_dictionary() -> None:
+    command = COMPOSE["services"]["router"]["command"]
+    config = _mounts("router")["/config"] / Path(command[command.index("-c") + 1]).name
+    assert config == DEFAULT_CONFIG.resolve()  # the very file the embedded router reads
+    acl = json.loads(zenoh.Config.from_file(str(config)).get_json("access_control"))
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    dictionary = json.loads(_router_cfg()["transport/auth/usrpwd/dictionary_file"])
+    assert Path(dictionary).is_absolute()  # zenohd would resolve it against its cwd
+    host = _mounts("router")[dictionary]
+    assert host == cr.DEV_FILE.resolve()  # by default: the bundled development file
+    assert "MICROVIB_LAB_CREDENTIALS" in _VAR.findall(
+        " ".join(COMPOSE["services"]["router"]["volumes"]))[0]
+
+
+@pytest.mark.parametrize("name", sorted(SETTINGS))
+def test_each_service_authenticates_as_its_role(name: str) -> None:
+    env = _env(name)
+    assert env["MICROVIB_USER"] == name and name in cr.ROLES
+    var, default = _VAR.fullmatch(env["MICROVIB_PASSWORD"]).groups()  # type: ignore[union-attr]
+    assert var == f"MICROVIB_PASSWORD_{name.upper()}"  # what `microvib.credentials new` prints
+    assert default == cr.read_file(cr.DEV_FILE)[name]
+    assert "MICROVIB_CREDENTIALS_FILE" not in env  # it would win over user/password
+
+
+def test_the_compose_router_config_admits_the_compose_services() -> None:
+    """zenohd's config as compose builds it (host paths, a loopback port): each service's
+    credentials open a session; a wrong password does not."""
+    command = COMPOSE["services"]["router"]["command"]
+    conf = zenoh.Config.from_file(str(_mounts("router")["/config"] /
+                                      Path(command[command.index("-c") + 1]).name))
+    for key, value in _router_cfg().items():
+        value = json.loads(value)
+        conf.insert_json5(key, json.dumps(str(_mounts("router")[value])))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    with zenoh.open(conf):
+        for name in sorted(SETTINGS):
+            env = _env(name)
+            link = LinkSettings(connect=[endpoint], user=env["MICROVIB_USER"],
+                                password=_default(env["MICROVIB_PASSWORD"]), open_timeout_s=5)
+            zenoh.open(client_config(link)).close()
+        bad = LinkSettings(connect=[endpoint], user="ui", password="wrong", open_timeout_s=1)
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(client_config(bad))

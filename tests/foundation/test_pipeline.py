@@ -8,6 +8,7 @@ same run twice in fast pacing gives byte-identical accel6 data.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import threading
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from tests.conftest import free_port, wait_for
 pytestmark = pytest.mark.integration
 S = m.SCHEMA_VERSION
 JOG_S = 10.0
+BUSY = ("RUNNING", "RAMP_UP", "RAMP_DOWN", "JOGGING")
 
 
 class Observer:
@@ -59,7 +61,7 @@ class Observer:
 
 
 def _contiguous(blocks: list[tuple[int, int, bytes]]) -> bool:
-    return all(b[0] + b[1] == c[0] for b, c in zip(blocks, blocks[1:], strict=False))
+    return all(b[0] + b[1] == c[0] for b, c in itertools.pairwise(blocks))
 
 
 def run_jog(tmp_path: Path, name: str) -> tuple[Observer, str]:
@@ -77,7 +79,7 @@ def run_jog(tmp_path: Path, name: str) -> tuple[Observer, str]:
         assert reply.ok, reply.error
         n_ticks = int(JOG_S * m.TICK_RATE_HZ)
         wait_for(lambda: obs.status is not None and obs.status.k >= k_before + n_ticks
-                 and obs.status.sequencer_state not in ("RUNNING", "RAMP_UP", "RAMP_DOWN", "JOGGING")
+                 and obs.status.sequencer_state not in BUSY
                  and len(obs.ticks("accel6")) == len(obs.ticks("drive")), 120, "jog done")
         st = obs.status
         assert st is not None

@@ -117,7 +117,7 @@ def _run(pace: str, commands: list[Any], drop: frozenset[int] = frozenset(),
 
 
 def test_fast_pacing_runs_the_jog_and_holds_time_when_idle() -> None:
-    plc, out, task = _run("fast", [m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
+    plc, out, _ = _run("fast", [m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
                                          duration_s=0.1)])
     ks = [b.k0 for b in out.drives]
     assert ks == list(range(0, 500, 50)), "exactly the jog's ticks, then the clock holds"
@@ -136,7 +136,7 @@ def test_fast_pacing_counts_missing_feedback_and_goes_on() -> None:
 
 
 def test_step_pacing_runs_exactly_the_granted_ticks() -> None:
-    plc, out, task = _run("step", [m.StepTicks(schema=S, n_ticks=300)], window=1)
+    _, out, task = _run("step", [m.StepTicks(schema=S, n_ticks=300)], window=1)
     assert [b.k0 for b in out.drives] == [0, 50, 100, 150, 200, 250]
     assert task.replies[-1].ok and task.replies[-1].data["k"] == 300  # type: ignore[attr-defined]
 

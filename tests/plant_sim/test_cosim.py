@@ -6,11 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from microvib.plant_sim import cosim_cli
 from microvib.plant_sim.core import cosim
 from microvib.plant_sim.core.rig import load_rig
-from numpy.testing import assert_allclose
-
 from tests.plant_sim.test_inverse_dynamics import other_rig
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from microvib.plant_sim.core.inverse_dynamics import (
     amplifier_command_n,
     line_forces_n,
@@ -12,7 +14,6 @@ from microvib.plant_sim.core.inverse_dynamics import (
 )
 from microvib.plant_sim.core.linear import frf_model, linear_model
 from microvib.plant_sim.core.rig import load_rig, rig_from_dict
-from numpy.testing import assert_allclose
 
 
 def other_rig():

@@ -5,6 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
+
 from microvib.plant_sim.core.inverse_dynamics import model_mck
 from microvib.plant_sim.core.linear import linear_model
 from microvib.plant_sim.core.modes import modes
@@ -16,8 +18,6 @@ from microvib.plant_sim.core.mujoco_model import (
     static_preloads_n,
 )
 from microvib.plant_sim.core.rig import load_rig, rig_from_dict
-from numpy.testing import assert_allclose
-
 from tests.plant_sim.test_inverse_dynamics import other_rig
 
 RIGS = {"paper": lambda: load_rig(None).ideal(), "other": other_rig}

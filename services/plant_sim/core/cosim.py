@@ -26,11 +26,12 @@ from fractions import Fraction
 from typing import Protocol
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
 from microvib.plant_sim.core.inverse_dynamics import amplifier_command_n, rig_line_forces_n
 from microvib.plant_sim.core.mujoco_model import MujocoHexapod, spec_from_rig
 from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import Rig
-from pydantic import BaseModel, ConfigDict, Field
 
 MM_S2 = 1e-3  # m/s^2 per mm/s^2
 

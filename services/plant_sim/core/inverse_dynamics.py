@@ -25,6 +25,7 @@ Units: SI throughout; rows of `accel` are [ax ay az] m/s^2 then [arx ary arz] ra
 from __future__ import annotations
 
 import numpy as np
+
 from microvib.plant_sim.core.linear import LinearModel, linear_model
 from microvib.plant_sim.core.rig import Rig
 
