@@ -167,3 +167,21 @@ def test_force_over_the_limit_refused_before_motion_on_the_emulated_rig():
     assert loop.max_force == 0.0 and loop.plc.seq.value == "READY"
     r = loop.command(m.LoadTest(schema=S, spec_json=big.model_dump_json()))
     assert not r.ok and "peak force" in r.error
+
+
+def test_identification_on_a_short_stroke_rig():
+    """A rig with +/-0.4 mm of stroke: the stepped probe scales the 5 Hz excitation down
+    and identifies without end-stop contact; the multisine (no probe) moves the legs
+    0.25 mm, beyond half the stroke, and is refused (ABORTED, no FRF) with its cause."""
+    short = RIG.model_copy(update={"actuator": RIG.actuator.model_copy(
+        update={"stroke_m": 0.4e-3})})
+    spec = parse_spec({"name": "s", "lines": [{"freq_hz": 5.0, "x_mg": 10.0}]})
+    loop = SimLoop(short)
+    assert loop.command(m.LoadTest(schema=S, spec_json=spec.model_dump_json())).ok
+    frf = identify(loop.plc, loop, "stepped")
+    assert loop.endstop_legs == 0 and frf.info["max_leg_disp_m"] < 0.15e-3
+    loop = SimLoop(short)
+    assert loop.command(m.Identify(schema=S, method="multisine")).ok
+    loop.run_until(lambda: loop.plc.seq.value not in ("IDENTIFYING", "RAMP_DOWN"), 100)
+    assert loop.plc.seq.value == "ABORTED" and loop.plc.frf is None
+    assert "identification excitation moved a leg" in loop.plc.fault_cause

@@ -87,6 +87,16 @@ def leg_motion_per_n(freqs_hz: np.ndarray, accel: np.ndarray, jacobian: np.ndarr
     return np.abs(np.einsum("ij,nj...->ni...", jacobian, disp)).max(axis=1)
 
 
+def peak_leg_disp_m(freqs_hz: np.ndarray, accel: np.ndarray, jacobian: np.ndarray | None
+                    ) -> float:
+    """Worst-phase peak leg displacement (m) of one excitation that produced the line
+    responses accel (n, 6) SI: the sum over lines of |J (-A / w^2)|, largest leg."""
+    if jacobian is None:
+        return float("nan")
+    w2 = (2 * np.pi * np.asarray(freqs_hz, float)) ** 2
+    return float(np.abs(jacobian @ (-accel / w2[:, None]).T).sum(axis=1).max())
+
+
 def _probe_amplitudes(cfg: IdentConfig, amp_max: float) -> Plan:
     """Probe pass (leg 1 at every line, low level); the safe amplitude per line (n,), N."""
     n_lines = len(cfg.freqs_hz)
@@ -113,8 +123,8 @@ def _probe_amplitudes(cfg: IdentConfig, amp_max: float) -> Plan:
     with np.errstate(divide="ignore", invalid="ignore"):
         lim = np.minimum(cfg.stroke_fraction * cfg.stroke_m / d_per_n,
                          cfg.stroke_fraction * cfg.max_speed_m_s / v_per_n)
-    lim = np.where(np.isfinite(lim), lim, a_p)  # a lost probe: stay at the probe level
-    return np.minimum(amp_max, np.maximum(lim, a_p)), d_per_n, k_begin
+    lim = np.where(np.isfinite(lim) & (lim > 0), lim, a_p)  # a lost probe: probe level
+    return np.minimum(amp_max, lim), d_per_n, k_begin
 
 
 def stepped_plan(cfg: IdentConfig) -> Plan:
@@ -145,8 +155,11 @@ def stepped_plan(cfg: IdentConfig) -> Plan:
         h_frf[m, :, leg] = h.phasors[0] / amps[m]
     t_s = (handles[-1][2].kb - k_begin) / cfg.fs
     gaps = sum(h.gaps for _, _, h in handles)
+    disp = max(peak_leg_disp_m(cfg.freqs_hz[m:m + 1], h.phasors, cfg.jacobian)
+               for _, m, h in handles)
     return Frf(cfg.freqs_hz, h_frf, "stepped", emulated_s=t_s, info={
-        "gaps": gaps, "amplitude_n": amps.tolist(), "leg_disp_m_per_n": d_per_n.tolist()})
+        "gaps": gaps, "amplitude_n": amps.tolist(), "leg_disp_m_per_n": d_per_n.tolist(),
+        "max_leg_disp_m": disp})
 
 
 def _ramp_down(cfg: IdentConfig, method: str) -> Segment:
@@ -209,4 +222,6 @@ def multisine_plan(cfg: IdentConfig) -> Plan:
         coh = mag2 / np.maximum(mag2 + var_h, 1e-300)
     t_s = (subs[-1][-1].kb - subs[0][0].ka + _first_lead(cfg)) / cfg.fs
     gaps = sum(h.gaps for hs in subs for h in hs)
-    return Frf(f, h_frf, "multisine", emulated_s=t_s, coherence=coh, info={"gaps": gaps})
+    disp = max(peak_leg_disp_m(f, y[:, :, p], cfg.jacobian) for p in range(6))
+    return Frf(f, h_frf, "multisine", emulated_s=t_s, coherence=coh,
+               info={"gaps": gaps, "max_leg_disp_m": disp})

@@ -247,6 +247,17 @@ class Plc(CommandsMixin):
         if run is None:
             return
         if run.kind == "identification" and isinstance(result, Frf):
+            disp = float(result.info.get("max_leg_disp_m", np.nan))
+            lim = self.s.ident_stroke_check_fraction * self.info.limits.stroke_m \
+                if self.info is not None else np.inf
+            if disp > lim:
+                # steady state beyond this leaves the transients no room before the end
+                # stops, whose contact makes the response non-linear: not the rig's FRF
+                self._abort(f"identification excitation moved a leg {1e3 * disp:.3g} mm "
+                            f"(limit {1e3 * lim:.3g} mm, {self.s.ident_stroke_check_fraction:g}"
+                            " of the stroke): end-stop contact would corrupt the FRF; lower "
+                            "identification.level", Seq.ABORTED, "abort", k)
+                return
             self.frf = result
             self._emit(result.to_msg(run.uid))
             self._event(k, "frf", f"FRF identified ({result.method}, {len(result.freqs_hz)} "

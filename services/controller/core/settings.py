@@ -31,6 +31,9 @@ class PlcSettings(BaseModel):
     ident_stroke_fraction: stepped identification keeps each line's predicted leg
     displacement and speed within this fraction of the stroke and speed limits (measured
     by a probe pass at ident_probe_fraction of the level); the rest is transient margin.
+    ident_stroke_check_fraction: an identification whose measured steady-state leg
+    motion exceeded this fraction of the stroke is refused (ABORTED): its transients may
+    have hit the end stops (both methods; the multisine has no probe pass).
     stepped_taper: demodulation window of stepped identification; "hann" rejects the
     suspension modes still ringing after the settle (at 5 Hz with a 2 s settle: 0.016 %
     error instead of 0.13 %), "rect" is the paper's plain integral over whole periods.
@@ -65,6 +68,7 @@ class PlcSettings(BaseModel):
     ident_quiet_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
     ident_stroke_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
     ident_probe_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1
+    ident_stroke_check_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.5
     online_gain: Annotated[float, Field(gt=0.0, le=1.0)] = 0.3
     max_window_s: Annotated[float, Field(gt=0.0, le=60.0)] = 2.0
     window_min_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.2
