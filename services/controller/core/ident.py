@@ -9,6 +9,11 @@ end stops, whose impacts corrupt H by up to 170 % and leave the platform ringing
 So a short probe pass (leg 1 at every line at probe_fraction of the level) measures the
 leg displacement per N, J (-A / w^2) / f, and each line's amplitude is the largest that
 keeps the predicted leg displacement and speed within stroke_fraction of the limits.
+The windows are Hann-tapered by default (taper): the suspension modes (1.6-4.2 Hz,
+3.5-7 % damping, ring-down times up to 2.8 s) still ring after a short settle, and a
+rectangular window leaks a 4.15 Hz ring into a 5 Hz estimate ten times more.
+Both methods report the largest steady-state leg motion (info["max_leg_disp_m"]); the
+PLC refuses an FRF measured beyond its stroke check (end-stop contact).
 
 multisine (beyond the paper): all six legs at once, the same lines on every leg with
 Schroeder phases, in six sub-blocks phase-coded by the orthogonal 6x6 DFT code
