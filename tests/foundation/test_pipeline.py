@@ -55,6 +55,11 @@ class Observer:
     def _on_status(self, st: m.ControllerStatus) -> None:
         self.status = st
 
+    def keep_from(self, k: int) -> None:
+        with self.lock:
+            for topic, blocks in self.blocks.items():
+                self.blocks[topic] = [b for b in blocks if b[0] >= k]
+
     def ticks(self, topic: str) -> list[int]:
         with self.lock:
             return [k0 for k0, _, _ in self.blocks[topic]]
@@ -80,13 +85,14 @@ def run_jog(tmp_path: Path, name: str) -> tuple[Observer, str]:
         n_ticks = int(JOG_S * m.TICK_RATE_HZ)
         wait_for(lambda: obs.status is not None and obs.status.k >= k_before + n_ticks
                  and obs.status.sequencer_state not in BUSY
-                 and len(obs.ticks("accel6")) == len(obs.ticks("drive")), 120, "jog done")
+                 and obs.ticks("accel6")[-1:] == obs.ticks("drive")[-1:], 120, "jog done")
         st = obs.status
         assert st is not None
         assert st.counters.get("feedback_missing", 0) == 0
         assert st.counters.get("feedback_stale", 0) == 0
         for sub in obs.subs:
             sub.undeclare()
+        obs.keep_from(k_before)  # the I/O start-up may precede the observer's subscriptions
     with obs.lock:
         digest = hashlib.sha256(b"".join(b[2] for b in obs.blocks["accel6"])).hexdigest()
     return obs, digest

@@ -41,7 +41,10 @@ class ControllerSettings(Frozen):
     pace: Literal["fast", "realtime", "step"] = "fast"
     block_ticks: Annotated[int, Field(ge=1, le=5000)] | None = None
     window_blocks: Annotated[int, Field(ge=1, le=64)] | None = None
-    feedback_timeout_s: Annotated[float, Field(gt=0, le=10)] = 0.5
+    # Fast/step pacing: how long to wait for a block's feedback before declaring it missing.
+    # Long, because a wall-clock verdict would make fast runs depend on machine load; a lost
+    # plant or DAQ is detected by its liveliness token instead.
+    feedback_timeout_s: Annotated[float, Field(gt=0, le=60)] = 5.0
     status_period_s: Annotated[float, Field(gt=0, le=10)] = 0.2
     plant_info_timeout_s: Annotated[float, Field(gt=0, le=600)] = 60.0
     stats_window_blocks: Annotated[int, Field(ge=16, le=10_000_000)] = 8192
@@ -124,10 +127,14 @@ class ControllerService:
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
-        if sample.kind == zenoh.SampleKind.DELETE and service in ("plant", "daq"):
+        if service not in ("plant", "daq"):
+            return
+        if sample.kind == zenoh.SampleKind.DELETE:
             self._plant_lost = self._plant_lost or service == "plant"
             self.inbox.put(self.inbox.alerts, f"{service} lost")
-        elif service == "plant" and self._plant_lost:
+            return
+        self.inbox.put(self.inbox.alerts, f"{service} back")
+        if service == "plant" and self._plant_lost:
             # A restarted (or reconnected) plant may describe another rig: ask again before
             # driving it (off the zenoh callback thread).
             self._plant_lost = False

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 import msgspec
 import numpy as np
+
 from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
 from microvib.proto import messages as m
 from microvib.proto.codec import pack_array
@@ -75,7 +76,7 @@ class TaskConfig:
     block_ticks: int
     window_blocks: int
     epoch: int
-    feedback_timeout_s: float = 0.5
+    feedback_timeout_s: float = 5.0
     status_period_s: float = 0.2
 
 
@@ -97,6 +98,7 @@ class Task:
                                          "feedback_invalid": 0, "feedback_foreign": 0}
         self.granted_k = 0              # step pacing: ticks granted so far
         self._step_waiters: list[tuple[int, Reply]] = []
+        self.lost: set[str] = set()     # services whose presence token went away
         self._force = np.zeros((cfg.block_ticks, m.N_LEGS))
         self._stop = threading.Event()
         self._last_status = 0.0
@@ -159,8 +161,11 @@ class Task:
     def _read(self) -> None:
         """Consume feedback; in fast/step pacing wait for the credit of block n - W."""
         if self.cfg.pace != "realtime":
-            need_k = (self.n - self.cfg.window_blocks + 1) * self.cfg.block_ticks
-            self._await_feedback(need_k)
+            # While the I/O comes up, one block at a time: how many blocks the start-up
+            # takes must not depend on timing, or fast runs would not be deterministic.
+            bring_up = self.plc.snapshot()["io_state"] != "OP"
+            window = 1 if bring_up else self.cfg.window_blocks
+            self._await_feedback((self.n - window + 1) * self.cfg.block_ticks)
         self._consume_feedback()
 
     def _update(self) -> None:
@@ -183,15 +188,20 @@ class Task:
     def _all_feedback_in(self) -> bool:
         return self.next_feedback_k >= self.k
 
+    def _feedback_timeout(self) -> float:
+        # While the plant or DAQ is known to be gone, nothing will come back: do not stall
+        # the ramp-down on a long wait.
+        return 0.02 if self.lost else self.cfg.feedback_timeout_s
+
     def _await_feedback(self, need_k: int) -> None:
-        deadline = time.monotonic() + self.cfg.feedback_timeout_s
+        deadline = time.monotonic() + self._feedback_timeout()
         while self.next_feedback_k < need_k and not self._stop.is_set():
             self._consume_feedback()
             if self.next_feedback_k >= need_k:
                 return
             if time.monotonic() > deadline:
                 self._missing(self.next_feedback_k)
-                deadline = time.monotonic() + self.cfg.feedback_timeout_s
+                deadline = time.monotonic() + self._feedback_timeout()
                 continue
             self.inbox.wait(0.01)
             self._handle_alerts()
@@ -238,8 +248,15 @@ class Task:
             self._publish_status(force=True)
 
     def _handle_alerts(self) -> None:
+        """Presence changes: "<service> lost" is a fault; "<service> back" clears it."""
         while self.inbox.alerts:
-            self.plc.fault(self.inbox.alerts.popleft(), self.k)
+            alert = self.inbox.alerts.popleft()
+            service, _, what = alert.partition(" ")
+            if what == "back":
+                self.lost.discard(service)
+                continue
+            self.lost.add(service)
+            self.plc.fault(alert, self.k)
 
     def _command(self, cmd: Any, reply: Reply) -> None:
         match cmd:
