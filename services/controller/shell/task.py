@@ -166,7 +166,8 @@ class Task:
             bring_up = self.plc.snapshot()["io_state"] != "OP"
             window = 1 if bring_up else self.cfg.window_blocks
             self._await_feedback((self.n - window + 1) * self.cfg.block_ticks)
-        self._consume_feedback()
+        else:
+            self._consume_feedback()
 
     def _update(self) -> None:
         self._handle_mail()
@@ -194,9 +195,12 @@ class Task:
         return 0.02 if self.lost else self.cfg.feedback_timeout_s
 
     def _await_feedback(self, need_k: int) -> None:
+        """Consume feedback up to tick need_k, waiting for it; never beyond need_k, so the
+        PLC sees block n - W's feedback, no earlier one, when it makes block n (in fast and
+        step pacing the run then does not depend on how quickly feedback happens to come)."""
         deadline = time.monotonic() + self._feedback_timeout()
         while self.next_feedback_k < need_k and not self._stop.is_set():
-            self._consume_feedback()
+            self._consume_feedback(need_k)
             if self.next_feedback_k >= need_k:
                 return
             if time.monotonic() > deadline:
@@ -206,9 +210,10 @@ class Task:
             self.inbox.wait(0.01)
             self._handle_alerts()
 
-    def _consume_feedback(self) -> None:
+    def _consume_feedback(self, limit_k: int | None = None) -> None:
+        """Hand arrived feedback to the PLC in tick order (blocks starting before limit_k)."""
         fb = self.inbox.feedback
-        while fb:
+        while fb and (limit_k is None or fb[0].k0 < limit_k):
             block = fb.popleft()
             if block.k0 < self.next_feedback_k:
                 self.counters["feedback_stale"] += 1
