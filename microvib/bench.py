@@ -37,9 +37,11 @@ def command(name: str, argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="microvib bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="shorter runs (less precise)")
-    p.add_argument("--only", default="", help="comma-separated suites: " + ",".join(SUITES))
+    p.add_argument("--only", default="", help="comma-separated suites: " + ",".join(SUITES)
+                   + " (default: all but soak)")
     args = p.parse_args(argv)
-    chosen = [s for s in args.only.split(",") if s] or list(SUITES)
+    # The soak (30 emulated minutes) runs only when asked for: --only soak.
+    chosen = [s for s in args.only.split(",") if s] or [s for s in SUITES if s != "soak"]
     unknown = set(chosen) - set(SUITES)
     if unknown:
         print(f"microvib bench: unknown suite(s) {sorted(unknown)}", file=sys.stderr)
