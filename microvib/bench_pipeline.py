@@ -51,6 +51,7 @@ def _jog_and_time(lab: Lab, duration_s: float,
         if st is not None and st.io_state == "OP":
             break
         time.sleep(0.05)
+    time.sleep(1.0)  # let start-up transients (first blocks, JIT caches) pass
     reply = send_command(lab.link, m.Jog(schema=S, leg=1, freq_hz=20.0, amplitude_n=1.0,
                                          duration_s=duration_s))
     if not reply.ok:
