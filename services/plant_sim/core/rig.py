@@ -45,7 +45,8 @@ class RigError(ValueError):
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # NaN and inf are refused in every float of a rig (positions and angles included).
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
 class GeneratedGeometry(_Frozen):
@@ -208,7 +209,8 @@ class Accelerometer(_Frozen):
 
     name: Annotated[str, Field(min_length=1, max_length=32)]
     position_m: Vec3
-    axes: tuple[Vec3, ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    axes: Annotated[tuple[Vec3, ...], Field(min_length=1)] = (
+        (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
     @model_validator(mode="after")
     def _unit(self) -> Accelerometer:
@@ -237,6 +239,14 @@ class Sensors(_Frozen):
     noise: bool = True
     quantise: bool = True
     measure_gravity: bool = False
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> Sensors:
+        names = [a.name for a in self.accelerometers]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:  # channel names (A1x, ...) must identify one channel each
+            raise ValueError(f"accelerometers: duplicate name(s) {', '.join(dup)}")
+        return self
 
 
 class Spread(_Frozen):
