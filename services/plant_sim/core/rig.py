@@ -27,7 +27,14 @@ from pathlib import Path
 from typing import Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from microvib.plant_sim.core import toml_out
 
@@ -276,11 +283,12 @@ class Rig(_Frozen):
     sensors: Sensors
     spread: Spread = Spread()
 
-    @model_validator(mode="after")
-    def _band(self) -> Rig:
-        if not self.band_hz[0] < self.band_hz[1] < 2500.0:
-            raise ValueError("band_hz: need f_min < f_max < 2500 Hz (Nyquist at 5 kHz)")
-        return self
+    @field_validator("band_hz")
+    @classmethod
+    def _band(cls, band: tuple[float, float]) -> tuple[float, float]:
+        if not band[0] < band[1] < 2500.0:  # a field validator: the error names band_hz
+            raise ValueError("need f_min < f_max < 2500 Hz (Nyquist at 5 kHz)")
+        return band
 
     def ideal(self) -> Rig:
         """This rig without sensor noise, quantisation, misalignment and per-leg spread."""
