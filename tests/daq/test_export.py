@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ from tests.daq.helpers import sensor_block
 
 
 def _record(tmp_path: Path, with_frf: bool = True) -> Path:
-    _, link = make_service(tmp_path)
+    svc, link = make_service(tmp_path)
     if with_frf:
         link.deliver(link.keys.controller_frf, ENC.encode(frf_msg()))
     link.deliver(link.keys.controller_run, run_doc("start", 0))
@@ -25,6 +26,7 @@ def _record(tmp_path: Path, with_frf: bool = True) -> Path:
     link.deliver(link.keys.controller_results, ENC.encode(results_msg()))
     link.deliver(link.keys.controller_run, run_doc("stop", 250, exit_status="abort",
                                                    reason="measurement invalid"))
+    svc.tick(now_s=time.monotonic() + 5)  # the file closes once the run's blocks are in
     (path,) = (tmp_path / "runs").glob("*.h5")
     return path
 

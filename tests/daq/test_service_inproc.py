@@ -4,6 +4,7 @@ health events, recording lifecycle, garbage, determinism, a 10-minute run's memo
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 import h5py
@@ -149,6 +150,7 @@ def test_recording_lifecycle_with_frf_results_and_events(tmp_path: Path) -> None
         schema=S, k=900, source="controller", kind="state", message="RUNNING")))
     link.deliver(link.keys.controller_results, ENC.encode(results_msg()))
     link.deliver(link.keys.controller_run, run_doc("stop", 9 * B, exit_status="success"))
+    svc.tick(now_s=time.monotonic() + 5)  # the file closes once the run's blocks are in
     (summary,) = reader.list_runs(tmp_path / "runs")
     assert (summary.status, summary.test, summary.ticks, summary.gaps) == \
         ("success", "paper-table5", 7 * B, 1)
@@ -212,6 +214,7 @@ def test_ten_minute_run_bounded_memory_every_tick_once(tmp_path: Path) -> None:
     growth = _rss_mb() - rss0
     link.deliver(link.keys.controller_run, run_doc("stop", (n_blocks + 1) * B,
                                                    exit_status="success"))
+    svc.tick(now_s=time.monotonic() + 5)
     print(f"RSS growth {growth:.1f} MB")
     assert growth < 50, f"RSS grew {growth:.1f} MB"
     (s,) = reader.list_runs(tmp_path / "runs")

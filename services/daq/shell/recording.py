@@ -1,12 +1,20 @@
 """Run recording lifecycle: a file opens on a RunDoc "start" and closes on "stop", on a lost
 controller, on a new start, or when the DAQ ends (SIGTERM). A disk error never stops the
-acquisition: the recording is abandoned, the error reported, accel6 keeps flowing."""
+acquisition: the recording is abandoned, the error reported, accel6 keeps flowing.
+
+A run's file holds exactly its ticks [start k, stop k): blocks are cut to that window, and
+after the stop document the file stays open until the sensor blocks still in flight up to
+the stop tick have arrived (at most `close_linger_s` of wall time: a dead plant sends none),
+so the same run always records the same data. Events are kept from k_start to k_stop; the
+few that arrive just before the start document (another topic) are taken from a short
+history."""
 
 from __future__ import annotations
 
 import datetime as dt
 import logging
 import re
+from collections import deque
 from collections.abc import Callable
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -21,6 +29,7 @@ from microvib.proto import messages as m
 from microvib.proto.codec import unpack_array
 
 log = logging.getLogger("microvib.daq.recording")
+GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
 
 
 def software_version() -> str:
@@ -66,6 +75,10 @@ class Recording:
         self.last_frf: m.FrfMsg | None = None
         self.applied_seen: bool | None = None
         self.failures = 0
+        self.k_start = 0
+        self.k_stop: int | None = None
+        self.pending: tuple[str, str, int, float] | None = None  # status, reason, k, deadline
+        self.recent_events: deque[m.Event] = deque(maxlen=64)
 
     @property
     def path(self) -> str:
@@ -74,6 +87,7 @@ class Recording:
     def open(self, doc: m.RunDoc, matrix_v: np.ndarray, cond: float) -> None:
         if self.rec is not None:
             self.close("superseded", f"new run {doc.run_uid} started", doc.k)
+        self.k_start, self.k_stop = doc.k, None
         if not self.settings.recording.enabled:
             return
         start = wall_time_iso()
@@ -103,6 +117,9 @@ class Recording:
             return
         self.emit("recording_opened", f"recording {path}", "info",
                   {"path": str(path), "run_uid": doc.run_uid})
+        for ev in self.recent_events:  # published with the start, arrived before it
+            if ev.k >= doc.k:
+                self.guard("event", self.rec.add_event, ev)
 
     def _failed(self, what: str, exc: Exception) -> None:
         self.failures += 1
@@ -140,7 +157,44 @@ class Recording:
         if self.rec is not None:
             self.guard("flush", self.rec.flush)
 
+    def window(self, k0: int, n_ticks: int) -> tuple[int, int] | None:
+        """Rows [a, b) of a block of ticks [k0, k0 + n_ticks) inside the run's window."""
+        a = max(0, self.k_start - k0)
+        b = n_ticks if self.k_stop is None else min(n_ticks, self.k_stop - k0)
+        return (a, b) if a < b else None
+
+    def event(self, ev: m.Event) -> None:
+        self.recent_events.append(ev)
+        if self.rec is not None and self.k_start <= ev.k and (self.k_stop is None
+                                                               or ev.k <= self.k_stop):
+            self.guard("event", self.rec.add_event, ev)
+
+    def finish(self, status: str, reason: str, stop_k: int, now_s: float) -> None:
+        """The run's stop document: close once the sensor and drive blocks have reached
+        stop_k and GRACE_S has passed (what other topics sent just before the stop may
+        arrive just after it), or after close_linger_s."""
+        if self.rec is None:
+            return
+        self.k_stop = stop_k
+        self.pending = (status, reason, stop_k, now_s)
+
+    def poll(self, k_sensors: int, k_drive: int, now_s: float) -> None:
+        """Close a finished run once its blocks are in (k_*: end of the latest block seen)."""
+        if self.pending is None:
+            return
+        status, reason, stop_k, t_stop = self.pending
+        complete = min(k_sensors, k_drive) >= stop_k
+        if (complete and now_s >= t_stop + GRACE_S) or \
+                now_s >= t_stop + self.settings.recording.close_linger_s:
+            if not complete:
+                log.warning("run closed before its last blocks arrived (sensors to k=%d, "
+                            "drive to k=%d, stop k=%d)", k_sensors, k_drive, stop_k)
+            self.close(status, reason, stop_k)
+
     def close(self, status: str, reason: str, stop_k: int) -> None:
+        if self.pending is not None:  # the run had ended: that is how it ended
+            status, reason, stop_k, _ = self.pending
+            self.pending = None
         rec, self.rec = self.rec, None
         if rec is None:
             return

@@ -13,8 +13,10 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from typing import Any
 
+import msgspec
 import numpy as np
 import zenoh
 
@@ -31,6 +33,7 @@ from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.daq")
 S = m.SCHEMA_VERSION
+HISTORY = 64  # blocks kept for a late start document
 
 
 class DaqService:
@@ -60,6 +63,11 @@ class DaqService:
         self._pub_events = link.publisher(keys.events("daq"))
         self._subs: list[Any] = []
         self._next_flush = 0.0
+        # The last blocks, for a run whose start document arrives after some of its blocks
+        # (topics from different publishers are not ordered with each other).
+        self._history: deque[tuple[m.SensorBlock, m.Accel6Block]] = deque(maxlen=HISTORY)
+        self._drive_history: deque[m.DriveBlock] = deque(maxlen=HISTORY)
+        self._drive_end = 0
         self._next_ui = 0.0
 
     # --- wiring --------------------------------------------------------------------------
@@ -136,12 +144,29 @@ class DaqService:
             self._health_events(rep)
         self.ring.push(blk.k0, accel)
         self.recording.applied_seen = bool(blk.force_applied_n)
+        self._history.append((blk, out))  # for a run whose start document comes late
+        if self.recording.rec is not None:
+            self._record(blk, volts, accel, out)
+
+    def _record(self, blk: m.SensorBlock, volts: np.ndarray, accel: np.ndarray,
+                out: m.Accel6Block) -> None:
+        """Record the block's ticks inside the run's window (a run's first and last block
+        may be cut)."""
+        rows = self.recording.window(blk.k0, blk.n_ticks)
         rec = self.recording.rec
-        if rec is not None:
-            applied = unpack_array(blk.force_applied_n, (blk.n_ticks, 6)) \
-                if blk.force_applied_n else None
-            self.recording.guard("sensors", rec.add_sensors, blk, volts, applied)
-            self.recording.guard("accel6", rec.add_accel6, out, accel, self._mask)
+        if rows is None or rec is None:
+            return
+        applied = unpack_array(blk.force_applied_n, (blk.n_ticks, 6)) \
+            if blk.force_applied_n else None
+        a, b = rows
+        if (a, b) != (0, blk.n_ticks):
+            k0, n = blk.k0 + a, b - a
+            blk = msgspec.structs.replace(blk, k0=k0, n_ticks=n)
+            out = msgspec.structs.replace(out, k0=k0, n_ticks=n)
+            volts, accel = volts[a:b], accel[a:b]
+            applied = applied[a:b] if applied is not None else None
+        self.recording.guard("sensors", rec.add_sensors, blk, volts, applied)
+        self.recording.guard("accel6", rec.add_accel6, out, accel, self._mask)
 
     def _health_events(self, rep: BlockReport) -> None:
         was_valid = self._last_valid
@@ -173,10 +198,21 @@ class DaqService:
 
     def on_drive(self, blk: m.DriveBlock) -> None:
         with self.lock:
-            rec = self.recording.rec
-            if rec is not None:
-                force = unpack_array(blk.force_n, (blk.n_ticks, m.N_LEGS), "force_n")
-                self.recording.guard("drive", rec.add_drive, blk, force)
+            self._drive_history.append(blk)
+            self._drive_end = max(self._drive_end, blk.k0 + blk.n_ticks)
+            self._record_drive(blk)
+
+    def _record_drive(self, blk: m.DriveBlock) -> None:
+        rec = self.recording.rec
+        rows = self.recording.window(blk.k0, blk.n_ticks) if rec is not None else None
+        if rec is None or rows is None:
+            return
+        force = unpack_array(blk.force_n, (blk.n_ticks, m.N_LEGS), "force_n")
+        a, b = rows
+        if (a, b) != (0, blk.n_ticks):
+            blk = msgspec.structs.replace(blk, k0=blk.k0 + a, n_ticks=b - a)
+            force = force[a:b]
+        self.recording.guard("drive", rec.add_drive, blk, force)
 
     def on_run(self, doc: m.RunDoc) -> None:
         with self.lock:
@@ -184,13 +220,19 @@ class DaqService:
                 self.products.set_lines(lines_from(doc))
                 red = self.pipe.reduction
                 self.recording.open(doc, red.matrix_v, red.cond)
+                for blk, out in self._history:  # arrived before the start document
+                    self._record(blk, unpack_array(blk.volts, (blk.n_ticks, blk.n_channels)),
+                                 unpack_array(out.accel, (out.n_ticks, m.N_DOF)), out)
+                for drive in self._drive_history:
+                    self._record_drive(drive)
             else:
                 rec = self.recording.rec
                 if rec is not None and rec.meta.run_uid not in ("", doc.run_uid):
                     log.warning("stop for run %s while recording %s", doc.run_uid,
                                 rec.meta.run_uid)
                 self.products.set_lines(())
-                self.recording.close(doc.exit_status or "stopped", doc.reason, doc.k)
+                self.recording.finish(doc.exit_status or "stopped", doc.reason, doc.k,
+                                      time.monotonic())
 
     def on_frf(self, msg: m.FrfMsg) -> None:
         with self.lock:
@@ -206,9 +248,7 @@ class DaqService:
         if ev.source == "daq":
             return  # our own events are recorded where they are emitted
         with self.lock:
-            rec = self.recording.rec
-            if rec is not None:
-                self.recording.guard("event", rec.add_event, ev)
+            self.recording.event(ev)
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
@@ -223,6 +263,7 @@ class DaqService:
         now_s = time.monotonic() if now_s is None else now_s
         ui_due = now_s >= self._next_ui
         with self.lock:
+            self.recording.poll(self.k_now, self._drive_end, now_s)  # a finished run: close
             if now_s >= self._next_flush:
                 self.recording.flush()
                 self._next_flush = now_s + self.settings.recording.flush_interval_s

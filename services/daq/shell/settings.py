@@ -14,13 +14,16 @@ from microvib.proto.settings import Frozen, LinkSettings
 class RecordingSettings(Frozen):
     """How runs are written. flush_interval_s: wall-clock seconds between HDF5 flushes (what
     a SIGKILL can lose at most); buffer_ticks: rows held per stream before a write;
-    chunk_ticks: HDF5 chunk length in ticks; compression applies to the sample datasets."""
+    chunk_ticks: HDF5 chunk length in ticks; compression applies to the sample datasets;
+    close_linger_s: after a run's stop document, wall seconds to wait at most for its
+    blocks still in flight (up to the stop tick) before the file is closed."""
 
     enabled: bool = True
     flush_interval_s: Annotated[float, Field(gt=0, le=1.0)] = 0.5
     buffer_ticks: Annotated[int, Field(ge=1, le=1_000_000)] = 25_000
     chunk_ticks: Annotated[int, Field(ge=64, le=1_000_000)] = 5000
     compression: Literal["none", "gzip"] = "none"
+    close_linger_s: Annotated[float, Field(gt=0, le=60)] = 2.0
 
 
 class DaqSettings(Frozen):
