@@ -1,7 +1,13 @@
 # The microvib lab in containers: the official Zenoh router plus the four services from one
 # image. The router reads the same config/router.json5 as the embedded router of
 # `microvib lab` (only its listen endpoint differs: containers listen on all interfaces of
-# the compose network). Every service connects through the router.
+# the compose network). Every service connects through the router, authenticated as its role
+# (user/password; the router's access-control list in config/router.json5 applies to it).
+#
+# Credentials: the bundled development ones by default. For your own, make a file with
+# `python -m microvib.credentials new FILE` and put what it prints into `.env` next to this
+# file: MICROVIB_LAB_CREDENTIALS (the router's dictionary, mounted read-only) and
+# MICROVIB_PASSWORD_<ROLE> for each service.
 name: microvib
 
 x-service: &service
@@ -16,9 +22,13 @@ x-service: &service
 services:
   router:
     image: eclipse/zenoh:1.10.0
-    command: ["-c", "/config/router.json5", "-l", "tcp/0.0.0.0:7447"]
+    # zenohd resolves a relative dictionary_file against its working directory: give the
+    # mounted file's absolute path instead.
+    command: ["-c", "/config/router.json5", "-l", "tcp/0.0.0.0:7447",
+              "--cfg", 'transport/auth/usrpwd/dictionary_file:"/run/secrets/microvib-credentials"']
     volumes:
       - ./config:/config:ro
+      - ${MICROVIB_LAB_CREDENTIALS:-./config/credentials.dev}:/run/secrets/microvib-credentials:ro
     ports:
       - "127.0.0.1:7447:7447"
 
@@ -27,6 +37,8 @@ services:
     command: ["microvib-plant"]
     environment:
       <<: *env
+      MICROVIB_USER: plant
+      MICROVIB_PASSWORD: ${MICROVIB_PASSWORD_PLANT:-dev-plant-not-secret}
       MICROVIB_PLANT_MODEL: nonlinear
 
   daq:
@@ -34,6 +46,8 @@ services:
     command: ["microvib-daq"]
     environment:
       <<: *env
+      MICROVIB_USER: daq
+      MICROVIB_PASSWORD: ${MICROVIB_PASSWORD_DAQ:-dev-daq-not-secret}
       MICROVIB_DAQ_RECORDINGS_DIR: /data/runs
     volumes:
       - ./runs:/data/runs
@@ -43,6 +57,8 @@ services:
     command: ["microvib-controller"]
     environment:
       <<: *env
+      MICROVIB_USER: controller
+      MICROVIB_PASSWORD: ${MICROVIB_PASSWORD_CONTROLLER:-dev-controller-not-secret}
       MICROVIB_CONTROLLER_PACE: realtime
 
   ui:
@@ -50,6 +66,8 @@ services:
     command: ["microvib-ui"]
     environment:
       <<: *env
+      MICROVIB_USER: ui
+      MICROVIB_PASSWORD: ${MICROVIB_PASSWORD_UI:-dev-ui-not-secret}
       MICROVIB_UI_HOST: 0.0.0.0
       MICROVIB_UI_PORT: "8080"
     volumes:
