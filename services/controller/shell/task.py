@@ -207,22 +207,29 @@ class Task:
                 self._missing(self.next_feedback_k)
                 deadline = time.monotonic() + self._feedback_timeout()
                 continue
-            self.inbox.wait(0.01)
+            with self.inbox.wake:  # not inbox.wait(): later feedback already waiting in the
+                self.inbox.wake.wait(0.01)  # inbox would make this loop spin
             self._handle_alerts()
 
     def _consume_feedback(self, limit_k: int | None = None) -> None:
         """Hand arrived feedback to the PLC in tick order (blocks starting before limit_k)."""
         fb = self.inbox.feedback
-        while fb and (limit_k is None or fb[0].k0 < limit_k):
-            block = fb.popleft()
+        while fb:
+            block = fb[0]
             if block.k0 < self.next_feedback_k:
+                fb.popleft()
                 self.counters["feedback_stale"] += 1
                 continue
             if block.k0 + block.n_ticks > self.k:
                 # Ticks not driven yet: a free-running plant's own clock, not our feedback
-                # (taken, it would mark every block up to it missing and open the window).
+                # (taken, it would mark every block up to it missing and open the window;
+                # left at the head, it would hold back the feedback behind it).
+                fb.popleft()
                 self.counters["feedback_foreign"] += 1
                 continue
+            if limit_k is not None and block.k0 >= limit_k:
+                break
+            fb.popleft()
             while block.k0 > self.next_feedback_k:
                 self._missing(self.next_feedback_k)
             if not block.valid:
