@@ -5,9 +5,9 @@ acquisition: the recording is abandoned, the error reported, accel6 keeps flowin
 A run's file holds exactly its ticks [start k, stop k): blocks are cut to that window, and
 after the stop document the file stays open until the sensor blocks still in flight up to
 the stop tick have arrived (at most `close_linger_s` of wall time: a dead plant sends none),
-so the same run always records the same data. Events are kept from k_start to k_stop; the
-few that arrive just before the start document (another topic) are taken from a short
-history."""
+so the same run always records the same data. Events are kept when k_start <= k < k_stop
+(one stamped k_stop, like the sequencer's move at the end, belongs with the next run); the
+few that arrive just before the start document (another topic) come from a short history."""
 
 from __future__ import annotations
 
@@ -30,6 +30,7 @@ from microvib.proto.codec import unpack_array
 
 log = logging.getLogger("microvib.daq.recording")
 GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
+HOLD_TICKS = 5000  # events are written once the sensor stream is 1 s (emulated) past them
 
 
 def software_version() -> str:
@@ -79,6 +80,7 @@ class Recording:
         self.k_stop: int | None = None
         self.pending: tuple[str, str, int, float] | None = None  # status, reason, k, deadline
         self.recent_events: deque[m.Event] = deque(maxlen=64)
+        self._held: list[m.Event] = []  # events of this run not written yet
 
     @property
     def path(self) -> str:
@@ -117,9 +119,8 @@ class Recording:
             return
         self.emit("recording_opened", f"recording {path}", "info",
                   {"path": str(path), "run_uid": doc.run_uid})
-        for ev in self.recent_events:  # published with the start, arrived before it
-            if ev.k >= doc.k:
-                self.guard("event", self.rec.add_event, ev)
+        self._held = [ev for ev in self.recent_events if ev.k >= doc.k]  # published with
+        # the start document but arrived before it
 
     def _failed(self, what: str, exc: Exception) -> None:
         self.failures += 1
@@ -153,9 +154,24 @@ class Recording:
         self.guard("frf", self.rec.set_frf, msg, unpack_array(msg.h_re, shape, "h_re"),
                    unpack_array(msg.h_im, shape, "h_im"), unpack_array(msg.cond, (n,)), coh)
 
-    def flush(self) -> None:
-        if self.rec is not None:
-            self.guard("flush", self.rec.flush)
+    def flush(self, k_now: int | None = None) -> None:
+        """Write the buffers; events only once the sensors are HOLD_TICKS past them (an
+        event stamped at or after the stop tick may still arrive before the stop)."""
+        if self.rec is None:
+            return
+        if k_now is not None:
+            self._write_events(k_now - HOLD_TICKS)
+        self.guard("flush", self.rec.flush)
+
+    def _write_events(self, below_k: int | None) -> None:
+        keep = []
+        for ev in self._held:
+            if below_k is None or ev.k < below_k:
+                if self.k_stop is None or ev.k < self.k_stop:
+                    self.guard("event", self.rec.add_event, ev)
+            else:
+                keep.append(ev)
+        self._held = keep
 
     def window(self, k0: int, n_ticks: int) -> tuple[int, int] | None:
         """Rows [a, b) of a block of ticks [k0, k0 + n_ticks) inside the run's window."""
@@ -165,9 +181,8 @@ class Recording:
 
     def event(self, ev: m.Event) -> None:
         self.recent_events.append(ev)
-        if self.rec is not None and self.k_start <= ev.k and (self.k_stop is None
-                                                               or ev.k <= self.k_stop):
-            self.guard("event", self.rec.add_event, ev)
+        if self.rec is not None and ev.k >= self.k_start:
+            self._held.append(ev)
 
     def finish(self, status: str, reason: str, stop_k: int, now_s: float) -> None:
         """The run's stop document: close once the sensor and drive blocks have reached
@@ -195,6 +210,8 @@ class Recording:
         if self.pending is not None:  # the run had ended: that is how it ended
             status, reason, stop_k, _ = self.pending
             self.pending = None
+        if self.rec is not None:
+            self._write_events(None)  # cut at the stop tick when a stop document came
         rec, self.rec = self.rec, None
         if rec is None:
             return

@@ -265,7 +265,7 @@ class DaqService:
         with self.lock:
             self.recording.poll(self.k_now, self._drive_end, now_s)  # a finished run: close
             if now_s >= self._next_flush:
-                self.recording.flush()
+                self.recording.flush(self.k_now)
                 self._next_flush = now_s + self.settings.recording.flush_interval_s
             if not ui_due:
                 return
