@@ -94,7 +94,7 @@ class TestRunner:
             reply = self.client.must(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
             ident_uid = str(reply.data.get("run_uid", ""))
             doc = self._wait_end(ident_uid, mark, "identification")
-            out.frf = self._frf_of(ident_uid)
+            out.frf = self._frf_of(ident_uid, 5.0 if doc.exit_status == "success" else 0.0)
             out.ident_emulated_s = out.frf.emulated_s if out.frf and out.frf.emulated_s \
                 else max(0.0, (doc.k - k_start) * m.TICK_S)
             out.run_uid = ident_uid
@@ -111,12 +111,23 @@ class TestRunner:
             out.recording = self.recording_of(out.run_uid)
         return out
 
-    def _frf_of(self, run_uid: str) -> m.FrfMsg | None:
-        with self.follower._cond:
+    def _frf_of(self, run_uid: str, wait_s: float = 0.0) -> m.FrfMsg | None:
+        """The FRF of an identification run; it travels on its own topic, so it may come
+        after the run's stop document (wait up to wait_s for it)."""
+        def frf() -> m.FrfMsg | None:
             for _, msg in reversed(self.follower.frfs):
                 if msg.run_uid == run_uid:
                     return msg
-        return None
+            return None
+
+        with self.follower._cond:
+            found = frf()
+        if found is not None or wait_s <= 0:
+            return found
+        try:
+            return self.follower.wait_for(frf, wait_s, "the identified FRF")
+        except TimeoutError:
+            return None
 
     def _final_results(self, run_uid: str, doc: m.RunDoc) -> m.ResultsMsg | None:
         def final() -> m.ResultsMsg | None:
