@@ -137,7 +137,8 @@ def test_daq_sigkill_ramps_down_faults_and_leaves_a_readable_recording(tmp_path:
         assert 0 <= latency <= LIMIT_TICKS
         assert f[0] > 0.0, "the jog was still driving when the DAQ died"
         assert zero_at - fault.k <= LIMIT_TICKS
-        assert np.all(np.diff(f[ticks < zero_at][::5]) <= 1e-9 + 0.05 * f[0]), "a ramp"
+        ramp = f[ticks < zero_at]  # the jog's sine under a cosine envelope going to zero
+        assert ramp.max() <= 2.0 + 1e-9 and ramp[-len(ramp) // 10:].max() <= 0.05 * 2.0
         with reader.open_run(path) as h5:  # the writer died: opens as of its last flush
             assert h5["run/status"][0]["status"] == b"running"
             for stream in ("accel6", "drive", "sensors"):

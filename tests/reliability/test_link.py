@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
@@ -104,7 +105,9 @@ def _replay_is_dropped(lab, obs, old: list[m.DriveBlock]) -> None:
     base = wait_for(lambda: obs.since("plant_status", n_ps), 5, "a plant status")[-1]
     session = raw_session(lab, "controller")
     try:
-        pub = session.declare_publisher(lab.link.keys.drive)
+        pub = session.declare_publisher(lab.link.keys.drive,
+                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        wait_for(lambda: pub.matching_status.matching, 10, "the plant's subscription")
         codec = Codec(m.DriveBlock)
         for b in old:
             pub.put(codec.encode(b))
