@@ -6,7 +6,7 @@ Commands are in `commands.py` (mixed in); this module holds the cyclic part and 
 
 Safety: a run that crosses an abort band (evaluated on every demodulation window after
 the settle), a peak acceleration over its limit, a force over the actuator's peak, an
-invalid measurement, or feedback missing for watchdog_s (beyond the credit window) is
+invalid measurement, or feedback missing for watchdog_s (or the credit window if longer) is
 aborted: a fast cosine ramp to zero, then ABORTED with its cause (Event and RunDoc stop).
 Shell faults and the emergency stop do the same and latch FAULT until Reset.
 """
@@ -155,9 +155,12 @@ class Plc(CommandsMixin):
             self._finish_run(self.k_next)
 
     def _watchdog(self, k0: int) -> None:
-        allow = self.s.credit_window_blocks * self.B + round(self.s.watchdog_s * self.fs)
+        # No feedback for watchdog_s, or for the credit window when that is longer (fast
+        # pacing with large blocks, where W blocks are in flight by design): the sum of the
+        # two let a realtime run (W * B = 4 ms) go 104 ms without feedback.
+        allow = max(self.s.credit_window_blocks * self.B, round(self.s.watchdog_s * self.fs))
         lag = k0 - (self.fb_end if self.fb_end is not None else k0)
-        if lag <= allow:
+        if lag < allow:
             return
         if is_active(self.seq) and self.pending is None:
             self._abort(f"feedback watchdog: no accel6 for {1000 * lag / self.fs:.0f} ms",

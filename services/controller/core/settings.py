@@ -11,7 +11,7 @@ class PlcSettings(BaseModel):
     """Tunables of the PLC core. Times in emulated seconds.
 
     credit_window_blocks: the most drive blocks the shell keeps in flight (W); the
-    feedback watchdog allows this lag on top of watchdog_s.
+    feedback watchdog trips after watchdog_s without feedback, or W blocks if longer.
     abort_ramp_s / estop_ramp_s: cosine ramp to zero on abort / emergency stop.
     reg_cond_max: above this condition number (SI) the drive uses a Tikhonov-regularised
     inverse with lambda = sigma_max / reg_cond_max.
