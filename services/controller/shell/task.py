@@ -210,6 +210,8 @@ class Task:
             with self.inbox.wake:  # not inbox.wait(): later feedback already waiting in the
                 self.inbox.wake.wait(0.01)  # inbox would make this loop spin
             self._handle_alerts()
+            # a peer lost meanwhile: its feedback will not come, do not wait the long timeout
+            deadline = min(deadline, time.monotonic() + self._feedback_timeout())
 
     def _consume_feedback(self, limit_k: int | None = None) -> None:
         """Hand arrived feedback to the PLC in tick order (blocks starting before limit_k)."""
