@@ -197,3 +197,5 @@ def _check_no_late_block_applied(obs, n_sens: int, n_ev: int) -> None:
               else "no run to abort")
     print(f"realtime cut: {detect}; plant free-ran {1000 * (k_lived - k_free_start) / FS:.0f}"
           f" ms, {obs.last('plant_status').stale_dropped} stale blocks dropped in all")
+    if noticed:  # (a stall on a loaded machine may have ended the jog before the cut)
+        assert noticed[0].k - k_free_start <= LIMIT_TICKS, "the block watchdog's 100 ms"
