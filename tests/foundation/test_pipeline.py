@@ -78,10 +78,10 @@ def run_jog(tmp_path: Path, name: str) -> tuple[Observer, str]:
         assert lab.link is not None
         wait_for(lambda: obs.status is not None and obs.status.io_state == "OP", 30,
                  "controller OP")
-        k_before = obs.status.k  # type: ignore[union-attr]
         reply = send_command(lab.link, m.Jog(schema=S, leg=2, freq_hz=7.0, amplitude_n=2.0,
                                              duration_s=JOG_S))
         assert reply.ok, reply.error
+        k_before = int(reply.data["k"])  # the tick the jog starts at (the held clock)
         n_ticks = int(JOG_S * m.TICK_RATE_HZ)
         wait_for(lambda: obs.status is not None and obs.status.k >= k_before + n_ticks
                  and obs.status.sequencer_state not in BUSY

@@ -137,7 +137,10 @@ def test_only_the_controller_puts_reach_a_drive_subscriber(router: str, rig_name
             for intruder in (plant, lab):  # no query rights: the controller's fence follows
                 _attack(intruder, keys, epoch=667)
             _drive(ctl, keys, _blocks(epoch=1, n=5))
-            assert _fence(ctl, keys.plant_info) == b"5"  # the control: they do arrive
+            # The control: they do arrive (the subscriber and the queryable run on different
+            # callback threads, so a fence alone could overtake the last of them).
+            wait_for(lambda: watch.count >= 5, 10.0, "the controller's 5 drive blocks")
+            assert _fence(ctl, keys.plant_info) == b"5"
             assert _fence(ui, keys.plant_info) == b"5"  # and nothing else came late
     finally:
         watch.close()
