@@ -67,11 +67,11 @@ class Recording:
     """Owns the current RunRecorder (if any). Callers hold the service lock."""
 
     def __init__(self, settings: DaqSettings, info: m.PlantInfo, table: ChannelTable,
-                 emit: Callable[[str, str, str, dict[str, Any]], None]) -> None:
+                 emit: Callable[..., None]) -> None:
         self.settings = settings
         self.info = info
         self.table = table
-        self.emit = emit  # (kind, message, severity, data) -> publishes a DAQ event
+        self.emit = emit  # (kind, message, severity, data[, k]) -> publishes a DAQ event
         self.rec: RunRecorder | None = None
         self.last_frf: m.FrfMsg | None = None
         self.applied_seen: bool | None = None
@@ -118,7 +118,8 @@ class Recording:
             self._failed("open", exc)
             return
         self.emit("recording_opened", f"recording {path}", "info",
-                  {"path": str(path), "run_uid": doc.run_uid})
+                  {"path": str(path), "run_uid": doc.run_uid}, doc.k)  # the run's tick, not
+        # the latest sensor block's (which depends on when the start document came)
         self._held = [ev for ev in self.recent_events if ev.k >= doc.k]  # published with
         # the start document but arrived before it
 

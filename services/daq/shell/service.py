@@ -100,8 +100,9 @@ class DaqService:
         self._subs = []
 
     def _emit(self, kind: str, message: str, severity: str = "info",
-              data: dict[str, Any] | None = None) -> None:
-        ev = m.Event(schema=S, k=self.k_now, source="daq", kind=kind, message=message,
+              data: dict[str, Any] | None = None, k: int | None = None) -> None:
+        k = self.k_now if k is None else k
+        ev = m.Event(schema=S, k=k, source="daq", kind=kind, message=message,
                      severity=severity, data=data or {})  # type: ignore[arg-type]
         log.log({"info": logging.INFO, "warning": logging.WARNING}.get(severity, logging.ERROR),
                 message)
