@@ -4,8 +4,8 @@ A Jog (a sine on one leg, the pipeline's full path: controller -> plant -> DAQ -
 recorded) runs for the whole time; the router and every service are real processes.
 
 - soak_rss_growth_mb_max: the largest RSS growth of any process (router, plant, DAQ,
-  controller, UI), MB, from a baseline taken once 10 % of the run has passed (start-up
-  allocations, compiled code and buffers settled) to the end of the run.
+  controller, UI), MB, from a baseline taken once 10 % of the run (at least 30 emulated s)
+  has passed (start-up allocations, compiled code and buffers settled) to the end.
 - soak_lost_blocks: blocks lost anywhere in the loop: drive blocks the plant did not get,
   sensor blocks the DAQ did not get, accel6 blocks the controller did not get (from the
   services' own counters), plus the controller's feedback_missing, the DAQ's gaps, the
@@ -68,12 +68,15 @@ class _Statuses:
             s.undeclare()
 
 
-def _lost(ctl: m.ControllerStatus, plant: m.PlantStatus, daq: m.DaqStatus) -> int:
+def _lost(ctl: m.ControllerStatus, plant: m.PlantStatus, daq: m.DaqStatus
+          ) -> dict[str, float]:
+    """Lost blocks by where they went missing."""
     c = ctl.counters
-    loop = (max(0, c.get("blocks_out", 0) - plant.blocks_in)
-            + max(0, plant.blocks_in - daq.blocks_in)
-            + max(0, daq.blocks_in - c.get("blocks_in", 0)))
-    return loop + c.get("feedback_missing", 0) + daq.gaps + plant.stale_dropped
+    return {"soak_lost_drive": max(0, c.get("blocks_out", 0) - plant.blocks_in),
+            "soak_lost_sensors": max(0, plant.blocks_in - daq.blocks_in),
+            "soak_lost_accel6": max(0, daq.blocks_in - c.get("blocks_in", 0)),
+            "soak_feedback_missing": c.get("feedback_missing", 0),
+            "soak_daq_gaps": daq.gaps, "soak_plant_stale": plant.stale_dropped}
 
 
 def _recorded(recordings: Path) -> tuple[int, int]:
@@ -117,16 +120,24 @@ def _run(lab: Lab, st: _Statuses, emulated_s: float) -> dict[str, float]:
     t0 = time.monotonic()
     pids = {name: p.pid for name, p in lab.children.items()}
     timeout = emulated_s + 300.0  # slower than real time would be a failure anyway
-    _wait(lambda: st.ctl.get().k >= k0 + n_ticks // 10, timeout, "10 % of the run")
+    settle = max(n_ticks // 10, 30 * m.TICK_RATE_HZ)  # buffers, caches, compiled code
+    _wait(lambda: st.ctl.get().k >= k0 + settle, timeout, "the baseline")
     base = {name: rss_mb(pid) for name, pid in pids.items()}
     _wait(lambda: (s := st.ctl.get()).k >= k0 + n_ticks and s.sequencer_state not in BUSY,
           timeout, "the end of the run", poll_s=0.5)
     wall = time.monotonic() - t0
     growth = {name: rss_mb(pid) - base[name] for name, pid in pids.items()}
-    time.sleep(1.0)  # the last statuses (5 Hz) carry the final counters
-    ctl, plant, daq = st.ctl.get(), st.plant.get(), st.daq.get()
+    # The three statuses come at ~5 Hz each, not at the same instant: a real loss stays,
+    # a status that has not caught up yet goes away within a few periods.
+    deadline = time.monotonic() + 5.0
+    while True:
+        time.sleep(0.5)
+        ctl, plant, daq = st.ctl.get(), st.plant.get(), st.daq.get()
+        lost = _lost(ctl, plant, daq)
+        if not any(lost.values()) or time.monotonic() > deadline:
+            break
     out = {"soak_rss_growth_mb_max": max(growth.values()),
-           "soak_lost_blocks": float(_lost(ctl, plant, daq)),
+           "soak_lost_blocks": float(sum(lost.values())), **lost,
            "soak_emulated_s": (ctl.k - k0) / m.TICK_RATE_HZ, "soak_wall_s": wall,
            "soak_rtf": (ctl.k - k0) / m.TICK_RATE_HZ / wall}
     out.update({f"soak_rss_growth_mb_{name}": g for name, g in growth.items()})
