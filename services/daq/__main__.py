@@ -2,7 +2,7 @@
 
 Exit codes: 0 after SIGTERM/SIGINT (recording closed cleanly), 2 bad settings, 3 the plant
 never described itself, 4 the plant's channels cannot resolve six DOF (or its channel table
-is invalid), 5 the router cannot be reached.
+is invalid), 5 the router cannot be reached, 6 closing the recording hung after SIGTERM.
 """
 
 from __future__ import annotations
@@ -95,9 +95,24 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
                 next_t = max(next_t + period, time.monotonic())
                 stop.wait(max(0.0, next_t - time.monotonic()))
         finally:
+            # A stuck close (an HDF5 call that never returns) must not keep the process
+            # alive after SIGTERM: the file is readable up to its last flush anyway.
+            guard = threading.Timer(CLOSE_TIMEOUT_S, _close_timed_out)
+            guard.daemon = True
+            guard.start()
             service.close("terminated", "DAQ stopped (signal)")
+            guard.cancel()
         log.info("daq stopped")
     return 0
+
+
+CLOSE_TIMEOUT_S = 8.0
+
+
+def _close_timed_out() -> None:
+    log.error("closing the recording took over %.0f s: exiting without it", CLOSE_TIMEOUT_S)
+    logging.shutdown()
+    os._exit(6)
 
 
 if __name__ == "__main__":
