@@ -169,7 +169,7 @@ def test_controller_sigkill_plant_watchdog_zeroes_forces_and_ui_shows_it_gone(
                                                 if not c.free_running]) + 2 * LIMIT_TICKS],
                  20, "the plant free-running past twice the watchdog time")
         blocks = obs.since("sensors", n_sens)
-        k_end = end_tick([b for b in blocks if not b.free_running])  # last fresh drive
+        k_end = end_tick([b for b in obs.get("sensors") if not b.free_running])  # last drive
         free = [b for b in blocks if b.free_running]
         assert free[0].k0 == k_end, "free-running continues the plant's clock"
         tripped = [b for b in free if b.watchdog_tripped]
