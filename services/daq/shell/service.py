@@ -90,6 +90,13 @@ class DaqService:
                    f"number {red.cond:.3g}", level, {"cond": red.cond})
 
     def close(self, status: str = "terminated", reason: str = "DAQ stopped") -> None:
+        # A run that has ended but whose last blocks are still on their way (a lab stopped
+        # right after its last run): let them in first, within close_linger_s.
+        deadline = time.monotonic() + self.settings.recording.close_linger_s
+        while self.recording.pending is not None and time.monotonic() < deadline:
+            with self.lock:
+                self.recording.poll(self.k_now, self._drive_end, time.monotonic())
+            time.sleep(0.02)
         with self.lock:
             self.recording.close(status, reason, self.k_now)
         for sub in self._subs:
@@ -253,8 +260,8 @@ class DaqService:
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
-            with self.lock:
-                if self.recording.rec is not None:
+            with self.lock:  # (a run that had ended closes when its last blocks are in)
+                if self.recording.rec is not None and self.recording.pending is None:
                     self.recording.close("fault", "controller lost", self.k_now)
 
     # --- periodic (main thread) ----------------------------------------------------------
