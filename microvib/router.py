@@ -103,7 +103,13 @@ def main(argv: list[str] | None = None) -> int:
     with zenoh.open(conf) as session:
         log.info("listening on %s (zid %s); %s", listen, session.info.zid(), _security(conf))
         print(f"router ready {listen}", flush=True)
-        stop.wait()
+        # Started by the lab: also end when the lab is gone, should its parent-death signal
+        # ever miss (the router is the one child every other process depends on).
+        parent = os.getppid() if os.environ.get("MICROVIB_EXIT_WITH_PARENT") else None
+        while not stop.wait(0.2):
+            if parent is not None and os.getppid() != parent:
+                log.warning("the lab (pid %d) is gone: stopping", parent)
+                break
     return 0
 
 

@@ -152,7 +152,8 @@ class Lab:
             out = open(self.opts.log_dir / f"{name}.log", "ab")  # noqa: SIM115
             self._logs.append(out)
         self.children[name] = subprocess.Popen(
-            service_argv(name, self.opts), env=service_env(name, self.opts, self._creds),
+            service_argv(name, self.opts),
+            env={**service_env(name, self.opts, self._creds), "MICROVIB_EXIT_WITH_PARENT": "1"},
             stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
 
     def _wait_router(self) -> None:
