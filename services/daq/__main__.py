@@ -63,7 +63,7 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        link = Link(settings.link, "daq", announce=False)  # present once it can take blocks
+        link = Link(settings.link, "daq")
     except Exception as exc:  # zenoh raises its own error type when no router answers
         log.error("cannot open the zenoh session (%s): %s", settings.link.connect, exc)
         return 5
@@ -79,7 +79,6 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
             log.error("plant %s refused: %s", info.rig, exc)
             return 4
         service.start()
-        link.announce()
         gc.collect()
         gc.freeze()  # start-up objects leave the collector's view: shorter GC pauses
         log.info("daq ready: %d channels, cond %.3g, recordings in %s",
