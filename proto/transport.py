@@ -61,13 +61,24 @@ def client_config(link: LinkSettings) -> zenoh.Config:
 class Link:
     """An open session for one service, with its keys and liveliness token."""
 
-    def __init__(self, link: LinkSettings, service: str) -> None:
+    def __init__(self, link: LinkSettings, service: str, announce: bool = True) -> None:
         self.settings = link
         self.service = service
         self.keys = Keys(link.rig)
         self.session = zenoh.open(client_config(link))
         self.decode_errors: Counter[str] = Counter()
-        self._token = self.session.liveliness().declare_token(self.keys.alive(service))
+        self._token: Any = None
+        if announce:
+            self.announce()
+
+    def announce(self) -> None:
+        """Declare the liveliness token: others take this process as present and ready.
+
+        A service that must set up first (subscriptions, a plant description) opens its Link
+        with announce=False and calls this when it is ready; declarations on one session
+        reach the router in order, so peers see its subscriptions before its token."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(self.service))
 
     def publisher(self, key: str, *, express: bool = True) -> zenoh.Publisher:
         """A reliable publisher: BLOCK congestion control, so no block is ever dropped.
@@ -114,7 +125,8 @@ class Link:
 
     def close(self) -> None:
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
         finally:
             self.session.close()
 

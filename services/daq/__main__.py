@@ -56,18 +56,21 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
     from microvib.daq.core.channels import ChannelTableError
     from microvib.daq.core.reduction import SpanError
     from microvib.daq.shell.plantinfo import fetch_plant_info
-    from microvib.daq.shell.service import DaqService
+    from microvib.daq.shell.service import DaqService, SensorHandoff
     from microvib.proto.transport import Link
 
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        link = Link(settings.link, "daq")
+        link = Link(settings.link, "daq", announce=False)
     except Exception as exc:  # zenoh raises its own error type when no router answers
         log.error("cannot open the zenoh session (%s): %s", settings.link.connect, exc)
         return 5
     with link:
+        # Subscribed before present: the controller brings its I/O up when it sees us.
+        handoff = SensorHandoff(link)
+        link.announce()
         try:
             info = fetch_plant_info(link, settings.plant_info_timeout_s, stop)
         except TimeoutError as exc:
@@ -78,7 +81,7 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
         except (SpanError, ChannelTableError) as exc:
             log.error("plant %s refused: %s", info.rig, exc)
             return 4
-        service.start()
+        service.start(handoff)
         gc.collect()
         gc.freeze()  # start-up objects leave the collector's view: shorter GC pauses
         log.info("daq ready: %d channels, cond %.3g, recordings in %s",

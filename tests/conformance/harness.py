@@ -91,9 +91,11 @@ class Harness:
             return [b for b in self.sensors if b.k0 == k0 and not b.free_running
                     and b.drive_epoch == epoch]
 
-    def since(self, n: int) -> list[m.SensorBlock]:
+    def since(self, n: int, epoch: int | None = None) -> list[m.SensorBlock]:
+        """Sensor blocks from the n-th on; of drive epoch `epoch` only, if given (a plant that
+        free-runs after an earlier test's master went quiet stamps that master's epoch)."""
         with self.lock:
-            return list(self.sensors[n:])
+            return [b for b in self.sensors[n:] if epoch is None or b.drive_epoch == epoch]
 
     def count(self) -> int:
         with self.lock:

@@ -64,13 +64,13 @@ def test_every_drive_block_gets_one_sensor_block(plant: Harness, block_ticks: in
     assert not any(b.saturated_legs for b in answers)
 
 
-def _watchdog_checks(plant: Harness, first: int, k_end: int, held_n: float) -> None:
+def _watchdog_checks(plant: Harness, epoch: int, first: int, k_end: int, held_n: float) -> None:
     info = plant.info()
     wd = info.watchdog_s * FS
-    fr = wait_for(lambda: [b for b in plant.since(first) if b.free_running
+    fr = wait_for(lambda: [b for b in plant.since(first, epoch) if b.free_running
                            and b.k0 + b.n_ticks > k_end + 2 * wd + 0.05 * FS] or None,
                   10.0, "free-running sensor blocks past twice the watchdog time")
-    free = [b for b in plant.since(first) if b.free_running]
+    free = [b for b in plant.since(first, epoch) if b.free_running]
     assert free and free[0].k0 == k_end, "free-running blocks continue the plant's clock"
     ks = [b.k0 for b in free]
     assert all(b.k0 + b.n_ticks == c for b, c in zip(free, ks[1:], strict=False))
@@ -93,9 +93,9 @@ def test_watchdog_ramps_down_when_realtime_drive_stops(plant: Harness) -> None:
     first = plant.count()
     answers = plant.run_blocks(epoch, 0, blocks, realtime=True)
     k_end = answers[-1].k0 + answers[-1].n_ticks
-    _watchdog_checks(plant, first, k_end, held)
+    _watchdog_checks(plant, epoch, first, k_end, held)
     # the master comes back (same epoch, its clock ran on): applied again, watchdog clear
-    k_back = max(b.k0 + b.n_ticks for b in plant.since(first))
+    k_back = max(b.k0 + b.n_ticks for b in plant.since(first, epoch))
     back = plant.run_blocks(epoch, k_back + 500, [np.zeros((50, 6))] * 3, realtime=True)
     assert not back[-1].watchdog_tripped and not back[-1].free_running
 
@@ -105,11 +105,11 @@ def test_watchdog_ramps_down_when_the_master_is_lost(plant: Harness) -> None:
     first = plant.count()
     answers = plant.run_blocks(epoch, 0, [np.full((100, 6), held) for _ in range(5)])
     time.sleep(0.3)  # fast pacing: an idle master holds time, the plant waits
-    assert not [b for b in plant.since(first) if b.free_running]
+    assert not [b for b in plant.since(first, epoch) if b.free_running]
     k_end = answers[-1].k0 + answers[-1].n_ticks
     plant.lose_master()
     try:
-        _watchdog_checks(plant, first, k_end, held)
+        _watchdog_checks(plant, epoch, first, k_end, held)
     finally:
         plant.become_master()
 

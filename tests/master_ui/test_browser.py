@@ -107,6 +107,12 @@ def test_history_offers_the_recording_and_the_report(page, lab) -> None:
     (the same self-contained HTML `microvib report` writes)."""
     page.wait_for_function("document.querySelectorAll('#history-table tbody tr').length >= 2",
                            timeout=10_000)
+    # The DAQ closes the file after the run's last blocks are in: the row links it once the
+    # recording_closed event has refreshed the history.
+    page.wait_for_function(
+        "[...document.querySelectorAll('#history-table tbody tr')].some(r =>"
+        " r.textContent.includes('test') && r.querySelectorAll('a[download]').length === 2)",
+        timeout=30_000)
     test_row = page.locator("#history-table tbody tr", has_text="test").first
     assert test_row.locator("a[download]").count() == 2
     with page.expect_download(timeout=60_000) as dl:

@@ -96,7 +96,7 @@ class ControllerService:
 
     def __init__(self, settings: ControllerSettings) -> None:
         self.settings = settings
-        self.link = Link(settings.link, "controller")
+        self.link = Link(settings.link, "controller", announce=False)
         self.inbox = Inbox()
         cfg = TaskConfig(pace=settings.pace, block_ticks=settings.block_size,
                          window_blocks=settings.window,
@@ -112,6 +112,7 @@ class ControllerService:
         self._cmd_codec: Codec[Any] = Codec(m.Command)
         self._plant_lost = False
         self._declare()
+        self.link.announce()  # last: present means subscribed and answering commands
 
     def _decode_counters(self) -> dict[str, int]:
         return {f"decode_errors:{key}": n for key, n in self.link.decode_errors.items()}

@@ -36,6 +36,38 @@ S = m.SCHEMA_VERSION
 HISTORY = 64  # blocks kept for a late start document
 
 
+class SensorHandoff:
+    """Sensor blocks that arrive before the DAQ knows its channel table (it waits for
+    plant/info): kept, bounded, and handed to the service in order once it is ready.
+
+    The DAQ subscribes to plant/sensors before it declares its liveliness token, so a
+    controller that brings its I/O up on that token never has its first block dropped."""
+
+    def __init__(self, link: Link, max_blocks: int = HISTORY) -> None:
+        self._lock = threading.Lock()
+        self._early: deque[m.SensorBlock] = deque(maxlen=max_blocks)
+        self._target: Any = None
+        self.dropped = 0
+        self.subscriber = link.subscribe(link.keys.sensors, Codec(m.SensorBlock), self.put)
+
+    def put(self, blk: m.SensorBlock) -> None:
+        with self._lock:
+            if self._target is None:
+                if len(self._early) == self._early.maxlen:
+                    self.dropped += 1
+                self._early.append(blk)
+                return
+            target = self._target
+        target(blk)
+
+    def connect(self, target: Any) -> None:
+        """From now on blocks go to `target`; the early ones first, in arrival order."""
+        with self._lock:
+            while self._early:
+                target(self._early.popleft())
+            self._target = target
+
+
 class DaqService:
     """Built from an open Link and the plant's description; `start()` subscribes."""
 
@@ -72,10 +104,13 @@ class DaqService:
 
     # --- wiring --------------------------------------------------------------------------
 
-    def start(self) -> None:
+    def start(self, handoff: SensorHandoff | None = None) -> None:
+        """Subscribe (the sensor subscription may exist already: `handoff`, its early
+        blocks are processed first)."""
         keys, link = self.link.keys, self.link
+        handoff = handoff or SensorHandoff(link)
         self._subs = [
-            link.subscribe(keys.sensors, Codec(m.SensorBlock), self.on_sensors),
+            handoff.subscriber,
             link.subscribe(keys.drive, Codec(m.DriveBlock), self.on_drive),
             link.subscribe(keys.controller_run, Codec(m.RunDoc), self.on_run),
             link.subscribe(keys.controller_frf, Codec(m.FrfMsg), self.on_frf),
@@ -84,6 +119,10 @@ class DaqService:
             link.session.liveliness().declare_subscriber(keys.alive("controller"),
                                                          self._on_presence),
         ]
+        handoff.connect(self.on_sensors)
+        if handoff.dropped:
+            self._emit("gap", f"{handoff.dropped} sensor blocks arrived before the plant "
+                       "described itself and were dropped", "warning")
         red = self.pipe.reduction
         level = "warning" if red.cond > self.settings.cond_warn else "info"
         self._emit("reduction", f"{self.table.n_channels} channels, reduction condition "

@@ -134,9 +134,11 @@ class LabView:
                 self.recording_paths[str(ev.data.get("run_uid", ""))] = path
                 while len(self.recording_paths) > MAX_HISTORY:
                     self.recording_paths.pop(next(iter(self.recording_paths)))
+                self.versions["runs"] += 1  # the history can link the file now
         elif ev.kind == "recording_closed" and isinstance(path, str):
             with self.lock:
                 self.closed_recordings.append(path)
+                self.versions["runs"] += 1  # its status in the history changes
         self._add_event({"source": ev.source, "kind": ev.kind, "severity": ev.severity,
                          "message": ev.message, "k": ev.k})
 

@@ -89,8 +89,9 @@ class PlantService:
         self._drive_codec: Codec[m.DriveBlock] = Codec(m.DriveBlock)
         self._out = Codec(object)
         self._info = self._out.encode(plant_info(rig, settings.model, settings.link.rig))
-        self.link = Link(settings.link, "plant")
+        self.link = Link(settings.link, "plant", announce=False)
         self._declare()
+        self.link.announce()  # last: whoever sees the token finds our queryable and subscriber
 
     # --- set-up ---------------------------------------------------------------------------
 
