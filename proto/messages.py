@@ -44,8 +44,9 @@ class DriveBlock(_Msg, tag="drive"):
     """Leg force commands for ticks [k0, k0 + n_ticks). Published by the controller only.
 
     force_n: float64 (n_ticks, 6), N, positive extends the leg. `seq` counts blocks from 0
-    since the controller started; `epoch` changes when the controller resets its clock, so
-    a plant can tell a restarted controller from a stale block.
+    since the controller started; `epoch` grows (the controller's start time in ms, plus one
+    per I/O bring-up after a lost plant), so a plant can tell a restarted controller from
+    a stale block of an old session.
     realtime: True when the controller paces on the wall clock. In fast and step pacing the
     controller holds emulated time while it is idle, so a pause in drive blocks is not a
     lost master there; only the controller's liveliness token going away is.

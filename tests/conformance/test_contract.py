@@ -7,7 +7,6 @@ commands 1.2 x the peak force on one leg for 10 ms.
 
 from __future__ import annotations
 
-import itertools
 import time
 
 import numpy as np
@@ -18,11 +17,13 @@ from tests.conformance.harness import FS, Harness, S
 from tests.conftest import wait_for
 
 pytestmark = pytest.mark.integration
-_epochs = itertools.count(1000)
+_last_epoch = [0]
 
 
 def _fresh_epoch() -> int:
-    return next(_epochs) + int(time.time()) % 100_000 * 100
+    """A new master session: epochs grow, on the controller's scale (ms since 1970)."""
+    _last_epoch[0] = max(_last_epoch[0] + 1, time.time_ns() // 1_000_000)
+    return _last_epoch[0]
 
 
 def test_info_describes_a_usable_plant(plant: Harness) -> None:
@@ -112,6 +113,15 @@ def test_watchdog_ramps_down_when_the_master_is_lost(plant: Harness) -> None:
         _watchdog_checks(plant, epoch, first, k_end, held)
     finally:
         plant.become_master()
+    # A block of that master's epoch after the trip was held up on the way: stale, whatever
+    # its ticks; a master that resumes comes with a new epoch and is followed again.
+    n = plant.count()
+    k_plant = max(b.k0 + b.n_ticks for b in plant.since(first))
+    for k0 in (k_end, k_plant + 1000):
+        plant.drive(epoch, k0, np.full((50, 6), held))
+    resumed = plant.run_blocks(_fresh_epoch(), 0, [np.zeros((50, 6))] * 2)
+    assert not resumed[-1].watchdog_tripped and not resumed[-1].free_running
+    assert not [b for b in plant.since(n) if not b.free_running and b.drive_epoch == epoch]
 
 
 def test_saturation_is_limited_and_reported(plant: Harness) -> None:

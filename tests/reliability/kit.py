@@ -106,7 +106,7 @@ class Observer:
                 sub.undeclare()
 
 
-def lab_options(tmp_path: Path, name: str, *, pace: str = "fast", block_ticks: int | None = 25,
+def lab_options(tmp_path: Path, name: str, *, pace: str = "fast", block_ticks: int | None = None,
                 services: tuple[str, ...] = ("plant", "daq", "controller"),
                 env: dict[str, str] | None = None, **kw: Any) -> LabOptions:
     """A private lab: free ports, a rig key unique to this test, logs under tmp_path."""

@@ -80,11 +80,21 @@ def test_fast_link_loss_faults_recovers_and_drops_replayed_blocks(tmp_path: Path
                               and "plant lost" in e.message], 20, "the recording closed")
             before_cut = [b for b in obs.get("drive") if b.k0 < k_jog + FS]
 
+            old_epoch = obs.last("drive").epoch
             n_ev, n_sens = obs.count("events"), obs.count("sensors")
+            n_ps = obs.count("plant_status")
             cutter.restore()
             wait_for(lambda: [e for e in obs.events_of("events", "io_state", n_ev)
                               if e.data.get("to") == "PREOP"], 30,
                      "the controller re-reading plant/info of the reconnected plant")
+            # What the controller sent while the link was down (its abort ramp), if the link
+            # delivers it after the plant's watchdog tripped, is stale: never applied.
+            stale = obs.last("plant_status").stale_dropped if obs.since("plant_status", n_ps) \
+                else 0
+            print(f"{stale} held-up drive blocks dropped as stale")
+            assert not [b for b in obs.since("sensors", n_sens)
+                        if not b.free_running and b.drive_epoch == old_epoch], \
+                "a drive block of the session before the cut was applied after the trip"
             assert command(lab, m.Reset(schema=S)).ok
             obs.wait_op()
             k_again = int(jog(lab, 0.5).data["k"])

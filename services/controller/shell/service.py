@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import gc
 import logging
-import os
 import signal
 import threading
 import time
@@ -31,7 +30,13 @@ from microvib.proto.transport import Link
 log = logging.getLogger("microvib.controller")
 S = m.SCHEMA_VERSION
 DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
-DEFAULT_WINDOW = {"fast": 8, "realtime": 4, "step": 1}
+# Fast pacing keeps at most this much emulated time in flight ahead of the feedback: the PLC
+# then always acts on feedback at most 100 ms old, and a lost plant or DAQ is noticed within
+# 100 ms emulated of its last block (as a 100 ms EtherCAT watchdog would). The pipeline is
+# bound by CPU, not by round trips, so two 250-tick blocks in flight run as fast as eight.
+FAST_LEAD_TICKS = 500
+MAX_FAST_WINDOW = 8
+DEFAULT_WINDOW = {"realtime": 4, "step": 1}
 
 
 class ControllerSettings(Frozen):
@@ -40,6 +45,7 @@ class ControllerSettings(Frozen):
     link: LinkSettings = LinkSettings()
     pace: Literal["fast", "realtime", "step"] = "fast"
     block_ticks: Annotated[int, Field(ge=1, le=5000)] | None = None
+    # Blocks in flight; default: fast as many as fit in FAST_LEAD_TICKS (at most 8).
     window_blocks: Annotated[int, Field(ge=1, le=64)] | None = None
     # Fast/step pacing: how long to wait for a block's feedback before declaring it missing.
     # Long, because a wall-clock verdict would make fast runs depend on machine load; a lost
@@ -62,7 +68,11 @@ class ControllerSettings(Frozen):
 
     @property
     def window(self) -> int:
-        return self.window_blocks or DEFAULT_WINDOW[self.pace]
+        if self.window_blocks:
+            return self.window_blocks
+        if self.pace == "fast":
+            return max(1, min(MAX_FAST_WINDOW, FAST_LEAD_TICKS // self.block_size))
+        return DEFAULT_WINDOW[self.pace]
 
 
 class ZenohOutput:
@@ -100,7 +110,7 @@ class ControllerService:
         self.inbox = Inbox()
         cfg = TaskConfig(pace=settings.pace, block_ticks=settings.block_size,
                          window_blocks=settings.window,
-                         epoch=int.from_bytes(os.urandom(3), "little") + 1,
+                         epoch=time.time_ns() // 1_000_000,  # start, ms: later is higher
                          feedback_timeout_s=settings.feedback_timeout_s,
                          status_period_s=settings.status_period_s)
         # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.

@@ -103,6 +103,7 @@ class Task:
         self._stop = threading.Event()
         self._last_status = 0.0
         self._configured = False
+        self.epoch = cfg.epoch          # drive blocks' epoch: new with each I/O bring-up
         self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats)
 
     @property
@@ -175,7 +176,7 @@ class Task:
     def _write(self) -> None:
         k0 = self.k
         self.plc.drive(k0, self._force)
-        self.out.drive(m.DriveBlock(schema=S, seq=self.n, epoch=self.cfg.epoch, k0=k0,
+        self.out.drive(m.DriveBlock(schema=S, seq=self.n, epoch=self.epoch, k0=k0,
                                     n_ticks=self.cfg.block_ticks,
                                     force_n=pack_array(self._force),
                                     realtime=self.cfg.pace == "realtime"))
@@ -250,6 +251,10 @@ class Task:
     def _handle_mail(self) -> None:
         news = bool(self.inbox.plant_info or self.inbox.alerts)
         while self.inbox.plant_info:
+            if self._configured:
+                # A plant that came back: a new session of the I/O. Blocks of the old one
+                # still on their way are stale to a plant whose watchdog tripped.
+                self.epoch += 1
             self.plc.configure(self.inbox.plant_info.popleft())
             self._configured = True
         self._handle_alerts()
@@ -326,7 +331,7 @@ class Task:
             sequencer_state=snap["sequencer_state"], test_name=snap.get("test_name", ""),
             phase=snap.get("phase", ""), progress=float(snap.get("progress", 0.0)),
             task=self.stats.info(), fault_cause=snap.get("fault_cause", ""),
-            counters=counters, epoch=self.cfg.epoch)
+            counters=counters, epoch=self.epoch)
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()

@@ -79,9 +79,11 @@ class MinimalPlant:
         with self.lock:
             self.last, self.realtime = time.monotonic(), b.realtime
             self.n_in += 1
-            if b.epoch != self.epoch:  # a (re)started master: take its clock
-                self.epoch, self.k_drive = b.epoch, b.k0
-            if b.k0 < self.k_drive:    # stale: never apply it
+            tripped = self.idle > WATCHDOG_S * FS
+            if self.epoch is None or b.epoch > self.epoch:  # a (re)started master: its clock
+                self.epoch, self.k_drive, tripped = b.epoch, b.k0, False
+            held_up = tripped and (not b.realtime or b.k0 < self.k)  # older than the trip
+            if b.epoch < self.epoch or b.k0 < self.k_drive or held_up:  # stale: never apply
                 self.stale += 1
                 return
             self.k = b.k0              # the master's clock wins over free-run ticks

@@ -153,8 +153,8 @@ class PlantService:
             self._event("refused", f"drive block of {n} ticks > max_block_ticks "
                         f"{self._cmd.shape[0]}", "error", {"k0": block.k0})
             return
-        d = self.keeper.on_drive(block.epoch, block.k0,
-                                 late_is_stale=block.realtime and self._edges.tripped)
+        d = self.keeper.on_drive(block.epoch, block.k0, tripped=self._edges.tripped,
+                                 realtime=block.realtime)
         if d.action == "stale":
             s = self.keeper.stale
             if s <= 10 or s % 100 == 0:
