@@ -19,6 +19,7 @@ SUITES: dict[str, str] = {
     "controller": "microvib.controller.bench",
     "ident": "microvib.bench_ident",
     "ui": "microvib.master_ui.bench",
+    "transport": "microvib.bench_transport",
     "pipeline": "microvib.bench_pipeline",
     "soak": "microvib.bench_soak",
 }

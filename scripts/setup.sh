@@ -17,4 +17,5 @@ if ! command -v chromium >/dev/null 2>&1 && [ "$(id -u)" = 0 ] && command -v apt
 fi
 # Compile the numba kernels once (about 20 s cold), so no service pays it at its first block.
 .venv/bin/python -m microvib.plant_sim --warmup >/dev/null
+.venv/bin/python -c "from microvib.controller.core.kernels import warm_up; warm_up()"
 echo "setup: done (.venv)"

@@ -225,3 +225,49 @@ def test_ten_minute_run_bounded_memory_every_tick_once(tmp_path: Path) -> None:
                            "gap_ticks": 0, "ok": 1}
         assert f["accel6/blocks"].shape == (n_blocks,)
         assert np.all(f["accel6/blocks"]["valid"])
+
+
+def test_a_plant_that_comes_back_with_other_channels_gets_a_new_reduction(
+        tmp_path: Path) -> None:
+    """A hardware swap or another rig: the DAQ follows the plant's new description; a run
+    being recorded ends with the cause; identical channels change nothing."""
+    from tests.daq.helpers import plant_info, triax_channels
+
+    svc, link = make_service(tmp_path)
+    link.deliver(link.keys.controller_run, run_doc("start", 0))
+    feed(svc, link, 0, 0, volts_for(svc, 0))
+    pipe = svc.pipe
+    svc.reconfigure(plant_info(triax_channels(), rig="same"))
+    assert svc.pipe is pipe and svc.recording.rec is not None and svc.info.rig == "same"
+    wider = triax_channels(radius_m=0.2, angles_deg=(0, 90, 180, 270, 30))
+    svc.reconfigure(plant_info(wider, rig="wider"))
+    assert svc.table.n_channels == 15 and svc.recording.rec is None
+    closed = [e for e in _events(link) if e.kind == "recording_closed"]
+    assert closed and "plant changed its channels" in closed[-1].message
+    feed(svc, link, 1, B, volts_for(svc, B))  # the new table's 15 channels
+    acc, _ = rigid_motion(B, B, LINES)
+    last = accel_blocks(link)[-1]
+    assert last.valid and last.k0 == B
+    assert_allclose(unpack_array(last.accel, (B, 6)), acc, atol=1e-4)
+
+
+def test_a_plant_whose_channels_cannot_span_six_dof_makes_accel6_invalid(
+        tmp_path: Path) -> None:
+    from tests.daq.helpers import plant_info, triax_channels
+
+    svc, link = make_service(tmp_path)
+    flat = [c for c in triax_channels() if c.name.endswith("z")]  # four z channels only
+    svc.reconfigure(plant_info(flat, rig="flat"))
+    refused = [e for e in _events(link) if e.kind == "plant_refused"]
+    assert refused and "flat" in refused[0].message and refused[0].severity == "error"
+    feed(svc, link, 0, 0, volts_for(svc, 0))  # still 12 channels on the wire: not trusted
+    last = accel_blocks(link)[-1]
+    assert not last.valid and not np.any(unpack_array(last.accel, (B, 6)))
+    svc.reconfigure(plant_info(triax_channels(), rig="good again"))
+    feed(svc, link, 1, B, volts_for(svc, B))
+    assert accel_blocks(link)[-1].valid
+
+
+def _events(link: FakeLink) -> list[m.Event]:
+    codec = Codec(m.Event)
+    return [codec.decode(p) for p in link.pubs[link.keys.events("daq")].payloads]

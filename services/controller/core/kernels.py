@@ -165,3 +165,22 @@ def window_ticks(freqs_hz: np.ndarray, fs_hz: int, min_s: float, max_s: float) -
             return max(1, round(min_s * fs_hz))
     need = max(1, int(np.ceil(min_s * fs_hz / common)))
     return common * need
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel for the argument types the task
+    uses, before the first block: a first jog or identification must not spend a few
+    hundred ms compiling inside a 1 ms realtime task. Feedback arrays come read-only (as
+    `np.frombuffer` of a message gives them) or writable (in-process loops)."""
+    n, lines, legs = 4, 2, 6
+    f_uhz = to_uhz(np.array([5.0, 20.0]))
+    c = np.zeros((lines, legs), complex)
+    z, rot = np.zeros(lines, complex), np.zeros(lines, complex)
+    out = np.zeros((n, legs))
+    synth_block(0, f_uhz, c, c, 0, 2, 5000 * UHZ, out[:2], z, rot)
+    acc = np.zeros((lines, legs), complex)
+    for accel in (np.frombuffer(bytes(8 * n * legs), dtype="<f8").reshape(n, legs),
+                  np.zeros((n, legs))):
+        demod_block(0, accel, f_uhz, 0, n, 5000 * UHZ, acc, z, rot)
+        demod_block_hann(0, accel, f_uhz, 0, n, 5000 * UHZ, acc, z, rot)
+        block_peaks(accel, np.zeros(legs))

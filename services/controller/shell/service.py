@@ -19,6 +19,7 @@ from typing import Annotated, Any, Literal
 import zenoh
 from pydantic import Field, model_validator
 
+from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc, PlcSettings
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Inbox, Task, TaskConfig
@@ -106,6 +107,7 @@ class ControllerService:
 
     def __init__(self, settings: ControllerSettings) -> None:
         self.settings = settings
+        kernels.warm_up()  # not inside the first realtime block
         self.link = Link(settings.link, "controller", announce=False)
         self.inbox = Inbox()
         cfg = TaskConfig(pace=settings.pace, block_ticks=settings.block_size,

@@ -20,10 +20,12 @@ import msgspec
 import numpy as np
 import zenoh
 
-from microvib.daq.core.channels import ChannelTable
+from microvib.daq.core.channels import ChannelTable, ChannelTableError
 from microvib.daq.core.pipeline import Accel6Pipeline, BlockReport
+from microvib.daq.core.reduction import SpanError
 from microvib.daq.core.ring import TickRing
 from microvib.daq.core.ticks import TickTracker
+from microvib.daq.shell.plantinfo import fetch_plant_info
 from microvib.daq.shell.products import Products
 from microvib.daq.shell.recording import Recording, lines_from
 from microvib.daq.shell.settings import DaqSettings
@@ -77,6 +79,10 @@ class DaqService:
         self.info = info
         self.table = ChannelTable.from_channels(info.channels)
         self.pipe = Accel6Pipeline(self.table, settings.health, settings.cond_max)
+        # Compile (or load) the kernels on a throwaway pipeline, for read-only volts as
+        # messages give them: the first block must not pay for it.
+        Accel6Pipeline(self.table, settings.health, settings.cond_max).process(
+            0, np.frombuffer(bytes(8 * 2 * self.table.n_channels)).reshape(2, -1))
         self.ring = TickRing(round(settings.ring_s * m.TICK_RATE_HZ))
         self.products = Products(settings)
         self.lock = threading.Lock()
@@ -101,6 +107,9 @@ class DaqService:
         self._drive_history: deque[m.DriveBlock] = deque(maxlen=HISTORY)
         self._drive_end = 0
         self._next_ui = 0.0
+        self._plant_gone = False
+        self._refused: str | None = None  # why the latest plant's channels were refused
+        self._stop = threading.Event()
 
     # --- wiring --------------------------------------------------------------------------
 
@@ -118,6 +127,8 @@ class DaqService:
             link.subscribe(keys.events("*"), Codec(m.Event), self.on_event),
             link.session.liveliness().declare_subscriber(keys.alive("controller"),
                                                          self._on_presence),
+            link.session.liveliness().declare_subscriber(keys.alive("plant"),
+                                                         self._on_plant_presence),
         ]
         handoff.connect(self.on_sensors)
         if handoff.dropped:
@@ -129,6 +140,7 @@ class DaqService:
                    f"number {red.cond:.3g}", level, {"cond": red.cond})
 
     def close(self, status: str = "terminated", reason: str = "DAQ stopped") -> None:
+        self._stop.set()
         # A run that has ended but whose last blocks are still on their way (a lab stopped
         # right after its last run): let them in first, within close_linger_s.
         deadline = time.monotonic() + self.settings.recording.close_linger_s
@@ -167,6 +179,9 @@ class DaqService:
             return
         volts = unpack_array(blk.volts, (blk.n_ticks, blk.n_channels), "volts")
         with self.lock:
+            if self._refused is not None:
+                self._publish_invalid(blk)
+                return
             accel, rep = self.pipe.process(blk.k0, volts)
             if rep.switched:
                 self._excluded_list = list(rep.excluded)  # a new list: sent ones stay intact
@@ -179,6 +194,15 @@ class DaqService:
             self._pub_accel.put(self._codec.encode(out))
             self.accel_seq += 1
             self._after_block(blk, volts, accel, out, rep)
+
+    def _publish_invalid(self, blk: m.SensorBlock) -> None:
+        """accel6 for a plant whose channels the DAQ refused: zeros, valid = False."""
+        out = m.Accel6Block(schema=S, seq=self.accel_seq, k0=blk.k0, n_ticks=blk.n_ticks,
+                            accel=bytes(8 * m.N_DOF * blk.n_ticks), valid=False,
+                            excluded_channels=[], cond=0.0, source_seq=blk.seq)
+        self._pub_accel.put(self._codec.encode(out))
+        self.accel_seq += 1
+        self.k_now = max(self.k_now, blk.k0 + blk.n_ticks)
 
     def _after_block(self, blk: m.SensorBlock, volts: np.ndarray, accel: np.ndarray,
                      out: m.Accel6Block, rep: BlockReport) -> None:
@@ -302,6 +326,53 @@ class DaqService:
             with self.lock:  # (a run that had ended closes when its last blocks are in)
                 if self.recording.rec is not None and self.recording.pending is None:
                     self.recording.close("fault", "controller lost", self.k_now)
+
+    def _on_plant_presence(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self._plant_gone = True
+        elif self._plant_gone:  # a plant (re)started: it may describe another rig
+            self._plant_gone = False
+            threading.Thread(target=self._refetch_plant_info, daemon=True,
+                             name="plant-info").start()
+
+    def _refetch_plant_info(self) -> None:
+        try:
+            info = fetch_plant_info(self.link, self.settings.plant_info_timeout_s, self._stop)
+        except TimeoutError as exc:
+            self._emit("plant_info", f"the plant came back but did not describe itself: {exc}",
+                       "error")
+            return
+        self.reconfigure(info)
+
+    def reconfigure(self, info: m.PlantInfo) -> None:
+        """The plant described itself again. Same channels: nothing changes. Other channels:
+        a new reduction (a run being recorded ends, its channels are gone). Channels that
+        cannot resolve six DOF: refused, and accel6 is invalid until a usable plant comes."""
+        if info.channels == self.info.channels:
+            with self.lock:
+                self.info = self.recording.info = info
+                self._refused = None  # the table in use fits this plant
+            return
+        try:
+            table = ChannelTable.from_channels(info.channels)
+            pipe = Accel6Pipeline(table, self.settings.health, self.settings.cond_max)
+        except (SpanError, ChannelTableError) as exc:
+            with self.lock:
+                self._refused = f"plant {info.rig} refused: {exc}"
+            self._emit("plant_refused", f"{self._refused}; accel6 invalid until a usable "
+                       "plant describes itself", "error", {"rig": info.rig})
+            return
+        with self.lock:
+            if self.recording.rec is not None:
+                self.recording.close("fault", "plant changed its channels", self.k_now)
+            self.info, self.table, self.pipe = info, table, pipe
+            self.recording.info, self.recording.table = info, table
+            self._mask = np.zeros(table.n_channels, dtype=bool)
+            self._excluded_list = []
+            self._last_valid, self._refused = True, None
+        self._emit("reduction", f"plant {info.rig} re-described: {table.n_channels} channels, "
+                   f"reduction condition number {pipe.reduction.cond:.3g}", "info",
+                   {"cond": pipe.reduction.cond, "rig": info.rig})
 
     # --- periodic (main thread) ----------------------------------------------------------
 

@@ -1,0 +1,22 @@
+"""The bench harness: suites by name, numbers out (no speed is asserted anywhere)."""
+
+from __future__ import annotations
+
+import pytest
+
+from microvib import bench, bench_transport
+
+
+def test_an_unknown_suite_is_refused_by_name(capsys: pytest.CaptureFixture[str]) -> None:
+    assert bench.command("bench", ["--only", "plant,warp-drive"]) == 2
+    assert "warp-drive" in capsys.readouterr().err
+
+
+@pytest.mark.integration
+def test_the_transport_floor_measures_a_real_hop_through_the_lab_router() -> None:
+    got = bench_transport.run_bench(quick=True)
+    assert got["transport_lost_msgs"] == 0  # every message crossed router, ACL and auth
+    per_msg = [got[f"transport_us_per_msg_{side}"] for side in ("pub", "router", "sub")]
+    assert all(us > 0 for us in per_msg)
+    assert got["transport_floor_us_per_block"] == pytest.approx(
+        3 * per_msg[0] + 4 * (per_msg[1] + per_msg[2]))
