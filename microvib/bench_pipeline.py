@@ -6,6 +6,7 @@
   reply to the controller's return to idle.
 - realtime_*: a realtime run (B = 5, a 1 ms task) of 60 emulated seconds with the
   nonlinear plant; lateness percentiles over every block, overruns per block.
+- host_stall_*: the same host running a bare spin loop, for comparison.
 """
 
 from __future__ import annotations
@@ -95,10 +96,31 @@ def realtime_lateness(duration_s: float) -> dict[str, float]:
     }
 
 
+def host_stalls(duration_s: float, slot_s: float = 1e-3, late_us: float = 100.0
+                ) -> dict[str, float]:
+    """What the host does to a bare spin loop (no Zenoh, no numpy): the longest time the
+    loop did not run, and the fraction of 1 ms slots in which it lost the CPU for more
+    than `late_us`. A realtime task cannot be more punctual than this."""
+    slots_hit: set[int] = set()
+    longest = 0.0
+    t0 = last = time.perf_counter()
+    end = t0 + duration_s
+    while last < end:
+        now = time.perf_counter()
+        gap = now - last
+        if gap > late_us * 1e-6:
+            slots_hit.add(int((last - t0) / slot_s))
+            longest = max(longest, gap)
+        last = now
+    return {"host_stall_max_us": longest * 1e6,
+            "host_stall_slot_fraction": len(slots_hit) / (duration_s / slot_s)}
+
+
 def run_bench(quick: bool = False) -> dict[str, float]:
     out = {
         "pipeline_rtf_b50": pipeline_rtf(50, 5.0 if quick else 20.0),
         "pipeline_rtf_b250": pipeline_rtf(250, 10.0 if quick else 60.0),
     }
     out.update(realtime_lateness(10.0 if quick else 60.0))
+    out.update(host_stalls(2.0 if quick else 10.0))
     return out
