@@ -129,12 +129,24 @@ class LegLimits(Struct, frozen=True, forbid_unknown_fields=True):
     max_speed_m_s: Annotated[float, Meta(gt=0)]
 
 
+class ModeInfo(Struct, frozen=True, forbid_unknown_fields=True):
+    """One natural mode of the rig at home: frequency (Hz), the DOF that holds most of its
+    kinetic energy (x, y, z, rx, ry, rz) and a Table 1-style description."""
+
+    n: int
+    freq_hz: float
+    dominant: str
+    description: str
+
+
 class PlantInfo(_Msg, tag="plant_info"):
     """The reply of plant/info: enough for the DAQ and controller to work with any plant.
 
     jacobian: float64 (6, 6), row i = [u_i, a_i x u_i] at home (leg rate per pose rate).
     band_hz: the rig's usable test band [f_min, f_max], Hz.
     rig_toml: the full rig description as the plant loaded it (for recordings).
+    modes: the rig's six natural modes at home, if the plant knows them (a model does; a
+    hardware driver may leave this empty or report measured ones).
     """
 
     rig: str
@@ -148,6 +160,7 @@ class PlantInfo(_Msg, tag="plant_info"):
     seed: int = 0
     rig_toml: str = ""
     software_version: str = ""
+    modes: list[ModeInfo] = []
 
 
 class PlantStatus(_Msg, tag="plant_status"):

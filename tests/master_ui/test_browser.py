@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import shutil
 import urllib.request
 from collections.abc import Iterator
@@ -100,6 +101,15 @@ def test_table5_from_the_page(page, lab) -> None:
     n_pixels, n_rows = _curve_pixels(page.locator("#time-plot").screenshot())
     assert n_pixels > 3000 and n_rows > 200, (n_pixels, n_rows)
     assert page.errors == []  # type: ignore[attr-defined]
+
+
+def test_the_rig_panel_shows_the_plants_modes(page, lab) -> None:
+    page.wait_for_function("document.getElementById('rig-table').textContent"
+                           ".includes('modes')", timeout=30_000)
+    text = page.text_content("#rig-table") or ""
+    found = re.findall(r"(\d+\.\d+) Hz \((\w+)\)", text.split("modes", 1)[1])
+    assert [d for _, d in found] == ["x", "y", "rz", "z", "rx", "ry"], text  # Table 1's order
+    assert abs(float(found[0][0]) / 1.6473 - 1) < 0.01  # the as-built rig (with spread)
 
 
 def test_history_offers_the_recording_and_the_report(page, lab) -> None:

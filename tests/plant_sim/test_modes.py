@@ -65,3 +65,15 @@ def test_nonlinear_free_response_oscillates_at_the_modes(other: Rig) -> None:
             eta.append(plant.accel_true[:b] @ (lm.m @ md.shape))
         f = _frequency_from_crossings(np.concatenate(eta), 5000.0)
         assert f == pytest.approx(md.freq_hz, rel=2e-3), (md.n, f, md.freq_hz)
+
+
+def test_plant_info_carries_the_modes_the_ui_shows(paper: Rig) -> None:
+    from microvib.plant_sim.core.info import plant_info
+    from microvib.proto import messages as msg
+    from microvib.proto.codec import Codec
+
+    rig = paper
+    info = Codec(msg.PlantInfo).decode(Codec(object).encode(plant_info(rig, "sim")))
+    assert [(x.n, x.dominant) for x in info.modes] == [(x.n, x.dominant) for x in modes(rig)]
+    assert [x.freq_hz for x in info.modes] == pytest.approx([x.freq_hz for x in modes(rig)])
+    assert info.modes[0].description.startswith("Translation")

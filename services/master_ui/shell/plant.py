@@ -50,4 +50,6 @@ def info_json(info: m.PlantInfo) -> dict[str, object]:
                      for c in info.channels],
         "jacobian": jacobian(info).round(6).tolist(),
         "rig_toml": info.rig_toml,
+        "modes": [{"n": x.n, "freq_hz": x.freq_hz, "dominant": x.dominant,
+                   "description": x.description} for x in info.modes],
     }

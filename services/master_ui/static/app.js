@@ -120,15 +120,11 @@
       ["tick rate", r.tick_rate_hz + " Hz"], ["peak / continuous force", `${L.peak_force_n} / ${L.continuous_force_n} N`],
       ["stroke", `±${(L.stroke_m * 1e3).toFixed(2)} mm`], ["max leg speed", `${(L.max_speed_m_s * 1e3).toFixed(1)} mm/s`],
       ["watchdog", r.watchdog_s * 1e3 + " ms"], ["seed", r.seed], ["software", esc(r.software_version || "-")],
-      ["modes", esc(modesFrom(r.rig_toml) || "not in plant/info")]]);
+      ["modes", (r.modes || []).length ? r.modes.map(x => `${x.freq_hz.toFixed(4)} Hz (${esc(x.dominant)})`).join(", ") : "not reported by this plant"]]);
     $("channels-table").innerHTML = "<tr><th>name</th><th>position (mm)</th><th>direction</th><th>V/(m/s²)</th><th>range (V)</th><th>bits</th></tr>" +
       r.channels.map(c => `<tr><td class=l>${esc(c.name)}</td><td>${c.position_m.map(v => (v * 1e3).toFixed(1)).join(", ")}</td><td>${c.direction.map(v => v.toFixed(3)).join(", ")}</td><td>${c.sensitivity_v_per_m_s2.toPrecision(4)}</td><td>${c.range_v}</td><td>${c.bits}</td></tr>`).join("");
     $("jacobian-table").innerHTML = r.jacobian.map(row => "<tr>" + row.map(v => `<td>${v.toFixed(4)}</td>`).join("") + "</tr>").join("");
     $("rig-toml").textContent = r.rig_toml || "(not given)";
-  }
-  function modesFrom(toml) {
-    const m = /modes_hz\s*=\s*\[([^\]]*)\]/.exec(toml || "");
-    return m ? m[1].trim() + " Hz" : "";
   }
 
   async function loadFrf() {

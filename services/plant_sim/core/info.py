@@ -11,6 +11,7 @@ import numpy as np
 
 from microvib import __version__ as _version
 from microvib.plant_sim.core.kinematics import jacobian
+from microvib.plant_sim.core.modes import modes
 from microvib.plant_sim.core.rig import Rig, rig_to_toml
 from microvib.proto import messages as m
 
@@ -38,4 +39,14 @@ def plant_info(rig: Rig, kind: str, key_rig: str | None = None) -> m.PlantInfo:
         jacobian=np.ascontiguousarray(jacobian(top, base), dtype="<f8").tobytes(),
         band_hz=[float(rig.band_hz[0]), float(rig.band_hz[1])], watchdog_s=a.watchdog_s,
         seed=rig.seed, rig_toml=rig_to_toml(rig),
-        software_version=f"microvib-plant_sim {_version}")
+        software_version=f"microvib-plant_sim {_version}", modes=mode_infos(rig))
+
+
+def mode_infos(rig: Rig) -> list[m.ModeInfo]:
+    """The six modes of the rig's linearisation at home (empty if it has none: unstable)."""
+    try:
+        found = modes(rig)
+    except ValueError:
+        return []
+    return [m.ModeInfo(n=x.n, freq_hz=x.freq_hz, dominant=x.dominant,
+                       description=x.description) for x in found]
