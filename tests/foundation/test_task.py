@@ -173,3 +173,52 @@ def test_credit_window_bounds_blocks_in_flight(pace: str) -> None:
     assert len(held) == 3, "no more than W blocks before any feedback"
     task.stop()
     thread.join(10)
+
+
+class FaultingPlc(CountingPlc):
+    """A stand-in PLC whose fault() says so in an event, as the real one does."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.outbox: list[Any] = []
+
+    def fault(self, cause: str, k: int) -> None:
+        super().fault(cause, k)
+        self.outbox.append(m.Event(schema=S, k=k, source="controller", kind="fault",
+                                   message=cause, severity="error"))
+
+    def take_outbox(self) -> list[Any]:
+        out, self.outbox = self.outbox, []
+        return out
+
+
+def test_a_fault_found_while_idle_is_published_without_another_block() -> None:
+    """The jog is over; its last feedback never comes because the plant died: the fault
+    the loss causes goes out at once (an idle fast task makes no block to carry it)."""
+    inbox, plc = Inbox(), FaultingPlc()
+    out = EchoPlant(inbox, drop_k0=frozenset({150}))
+    task = Task(TaskConfig(pace="fast", block_ticks=50, window_blocks=2, epoch=7,
+                           feedback_timeout_s=30.0, status_period_s=0.01), plc, inbox, out)
+    inbox.put(inbox.plant_info, object())
+    inbox.put(inbox.commands, (m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
+                                     duration_s=200 / m.TICK_RATE_HZ), lambda r: None))
+    thread = threading.Thread(target=task.run, daemon=True)
+    thread.start()
+    try:
+        for _ in range(500):
+            if len(out.drives) == 4:
+                break
+            threading.Event().wait(0.01)
+        assert len(out.drives) == 4, "the jog's four blocks went out"
+        inbox.put(inbox.alerts, "plant lost")
+        for _ in range(500):
+            if any(isinstance(x, m.Event) and x.kind == "fault" for x in out.published):
+                break
+            threading.Event().wait(0.01)
+        faults = [x for x in out.published if isinstance(x, m.Event) and x.kind == "fault"]
+        assert [f.message for f in faults] == ["plant lost"]
+        assert len(out.drives) == 4
+    finally:
+        task.stop()
+        thread.join(5)
+    assert not thread.is_alive()

@@ -142,6 +142,7 @@ class Task:
         if self.cfg.pace == "step":
             if self.k + self.cfg.block_ticks > self.granted_k:
                 self._finish_steps()
+                self._flush_outbox()
                 self.inbox.wait(self.cfg.status_period_s)
                 self._publish_status()
                 return False
@@ -152,6 +153,9 @@ class Task:
             self._await_feedback(self.k)
             self._handle_mail()
             if not self._busy():
+                # What the PLC said while the last feedback came in (a fault: a peer lost)
+                # must not wait for a block that an idle task will not make.
+                self._flush_outbox()
                 self.inbox.wait(self.cfg.status_period_s)
                 self._publish_status()
             return False
@@ -181,9 +185,12 @@ class Task:
                                     force_n=pack_array(self._force),
                                     realtime=self.cfg.pace == "realtime"))
         self.n += 1
+        self._flush_outbox()
+        self._publish_status()
+
+    def _flush_outbox(self) -> None:
         for msg in self.plc.take_outbox():
             self.out.publish(msg)
-        self._publish_status()
 
     # --- feedback ------------------------------------------------------------------------
 
@@ -262,8 +269,7 @@ class Task:
             cmd, reply = self.inbox.commands.popleft()
             self._command(cmd, reply)
         if news:  # a re-configuration or a fault while idle: its events must not wait
-            for msg in self.plc.take_outbox():  # for the next block or command
-                self.out.publish(msg)
+            self._flush_outbox()  # for the next block or command
             self._publish_status(force=True)
 
     def _handle_alerts(self) -> None:
@@ -297,8 +303,7 @@ class Task:
             case _:
                 answer = self.plc.command(cmd, self.k)
                 reply(msgspec.structs.replace(answer, data={**answer.data, "k": self.k}))
-                for msg in self.plc.take_outbox():
-                    self.out.publish(msg)
+                self._flush_outbox()
                 self._publish_status(force=True)
 
     def _finish_steps(self) -> None:
