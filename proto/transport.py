@@ -91,9 +91,15 @@ class Link:
         return self.session.declare_publisher(
             key, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
 
-    def subscribe(self, key: str, codec: Codec[Any],
-                  handler: Callable[[Any], None]) -> zenoh.Subscriber:
-        """Subscribe with decoding; invalid payloads are counted under `key` and logged."""
+    def subscribe(self, key: str, codec: Codec[Any], handler: Callable[[Any], None], *,
+                  in_order: bool = False) -> zenoh.Subscriber:
+        """Subscribe with decoding; invalid payloads are counted under `key` and logged.
+
+        in_order: run `handler` on Zenoh's receiving thread instead of a Python thread of
+        this subscriber's own, so that the handlers of all `in_order` subscriptions see
+        samples in the order they arrived (one publisher's messages on several keys stay
+        in the order it put them). Such a handler must not wait for anything Zenoh has yet
+        to deliver (a query's reply, another sample)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -107,6 +113,9 @@ class Link:
                 log.exception("%s: handler for %s failed", self.service, key)
                 self.decode_errors[f"{key}#handler"] += 1
 
+        if in_order:
+            return self.session.declare_subscriber(
+                key, zenoh.handlers.Callback(on_sample, indirect=False))
         return self.session.declare_subscriber(key, on_sample)
 
     def count_error(self, key: str, exc: Exception) -> None:

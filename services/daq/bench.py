@@ -92,7 +92,7 @@ class _NullLink:
     def publisher(self, key: str, *, express: bool = False) -> _NullPub:
         return _NullPub()
 
-    def subscribe(self, key: str, codec: Any, handler: Any) -> Any:
+    def subscribe(self, key: str, codec: Any, handler: Any, *, in_order: bool = False) -> Any:
         return SimpleNamespace(undeclare=lambda: None)
 
     def count_error(self, key: str, exc: Exception) -> None:

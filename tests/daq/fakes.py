@@ -56,7 +56,8 @@ class FakeLink:
     def publisher(self, key: str, *, express: bool = False) -> FakePublisher:
         return self.pubs.setdefault(key, FakePublisher(self._keep))
 
-    def subscribe(self, key: str, codec: Any, handler: Any) -> _Sub:
+    def subscribe(self, key: str, codec: Any, handler: Any, *, in_order: bool = False
+                  ) -> _Sub:
         self.handlers[key] = (codec, handler)
         return _Sub()
 

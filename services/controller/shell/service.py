@@ -134,12 +134,22 @@ class ControllerService:
         self._subs = [
             link.subscribe(keys.accel6, Codec(m.Accel6Block),
                            lambda b: self.inbox.put(self.inbox.feedback, b)),
-            link.session.liveliness().declare_subscriber(keys.alive_all, self._on_presence),
+            # history: tokens present now arrive as declarations too, so that zenoh resolves
+            # their later loss by the right key (without it, a peer's loss was seen as a
+            # loss of this process's own token now and then)
+            link.session.liveliness().declare_subscriber(keys.alive_all, self._on_presence,
+                                                         history=True),
         ]
         self._queryable = link.session.declare_queryable(keys.controller_cmd, self._on_query)
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
+        if service == "controller" and sample.kind == zenoh.SampleKind.DELETE:
+            # Our own token cannot be gone while we run: some peer's loss under the wrong
+            # key. Ask who is still there (off zenoh's callback thread).
+            log.warning("liveliness: a token loss reported as our own; checking the peers")
+            threading.Thread(target=self._recheck_peers, daemon=True).start()
+            return
         if service not in ("plant", "daq"):
             return
         if sample.kind == zenoh.SampleKind.DELETE:
@@ -152,6 +162,17 @@ class ControllerService:
             # driving it (off the zenoh callback thread).
             self._plant_lost = False
             threading.Thread(target=self._refetch_plant_info, daemon=True).start()
+
+    def _recheck_peers(self) -> None:
+        try:
+            alive = self.link.alive_services(timeout_s=1.0)
+        except Exception:  # the session is closing
+            log.debug("liveliness query failed", exc_info=True)
+            return
+        for service in ("plant", "daq"):
+            if service not in alive:
+                self._plant_lost = self._plant_lost or service == "plant"
+                self.inbox.put(self.inbox.alerts, f"{service} lost")
 
     def _refetch_plant_info(self) -> None:
         deadline = time.monotonic() + self.settings.plant_info_timeout_s

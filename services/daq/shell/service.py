@@ -121,14 +121,17 @@ class DaqService:
         self._subs = [
             handoff.subscriber,
             link.subscribe(keys.drive, Codec(m.DriveBlock), self.on_drive),
-            link.subscribe(keys.controller_run, Codec(m.RunDoc), self.on_run),
-            link.subscribe(keys.controller_frf, Codec(m.FrfMsg), self.on_frf),
-            link.subscribe(keys.controller_results, Codec(m.ResultsMsg), self.on_results),
-            link.subscribe(keys.events("*"), Codec(m.Event), self.on_event),
+            # In the order the controller put them: the FRF and the events of a run reach
+            # its file before the document that ends it (and before the next run starts).
+            link.subscribe(keys.controller_run, Codec(m.RunDoc), self.on_run, in_order=True),
+            link.subscribe(keys.controller_frf, Codec(m.FrfMsg), self.on_frf, in_order=True),
+            link.subscribe(keys.controller_results, Codec(m.ResultsMsg), self.on_results,
+                           in_order=True),
+            link.subscribe(keys.events("*"), Codec(m.Event), self.on_event, in_order=True),
             link.session.liveliness().declare_subscriber(keys.alive("controller"),
-                                                         self._on_presence),
+                                                         self._on_presence, history=True),
             link.session.liveliness().declare_subscriber(keys.alive("plant"),
-                                                         self._on_plant_presence),
+                                                         self._on_plant_presence, history=True),
         ]
         handoff.connect(self.on_sensors)
         if handoff.dropped:
