@@ -87,7 +87,7 @@ class _NullLink:
         self.keys = Keys("bench")
         self.decode_errors: Counter[str] = Counter()
         self.session = SimpleNamespace(liveliness=lambda: SimpleNamespace(
-            declare_subscriber=lambda *a: SimpleNamespace(undeclare=lambda: None)))
+            declare_subscriber=lambda *a, **kw: SimpleNamespace(undeclare=lambda: None)))
 
     def publisher(self, key: str, *, express: bool = False) -> _NullPub:
         return _NullPub()

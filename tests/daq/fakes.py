@@ -51,7 +51,7 @@ class FakeLink:
         self.presence: list[Any] = []
         self._keep = keep
         self.session = SimpleNamespace(liveliness=lambda: SimpleNamespace(
-            declare_subscriber=lambda key, cb: (self.presence.append(cb), _Sub())[1]))
+            declare_subscriber=lambda key, cb, **kw: (self.presence.append(cb), _Sub())[1]))
 
     def publisher(self, key: str, *, express: bool = False) -> FakePublisher:
         return self.pubs.setdefault(key, FakePublisher(self._keep))
