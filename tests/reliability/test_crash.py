@@ -36,10 +36,6 @@ from tests.reliability.kit import (
 
 pytestmark = pytest.mark.integration
 LIMIT_TICKS = round(0.1 * FS)  # 100 ms emulated
-# A dead peer answers no credit: each ramp-down block then waits this long (wall) for
-# feedback before the task counts it missing; shorter than the default 0.5 s, so the
-# 100 ms abort ramp (20 blocks) takes 4 s of wall time instead of 10.
-FAST_TIMEOUT = {"MICROVIB_CONTROLLER_FEEDBACK_TIMEOUT_S": "0.2"}
 
 
 def _jog_until(lab, obs, emulated_s: float) -> str:
@@ -69,7 +65,7 @@ def _closed_recording(obs, run_uid: str) -> tuple[m.Event, str]:
 
 
 def test_plant_sigkill_faults_closes_the_recording_and_the_lab_recovers(tmp_path: Path) -> None:
-    with running_lab(lab_options(tmp_path, "pk", env=FAST_TIMEOUT)) as (lab, obs):
+    with running_lab(lab_options(tmp_path, "pk")) as (lab, obs):
         run_uid = _jog_until(lab, obs, 1.0)
         n_ev, n_st = obs.count("events"), obs.count("status")
         kill(lab, "plant")
@@ -114,7 +110,7 @@ def test_plant_sigkill_faults_closes_the_recording_and_the_lab_recovers(tmp_path
 
 
 def test_daq_sigkill_ramps_down_faults_and_leaves_a_readable_recording(tmp_path: Path) -> None:
-    with running_lab(lab_options(tmp_path, "dk", env=FAST_TIMEOUT)) as (lab, obs):
+    with running_lab(lab_options(tmp_path, "dk")) as (lab, obs):
         run_uid = _jog_until(lab, obs, 1.0)
         path = str(next(e for e in obs.get("daq_events") if e.kind == "recording_opened"
                     and e.data.get("run_uid") == run_uid).data["path"])

@@ -12,6 +12,7 @@ few that arrive just before the start document (another topic) come from a short
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import logging
 import re
 from collections import deque
@@ -33,7 +34,9 @@ GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
 HOLD_TICKS = 5000  # events are written once the sensor stream is 1 s (emulated) past them
 
 
+@functools.cache
 def software_version() -> str:
+    """Looked up once (a metadata search of sys.path, not for the start of every run)."""
     try:
         return importlib_metadata.version("microvib")
     except importlib_metadata.PackageNotFoundError:
@@ -81,6 +84,7 @@ class Recording:
         self.pending: tuple[str, str, int, float] | None = None  # status, reason, k, deadline
         self.recent_events: deque[m.Event] = deque(maxlen=64)
         self._held: list[m.Event] = []  # events of this run not written yet
+        software_version()  # looked up now, not at the start of the first run
 
     @property
     def path(self) -> str:

@@ -289,6 +289,7 @@ class DaqService:
         self.recording.guard("drive", rec.add_drive, blk, force)
 
     def on_run(self, doc: m.RunDoc) -> None:
+        t0 = time.perf_counter()
         with self.lock:
             if doc.kind == "start":
                 self.products.set_lines(lines_from(doc))
@@ -307,6 +308,10 @@ class DaqService:
                 self.products.set_lines(())
                 self.recording.finish(doc.exit_status or "stopped", doc.reason, doc.k,
                                       time.monotonic())
+        took_s = time.perf_counter() - t0
+        if took_s > 0.1:  # the sensor path waited that long (the disk, most likely)
+            log.warning("run document %s %s took %.0f ms to handle", doc.kind, doc.run_uid,
+                        1e3 * took_s)
 
     def on_frf(self, msg: m.FrfMsg) -> None:
         with self.lock:

@@ -114,7 +114,8 @@ class MinimalPlant:
         n = 0
         while not stop.wait(FREE_B / FS):  # free-run at about real time when the master is gone
             with self.lock:
-                if time.monotonic() - self.last > GRACE_S and (self.realtime or not self.master):
+                if self.epoch is not None and time.monotonic() - self.last > GRACE_S and (
+                        self.realtime or not self.master):
                     self.step(np.zeros((FREE_B, 6)), False)
             n += 1
             if n % 20:

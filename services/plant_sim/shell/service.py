@@ -225,8 +225,8 @@ class PlantService:
     # --- the free-run / status thread -----------------------------------------------------
 
     def _should_free_run(self, now: float) -> bool:
-        if now - self._last_drive < self.settings.grace_s:
-            return False
+        if not self._drive_seen or now - self._last_drive < self.settings.grace_s:
+            return False  # (before a first drive block there is no clock to carry on)
         if self._drive_seen and self._last_realtime:
             return True
         return not self._controller_alive
