@@ -6,8 +6,8 @@ wall-clock times or identities of one process by design:
 - run files: the attributes start_wall_time / stop_wall_time and run/status stop_wall_time
   (wall clock); the attribute `rig` and metadata_json's `rig` (the lab's private Zenoh rig
   key, a fresh random one per `microvib run` so that two labs never meet); the drive
-  `epoch` (drive/blocks.epoch, sensors/ and applied/blocks.drive_epoch: random per
-  controller process, so that a plant can tell a restarted controller); the message and
+  `epoch` (drive/blocks.epoch, sensors/ and applied/blocks.drive_epoch: the controller
+  process's start time in ms, so that a plant can tell a restarted controller); the message and
   data of the DAQ's recording_* events (they carry the file path, named after the wall-clock
   start). File names carry the wall-clock start too.
 """
