@@ -18,6 +18,8 @@ x-service: &service
   environment: &env
     MICROVIB_CONNECT: tcp/router:7447
     MICROVIB_RIG: paper
+    # 1: every service refuses the bundled development passwords (set it in .env)
+    MICROVIB_PRODUCTION: ${MICROVIB_PRODUCTION:-0}
 
 services:
   router:

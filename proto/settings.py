@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from microvib.proto.keys import check_rig_name
 
@@ -30,6 +30,7 @@ LINK_ENV = {
     "user": "MICROVIB_USER",
     "password": "MICROVIB_PASSWORD",
     "credentials_file": "MICROVIB_CREDENTIALS_FILE",
+    "production": "MICROVIB_PRODUCTION",
 }
 
 
@@ -52,6 +53,9 @@ class LinkSettings(Frozen):
     credentials_file: str = ""
     lease_ms: Annotated[int, Field(ge=100, le=60_000)] = 1000
     open_timeout_s: Annotated[float, Field(gt=0, le=300)] = 10.0
+    # Production mode (MICROVIB_PRODUCTION=1): the bundled development passwords are refused,
+    # by every process and not only by the lab (in containers no lab checks them).
+    production: bool = False
 
     @field_validator("rig")
     @classmethod
@@ -66,6 +70,19 @@ class LinkSettings(Frozen):
             if proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream") or not addr:
                 raise ValueError(f"endpoint {ep!r}: expected like tcp/127.0.0.1:7447")
         return v
+
+    @model_validator(mode="after")
+    def _no_dev_password_in_production(self) -> LinkSettings:
+        if not self.production:
+            return self
+        from microvib.credentials import dev_passwords  # (it imports this module)
+
+        creds = self.credentials()
+        if creds is not None and creds[1] in dev_passwords():
+            raise ValueError(f"password: production mode refuses the bundled development "
+                             f"password of {creds[0]!r}; make your own with `python -m "
+                             f"microvib.credentials new FILE`")
+        return self
 
     def credentials(self) -> tuple[str, str] | None:
         """(user, password) from the fields or from credentials_file ("user:password")."""

@@ -78,7 +78,8 @@ def test_every_variable_is_read_and_valid(name: str) -> None:
         assert var.startswith(prefix), f"{name}: {var} is not one of its variables"
         field = var.removeprefix(prefix).lower()
         assert field in model.model_fields, f"{name}: {var} names no settings field"
-    settings = load_settings(model, None, prefix, environ=env)
+    # as compose passes them: ${VAR:-default} interpolated (to its default here)
+    settings = load_settings(model, None, prefix, environ={k: _default(v) for k, v in env.items()})
     assert settings.link.connect == [env["MICROVIB_CONNECT"]]
     assert settings.link.rig == env["MICROVIB_RIG"]
 
@@ -157,3 +158,18 @@ def test_the_compose_router_config_admits_the_compose_services() -> None:
         bad = LinkSettings(connect=[endpoint], user="ui", password="wrong", open_timeout_s=1)
         with pytest.raises(zenoh.ZError):
             zenoh.open(client_config(bad))
+
+
+@pytest.mark.parametrize("name", sorted(SETTINGS))
+def test_production_in_env_makes_each_service_refuse_the_dev_passwords(name: str) -> None:
+    """MICROVIB_PRODUCTION=1 in .env reaches every service, whose settings then refuse the
+    development password compose falls back to."""
+    from microvib.proto.settings import SettingsError
+
+    module, cls, prefix = SETTINGS[name]
+    model = getattr(importlib.import_module(module), cls)
+    raw = _env(name)
+    assert raw["MICROVIB_PRODUCTION"] == "${MICROVIB_PRODUCTION:-0}"
+    env = {k: _default(v) for k, v in raw.items()} | {"MICROVIB_PRODUCTION": "1"}
+    with pytest.raises(SettingsError, match="production mode refuses"):
+        load_settings(model, None, prefix, environ=env)

@@ -1,5 +1,6 @@
 """Credentials files, the children's credentials, and production mode refusing the bundled
-development credentials (`microvib lab`, `microvib run`, the embedded router)."""
+development credentials (`microvib lab`, `microvib run`, the embedded router, and each
+service on its own, as in containers)."""
 
 from __future__ import annotations
 
@@ -142,3 +143,28 @@ def test_the_generator_writes_a_new_file_and_never_overwrites(tmp_path: Path) ->
     assert cr.read_file(f) == creds
     assert _run(["microvib.credentials", "check", "--production", str(f)]).returncode == 0
     assert _run(["microvib.credentials", "check", "--production"]).returncode == 2
+
+
+def test_every_service_refuses_a_development_password_in_production_mode() -> None:
+    """In containers no lab checks the credentials: each process does (exit 2, settings)."""
+    dev = cr.read_file(cr.DEV_FILE)
+    for module, role in (("microvib.plant_sim", "plant"), ("microvib.daq", "daq"),
+                         ("microvib.controller", "controller"), ("microvib.master_ui", "ui")):
+        out = _run([module], env={cr.PRODUCTION_ENV: "1", "MICROVIB_USER": role,
+                                  "MICROVIB_PASSWORD": dev[role],
+                                  "MICROVIB_CONNECT": f"tcp/127.0.0.1:{free_port()}"})
+        assert out.returncode == 2, (module, out.stderr)
+        assert "production mode refuses the bundled development password" in out.stderr
+        assert f"'{role}'" in out.stderr and "microvib.credentials new" in out.stderr
+
+
+def test_production_link_settings_accept_a_password_of_your_own() -> None:
+    from pydantic import ValidationError
+
+    from microvib.proto.settings import LinkSettings
+
+    dev = cr.read_file(cr.DEV_FILE)
+    with pytest.raises(ValidationError, match="production mode refuses"):
+        LinkSettings(user="plant", password=dev["plant"], production=True)
+    assert LinkSettings(user="plant", password="my-own-secret-pw", production=True).production
+    assert not LinkSettings(user="plant", password=dev["plant"]).production  # development
