@@ -245,6 +245,8 @@ class TaskInfo(Struct, frozen=True, forbid_unknown_fields=True):
     lateness_p50_us: float = 0.0
     lateness_p99_us: float = 0.0
     lateness_max_us: float = 0.0
+    slip_count: int = 0  # realtime: stalls after which the deadlines moved on (no burst)
+    slipped_ms: float = 0.0  # how far emulated time fell behind the wall clock by them
 
 
 class ControllerStatus(_Msg, tag="controller_status"):

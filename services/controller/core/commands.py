@@ -143,7 +143,7 @@ class CommandsMixin:
             raise Refused(f"runtime {self.runtime.value}: no plant description yet")
         if self.io != Io.OP:
             raise Refused(f"IO state {self.io.value}: outputs not enabled (needs valid "
-                          "feedback)")
+                          "feedback)", field="io_state")
         if self.seq not in allowed:
             raise Refused(f"sequencer {self.seq.value}: allowed only in "
                           + ", ".join(s.value for s in allowed))

@@ -7,7 +7,11 @@
 - `realtime`: block n is released at the absolute deadline t0 + n * B * dt (sleep, then
   spin: `time.sleep` overshoots by 30-80 us here). Lateness (release time minus deadline)
   and execution time are measured TwinCAT-style; a block that finishes after the next
-  block's deadline is an overrun (the exceed counter).
+  block's deadline is an overrun (the exceed counter). Small lateness is caught up (the
+  deadlines never drift); a stall longer than `slip_s` is not: the blocks it missed are
+  not sent in a burst (their feedback would come back too late for the PLC's 100 ms
+  watchdog), the deadlines move on by the stall instead and emulated time falls behind the
+  wall clock by that much (counted as slips, in the task statistics).
 - `step`: an external caller grants ticks (StepTicks); the task runs them and replies.
 """
 
@@ -48,6 +52,8 @@ class TaskStats:
         self.last_exec_us = 0.0
         self.max_exec_us = 0.0
         self.lateness_max_us = 0.0
+        self.slip_count = 0
+        self.slipped_s = 0.0
         self._late = np.zeros(window)
         self._n = 0
         self._all: list[float] | None = [] if keep_all else None
@@ -79,17 +85,20 @@ class TaskStats:
         return m.TaskInfo(cycle_count=self.cycle_count, last_exec_us=self.last_exec_us,
                           max_exec_us=self.max_exec_us, exceed_count=self.exceed_count,
                           lateness_p50_us=p50, lateness_p99_us=p99,
-                          lateness_max_us=self.lateness_max_us)
+                          lateness_max_us=self.lateness_max_us, slip_count=self.slip_count,
+                          slipped_ms=self.slipped_s * 1e3)
 
 
 class RealtimeClock:
     """Absolute deadlines t0 + n * period_s for block n, never drifting with lateness."""
 
-    def __init__(self, period_s: float, stats: TaskStats) -> None:
+    def __init__(self, period_s: float, stats: TaskStats, slip_s: float = 0.02) -> None:
         self.period_s = period_s
         self.stats = stats
+        self.slip_s = slip_s
         self.t0 = time.perf_counter()
         self.n0 = 0
+        self._due = self.t0  # block n's deadline before any slip (for its lateness)
 
     def restart(self, n: int) -> None:
         """Re-anchor the deadlines at block n (after a hold or a long stall)."""
@@ -100,10 +109,18 @@ class RealtimeClock:
         return self.t0 + (n - self.n0) * self.period_s
 
     def release(self, n: int) -> float:
-        """Wait for block n's deadline; returns the release time (perf_counter, s)."""
-        return sleep_until(self.deadline(n))
+        """Wait for block n's deadline; returns the release time (perf_counter, s). Later
+        than slip_s already: release now and move the later deadlines on (a slip)."""
+        self._due = self.deadline(n)
+        late_s = time.perf_counter() - self._due
+        if late_s > self.slip_s:
+            self.stats.slip_count += 1
+            self.stats.slipped_s += late_s
+            self.restart(n)
+            return self.t0
+        return sleep_until(self._due)
 
     def finished(self, n: int, released_s: float) -> None:
         now = time.perf_counter()
-        lateness_us = (released_s - self.deadline(n)) * 1e6
+        lateness_us = (released_s - self._due) * 1e6
         self.stats.record(lateness_us, (now - released_s) * 1e6, now > self.deadline(n + 1))

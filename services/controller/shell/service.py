@@ -53,6 +53,10 @@ class ControllerSettings(Frozen):
     # plant or DAQ is detected by its liveliness token instead.
     feedback_timeout_s: Annotated[float, Field(gt=0, le=60)] = 5.0
     status_period_s: Annotated[float, Field(gt=0, le=10)] = 0.2
+    # Realtime pacing: blocks late by up to this much are caught up; after a longer stall
+    # (a host that takes the CPU away) the deadlines move on instead of releasing the
+    # missed blocks in a burst whose feedback would trip the PLC's 100 ms watchdog.
+    realtime_slip_ms: Annotated[float, Field(gt=0, le=1000)] = 20.0
     plant_info_timeout_s: Annotated[float, Field(gt=0, le=600)] = 60.0
     stats_window_blocks: Annotated[int, Field(ge=16, le=10_000_000)] = 8192
     plc: PlcSettings = PlcSettings()
@@ -114,7 +118,8 @@ class ControllerService:
                          window_blocks=settings.window,
                          epoch=time.time_ns() // 1_000_000,  # start, ms: later is higher
                          feedback_timeout_s=settings.feedback_timeout_s,
-                         status_period_s=settings.status_period_s)
+                         status_period_s=settings.status_period_s,
+                         slip_s=settings.realtime_slip_ms / 1e3)
         # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.
         plc_settings = settings.plc.model_copy(update={"credit_window_blocks": cfg.window_blocks})
         plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)

@@ -78,6 +78,7 @@ class TaskConfig:
     epoch: int
     feedback_timeout_s: float = 5.0
     status_period_s: float = 0.2
+    slip_s: float = 0.02  # realtime: a stall longer than this moves the deadlines on
 
 
 class Task:
@@ -104,7 +105,7 @@ class Task:
         self._last_status = 0.0
         self._configured = False
         self.epoch = cfg.epoch          # drive blocks' epoch: new with each I/O bring-up
-        self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats)
+        self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats, cfg.slip_s)
 
     @property
     def k(self) -> int:

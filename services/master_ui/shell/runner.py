@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.proto import messages as m
@@ -91,7 +92,7 @@ class TestRunner:
             doc = m.RunDoc(schema=S, kind="stop", run_uid="", k=k_start, test_name=spec.name,
                            exit_status="success")
         else:
-            reply = self.client.must(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
+            reply = self._move(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
             ident_uid = str(reply.data.get("run_uid", ""))
             doc = self._wait_end(ident_uid, mark, "identification")
             out.frf = self._frf_of(ident_uid, 5.0 if doc.exit_status == "success" else 0.0)
@@ -99,7 +100,7 @@ class TestRunner:
                 else max(0.0, (doc.k - k_start) * m.TICK_S)
             out.run_uid = ident_uid
         if doc.exit_status == "success":
-            reply = self.client.must(m.Start(schema=S, iterations=self.iterations))
+            reply = self._move(m.Start(schema=S, iterations=self.iterations))
             out.run_uid = str(reply.data.get("run_uid", ""))
             doc = self._wait_end(out.run_uid, mark, "the run")
             out.results = self._final_results(out.run_uid, doc)
@@ -110,6 +111,21 @@ class TestRunner:
         if self.recording_of is not None and out.run_uid:
             out.recording = self.recording_of(out.run_uid)
         return out
+
+    def _move(self, cmd: Any, attempts: int = 5) -> m.CmdReply:
+        """A command that moves the rig. Refused because the I/O dropped out of OP for a
+        moment (feedback stalled on a loaded host in realtime pacing): wait until it is
+        back in OP and try again, a few times."""
+        for _ in range(attempts - 1):
+            reply = self.client.send(cmd)
+            if reply.ok or reply.field != "io_state":
+                break
+            self.wait_ready()
+        else:
+            reply = self.client.send(cmd)
+        if not reply.ok:
+            raise CommandError(type(cmd).__name__, reply)
+        return reply
 
     def _frf_of(self, run_uid: str, wait_s: float = 0.0) -> m.FrfMsg | None:
         """The FRF of an identification run; it travels on its own topic, so it may come
