@@ -5,7 +5,9 @@
   dynamics), start-up excluded: a Jog of a few emulated seconds timed from the command's
   reply to the controller's return to idle.
 - realtime_*: a realtime run (B = 5, a 1 ms task) of 60 emulated seconds with the
-  nonlinear plant; lateness percentiles over every block, overruns per block.
+  nonlinear plant; lateness percentiles over every block, overruns per block, the slips
+  (host stalls over 20 ms after which the deadlines moved on) and whether the jog ran to
+  its end (1) or was aborted (0).
 - host_stall_*: the same host running a bare spin loop, for comparison.
 """
 
@@ -93,6 +95,9 @@ def realtime_lateness(duration_s: float) -> dict[str, float]:
         "realtime_lateness_p99_us": task.lateness_p99_us,
         "realtime_lateness_max_us": task.lateness_max_us,
         "realtime_overrun_fraction": task.exceed_count / max(task.cycle_count, 1),
+        "realtime_slip_count": float(task.slip_count),
+        "realtime_slipped_s": task.slipped_ms / 1e3,
+        "realtime_completed": float(st.sequencer_state == "IDLE"),  # 0: the jog aborted
     }
 
 
