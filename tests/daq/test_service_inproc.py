@@ -271,3 +271,18 @@ def test_a_plant_whose_channels_cannot_span_six_dof_makes_accel6_invalid(
 def _events(link: FakeLink) -> list[m.Event]:
     codec = Codec(m.Event)
     return [codec.decode(p) for p in link.pubs[link.keys.events("daq")].payloads]
+
+
+def test_sensor_blocks_before_the_plant_description_are_kept_in_order_and_bounded() -> None:
+    from microvib.daq.shell.service import SensorHandoff
+
+    link = FakeLink()
+    handoff = SensorHandoff(link, max_ticks=10 * B)  # type: ignore[arg-type]
+    blocks = [sensor_block(i, i * B, np.zeros((B, 12))) for i in range(12)]
+    for b in blocks:
+        link.deliver(link.keys.sensors, ENC.encode(b))
+    got: list[m.SensorBlock] = []
+    handoff.connect(got.append)
+    assert handoff.dropped == 2 and [b.seq for b in got] == list(range(2, 12))  # oldest go
+    link.deliver(link.keys.sensors, ENC.encode(sensor_block(12, 12 * B, np.zeros((B, 12)))))
+    assert [b.seq for b in got][-1] == 12  # straight through once connected

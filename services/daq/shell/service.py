@@ -43,11 +43,15 @@ class SensorHandoff:
     plant/info): kept, bounded, and handed to the service in order once it is ready.
 
     The DAQ subscribes to plant/sensors before it declares its liveliness token, so a
-    controller that brings its I/O up on that token never has its first block dropped."""
+    controller that brings its I/O up on that token never has its first block dropped.
+    Bounded in ticks (5 s emulated by default: a realtime controller sends 1 ms blocks
+    while the plant's description is on its way); beyond that the oldest go, counted."""
 
-    def __init__(self, link: Link, max_blocks: int = HISTORY) -> None:
+    def __init__(self, link: Link, max_ticks: int = 5 * m.TICK_RATE_HZ) -> None:
         self._lock = threading.Lock()
-        self._early: deque[m.SensorBlock] = deque(maxlen=max_blocks)
+        self._early: deque[m.SensorBlock] = deque()
+        self._ticks = 0
+        self.max_ticks = max_ticks
         self._target: Any = None
         self.dropped = 0
         self.subscriber = link.subscribe(link.keys.sensors, Codec(m.SensorBlock), self.put)
@@ -55,9 +59,11 @@ class SensorHandoff:
     def put(self, blk: m.SensorBlock) -> None:
         with self._lock:
             if self._target is None:
-                if len(self._early) == self._early.maxlen:
-                    self.dropped += 1
                 self._early.append(blk)
+                self._ticks += blk.n_ticks
+                while self._ticks > self.max_ticks and len(self._early) > 1:
+                    self._ticks -= self._early.popleft().n_ticks
+                    self.dropped += 1
                 return
             target = self._target
         target(blk)
@@ -67,6 +73,7 @@ class SensorHandoff:
         with self._lock:
             while self._early:
                 target(self._early.popleft())
+            self._ticks = 0
             self._target = target
 
 
