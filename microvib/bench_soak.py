@@ -22,6 +22,7 @@ from pathlib import Path
 
 from microvib.master_ui.shell.lab import Lab, LabOptions
 from microvib.master_ui.shell.net import free_port, unique_rig_key
+from microvib.polling import wait_for
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
 from microvib.proto.transport import LatestValue, send_command
@@ -41,16 +42,6 @@ def rss_mb(pid: int) -> float:
     except OSError:
         pass
     return 0.0
-
-
-def _wait(pred, timeout_s: float, what: str, poll_s: float = 0.1):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise TimeoutError(f"soak: no {what} within {timeout_s:g} s")
 
 
 class _Statuses:
@@ -110,8 +101,8 @@ def soak(emulated_s: float) -> dict[str, float]:
 
 def _run(lab: Lab, st: _Statuses, emulated_s: float) -> dict[str, float]:
     assert lab.link is not None
-    _wait(lambda: (s := st.ctl.get()) is not None and s.io_state == "OP"
-          and s.sequencer_state not in BUSY, 60, "controller in OP")
+    wait_for(lambda: (s := st.ctl.get()) is not None and s.io_state == "OP"
+             and s.sequencer_state not in BUSY, 60, "controller in OP", poll_s=0.1)
     reply = send_command(lab.link, m.Jog(schema=S, leg=3, freq_hz=20.0, amplitude_n=2.0,
                                          duration_s=emulated_s))
     if not reply.ok:
@@ -121,10 +112,10 @@ def _run(lab: Lab, st: _Statuses, emulated_s: float) -> dict[str, float]:
     pids = {name: p.pid for name, p in lab.children.items()}
     timeout = emulated_s + 300.0  # slower than real time would be a failure anyway
     settle = max(n_ticks // 10, 30 * m.TICK_RATE_HZ)  # buffers, caches, compiled code
-    _wait(lambda: st.ctl.get().k >= k0 + settle, timeout, "the baseline")
+    wait_for(lambda: st.ctl.get().k >= k0 + settle, timeout, "the baseline", poll_s=0.1)
     base = {name: rss_mb(pid) for name, pid in pids.items()}
-    _wait(lambda: (s := st.ctl.get()).k >= k0 + n_ticks and s.sequencer_state not in BUSY,
-          timeout, "the end of the run", poll_s=0.5)
+    wait_for(lambda: (s := st.ctl.get()).k >= k0 + n_ticks and s.sequencer_state not in BUSY,
+             timeout, "the end of the run", poll_s=0.5)
     wall = time.monotonic() - t0
     growth = {name: rss_mb(pid) - base[name] for name, pid in pids.items()}
     # The three statuses come at ~5 Hz each, not at the same instant: a real loss stays,

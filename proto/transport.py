@@ -12,12 +12,14 @@ from __future__ import annotations
 import json
 import logging
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
 import zenoh
 
+from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.keys import Keys
 from microvib.proto.settings import LinkSettings
@@ -155,6 +157,39 @@ def query(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 5
     raise TimeoutError(f"{key}: no reply within {timeout_s} s (is the service running?)")
 
 
+def fetch_plant_info(link: Link, timeout_s: float, stop: threading.Event | None = None,
+                     retry_s: float = 0.25) -> m.PlantInfo:
+    """Query plant/info until a valid PlantInfo arrives; TimeoutError after timeout_s (or
+    when `stop` is set first). Invalid replies are counted under the key like any other bad
+    payload; a plant at another tick rate than this build's is an invalid reply too."""
+    key = link.keys.plant_info
+    codec = Codec(m.PlantInfo)
+    deadline = time.monotonic() + timeout_s
+    attempts = 0
+    last = "no reply"
+    while time.monotonic() < deadline and not (stop is not None and stop.is_set()):
+        attempts += 1
+        try:
+            remaining = max(0.1, min(2.0, deadline - time.monotonic()))
+            info = codec.decode(query(link.session, key, b"", remaining))
+            if info.tick_rate_hz != m.TICK_RATE_HZ:
+                raise ProtoError(f"tick_rate_hz {info.tick_rate_hz}, this build runs at "
+                                 f"{m.TICK_RATE_HZ}")
+            return info
+        except ProtoError as exc:
+            link.count_error(key, exc)
+            last = f"invalid reply: {exc}"
+        except (TimeoutError, ConnectionError) as exc:
+            last = str(exc)
+        if attempts == 1 or attempts % 20 == 0:
+            log.info("%s: waiting for the plant on %s (%s)", link.service, key, last)
+        if stop is not None:
+            stop.wait(retry_s)
+        else:
+            time.sleep(retry_s)
+    raise TimeoutError(f"{key}: no valid plant description within {timeout_s:g} s ({last})")
+
+
 class LatestValue:
     """Thread-safe holder of the most recent message of a topic (for status views)."""
 
@@ -178,7 +213,6 @@ def send_command(link: Link, cmd: Any, timeout_s: float = 10.0) -> Any:
 
     Raises TimeoutError when no controller answered, ProtoError when the reply is invalid.
     """
-    from microvib.proto import messages as m
     from microvib.proto.codec import codec_for
 
     raw = query(link.session, link.keys.controller_cmd, codec_for(m.Command).encode(cmd),

@@ -9,11 +9,12 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from microvib.polling import wait_for  # tests import it from here too
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -69,15 +70,6 @@ def procs(tmp_path: Path) -> Iterator[Processes]:
         p.stop_all()
 
 
-def wait_for(predicate, timeout_s: float, what: str, poll_s: float = 0.02):
-    """Poll `predicate` (bounded by timeout_s of wall clock) until it returns a truthy value."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(poll_s)
-    raise TimeoutError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 @pytest.fixture

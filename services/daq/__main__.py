@@ -55,9 +55,8 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
     """Run the DAQ until SIGTERM or SIGINT."""
     from microvib.daq.core.channels import ChannelTableError
     from microvib.daq.core.reduction import SpanError
-    from microvib.daq.shell.plantinfo import fetch_plant_info
     from microvib.daq.shell.service import DaqService, SensorHandoff
-    from microvib.proto.transport import Link
+    from microvib.proto.transport import Link, fetch_plant_info
 
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):

@@ -26,7 +26,7 @@ from microvib.controller.shell.task import Inbox, Task, TaskConfig
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
-from microvib.proto.transport import Link
+from microvib.proto.transport import Link, fetch_plant_info
 
 log = logging.getLogger("microvib.controller")
 S = m.SCHEMA_VERSION
@@ -158,8 +158,7 @@ class ControllerService:
         if service not in ("plant", "daq"):
             return
         if sample.kind == zenoh.SampleKind.DELETE:
-            self._plant_lost = self._plant_lost or service == "plant"
-            self.inbox.put(self.inbox.alerts, f"{service} lost")
+            self._peer_lost(service)
             return
         self.inbox.put(self.inbox.alerts, f"{service} back")
         if service == "plant" and self._plant_lost:
@@ -176,13 +175,17 @@ class ControllerService:
             return
         for service in ("plant", "daq"):
             if service not in alive:
-                self._plant_lost = self._plant_lost or service == "plant"
-                self.inbox.put(self.inbox.alerts, f"{service} lost")
+                self._peer_lost(service)
+
+    def _peer_lost(self, service: str) -> None:
+        self._plant_lost = self._plant_lost or service == "plant"
+        self.inbox.put(self.inbox.alerts, f"{service} lost")
 
     def _refetch_plant_info(self) -> None:
-        deadline = time.monotonic() + self.settings.plant_info_timeout_s
-        if not self._ask_plant_info(deadline):
-            log.error("the plant came back but did not answer %s", self.link.keys.plant_info)
+        try:
+            self._ask_plant_info(self.settings.plant_info_timeout_s)
+        except TimeoutError as exc:
+            log.error("the plant came back but did not describe itself: %s", exc)
 
     def _on_query(self, query: zenoh.Query) -> None:
         key = self.link.keys.controller_cmd
@@ -211,27 +214,12 @@ class ControllerService:
             if {"plant", "daq"} <= self.link.alive_services(timeout_s=0.5):
                 break
             time.sleep(0.1)
-        if self._ask_plant_info(deadline):
-            return
-        raise TimeoutError(f"no plant answered {self.link.keys.plant_info} within "
-                           f"{self.settings.plant_info_timeout_s} s")
+        self._ask_plant_info(max(0.1, deadline - time.monotonic()))
 
-    def _ask_plant_info(self, deadline: float) -> bool:
-        """Query plant/info until a valid PlantInfo arrives (True) or the deadline passes."""
-        codec = Codec(m.PlantInfo)
-        while time.monotonic() < deadline and not self.task._stop.is_set():
-            for reply in self.link.session.get(self.link.keys.plant_info, timeout=1.0):
-                if reply.ok is None:
-                    continue
-                try:
-                    info = codec.decode(reply.ok.payload.to_bytes())
-                except ProtoError as exc:
-                    self.link.count_error(self.link.keys.plant_info, exc)
-                    continue
-                self.inbox.put(self.inbox.plant_info, info)
-                return True
-            time.sleep(0.2)
-        return False
+    def _ask_plant_info(self, timeout_s: float) -> None:
+        """Hand the plant's description to the task; TimeoutError if none came in time."""
+        info = fetch_plant_info(self.link, timeout_s, self.task._stop)
+        self.inbox.put(self.inbox.plant_info, info)
 
     def run(self) -> None:
         info_thread = threading.Thread(target=self._fetch_guarded, daemon=True)

@@ -81,7 +81,7 @@ class Recording:
         self.failures = 0
         self.k_start = 0
         self.k_stop: int | None = None
-        self.pending: tuple[str, str, int, float] | None = None  # status, reason, k, deadline
+        self.pending: tuple[str, str, int, float] | None = None  # status, reason, k, t_stop
         self.recent_events: deque[m.Event] = deque(maxlen=64)
         self._held: list[m.Event] = []  # events of this run not written yet
         software_version()  # looked up now, not at the start of the first run

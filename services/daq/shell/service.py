@@ -25,13 +25,12 @@ from microvib.daq.core.pipeline import Accel6Pipeline, BlockReport
 from microvib.daq.core.reduction import SpanError
 from microvib.daq.core.ring import TickRing
 from microvib.daq.core.ticks import TickTracker
-from microvib.daq.shell.plantinfo import fetch_plant_info
 from microvib.daq.shell.products import Products
 from microvib.daq.shell.recording import Recording, lines_from
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError, pack_array, unpack_array
-from microvib.proto.transport import Link
+from microvib.proto.transport import Link, fetch_plant_info
 
 log = logging.getLogger("microvib.daq")
 S = m.SCHEMA_VERSION
@@ -241,9 +240,7 @@ class DaqService:
             if blk.force_applied_n else None
         a, b = rows
         if (a, b) != (0, blk.n_ticks):
-            k0, n = blk.k0 + a, b - a
-            blk = msgspec.structs.replace(blk, k0=k0, n_ticks=n)
-            out = msgspec.structs.replace(out, k0=k0, n_ticks=n)
+            blk, out = _cut(blk, a, b), _cut(out, a, b)
             volts, accel = volts[a:b], accel[a:b]
             applied = applied[a:b] if applied is not None else None
         self.recording.guard("sensors", rec.add_sensors, blk, volts, applied)
@@ -291,8 +288,7 @@ class DaqService:
         force = unpack_array(blk.force_n, (blk.n_ticks, m.N_LEGS), "force_n")
         a, b = rows
         if (a, b) != (0, blk.n_ticks):
-            blk = msgspec.structs.replace(blk, k0=blk.k0 + a, n_ticks=b - a)
-            force = force[a:b]
+            blk, force = _cut(blk, a, b), force[a:b]
         self.recording.guard("drive", rec.add_drive, blk, force)
 
     def on_run(self, doc: m.RunDoc) -> None:
@@ -420,3 +416,8 @@ class DaqService:
                            cond=red.cond, valid=red.spans, recording=self.recording.path,
                            blocks_in=self.tracker.blocks, gaps=self.tracker.gaps,
                            decode_errors=dict(self.link.decode_errors))
+
+
+def _cut(blk: Any, a: int, b: int) -> Any:
+    """The header of a block cut to its rows [a, b) (the arrays are cut by the caller)."""
+    return msgspec.structs.replace(blk, k0=blk.k0 + a, n_ticks=b - a)
