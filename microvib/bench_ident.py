@@ -146,8 +146,8 @@ def _plan_seconds(plan, cfg) -> float:
             instr = plan.send(answer)
             if isinstance(instr, Wait):
                 for h in instr.handles:
-                    h.n, h.acc[:] = 1, 1e-3
-                    h.finish()
+                    h.done = True
+                    h.phasors = np.full((len(h.freqs_hz), 6), 1e-3, complex)
                 answer = instr.handles
                 continue
             assert isinstance(instr, Segment)

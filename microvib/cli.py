@@ -16,6 +16,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "run": ("microvib.master_ui.shell.run_cli", "Run a test headless (identify, drive, results)"),
     "report": ("microvib.master_ui.report_cli", "Write a self-contained HTML report of a run"),
     "bench": ("microvib.bench", "Benchmarks: prints numbers (--json for one object)"),
+    "verify": ("microvib.verify", "Seeded random tests on two rigs, checked against the truth"),
     "rig": ("microvib.plant_sim.cli", "Show or check a rig description"),
     "modes": ("microvib.plant_sim.cli", "Natural frequencies and mode descriptions of a rig"),
     "frf-model": ("microvib.plant_sim.cli", "The model FRF H (6x6) from the linearisation"),

@@ -67,6 +67,9 @@ class SensorBlock(_Msg, tag="sensors"):
     force_applied_n: float64 (n_ticks, 6), N, the force the actuators actually produced
     (after amplifier dynamics and saturation); empty bytes if the rig cannot measure it.
     Flags are bit masks over legs (bit j = leg j + 1).
+    accel6_true: float64 (n_ticks, 6), the true noise-free [ax, ay, az] m/s^2,
+    [alpha_x, alpha_y, alpha_z] rad/s^2 at O, the same ticks as volts; a verification
+    dataset from a simulated plant, empty bytes from one that does not know it (hardware).
     """
 
     seq: NonNegInt
@@ -80,6 +83,7 @@ class SensorBlock(_Msg, tag="sensors"):
     watchdog_tripped: bool = False
     free_running: bool = False
     drive_epoch: NonNegInt = 0
+    accel6_true: bytes = b""
 
 
 class Accel6Block(_Msg, tag="accel6"):
@@ -109,6 +113,9 @@ class ChannelInfo(Struct, frozen=True, forbid_unknown_fields=True):
     direction: unit vector of the sensing axis in the platform frame.
     sensitivity_v_per_m_s2: V per m/s^2. range_v: ADC full scale +/-, V. bits: ADC bits.
     noise_density_m_s2_rthz: sensor noise density, (m/s^2)/sqrt(Hz) (0 if unknown).
+    sensitivity_tol_rel: standard uncertainty of the sensitivity, relative (0 if unknown).
+    alignment_tol_rad: standard uncertainty of each of the two tilt angles of the sensing
+    axis away from `direction`, rad (0 if unknown).
     """
 
     name: str
@@ -118,6 +125,8 @@ class ChannelInfo(Struct, frozen=True, forbid_unknown_fields=True):
     range_v: Annotated[float, Meta(gt=0)]
     bits: Annotated[int, Meta(ge=1, le=32)]
     noise_density_m_s2_rthz: Annotated[float, Meta(ge=0)] = 0.0
+    sensitivity_tol_rel: Annotated[float, Meta(ge=0)] = 0.0
+    alignment_tol_rad: Annotated[float, Meta(ge=0)] = 0.0
 
 
 class LegLimits(Struct, frozen=True, forbid_unknown_fields=True):
@@ -147,6 +156,10 @@ class PlantInfo(_Msg, tag="plant_info"):
     rig_toml: the full rig description as the plant loaded it (for recordings).
     modes: the rig's six natural modes at home, if the plant knows them (a model does; a
     hardware driver may leave this empty or report measured ones).
+    model_m / model_c / model_k: the rig's linear model at home in pose coordinates about
+    O, float64 (6, 6) little-endian each: M (kg, kg m, kg m^2), C (N s/m ...), K (N/m ...)
+    with M qdd + C qd + K q = J^T f for leg forces f (N); empty when unknown. The
+    controller predicts leg motion from it before anything is identified.
     """
 
     rig: str
@@ -161,6 +174,9 @@ class PlantInfo(_Msg, tag="plant_info"):
     rig_toml: str = ""
     software_version: str = ""
     modes: list[ModeInfo] = []
+    model_m: bytes = b""
+    model_c: bytes = b""
+    model_k: bytes = b""
 
 
 class PlantStatus(_Msg, tag="plant_status"):
@@ -187,6 +203,7 @@ class LineEstimate(Struct, frozen=True, forbid_unknown_fields=True):
     amplitude: list[float]
     phase_rad: list[float]
     n_periods: int
+    uncertainty: list[float] = []  # standard uncertainty per axis, SI (proto.estimation)
 
 
 class LinesMsg(_Msg, tag="lines"):
@@ -317,7 +334,13 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
 
     error_pct = 100 (actual - target) / target (signed); offaxis_pct: for an axis with zero
     target, its amplitude in % of the largest target of the same kind on that line.
-    status: "pass", "alarm" (outside the alarm band) or "abort" (outside the abort band).
+    uncertainty: standard uncertainty of `actual` (same unit): the fit's noise part and
+    the channels' calibration tolerances, root sum of squares (proto.estimation).
+    status (computed once, by the controller; see `LINE_STATUSES`): "pass" (inside the
+    alarm band by more than 2 u), "alarm" / "abort" (outside that band by more than 2 u),
+    "uncertain" (the alarm band lies within +/- 2 u: the measurement cannot decide).
+    window_s, window_k0: the joint least-squares window the estimate comes from: its
+    length, s, and its first tick (-1 unknown).
     """
 
     axis: str
@@ -328,6 +351,9 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     error_pct: float
     offaxis_pct: float
     status: str
+    uncertainty: float = 0.0
+    window_s: float = 0.0
+    window_k0: int = -1
 
 
 class ResultsMsg(_Msg, tag="results"):
@@ -342,6 +368,11 @@ class ResultsMsg(_Msg, tag="results"):
     identification: dict[str, object] = {}
     emulated_s: float = 0.0
     final: bool = True
+    status: str = ""  # the worst line status (LINE_STATUSES)
+    estimator: str = ""  # how the lines were estimated, e.g. "joint least squares, rect, 2 s"
+
+
+LINE_STATUSES = ("pass", "uncertain", "alarm", "abort")  # in rising severity
 
 
 # --- commands on controller/cmd (a queryable) ----------------------------------------------

@@ -52,11 +52,25 @@ class SpecError(ValueError):
 
 
 class SpecIssue(BaseModel):
-    """One rig-dependent problem: the field to blame and what is wrong."""
+    """One rig-dependent problem: the field to blame and what is wrong.
+
+    A predicted limit violation also carries its figures (None / "" otherwise): the leg
+    (1-6), the line index and frequency (Hz) contributing most, the quantity ("peak
+    force", "RMS force", "leg stroke", "leg speed"), the predicted value and the limit in
+    `unit` (N, m, m/s), and the source of the prediction (e.g. "model FRF").
+    """
 
     model_config = ConfigDict(frozen=True)
     field: str
     message: str
+    leg: int | None = None
+    line: int | None = None
+    freq_hz: float | None = None
+    quantity: str = ""
+    predicted: float | None = None
+    limit: float | None = None
+    unit: str = ""
+    source: str = ""
 
 
 class _Frozen(BaseModel):
@@ -265,14 +279,15 @@ def check_for_rig(spec: TestSpec, band_hz: Sequence[float], max_lines: int = MAX
 
 
 def check_drive_limits(freqs_hz: np.ndarray, force_n: np.ndarray, targets_si: np.ndarray,
-                       jacobian: np.ndarray, limits: LegLimits, margin: float = 1.0
-                       ) -> list[SpecIssue]:
+                       jacobian: np.ndarray, limits: LegLimits, margin: float = 1.0,
+                       source: str = "") -> list[SpecIssue]:
     """Predicted peak force, RMS force, stroke and speed per leg against the limits.
 
     freqs_hz (L,); force_n (L, 6) complex leg force phasors, N; targets_si (L, 6) complex
     pose accelerations at O; jacobian (6, 6) leg rate per pose rate. The pose amplitude of
     a line is -A / w^2, its leg displacement J q. Peaks add over lines (worst phase).
-    A refusal names the leg and the line contributing most.
+    Every violation is an issue: one per leg and quantity, naming the line contributing
+    most (see check_leg_peaks); `source` says what predicted it (e.g. "model FRF").
 
     `margin` (<= 1) derates the instantaneous limits (peak force, stroke, speed), which
     a prediction from an imperfect FRF must not reach. The RMS force is checked against
@@ -281,23 +296,59 @@ def check_drive_limits(freqs_hz: np.ndarray, force_n: np.ndarray, targets_si: np
     """
     w = 2 * math.pi * np.asarray(freqs_hz, dtype=float)
     leg_disp = (jacobian @ (-targets_si / (w**2)[:, None]).T).T  # (L, 6) m
+    return check_leg_peaks(freqs_hz, force_n, leg_disp, limits, margin, source)
+
+
+def check_leg_peaks(freqs_hz: np.ndarray, force_n: np.ndarray, leg_disp_m: np.ndarray,
+                    limits: LegLimits, margin: float = 1.0, source: str = "",
+                    field: str = "lines", force_peak_n: np.ndarray | None = None,
+                    line_offset: int = 0) -> list[SpecIssue]:
+    """Every leg whose predicted peak force, RMS force, stroke or speed exceeds its limit.
+
+    freqs_hz (L,); force_n (L, 6) and leg_disp_m (L, 6) phasors (N, m) of one excitation
+    (a test's drive or an identification sub-block). Peaks are the worst-phase sum over
+    lines, unless force_peak_n (6,) N gives the force's real peak (a Schroeder multisine's
+    is far below the sum); the RMS force is sqrt(sum |F|^2 / 2). Each issue names the
+    leg, the line contributing most (field "<field>.<line>", line counted from
+    line_offset), the value and the limit.
+    """
+    freqs = np.asarray(freqs_hz, dtype=float)
+    w = 2 * math.pi * freqs
+    f_abs, d_abs = np.abs(force_n), np.abs(leg_disp_m)
+    f_peak = f_abs.sum(axis=0) if force_peak_n is None else np.asarray(force_peak_n, float)
     checks = [
-        ("peak force", np.abs(force_n), limits.peak_force_n * margin, "N"),
-        ("leg stroke", np.abs(leg_disp), limits.stroke_m * margin, "m"),
-        ("leg speed", np.abs(leg_disp) * w[:, None], limits.max_speed_m_s * margin, "m/s"),
+        ("peak force", f_abs, f_peak, limits.peak_force_n * margin, "N"),
+        ("leg stroke", d_abs, d_abs.sum(axis=0), limits.stroke_m * margin, "m"),
+        ("leg speed", d_abs * w[:, None], (d_abs * w[:, None]).sum(axis=0),
+         limits.max_speed_m_s * margin, "m/s"),
+        ("RMS force", 0.5 * f_abs**2, np.sqrt(0.5 * (f_abs**2).sum(axis=0)),
+         limits.continuous_force_n, "N"),
     ]
-    issues = []
-    for what, per_line, limit, unit in checks:
-        total = per_line.sum(axis=0)
+    prefix, issues = f"{source}: " if source else "", []
+    for what, per_line, total, limit, unit in checks:
         for leg in np.flatnonzero(total > limit):
-            line = int(np.argmax(per_line[:, leg]))
-            issues.append(SpecIssue(field=f"lines.{line}", message=(
-                f"leg {leg + 1}: predicted {what} {total[leg]:.4g} {unit} exceeds the limit "
-                f"{limit:.4g} {unit} (line {line}, {freqs_hz[line]:g} Hz, contributes "
-                f"{per_line[line, leg]:.4g} {unit})")))
-    rms = np.sqrt(0.5 * (np.abs(force_n) ** 2).sum(axis=0))
-    for leg in np.flatnonzero(rms > limits.continuous_force_n):
-        issues.append(SpecIssue(field="lines", message=(
-            f"leg {leg + 1}: predicted RMS force {rms[leg]:.5g} N exceeds the continuous "
-            f"limit {limits.continuous_force_n:.5g} N")))
+            i = int(np.argmax(per_line[:, leg]))
+            line = i + line_offset
+            share = (f"contributes {per_line[i, leg]:.4g} {unit}" if what != "RMS force"
+                     else f"{f_abs[i, leg]:.4g} N amplitude")
+            issues.append(SpecIssue(
+                field=f"{field}.{line}" if what != "RMS force" else field,
+                message=(f"{prefix}leg {leg + 1}: predicted {what} {total[leg]:.4g} {unit} "
+                         f"exceeds the limit {limit:.4g} {unit} (line {line}, "
+                         f"{freqs[i]:g} Hz, {share})"),
+                leg=int(leg + 1), line=line, freq_hz=float(freqs[i]), quantity=what,
+                predicted=float(total[leg]), limit=float(limit), unit=unit, source=source))
     return issues
+
+
+def issues_text(issues: Sequence[SpecIssue]) -> str:
+    """All issues in one refusal text: the message alone for one, numbered for several."""
+    if len(issues) == 1:
+        return issues[0].message
+    return f"{len(issues)} problems: " + "; ".join(
+        f"({n}) {iss.message}" for n, iss in enumerate(issues, 1))
+
+
+def issues_data(issues: Sequence[SpecIssue]) -> list[dict[str, Any]]:
+    """The issues as JSON-ready dicts (keys of SpecIssue; None where not a limit)."""
+    return [iss.model_dump() for iss in issues]

@@ -2,7 +2,8 @@
 
 The UI never imports the DAQ: it reads the file format, which documents itself (attribute
 and dataset names, units as attributes). Only what a report needs is read: attributes, the
-accel6 stream around the dwell, the FRF, the final line results.
+accel6 stream around the dwell, the FRF, the final line results; and, for verification,
+the simulated plant's true accel6 (`read_truth`, `load_truth`).
 """
 
 from __future__ import annotations
@@ -101,6 +102,12 @@ def find_recording(ref: str, directory: str | Path) -> Path:
     raise RecordingError(f"{ref}: {what} with that path or run uid in {directory}")
 
 
+def _optional(row: np.void, names: tuple[str, ...]) -> dict[str, float]:
+    """Fields a results row has only from newer writers (files before them lack them)."""
+    have = row.dtype.names or ()
+    return {n: float(row[n]) for n in names if n in have}
+
+
 def _results(f: h5py.File, run_uid: str, test: str) -> tuple[list[res.Row], int | None]:
     """Final line results as rows, and the tick k at which they were taken."""
     if "results" not in f or f["results"].shape[0] == 0:
@@ -111,7 +118,8 @@ def _results(f: h5py.File, run_uid: str, test: str) -> tuple[list[res.Row], int 
     lines = [m.LineResult(axis=_text(r["axis"]), freq_hz=float(r["freq_hz"]),
                           target=float(r["target"]), actual=float(r["actual"]),
                           phase_rad=float(r["phase_rad"]), error_pct=float(r["error_pct"]),
-                          offaxis_pct=float(r["offaxis_pct"]), status=_text(r["status"]))
+                          offaxis_pct=float(r["offaxis_pct"]), status=_text(r["status"]),
+                          **_optional(r, ("uncertainty", "window_s")))
              for r in final]
     k = int(final["k"].max())
     msg = m.ResultsMsg(schema=m.SCHEMA_VERSION, run_uid=run_uid, test_name=test, k=k,
@@ -164,6 +172,33 @@ def _accel(f: h5py.File, k_end: int | None, keep_s: float, fs_hz: float
     start = max(0, end - int(keep_s * fs_hz))
     data = f["accel6/accel"][start:end]
     return data, float(k[start]) / fs_hz, None
+
+
+TRUTH = "verification/accel6_true"  # (n, 6) SI; its tick index is verification/k
+
+
+def read_truth(f: h5py.File) -> tuple[np.ndarray, np.ndarray] | None:
+    """(k (n,) ticks, accel6_true (n, 6) m/s^2 x3, rad/s^2 x3): the true noise-free
+    acceleration at O a simulated plant sent beside its channels (NaN rows where a block
+    had none); None when the run has none (a hardware plant) or no row carries it."""
+    if TRUTH not in f or "verification/k" not in f:
+        return None
+    k = f["verification/k"][:]
+    n = min(len(k), f[TRUTH].shape[0])
+    unwritten = np.flatnonzero(k[:n] < 0)  # SWMR: rows whose tick was not flushed
+    n = int(unwritten[0]) if len(unwritten) else n
+    truth = f[TRUTH][:n]
+    if not np.isfinite(truth).any():
+        return None
+    return k[:n], truth
+
+
+def load_truth(path: str | Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """`read_truth` of a run file (RecordingError if it is not one)."""
+    with open_recording(path) as f:
+        if _text(f.attrs.get("format", "")) != FORMAT:
+            raise RecordingError(f"{path}: not a {FORMAT} file")
+        return read_truth(f)
 
 
 def load_recording(path: str | Path) -> RunData:

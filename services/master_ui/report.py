@@ -65,7 +65,7 @@ body{font-family:sans-serif;margin:1.5em;color:#222;max-width:1100px}
 h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #aaa;margin-top:2em}
 table{border-collapse:collapse;font-size:.85em;margin:.5em 0}
 td,th{border:1px solid #bbb;padding:2px 6px;text-align:right}th{background:#eee}
-td.l,th.l{text-align:left}.fail{color:#b00000;font-weight:bold}.pass{color:#006400}
+td.l,th.l{text-align:left}.fail{color:#b00000;font-weight:bold}.pass{color:#006400}.uncertain{color:#8a5a00;font-weight:bold}
 pre{background:#f6f6f6;padding:.6em;font-size:.8em;overflow:auto;max-height:30em}
 img{max-width:100%}.note{color:#555;font-size:.85em}
 """
@@ -85,12 +85,13 @@ def rows_table(rows: Sequence[res.Row], without: Sequence[RunData] = ()) -> str:
         out.append(f"<tr><td class=l>{_e(run.test)}</td><td colspan=8 class='l fail'>"
                    f"{_e(why)}</td></tr>")
     for r in rows:
-        cls = "pass" if r.passed else "fail"
+        cls = {"pass": "pass", "uncertain": "uncertain"}.get(r.status, "fail")
         out.append(
             f"<tr><td class=l>{_e(r.test)}</td><td class=l>{_e(r.axis)}</td>"
             f"<td>{r.freq_hz:g}</td><td>{r.target:.2f}</td><td>{r.actual:.2f}</td>"
             f"<td class=l>{_e(r.unit)}</td><td>{r.error_pct:+.2f}</td>"
-            f"<td>{r.offaxis_pct:.2f}</td><td class='l {cls}'>{_e(r.status.upper())}</td></tr>")
+            f"<td>{r.offaxis_pct:.2f}</td><td class='l {cls}' title='u {r.uncertainty:.3g} "
+            f"{_e(r.unit)}, window {r.window_s:g} s'>{_e(r.status.upper())}</td></tr>")
     out.append("</table>")
     return "\n".join(out)
 

@@ -5,7 +5,14 @@ import itertools
 import numpy as np
 import pytest
 
-from microvib.controller.core.drive import evaluate, forces_for, regularised_inverse
+from microvib.controller.core.drive import (
+    Bands,
+    evaluate,
+    forces_for,
+    line_status,
+    regularised_inverse,
+    worst_status,
+)
 from microvib.controller.core.laws import Eq15
 from microvib.proto.testspec import load_tests, parse_spec
 from tests.controller.closedloop import make_loop, model_frf_msg, run_spec
@@ -33,19 +40,47 @@ def test_eq15_newton_step_is_exact_on_a_linear_plant():
     inv = regularised_inverse(h, 1e6).h_inv
     f = forces_for(inv, target) * 1.2  # a 20 % wrong drive
     measured = np.einsum("lij,lj->li", h, f)
-    f1 = Eq15(1.0).update(f, measured, target, inv)
+    f1 = Eq15(1.0, cond_soft=1e9).update(f, measured, target, np.zeros((1, 6)), inv)
     np.testing.assert_allclose(np.einsum("lij,lj->li", h, f1), target, atol=1e-12)
+
+
+def test_eq15_leaves_errors_inside_the_noise_alone():
+    """An error within 2 standard uncertainties gives no correction; a larger one is
+    corrected by the part beyond them; an ill-conditioned line gets a smaller gain."""
+    h = np.broadcast_to(np.eye(6, dtype=complex), (1, 6, 6)).copy()
+    target = np.ones((1, 6), complex)
+    measured = target + np.array([[0.01, 0.05, 0, 0, 0, 0]])
+    u = np.full((1, 6), 0.01)
+    f1 = Eq15(1.0).update(target.copy(), measured, target, u, h)
+    np.testing.assert_allclose(f1 - target, [[0, -0.03, 0, 0, 0, 0]], atol=1e-15)
+    bad = h.copy()
+    bad[0, 0, 0] = 1e3  # cond 1000: gain 1 * 100 / 1000
+    f2 = Eq15(1.0, noise_k=0.0).update(target.copy(), measured, target, u, bad)
+    np.testing.assert_allclose((f2 - target)[0, 1], -0.1 * 0.05 * 1.0, rtol=1e-12)
 
 
 def test_evaluate_signs_and_offaxis():
     targets = np.array([[1.0, 0, 0, 0, 0, 0]], complex)
     measured = np.array([[0.9, 0.01, 0, 0.2, 0, 0]], complex)
-    ev = evaluate(np.array([5.0]), targets, measured, 5.0, 30.0, 0.15)
+    u = np.full((1, 6), 1e-3)
+    ev = evaluate(np.array([5.0]), targets, measured, u, Bands(5.0, 30.0, 0.15), 2.0)
     x, y, rx = ev.results[0], ev.results[1], ev.results[3]
     assert x.error_pct == pytest.approx(-10.0) and x.status == "alarm"
     assert y.offaxis_pct == pytest.approx(1.0) and y.status == "pass"
     assert rx.offaxis_pct == pytest.approx(100 * 0.2 * 0.15 / 1.0)  # alpha r vs a
-    assert ev.worst == "alarm"
+    assert ev.worst == "alarm" and x.uncertainty == 1e-3 and x.window_s == 2.0
+
+
+def test_line_status_takes_the_uncertainty_into_account():
+    """Bands crossed by more than 2 u: alarm / abort; inside by 2 u: pass; else uncertain."""
+    assert line_status(4.0, 0.4, 5.0, 30.0) == "pass"
+    assert line_status(4.5, 0.4, 5.0, 30.0) == "uncertain"
+    assert line_status(5.5, 0.4, 5.0, 30.0) == "uncertain"
+    assert line_status(6.0, 0.4, 5.0, 30.0) == "alarm"
+    assert line_status(40.0, 6.0, 5.0, 30.0) == "alarm"  # could be 28 %: not an abort
+    assert line_status(40.0, 1.0, 5.0, 30.0) == "abort"
+    assert line_status(float("nan"), 0.0, 5.0, 30.0) == "abort"
+    assert worst_status(["pass", "uncertain", "pass"]) == "uncertain"
 
 
 # The paper's Tables 3-5 and the 10 % stiffness argument run against the emulated rig

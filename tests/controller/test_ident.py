@@ -25,8 +25,8 @@ def plan_seconds(plan, fs=5000):
             instr = plan.send(answer)
             if isinstance(instr, Wait):
                 for h in instr.handles:
-                    h.n, h.acc[:] = 1, 0.5
-                    h.finish()
+                    h.done = True
+                    h.phasors = np.full((len(h.freqs_hz), 6), 0.5, complex)
                 answer = instr.handles
                 continue
             assert isinstance(instr, Segment)

@@ -3,6 +3,7 @@
 import numpy as np
 
 from microvib.controller.core import kernels as K
+from microvib.proto import estimation as est
 
 FS = 5000
 FS_UHZ = FS * K.UHZ
@@ -31,7 +32,27 @@ def test_cosine_blend_between_coefficients():
     np.testing.assert_allclose(out[:, 0], 2.0 * s, atol=1e-12)
 
 
-def test_demodulation_recovers_amplitude_and_phase():
+def _fit(sig, freqs, k0, taper="rect", block=125):
+    """The PLC's streaming accumulation, block by block as feedback arrives, then the fit."""
+    proj = np.zeros((len(freqs), sig.shape[1]), complex)
+    moments = np.zeros((3, sig.shape[1]))
+    z, rot = np.zeros(len(freqs), complex), np.zeros(len(freqs), complex)
+    got = 0
+    for b in range(0, len(sig), block):
+        got += K.lsq_block(k0 + b, sig[b:b + block], K.to_uhz(freqs), k0, k0 + len(sig),
+                           FS_UHZ, taper == "hann", proj, moments, z, rot)
+    assert got == len(sig)
+    anchor = est.anchors(freqs, k0, FS)
+    basis = est.fit_basis(freqs, len(sig), FS, taper)
+    return est.solve(basis, proj * anchor[:, None], moments, anchor, k0)
+
+
+def _lines(amp, freqs, k):
+    return sum((amp[i][None, :] * np.exp(2j * np.pi * ((f * k) % FS) / FS)[:, None]).real
+               for i, f in enumerate(freqs))
+
+
+def test_streaming_fit_recovers_amplitude_and_phase():
     freqs = np.array([20.0, 150.0, 300.0])
     amp = np.array([[0.3 * np.exp(0.4j), 1.0, 2.0j, 0.0, 0.1, 5.0],
                     [1.0, 0.0, 0.7 * np.exp(-2j), 3.0, 0.0, 0.2],
@@ -39,33 +60,35 @@ def test_demodulation_recovers_amplitude_and_phase():
     k0 = 10_000_000_017
     n = K.window_ticks(freqs, FS, 0.1, 2.0)
     assert n == 500  # 0.1 s: an integer number of periods of 20, 150 and 300 Hz
-    k = np.arange(k0, k0 + n)
-    sig = sum((amp[i][None, :] * np.exp(2j * np.pi * ((f * k) % FS) / FS)[:, None]).real
-              for i, f in enumerate(freqs))
-    acc = np.zeros((3, 6), complex)
-    z, rot = np.zeros(3, complex), np.zeros(3, complex)
-    got = 0
-    for b in range(0, n, 125):  # block by block, as feedback arrives
-        got += K.demod_block(k0 + b, sig[b:b + 125], K.to_uhz(freqs), k0, k0 + n, FS_UHZ, acc,
-                             z, rot)
-    assert got == n
-    np.testing.assert_allclose(2 * acc / n, amp, atol=1e-10)
+    fit = _fit(_lines(amp, freqs, np.arange(k0, k0 + n)) + 0.2, freqs, k0)
+    np.testing.assert_allclose(fit.phasors, amp, atol=1e-10)
+    np.testing.assert_allclose(fit.dc, 0.2, atol=1e-10)
 
 
-def _demod(kernel, sig, freqs, k0, block=250):
-    acc = np.zeros((len(freqs), sig.shape[1]), complex)
-    z, rot = np.zeros(len(freqs), complex), np.zeros(len(freqs), complex)
-    norm = 0.0
-    for b in range(0, len(sig), block):
-        norm += kernel(k0 + b, sig[b:b + block], K.to_uhz(freqs), k0, k0 + len(sig), FS_UHZ,
-                       acc, z, rot)
-    return 2 * acc / norm
+def test_streaming_fit_equals_the_batch_fit_on_incommensurate_lines():
+    """7.4535 and 33 Hz share no short whole-period window: the joint fit has no leakage
+    (a 1 mg line beside a 50 mg one), streaming and batch agree, with noise and drift."""
+    freqs = np.array([7.4535, 33.0])
+    amp = np.zeros((2, 6), complex)
+    amp[0, 0], amp[1, 1] = 1e-3 * 9.80665, 50e-3 * 9.80665 * np.exp(1j)
+    k0 = 3_000_000_001
+    k = np.arange(k0, k0 + 7000)
+    sig = _lines(amp, freqs, k) + 1e-4 * (k - k0)[:, None] / 7000
+    fit = _fit(sig, freqs, k0)
+    np.testing.assert_allclose(fit.phasors, amp, atol=1e-11)
+    noisy = sig + 1e-5 * np.random.default_rng(3).standard_normal(sig.shape)
+    for taper in ("rect", "hann"):
+        a, b = _fit(noisy, freqs, k0, taper), est.fit_lines(noisy, k0, freqs, FS, taper)
+        np.testing.assert_allclose(a.phasors, b.phasors, atol=1e-13)
+        # the residual is sum x^2 - theta . b: at 50 mg over 10 ug of noise the
+        # subtraction keeps about six digits, plenty for an uncertainty
+        np.testing.assert_allclose(a.u_noise, b.u_noise, rtol=1e-4)
 
 
-def test_hann_demodulation_is_exact_and_rejects_a_ringing_mode():
+def test_hann_fit_is_exact_and_rejects_a_ringing_mode():
     """A 5 Hz line over 20 periods plus a decaying 4.15 Hz ring (a suspension mode
-    excited by a transient) of the same size: the Hann window recovers the line within
-    1 % (0.5 %), the rectangular one misses by 5 %."""
+    excited by a transient) of the same size: the Hann-weighted fit recovers the line
+    within 1 %, the rectangular one misses by more."""
     freqs = np.array([5.0])
     k0 = 7_000_000_123
     k = np.arange(k0, k0 + 20_000)
@@ -74,11 +97,12 @@ def test_hann_demodulation_is_exact_and_rejects_a_ringing_mode():
     line = c * np.exp(2j * np.pi * ((5 * k) % FS) / FS)
     ring = 0.3 * np.exp(-t / 2.8) * np.cos(2 * np.pi * 4.15 * t + 1.0)
     sig = np.stack([line.real, line.real + ring], axis=1)
-    for kernel in (K.demod_block, K.demod_block_hann):
-        np.testing.assert_allclose(_demod(kernel, sig, freqs, k0)[0, 0], c, atol=1e-12)
-    err = {kern.__name__: abs(_demod(kern, sig, freqs, k0)[0, 1] / c - 1)
-           for kern in (K.demod_block, K.demod_block_hann)}
-    assert err["demod_block_hann"] < 0.01 < 0.04 < err["demod_block"], err  # 0.5 %, 5.3 %
+    err = {}
+    for taper in ("rect", "hann"):
+        fit = _fit(sig, freqs, k0, taper, block=250)
+        np.testing.assert_allclose(fit.phasors[0, 0], c, atol=1e-12)
+        err[taper] = abs(fit.phasors[0, 1] / c - 1)
+    assert err["hann"] < 0.01 < err["rect"], err
 
 
 def test_window_ticks_and_peaks():

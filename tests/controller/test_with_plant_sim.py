@@ -149,20 +149,26 @@ def test_abort_band_on_the_emulated_rig_ramps_down_with_its_cause():
 
 
 def test_force_over_the_limit_refused_before_motion_on_the_emulated_rig():
-    """The lab's order: LoadTest (no FRF yet, nothing to predict), Identify, Start. A test
-    whose drive needs more than the 45 N peak force (y 10 Hz at 250 mg: ~54 N on a leg) is
-    refused at Start, naming the leg and the line, and nothing moves; LoadTest refuses it
-    too once the FRF is known."""
+    """The lab's order: LoadTest, Identify, Start. A test whose drive needs more than the
+    45 N peak force (y 10 Hz at 250 mg: ~54 N on a leg) is refused at LoadTest already,
+    from the rig's model (PlantInfo.model_*), naming every leg over the limit; once an FRF
+    is identified, Start (and LoadTest) refuse it from that FRF, and nothing moves."""
     loop = SimLoop(RIG)
     big = parse_spec({"name": "y10-big", "lines": [{"freq_hz": 10.0, "y_mg": 250.0}]})
-    assert loop.command(m.LoadTest(schema=S, spec_json=big.model_dump_json())).ok
+    r = loop.command(m.LoadTest(schema=S, spec_json=big.model_dump_json()))
+    assert not r.ok and "model FRF" in r.error and "peak force" in r.error, r.error
+    assert len({v["leg"] for v in r.data["violations"]}) >= 2
+    small = big.model_copy(update={"lines": [big.lines[0].model_copy(update={"y_mg": 50.0})]})
+    assert loop.command(m.LoadTest(schema=S, spec_json=small.model_dump_json())).ok
     identify(loop.plc, loop, "stepped")
     assert loop.max_force <= big.identification.level * 45.0 + 1e-9  # level * peak force
+    loop.plc.spec = big  # as if loaded before the limits were known: Start still refuses
     loop.seconds(1.0)
     loop.max_force = 0.0
     r = loop.command(m.Start(schema=S))
     assert not r.ok and r.field == "spec.lines.0", r
     assert "peak force" in r.error and "10 Hz" in r.error and "leg " in r.error, r.error
+    assert "identified FRF" in r.error
     loop.seconds(2.0)
     assert loop.max_force == 0.0 and loop.plc.seq.value == "READY"
     r = loop.command(m.LoadTest(schema=S, spec_json=big.model_dump_json()))
@@ -171,8 +177,8 @@ def test_force_over_the_limit_refused_before_motion_on_the_emulated_rig():
 
 def test_identification_on_a_short_stroke_rig():
     """A rig with +/-0.4 mm of stroke: the stepped probe scales the 5 Hz excitation down
-    and identifies without end-stop contact; the multisine (no probe) moves the legs
-    0.25 mm, beyond half the stroke, and is refused (ABORTED, no FRF) with its cause."""
+    and identifies without end-stop contact; so does the multisine's probe (without it the
+    multisine moved the legs 0.25 mm, beyond half the stroke, and was refused)."""
     short = RIG.model_copy(update={"actuator": RIG.actuator.model_copy(
         update={"stroke_m": 0.4e-3})})
     spec = parse_spec({"name": "s", "lines": [{"freq_hz": 5.0, "x_mg": 10.0}]})
@@ -181,7 +187,5 @@ def test_identification_on_a_short_stroke_rig():
     frf = identify(loop.plc, loop, "stepped")
     assert loop.endstop_legs == 0 and frf.info["max_leg_disp_m"] < 0.15e-3
     loop = SimLoop(short)
-    assert loop.command(m.Identify(schema=S, method="multisine")).ok
-    loop.run_until(lambda: loop.plc.seq.value not in ("IDENTIFYING", "RAMP_DOWN"), 100)
-    assert loop.plc.seq.value == "ABORTED" and loop.plc.frf is None
-    assert "identification excitation moved a leg" in loop.plc.fault_cause
+    frf = identify(loop.plc, loop, "multisine")
+    assert loop.endstop_legs == 0 and frf.info["max_leg_disp_m"] < 0.25 * 0.4e-3

@@ -13,6 +13,7 @@ import numpy as np
 from microvib.daq.core.channels import ChannelTable
 from microvib.proto import messages as m
 from microvib.proto.codec import pack_array
+from microvib.proto.estimation import fit_lines
 
 G_M_S2 = 9.80665
 MG = G_M_S2 * 1e-3
@@ -79,3 +80,10 @@ def sensor_block(seq: int, k0: int, volts: np.ndarray) -> m.SensorBlock:
     n, c = volts.shape
     return m.SensorBlock(schema=m.SCHEMA_VERSION, seq=seq, k0=k0, n_ticks=n, n_channels=c,
                          volts=pack_array(volts))
+
+
+def demodulate(x: np.ndarray, k_start: int, freq_hz: float, fs: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitude (C,) and phase (C,) rad of x (N, C) at one line (the shared joint fit)."""
+    fit = fit_lines(x, k_start, np.array([freq_hz]), fs)
+    return np.abs(fit.phasors[0]), np.angle(fit.phasors[0])

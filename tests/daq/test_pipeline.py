@@ -7,9 +7,9 @@ import pytest
 
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.health import HealthSettings
-from microvib.daq.core.lines import demodulate
 from microvib.daq.core.pipeline import Accel6Pipeline
 from microvib.daq.core.reduction import SpanError
+from microvib.proto.estimation import fit_lines
 from tests.daq.helpers import FS, MG, rigid_motion, sensor_volts, triax_channels
 
 B = 250
@@ -79,8 +79,8 @@ def test_dead_channel_detected_within_0p1_s_and_excluded(stuck_v: float) -> None
     k_after = ch.k + B  # from the block after detection on (est row = tick)
     after = slice(k_after, None)
     n = (est.shape[0] - k_after) // 500 * 500  # whole periods of 10 and 150 Hz
-    for f, amp, _ in LINES:
-        got, _ = demodulate(est[k_after:k_after + n], k_after, f, FS)
+    fit = fit_lines(est[k_after:k_after + n], k_after, np.array([f for f, _, _ in LINES]), FS)
+    for (f, amp, _), got in zip(LINES, np.abs(fit.phasors), strict=True):
         assert np.all(np.abs(got - amp) <= 0.01 * amp), (f, got / amp - 1)
     # without noise the degraded set is exact sample by sample but for the neglected
     # centripetal term, which an asymmetric set no longer rejects (~1e-4 here)

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from microvib.daq.core.channels import ChannelTable
-from microvib.daq.core.lines import demodulate, line_sigma
+from microvib.daq.core.lines import line_sigma
 from microvib.daq.core.pipeline import Accel6Pipeline
 from microvib.plant_sim.core.info import plant_info
 from microvib.plant_sim.core.inverse_dynamics import rig_line_forces_n
 from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import load_rig
-from tests.daq.helpers import FS, MG
+from tests.daq.helpers import FS, MG, demodulate
 
 B = 250
 # The paper's largest levels, one line each: z 100.71 mg at 100 Hz (Table 3), rz 7316

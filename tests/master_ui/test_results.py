@@ -41,9 +41,11 @@ def test_json_has_exactly_the_documented_layout():
     rows = res.rows_from_results(_results([_line("x", 5.0, 90 * MG, 81.7 * MG, err=-9.2)]))
     doc = res.run_json(res.RunSummary("paper-table3", 0, "stepped", 12.3, 40.0, 0.5), rows)
     assert json.loads(json.dumps(doc)) == doc
-    assert set(doc) == {"test", "lines", "iterations", "identification", "timing"}
+    assert set(doc) == {"test", "status", "lines", "iterations", "identification", "timing"}
     assert set(doc["lines"][0]) == {"axis", "freq_hz", "target", "actual", "unit",
-                                    "error_pct", "offaxis_pct"}
+                                    "error_pct", "offaxis_pct", "status", "uncertainty",
+                                    "window_s"}
+    assert doc["status"] == doc["lines"][0]["status"] == "pass"
     assert doc["identification"] == {"method": "stepped", "emulated_s": 12.3}
     assert doc["timing"] == {"emulated_s": 40.0, "wall_s": 0.5}
     assert doc["lines"][0]["unit"] == "mg"
@@ -69,3 +71,21 @@ def test_bands_include_offaxis_lines():
     bad = _results([_line("x", 5.0, MG, MG), _line("y", 5.0, 0.0, MG, off=100, status="abort")])
     assert res.all_within_bands([ok])
     assert not res.all_within_bands([ok, bad])
+
+
+def test_one_verdict_a_row_carries_the_worst_of_its_line():
+    """An off-axis alarm at a line makes that line's row ALARM (the table said PASS while
+    the HDF5 rows said alarm); the JSON, the run status and the exit code follow it."""
+    msg = _results([_line("x", 5.0, MG, MG), _line("y", 5.0, 0.0, 0.06 * MG, off=6.0,
+                                                   status="alarm"),
+                    _line("z", 9.0, MG, MG, status="uncertain")])
+    rows = res.rows_from_results(msg)
+    assert [r.status for r in rows] == ["alarm", "uncertain"]
+    status = res.run_status([msg], [])
+    doc = res.run_json(res.RunSummary("t", 0, "stepped", 1.0, 2.0, 0.1), rows, status)
+    assert status == doc["status"] == "alarm" and res.exit_code(status) == 1
+    text = res.table_text(rows)
+    assert "ALARM" in text and "UNCERTAIN" in text and "0/2 pass, 1 uncertain, 1 alarm" in text
+    only_uncertain = _results([_line("z", 9.0, MG, MG, status="uncertain")])
+    assert res.exit_code(res.run_status([only_uncertain], [])) == 0
+    assert res.exit_code(res.run_status([], ["aborted"])) == 3

@@ -53,29 +53,38 @@ def test_table5_json_csv_html(tmp_path) -> None:
 
 @pytest.mark.integration
 def test_alarm_then_abort_rows(tmp_path) -> None:
-    """Row 1 ends DONE outside its (tiny) alarm band; row 2 crosses its abort band: exit 3,
-    and the JSON still holds row 1."""
+    """A drive from a model FRF of a 50 kg rig on the 39 kg one misses 40 Hz by ~28 %:
+    row 1 ends DONE outside its alarm band (ALARM), row 2 crosses its abort band: exit 3,
+    the JSON still holds row 1 with its status and the run's."""
+    paper = (Path(run_cli.__file__).parents[2] / "plant_sim" / "rigs" / "paper.toml")
+    (tmp_path / "heavy.toml").write_text(paper.read_text().replace("mass_kg = 39.0",
+                                                                   "mass_kg = 50.0"))
+    frf = subprocess.run([sys.executable, "-m", "microvib.cli", "frf-model", "--rig",
+                          "heavy.toml", "--freqs", "40", "--json"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120, check=True)
+    (tmp_path / "heavy-frf.json").write_text(frf.stdout)
     (tmp_path / "two.toml").write_text("""
 [defaults]
 ramp_s = 0.2
 settle_s = 0.5
 dwell_s = 0.5
-identification = { method = "stepped", settle_s = 0.5, periods = 10 }
 
 [[rows]]
 name = "alarm"
-alarm_pct = 0.0001
+alarm_pct = 5.0
+abort_pct = 60.0
 lines = [{ freq_hz = 40.0, x_mg = 20.0 }]
 
 [[rows]]
 name = "abort"
-alarm_pct = 0.0001
-abort_pct = 0.0001
+alarm_pct = 5.0
+abort_pct = 15.0
 lines = [{ freq_hz = 40.0, x_mg = 20.0 }]
 """)
-    out = _run(["two.toml", "--json", "r.json"], tmp_path)
+    out = _run(["two.toml", "--frf", "heavy-frf.json", "--json", "r.json"], tmp_path)
     assert out.returncode == 3, out.stdout + out.stderr
     assert "abort ended ABORTED" in out.stderr
     doc = json.loads((tmp_path / "r.json").read_text())
     assert [x["axis"] for x in doc["lines"]][:1] == ["x"]
+    assert doc["lines"][0]["status"] == "alarm" and doc["status"] == "aborted"
     assert "ALARM" in out.stdout

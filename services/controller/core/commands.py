@@ -12,10 +12,24 @@ import numpy as np
 
 from microvib.controller.core.drive import forces_for, regularised_inverse
 from microvib.controller.core.frf import frf_from_msg
-from microvib.controller.core.ident import IdentConfig, band_grid, multisine_plan, stepped_plan
+from microvib.controller.core.ident import (
+    IdentConfig,
+    band_grid,
+    mode_lines,
+    multisine_lines,
+    multisine_plan,
+    on_grid,
+    stepped_plan,
+)
 from microvib.controller.core.jog import jog_plan
 from microvib.controller.core.kernels import window_ticks
 from microvib.controller.core.laws import Eq15
+from microvib.controller.core.premotion import (
+    drive_prediction,
+    ident_prediction,
+    rig_model,
+    rig_modes,
+)
 from microvib.controller.core.run import RunConfig, test_plan
 from microvib.controller.core.runs import peak_limits
 from microvib.controller.core.states import Io, Runtime, Seq, is_active
@@ -41,14 +55,18 @@ from microvib.proto.testspec import (
     TestSpec,
     check_drive_limits,
     check_for_rig,
+    issues_data,
+    issues_text,
     parse_spec,
 )
 
 
 class Refused(Exception):
-    def __init__(self, error: str, field: str = "") -> None:
+    """A refusal: why, the field to blame, and data for the reply (e.g. every violation)."""
+
+    def __init__(self, error: str, field: str = "", data: dict | None = None) -> None:
         super().__init__(error)
-        self.error, self.field = error, field
+        self.error, self.field, self.data = error, field, data or {}
 
 
 class CommandsMixin:
@@ -63,7 +81,7 @@ class CommandsMixin:
         except Refused as exc:
             self.counters["refused"] += 1
             return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
-                            error=exc.error, field=exc.field)
+                            error=exc.error, field=exc.field, data=exc.data)
         except Exception as exc:  # a bug answered, not raised into the shell
             self.counters["refused"] += 1
             return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
@@ -107,18 +125,40 @@ class CommandsMixin:
 
     # --- tests ---------------------------------------------------------------------------
     def _issues(self: Any, spec: TestSpec) -> tuple[list, dict]:
+        """Band and budget problems, and every limit the drive is predicted to break: from
+        the identified FRF when it covers the lines, else from the rig's model (before
+        anything moves), else (no model) not yet. pred: premotion.drive_prediction's."""
         issues, pred = [], {}
-        if self.info is not None:
-            issues += check_for_rig(spec, self.info.band_hz, self.s.max_test_lines)
+        if self.info is None:
+            return issues, pred
+        issues += check_for_rig(spec, self.info.band_hz, self.s.max_test_lines)
         freqs = spec.freqs_hz()
-        if self.info is not None and self.frf is not None and not self.frf.covers(freqs):
-            inv = regularised_inverse(self.frf.at(freqs), self.s.reg_cond_max)
-            f0 = forces_for(inv.h_inv, spec.targets_si())
-            issues += check_drive_limits(freqs, f0, spec.targets_si(), self.jacobian,
-                                         self.info.limits, self.s.force_margin)
-            pred = {"cond": inv.cond.tolist(), "regularised": inv.regularised.tolist(),
-                    "peak_force_n": np.abs(f0).sum(axis=0).tolist()}
-        return issues, pred
+        model = rig_model(self.info, self.jacobian)
+        if self.frf is not None and not self.frf.covers(freqs):
+            h, source = self.frf.at(freqs), f"identified FRF ({self.frf.method})"
+        elif model is not None:
+            h, source = model.frf(freqs), "model FRF"
+        else:
+            return issues, pred
+        more, pred = drive_prediction(freqs, h, spec.targets_si(), self.jacobian,
+                                      self.info.limits, self.s.force_margin,
+                                      self.s.reg_cond_max, source)
+        return issues + more, pred
+
+    def _frf_fill(self: Any, freqs: np.ndarray) -> list[dict]:
+        """How the FRF gives each test line (Frf.fill_notes as dicts); [] without an FRF."""
+        if self.frf is None:
+            return []
+        modes, _ = rig_modes(self.info, rig_model(self.info, self.jacobian),
+                             self.s.mode_zeta_default)
+        return [n.to_dict() for n in self.frf.fill_notes(freqs, modes,
+                                                         self.s.frf_fill_jump_ratio)]
+
+    def _refuse(self: Any, issues: list, pred: dict) -> None:
+        """Refuse naming every issue; the reply's data carries them ("violations", each a
+        SpecIssue as a dict) and the predictions they came from ("predicted")."""
+        raise Refused(issues_text(issues), f"spec.{issues[0].field}",
+                      {"violations": issues_data(issues), "predicted": pred})
 
     def _cmd_load(self: Any, text: str, k: int, load: bool) -> dict:
         try:
@@ -126,8 +166,13 @@ class CommandsMixin:
         except SpecError as exc:
             raise Refused(exc.message, f"spec.{exc.field}" if exc.field else "spec") from None
         issues, pred = self._issues(spec)
+        ident_pred: dict = {}
+        if self.info is not None:  # the spec's own identification moves the rig first
+            method = spec.identification.method
+            more, ident_pred = self._ident_issues(self._ident_config(method, spec), method)
+            issues += more
         if issues:
-            raise Refused(issues[0].message, f"spec.{issues[0].field}")
+            self._refuse(issues, {"test": pred, "identification": ident_pred})
         if load:
             if is_active(self.seq):
                 raise Refused(f"sequencer {self.seq.value}: cannot load a test now")
@@ -136,7 +181,9 @@ class CommandsMixin:
                 self._seq_to(self._idle_state(), k, f"test {spec.name} loaded")
             self._event(k, "test_loaded", f"test {spec.name} loaded ({len(spec.lines)} "
                         f"lines)", name=spec.name)
-        return {"name": spec.name, "lines_hz": spec.freqs_hz().tolist(), "predicted": pred}
+        return {"name": spec.name, "lines_hz": spec.freqs_hz().tolist(), "predicted": pred,
+                "predicted_identification": ident_pred,
+                "frf_fill": self._frf_fill(spec.freqs_hz())}
 
     def _movable(self: Any, allowed: tuple[Seq, ...]) -> None:
         if self.runtime != Runtime.RUN:
@@ -151,13 +198,21 @@ class CommandsMixin:
     def _cmd_identify(self: Any, method: str, k: int) -> dict:
         self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
         cfg = self._ident_config(method)
+        # before anything moves: the excitation itself, and the loaded test's drive
+        issues, spec_pred = self._issues(self.spec) if self.spec is not None else ([], {})
+        more, pred = self._ident_issues(cfg, method)
+        if issues + more:
+            self._refuse(issues + more, {"identification": pred, "test": spec_pred})
         plan = stepped_plan(cfg) if method == "stepped" else multisine_plan(cfg)
         self.engine.start(plan, self.k_next)
         self.peak_limit = peak_limits(None, self.s)
         name = self.spec.name if self.spec is not None else "identify"
-        run = self._begin_run("identification", name, cfg.freqs_hz, k, {"method": method})
+        run = self._begin_run("identification", name, cfg.freqs_hz, k, {
+            "method": method, "window_s": (cfg.window_ticks or cfg.base_period_ticks) / self.fs
+            if method == "multisine" else None})
         self._seq_to(Seq.IDENTIFYING, k, f"{method}, {len(cfg.freqs_hz)} lines")
-        return {"run_uid": run.uid, "lines_hz": cfg.freqs_hz.tolist(), "method": method}
+        return {"run_uid": run.uid, "lines_hz": cfg.freqs_hz.tolist(), "method": method,
+                "predicted": pred}
 
     def _cmd_jog(self: Any, cmd: Jog, k: int) -> dict:
         self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
@@ -177,9 +232,24 @@ class CommandsMixin:
         self._seq_to(Seq.JOGGING, k, f"jog leg {cmd.leg} at {cmd.freq_hz:g} Hz")
         return {"run_uid": run.uid, "duration_ticks": duration}
 
-    def _ident_config(self: Any, method: str) -> IdentConfig:
-        ident = self.spec.identification if self.spec is not None else IdentSpec()
-        lines = self.spec.freqs_hz() if self.spec is not None else None
+    def _ident_issues(self: Any, cfg: IdentConfig, method: str) -> tuple[list, dict]:
+        """The identification excitation's predicted limit violations and prediction
+        (premotion.ident_prediction), from the rig's model, else from an FRF identified
+        over these lines; nothing to predict from: ([], {})."""
+        model = rig_model(self.info, self.jacobian)
+        if model is not None:
+            h, source = model.frf(cfg.freqs_hz), "model FRF"
+        elif self.frf is not None and not self.frf.covers(cfg.freqs_hz):
+            h, source = self.frf.at(cfg.freqs_hz), f"identified FRF ({self.frf.method})"
+        else:
+            return [], {}
+        return ident_prediction(cfg, method, h, self.info.limits, self.s.force_margin, source)
+
+    def _ident_config(self: Any, method: str, spec: TestSpec | None = None) -> IdentConfig:
+        """The plan's configuration for `spec` (default: the loaded test; none: the band)."""
+        spec = spec if spec is not None else self.spec
+        ident = spec.identification if spec is not None else IdentSpec()
+        lines = spec.freqs_hz() if spec is not None else None
         s, fs = self.s, self.fs
         band = (max(s.multisine_band_hz[0], self.info.band_hz[0]),
                 min(s.multisine_band_hz[1], self.info.band_hz[1]))
@@ -198,11 +268,32 @@ class CommandsMixin:
             return IdentConfig(freqs_hz=np.sort(freqs), settle_ticks=round(ident.settle_s * fs),
                                periods=ident.periods, blend_ticks=round(s.stepped_blend_s * fs),
                                taper=s.stepped_taper, **common)
-        freqs = band_grid(band, s.multisine_lines, s.multisine_period_s, lines)
-        return IdentConfig(freqs_hz=freqs, settle_ticks=round(s.multisine_settle_s * fs),
+        freqs, settle_s = self._multisine_lines(band, lines)
+        coarse = bool(np.all(on_grid(freqs, 1.0 / s.multisine_period_s)))
+        n0 = round(s.multisine_period_s * fs)
+        return IdentConfig(freqs_hz=freqs, settle_ticks=round(settle_s * fs),
                            periods=s.multisine_periods,
-                           blend_ticks=round(s.multisine_blend_s * fs),
-                           base_period_ticks=round(s.multisine_period_s * fs), **common)
+                           blend_ticks=round(s.multisine_blend_s * fs), base_period_ticks=n0,
+                           window_ticks=0 if coarse else s.multisine_window_periods * n0,
+                           **common)
+
+    def _multisine_lines(self: Any, band: tuple[float, float], lines: np.ndarray | None
+                         ) -> tuple[np.ndarray, float]:
+        """The multisine's lines (Hz) and settle (s): the band grid, every test line, and
+        lines around the in-band modes (mode_lines) on the fine grid of a window of
+        multisine_window_periods base periods; an in-band mode rings at the lines beside
+        it, so the settle lasts until it has died away."""
+        s = self.s
+        fine_df = 1.0 / (s.multisine_window_periods * s.multisine_period_s)
+        modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
+                                 s.mode_zeta_default) if s.multisine_refine_modes else ([], [])
+        inband = [(f, z) for f, z in zip(modes, zetas, strict=True) if band[0] <= f <= band[1]]
+        extra = mode_lines(band, np.array([f for f, _ in inband]),
+                           np.array([z for _, z in inband]), fine_df)
+        freqs = multisine_lines(band_grid(band, s.multisine_lines, s.multisine_period_s),
+                                lines, extra, band, fine_df)
+        tau_s = max([1.0 / (2 * np.pi * f * max(z, 1e-3)) for f, z in inband], default=0.0)
+        return freqs, max(s.multisine_settle_s, s.multisine_mode_settle_tau * tau_s)
 
     def _cmd_load_frf(self: Any, msg: object, k: int) -> dict:
         if is_active(self.seq):
@@ -226,26 +317,31 @@ class CommandsMixin:
         freqs = spec.freqs_hz()
         if self.frf is None or self.frf.covers(freqs):
             raise Refused("the FRF does not cover the test's lines: Identify or LoadFrf")
-        issues, _ = self._issues(spec)
+        issues, pred = self._issues(spec)
         if issues:
-            raise Refused(issues[0].message, f"spec.{issues[0].field}")
+            self._refuse(issues, {"test": pred})
+        fill = self._frf_fill(freqs)
         inv = regularised_inverse(self.frf.at(freqs), self.s.reg_cond_max)
         targets = spec.targets_si()
         n_iter = spec.iteration.count if iterations is None else iterations
         cfg = RunConfig(freqs, targets, forces_for(inv.h_inv, targets), inv.h_inv,
-                        Eq15(spec.iteration.gain), n_iter, spec.iteration.tolerance_pct,
-                        Eq15(self.s.online_gain) if spec.iteration.online else None,
+                        self._law(spec.iteration.gain), n_iter, spec.iteration.tolerance_pct,
+                        self._law(self.s.online_gain) if spec.iteration.online else None,
                         round(spec.ramp_s * self.fs), round(spec.settle_s * self.fs),
                         round(spec.dwell_s * self.fs), self._window(freqs),
-                        self.s.offaxis_ref_radius_m)
+                        self.s.offaxis_ref_radius_m, self.cal_budget, self.fs)
         self.engine.start(test_plan(cfg, self._report, self._force_check(freqs, targets)),
                           self.k_next)
         self.peak_limit = peak_limits(spec, self.s)
         run = self._begin_run("test", spec.name, freqs, k, {
             "iterations": n_iter, "frf_method": self.frf.method, "cond": inv.cond.tolist(),
-            "regularised": inv.regularised.tolist()})
+            "regularised": inv.regularised.tolist(), "frf_fill": fill})
         self._seq_to(Seq.RAMP_UP, k, f"test {spec.name}")
-        return {"run_uid": run.uid, "iterations": n_iter, "cond": inv.cond.tolist()}
+        return {"run_uid": run.uid, "iterations": n_iter, "cond": inv.cond.tolist(),
+                "frf_fill": fill}
+
+    def _law(self: Any, gain: float) -> Eq15:
+        return Eq15(gain, self.s.iteration_noise_k, self.s.iteration_cond_soft)
 
     def _window(self: Any, freqs: np.ndarray) -> int:
         s = self.s

@@ -46,7 +46,30 @@ class LineEval:
     worst_text: str
 
 
-_RANK = {"pass": 0, "alarm": 1, "abort": 2}
+STATUSES = ("pass", "uncertain", "alarm", "abort")
+_RANK = {s: i for i, s in enumerate(STATUSES)}
+COVERAGE_K = 2.0  # a band is crossed when the deviation exceeds it by k standard uncertainties
+
+
+def worst_status(statuses: list[str]) -> str:
+    """The most severe of `statuses` (pass < uncertain < alarm < abort); "pass" if none."""
+    return max(statuses, key=_RANK.__getitem__, default="pass")
+
+
+def line_status(dev_pct: float, u_pct: float, alarm_pct: float, abort_pct: float) -> str:
+    """The verdict of one axis at one line from its deviation and standard uncertainty
+    (both in % of the reference): abort / alarm when the deviation exceeds the band by
+    more than COVERAGE_K u, pass when it stays below the alarm band by that much,
+    uncertain when the alarm band lies inside the interval (the noise cannot decide)."""
+    if not np.isfinite(dev_pct):
+        return "abort"
+    u = u_pct if np.isfinite(u_pct) else np.inf
+    lo, hi = dev_pct - COVERAGE_K * u, dev_pct + COVERAGE_K * u
+    if lo > abort_pct:
+        return "abort"
+    if lo > alarm_pct:
+        return "alarm"
+    return "pass" if hi <= alarm_pct else "uncertain"
 
 
 def _refs(target_amp: np.ndarray, ref_radius_m: float) -> np.ndarray:
@@ -57,17 +80,31 @@ def _refs(target_amp: np.ndarray, ref_radius_m: float) -> np.ndarray:
     return np.array([t_ref] * 3 + [r_ref] * 3)
 
 
+@dataclass(frozen=True)
+class Bands:
+    """alarm_pct, abort_pct: the spec's bands; ref_radius_m converts between kinds."""
+
+    alarm_pct: float
+    abort_pct: float
+    ref_radius_m: float
+
+
 def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
-             alarm_pct: float, abort_pct: float, ref_radius_m: float) -> LineEval:
-    """Compare measured phasors (L, 6) with targets (L, 6) (both SI, complex)."""
+             uncertainty: np.ndarray, bands: Bands, window_s: float = 0.0,
+             window_k0: int = -1) -> LineEval:
+    """Compare measured phasors (L, 6) with targets (L, 6) (both SI, complex), given the
+    standard uncertainty (L, 6) SI of each measured amplitude and the estimate's window
+    (window_s long from tick window_k0)."""
     results: list[LineResult] = []
     worst, worst_text, max_err, max_off = "pass", "", 0.0, 0.0
     for i, f in enumerate(freqs_hz):
         amp_t = np.abs(targets_si[i])
-        refs = _refs(amp_t, ref_radius_m)
+        refs = _refs(amp_t, bands.ref_radius_m)
         for a, axis in enumerate(AXES):
             actual = float(abs(measured[i, a]))
+            u = float(uncertainty[i, a])
             err = off = 0.0
+            ref = amp_t[a] if amp_t[a] > 0 else refs[a]
             if amp_t[a] > 0:
                 err = 100.0 * (actual - amp_t[a]) / amp_t[a]
                 dev = abs(err)
@@ -76,27 +113,29 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
                 off = 100.0 * actual / refs[a] if refs[a] > 0 else 0.0
                 dev = off
                 max_off = max(max_off, off)
-            if not np.isfinite(dev):
-                dev = np.inf
-            status = "abort" if dev > abort_pct else "alarm" if dev > alarm_pct else "pass"
+            u_pct = 100.0 * u / ref if ref > 0 else 0.0
+            status = line_status(dev, u_pct, bands.alarm_pct, bands.abort_pct)
             if _RANK[status] > _RANK[worst]:
                 worst = status
                 kind = "error" if amp_t[a] > 0 else "off-axis residual"
-                worst_text = f"line {f:g} Hz axis {axis}: {kind} {dev:.2f} %"
+                worst_text = (f"line {f:g} Hz axis {axis}: {kind} {dev:.2f} % "
+                              f"(u {u_pct:.2g} %)")
             results.append(LineResult(axis=axis, freq_hz=float(f), target=float(amp_t[a]),
                                       actual=actual, phase_rad=float(np.angle(measured[i, a])),
                                       error_pct=float(err), offaxis_pct=float(off),
-                                      status=status))
+                                      status=status, uncertainty=u, window_s=window_s,
+                                      window_k0=window_k0))
     return LineEval(results, worst, max_err, max_off, worst_text)
 
 
-def max_rel_error_pct(targets_si: np.ndarray, measured: np.ndarray, ref_radius_m: float
-                      ) -> float:
-    """Largest |A_meas - A| over all axes and lines, in % of the axis's target (or, for a
-    zero-target axis, of its off-axis reference): the iteration's tolerance measure."""
-    worst = 0.0
+def error_excess(targets_si: np.ndarray, measured: np.ndarray, uncertainty: np.ndarray,
+                 ref_radius_m: float, k: float = COVERAGE_K) -> np.ndarray:
+    """(L, 6): the error |A_meas - A| beyond k standard uncertainties (0 inside them), in %
+    of the axis's target (or, for a zero-target axis, of its off-axis reference)."""
+    out = np.zeros(targets_si.shape)
     for i in range(targets_si.shape[0]):
         amp = np.abs(targets_si[i])
         ref = np.where(amp > 0, amp, _refs(amp, ref_radius_m))
-        worst = max(worst, float(np.max(np.abs(measured[i] - targets_si[i]) / ref)))
-    return 100.0 * worst
+        excess = np.maximum(np.abs(measured[i] - targets_si[i]) - k * uncertainty[i], 0.0)
+        out[i] = 100.0 * excess / ref
+    return out

@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 
 from microvib.controller.core import kernels as K
+from microvib.proto import estimation as est
+from microvib.proto.estimation import LineFit
 
 
 @dataclass
@@ -54,7 +56,11 @@ class Segment:
 
 @dataclass
 class Measurement:
-    """A window on the absolute timeline and, once complete, its phasors (L, 6) complex."""
+    """A window on the absolute timeline and, once complete, its joint line fit.
+
+    phasors (L, 6) complex and u_noise (L, 6) SI: the fit's line estimates and their
+    standard uncertainty from the residual (proto.estimation); fit: the whole LineFit.
+    Ticks of a feedback block that never came are left out of the fit (`missing`)."""
 
     ka: int
     kb: int
@@ -62,21 +68,40 @@ class Measurement:
     tag: str
     taper: str = "rect"
     f_uhz: np.ndarray = field(init=False)
-    acc: np.ndarray = field(init=False)
+    proj: np.ndarray = field(init=False)
+    moments: np.ndarray = field(init=False)
     n: int = 0
-    wsum: float = 0.0
     gaps: int = 0
+    missing: list[tuple[int, int]] = field(default_factory=list)
     done: bool = False
     phasors: np.ndarray | None = None
+    u_noise: np.ndarray | None = None
+    fit: LineFit | None = None
 
     def __post_init__(self) -> None:
         self.f_uhz = K.to_uhz(self.freqs_hz)
-        self.acc = np.zeros((len(self.freqs_hz), 6), complex)
+        self.proj = np.zeros((len(self.freqs_hz), 6), complex)
+        self.moments = np.zeros((3, 6))
 
-    def finish(self) -> None:
+    def finish(self, fs: int) -> None:
         self.done = True
-        norm = self.wsum if self.taper == "hann" else self.n
-        self.phasors = 2.0 * self.acc / norm if self.n else np.full_like(self.acc, np.nan)
+        if not self.n:
+            self.phasors = np.full_like(self.proj, np.nan)
+            self.u_noise = np.full(self.proj.shape, np.nan)
+            return
+        n_ticks = self.kb - self.ka
+        present = None
+        if self.missing:
+            present = np.ones(n_ticks, bool)
+            for k0, n in self.missing:
+                present[max(0, k0 - self.ka):max(0, k0 + n - self.ka)] = False
+        freqs = self.f_uhz / K.UHZ
+        anchor = est.anchors(freqs, self.ka, fs)
+        # the kernel accumulates with absolute phase; the fit wants it relative to ka
+        rel = self.proj * anchor[:, None]
+        basis = est.fit_basis(freqs, n_ticks, fs, self.taper, present)
+        self.fit = est.solve(basis, rel, self.moments, anchor, self.ka)
+        self.phasors, self.u_noise = self.fit.phasors, self.fit.u_noise
 
 
 @dataclass
@@ -218,17 +243,12 @@ class Engine:
 
     # --- demodulation --------------------------------------------------------------------
     def feed(self, k0: int, accel: np.ndarray) -> list[Measurement]:
-        """Demodulate a feedback block into the open windows; the ones it completed."""
+        """Accumulate a feedback block into the open windows; the ones it completed."""
         end = k0 + accel.shape[0]
         for w in self.windows:
             if w.ka < end and w.kb > k0:
-                if w.taper == "hann":
-                    w.wsum += K.demod_block_hann(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz,
-                                                 w.acc, self._z, self._rot)
-                else:
-                    w.wsum += K.demod_block(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz,
-                                            w.acc, self._z, self._rot)
-                w.n += min(end, w.kb) - max(k0, w.ka)
+                w.n += K.lsq_block(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz,
+                                   w.taper == "hann", w.proj, w.moments, self._z, self._rot)
         return self._complete(end)
 
     def missing(self, k0: int, n_ticks: int) -> list[Measurement]:
@@ -237,6 +257,7 @@ class Engine:
         for w in self.windows:
             if w.ka < end and w.kb > k0:
                 w.gaps += 1
+                w.missing.append((k0, n_ticks))
         return self._complete(end)
 
     def _complete(self, end: int) -> list[Measurement]:
@@ -244,5 +265,5 @@ class Engine:
         if done:
             self.windows = [w for w in self.windows if w.kb > end]
             for w in done:
-                w.finish()
+                w.finish(self.fs)
         return done

@@ -1,4 +1,5 @@
-"""The FRF the drive is computed from: container, interpolation, wire conversion.
+"""The FRF the drive is computed from: container, interpolation (with a note saying how
+each requested line was obtained), wire conversion.
 
 H[f, i, j] = output DOF i at O (m/s^2 or rad/s^2) per N on leg j (eq. 13, errata 8).
 """
@@ -18,6 +19,44 @@ def _bytes(a: np.ndarray) -> bytes:
 
 def _arr(b: bytes, shape: tuple[int, ...]) -> np.ndarray:
     return np.frombuffer(b, dtype="<f8").reshape(shape).copy()
+
+
+@dataclass(frozen=True)
+class FillNote:
+    """How H at one requested frequency was obtained (see Frf.fill_notes).
+
+    method: "measured" (an identified line), "interpolated" (between f0_hz and f1_hz) or
+    "outside" (beyond the FRF's range). modes_between_hz: modes strictly between the
+    neighbours; h_ratio: larger / smaller spectral norm of H at the neighbours; flagged:
+    the fill is not to be trusted (a mode or a jump of |H| between the neighbours).
+    """
+
+    freq_hz: float
+    method: str
+    f0_hz: float | None = None
+    f1_hz: float | None = None
+    modes_between_hz: list[float] = field(default_factory=list)
+    h_ratio: float = 1.0
+    flagged: bool = False
+
+    @property
+    def note(self) -> str:
+        """One line of text: "measured", "interpolated between 5 and 6 Hz (mode at ...)"."""
+        if self.method != "interpolated":
+            return "measured" if self.method == "measured" else "outside the identified range"
+        text = f"interpolated between {self.f0_hz:g} and {self.f1_hz:g} Hz"
+        why = [f"mode at {m:.4g} Hz between" for m in self.modes_between_hz]
+        if self.h_ratio > 1.0 and self.flagged and not why:
+            why.append(f"|H| changes x{self.h_ratio:.3g} between")
+        return text + (f" (WARNING: {'; '.join(why)})" if self.flagged else "")
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready: freq_hz, method, note, f0_hz, f1_hz, modes_between_hz, h_ratio,
+        flagged."""
+        return {"freq_hz": self.freq_hz, "method": self.method, "note": self.note,
+                "f0_hz": self.f0_hz, "f1_hz": self.f1_hz,
+                "modes_between_hz": list(self.modes_between_hz), "h_ratio": self.h_ratio,
+                "flagged": self.flagged}
 
 
 @dataclass(frozen=True)
@@ -67,6 +106,35 @@ class Frf:
                 w = (f - f0) / (f1 - f0)
                 out[n] = (1 - w) * self.h[i - 1] + w * self.h[i]
         return out
+
+    def fill_notes(self, freqs_hz: np.ndarray, modes_hz: np.ndarray | None = None,
+                   jump_ratio: float = 1.5) -> list[FillNote]:
+        """How `at` obtains H at each of freqs_hz (m,): one FillNote per frequency.
+
+        "measured" when the frequency is one of this FRF's lines (as `at` matches), else
+        "interpolated between f0 and f1 Hz" (linear in re/im, see `at`), flagged when a
+        mode (modes_hz, Hz) lies strictly between f0 and f1 or when the spectral norm of H
+        changes by more than jump_ratio between them: linear interpolation across a
+        resonance is wrong by tens of %. "outside" beyond the measured range."""
+        modes = np.asarray([] if modes_hz is None else modes_hz, dtype=float)
+        notes = []
+        for f in np.asarray(freqs_hz, dtype=float):
+            i = int(np.searchsorted(self.freqs_hz, f))
+            near = [j for j in (i - 1, i) if 0 <= j < len(self.freqs_hz)
+                    and abs(self.freqs_hz[j] - f) < 1e-9]
+            if near:
+                notes.append(FillNote(float(f), "measured"))
+            elif i == 0 or i == len(self.freqs_hz):
+                notes.append(FillNote(float(f), "outside", flagged=True))
+            else:
+                f0, f1 = float(self.freqs_hz[i - 1]), float(self.freqs_hz[i])
+                n0, n1 = np.linalg.norm(self.h[i - 1], 2), np.linalg.norm(self.h[i], 2)
+                ratio = float(max(n0, n1) / max(min(n0, n1), 1e-300))
+                # a degenerate pair (x/y, rx/ry) is one mode to the reader
+                between = sorted({round(float(x), 6) for x in modes if f0 < x < f1})
+                notes.append(FillNote(float(f), "interpolated", f0, f1, between, ratio,
+                                      bool(between) or ratio > jump_ratio))
+        return notes
 
     def to_msg(self, run_uid: str) -> FrfMsg:
         coh = b"" if self.coherence is None else _bytes(self.coherence)

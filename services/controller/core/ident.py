@@ -19,9 +19,16 @@ multisine (beyond the paper): all six legs at once, the same lines on every leg 
 Schroeder phases, in six sub-blocks phase-coded by the orthogonal 6x6 DFT code
 T[p, j] = exp(-2 pi i p j / 6). In sub-block p the response at line m is
 Y[:, p] = H X[:, p], X[j, p] = U_j T[p, j], so H = Y X^-1 with cond(X) = 1: six steady
-states give all 36 elements at every line. Each sub-block is demodulated period by
-period; the spread across periods gives a noise estimate (it also catches transients
+states give all 36 elements at every line. Each sub-block is demodulated window by
+window; the spread across windows gives a noise estimate (it also catches transients
 that have not died away) reported as a coherence-like ratio per element.
+Lines: the band grid on k / period, a line at every test line's own frequency (it
+replaces grid lines closer than a window bin) and lines around in-band modes (mode_lines,
+on the window's fine grid); with any line off the base grid a window spans several base
+periods (window_ticks) and the joint line fit separates them. A probe pass (six
+sub-blocks at probe_fraction, one window each) measures the leg motion per N;
+scale_to_limits turns down the lines (at the modes) whose worst-case sum of leg stroke or
+speed would exceed stroke_fraction of the limits; the force stays within level * peak.
 """
 
 from __future__ import annotations
@@ -57,6 +64,7 @@ class IdentConfig:
     stroke_fraction: float = 0.25
     probe_fraction: float = 0.1
     taper: str = "rect"  # demodulation window of the stepped method (engine.Window)
+    window_ticks: int = 0  # multisine demodulation window; 0: one base period
 
 
 def band_grid(band_hz: tuple[float, float], n_lines: int, period_s: float,
@@ -77,6 +85,59 @@ def band_grid(band_hz: tuple[float, float], n_lines: int, period_s: float,
         on = [f for f in extra_hz if abs(f / df - round(f / df)) < 1e-9 and lo <= f <= hi]
         grid = np.unique(np.concatenate([grid, on]))
     return grid
+
+
+def on_grid(freqs_hz: np.ndarray, df_hz: float) -> np.ndarray:
+    """(n,) bool: which frequencies are whole multiples of df_hz (to 1e-9 of a bin)."""
+    q = np.asarray(freqs_hz, float) / df_hz
+    return np.abs(q - np.round(q)) < 1e-9
+
+
+MODE_OFFSETS = (-4.0, -2.0, -1.0, 0.0, 1.0, 2.0, 4.0)  # in units of zeta_m f_m, see mode_lines
+
+
+def mode_lines(band_hz: tuple[float, float], modes_hz: np.ndarray, zetas: np.ndarray,
+               fine_df_hz: float) -> np.ndarray:
+    """Extra multisine lines around the modes inside band_hz (Hz, sorted, distinct).
+
+    The rule: for a mode at f_m with damping ratio zeta_m the half-power points sit at
+    f_m (1 +/- zeta_m); lines go at f_m (1 + k zeta_m) for k in MODE_OFFSETS (the peak,
+    the half-power points, twice and four times as far), plus the two lines bracketing
+    f_m, all snapped to the fine grid k * fine_df_hz (so they stay orthogonal over a
+    window of 1 / fine_df_hz) and kept inside the band. Where zeta_m f_m is below a
+    fine bin, the snapped lines merge into the few fine-grid lines around the mode."""
+    lo, hi = band_hz
+    out: list[float] = []
+    for f_m, z in zip(np.asarray(modes_hz, float), np.asarray(zetas, float), strict=True):
+        if not lo <= f_m <= hi:
+            continue
+        cand = f_m * (1.0 + np.asarray(MODE_OFFSETS) * max(z, 0.0))
+        snapped = np.round(cand / fine_df_hz) * fine_df_hz
+        bracket = np.array([np.floor(f_m / fine_df_hz), np.ceil(f_m / fine_df_hz)]) * fine_df_hz
+        out += [f for f in np.concatenate([snapped, bracket]) if lo <= f <= hi]
+    return _distinct(np.array(out))
+
+
+def _distinct(freqs_hz: np.ndarray) -> np.ndarray:
+    """Sorted, with frequencies within 1 uHz of each other merged."""
+    f = np.sort(np.asarray(freqs_hz, float))
+    return f[np.concatenate([[True], np.diff(f) > 1e-6])] if f.size else f
+
+
+def multisine_lines(grid_hz: np.ndarray, test_hz: np.ndarray | None, extra_hz: np.ndarray,
+                    band_hz: tuple[float, float], min_sep_hz: float) -> np.ndarray:
+    """The band grid and mode lines (extra_hz), plus a line at every test line's own
+    frequency in the band (on the grid or not), which replaces any line closer than
+    min_sep_hz (one window bin: two lines that close cannot be told apart)."""
+    base = _distinct(np.concatenate([grid_hz, extra_hz]))
+    if test_hz is None or len(test_hz) == 0:
+        return base
+    lo, hi = band_hz
+    tests = _distinct(np.array([f for f in test_hz if lo - 1e-9 <= f <= hi + 1e-9]))
+    if tests.size:
+        near = np.abs(base[:, None] - tests[None, :]).min(axis=1) < min_sep_hz - 1e-9
+        base = base[~near]
+    return _distinct(np.concatenate([base, tests]))
 
 
 def _measure_ticks(f_hz: float, cfg: IdentConfig, periods: int | None = None) -> int:
@@ -187,37 +248,85 @@ def _code() -> np.ndarray:
     return np.exp(-2j * np.pi * np.outer(p, p) / 6)  # T[p, j]
 
 
+def multisine_unit(freqs_hz: np.ndarray) -> np.ndarray:
+    """Unit leg phasors per sub-block, (6 sub-blocks, n, 6 legs) complex: Schroeder phase
+    of the line times the orthogonal code T[p, j]."""
+    base = np.exp(1j * _schroeder(len(freqs_hz)))  # (n,)
+    return base[None, :, None] * _code()[:, None, :]  # (p, n, j)
+
+
+def multisine_peak_n(freqs_hz: np.ndarray, x: np.ndarray, fs: int, horizon_ticks: int
+                     ) -> float:
+    """Largest instantaneous leg force (N) of the phasors x (6, n, 6) over horizon_ticks
+    from t = 0 (exact when the lines repeat within it: a base period or a window)."""
+    peak, chunk = 0.0, 5000  # chunks: horizon * n complex would not fit for long sub-blocks
+    for k0 in range(0, max(horizon_ticks, 1), chunk):
+        t = np.arange(k0, min(k0 + chunk, horizon_ticks)) / fs
+        ph = np.exp(2j * np.pi * np.outer(t, freqs_hz))  # (chunk, n)
+        peak = max(peak, max(float(np.abs((ph @ x[p]).real).max()) for p in range(6)))
+    return peak
+
+
 def multisine_excitation(freqs_hz: np.ndarray, fs: int, peak_force_n: float, level: float,
                          period_ticks: int) -> np.ndarray:
     """Leg phasors per sub-block, (6 sub-blocks, n, 6 legs) complex, N, scaled so that
     the largest instantaneous force over every sub-block is level * peak_force_n."""
-    base = np.exp(1j * _schroeder(len(freqs_hz)))  # (n,)
-    x = base[None, :, None] * _code()[:, None, :]  # (p, n, j)
-    t = np.arange(period_ticks) / fs
-    ph = np.exp(2j * np.pi * np.outer(t, freqs_hz))  # (N0, n)
-    peak = max(np.abs((ph @ x[p]).real).max() for p in range(6))
-    return x * (level * peak_force_n / peak)
+    x = multisine_unit(freqs_hz)
+    return x * (level * peak_force_n / multisine_peak_n(freqs_hz, x, fs, period_ticks))
+
+
+def water_fill_cap(s: np.ndarray, budget: float) -> float:
+    """The cap c with sum(min(s, c)) == budget (inf when sum(s) <= budget): clipping only
+    the largest contributions keeps every other line at its full amplitude."""
+    s = np.sort(np.asarray(s, float))[::-1]
+    if s.sum() <= budget:
+        return np.inf
+    for k in range(1, len(s) + 1):
+        c = (budget - s[k:].sum()) / k
+        if c >= (s[k] if k < len(s) else 0.0):
+            return max(c, 0.0)
+    return 0.0
+
+
+def scale_to_limits(freqs_hz: np.ndarray, r_m_per_n: np.ndarray, amp_n: np.ndarray,
+                    stroke_m: float, speed_m_s: float) -> np.ndarray:
+    """Line amplitudes (n,) N, at most amp_n, whose worst-case leg stroke (sum over lines
+    of amplitude * r_m_per_n, the largest leg displacement per N of each line over all
+    sub-blocks) stays within stroke_m and the speed (the same with r * w) within
+    speed_m_s. Only the lines that contribute most are turned down (water_fill_cap)."""
+    r, amp = np.asarray(r_m_per_n, float), np.asarray(amp_n, float).copy()
+    for per_n, budget in ((r, stroke_m), (r * 2 * np.pi * np.asarray(freqs_hz), speed_m_s)):
+        share = amp * per_n
+        cap = water_fill_cap(share, budget)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            amp = np.where(share > cap, cap / per_n, amp)
+    return amp
 
 
 def multisine_plan(cfg: IdentConfig) -> Plan:
-    """Orthogonal phase-coded multisine; returns an Frf (method "multisine")."""
+    """Orthogonal phase-coded multisine; returns an Frf (method "multisine"). With
+    cfg.jacobian and finite limits the probe pass comes first (module docstring)."""
     f = cfg.freqs_hz
-    x = multisine_excitation(f, cfg.fs, cfg.peak_force_n, cfg.level, cfg.base_period_ticks)
     n0, n_per = cfg.base_period_ticks, max(1, cfg.periods)
-    subs: list[list[Measurement]] = []
-    for p in range(6):
-        blend = cfg.ramp_ticks if p == 0 else cfg.blend_ticks
-        settle = max(cfg.settle_ticks, blend)
-        wins = [Window(settle + r * n0, n0, f, "ident") for r in range(n_per)]
-        hs = yield Segment(f, x[p], blend, settle + n_per * n0, wins,
-                           label=f"multisine sub-block {p + 1}/6", progress=p / 6)
-        subs.append(hs)
-    yield _ramp_down(cfg, "multisine")
-    yield Wait([h for hs in subs for h in hs])
-    est = np.array([[h.phasors for h in hs] for hs in subs])  # (p, r, n, dof)
+    nw = cfg.window_ticks or n0
+    # peaks over one window (the period of grid and mode lines): a longer search for the
+    # aperiodic off-grid lines would stall the task; level <= 0.8 leaves the margin
+    horizon = nw
+    x = multisine_excitation(f, cfg.fs, cfg.peak_force_n, cfg.level, horizon)
+    unit = multisine_unit(f)
+    amp_n = np.abs(x[0, :, 0])
+    probe = cfg.jacobian is not None and np.isfinite(min(cfg.stroke_m, cfg.max_speed_m_s))
+    first: list[Measurement] = []
+    info: dict[str, object] = {}
+    if probe:
+        hp = yield from _multisine_pass(cfg, x * cfg.probe_fraction, 1, nw, "probe", first,
+                                        True)
+        x, r = _probed_excitation(cfg, hp, unit, amp_n, horizon)
+        amp_n = np.abs(x[0, :, 0])
+        info["probe_leg_disp_m_per_n"] = r.tolist()
+    est, subs = yield from _multisine_run(cfg, x, n_per, nw, first, not probe)
     y = est.mean(axis=1).transpose(1, 2, 0)  # (n, dof, p)
-    xm = x.transpose(1, 2, 0)  # (n, leg, p)
-    x_inv = np.linalg.inv(xm)  # (n, p, leg)
+    x_inv = np.linalg.inv(x.transpose(1, 2, 0))  # (n, p, leg)
     h_frf = y @ x_inv
     coh = None
     if n_per >= 2:
@@ -225,8 +334,66 @@ def multisine_plan(cfg: IdentConfig) -> Plan:
         var_h = var_y @ (np.abs(x_inv) ** 2)
         mag2 = np.abs(h_frf) ** 2
         coh = mag2 / np.maximum(mag2 + var_h, 1e-300)
-    t_s = (subs[-1][-1].kb - subs[0][0].ka + _first_lead(cfg)) / cfg.fs
+    lead = max(cfg.settle_ticks // 2, cfg.ramp_ticks) if probe else _first_lead(cfg)
+    t_s = (subs[-1][-1].kb - first[0].ka + lead) / cfg.fs
     gaps = sum(h.gaps for hs in subs for h in hs)
     disp = max(peak_leg_disp_m(f, y[:, :, p], cfg.jacobian) for p in range(6))
-    return Frf(f, h_frf, "multisine", emulated_s=t_s, coherence=coh,
-               info={"gaps": gaps, "max_leg_disp_m": disp})
+    info.update(gaps=gaps, max_leg_disp_m=disp, amplitude_n=amp_n.tolist(),
+                window_s=nw / cfg.fs)
+    return Frf(f, h_frf, "multisine", emulated_s=t_s, coherence=coh, info=info)
+
+
+def _probed_excitation(cfg: IdentConfig, h_probe: np.ndarray, unit: np.ndarray,
+                       amp_n: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """The main pass's phasors (6, n, 6) N from the probe's H (n, 6, 6), and each line's
+    largest leg displacement per N (n,) m: scale_to_limits, then <= level * peak."""
+    f = cfg.freqs_hz
+    r = leg_disp_per_n(f, h_probe, unit, cfg.jacobian).max(axis=(0, 2))
+    lost = ~np.isfinite(r)  # a window lost to gaps: assume the worst measured line
+    r[lost] = np.nanmax(r, initial=0.0) if not lost.all() else 0.0
+    amp = scale_to_limits(f, r, amp_n, cfg.stroke_fraction * cfg.stroke_m,
+                          cfg.stroke_fraction * cfg.max_speed_m_s)
+    amp[lost] = np.minimum(amp[lost], cfg.probe_fraction * amp.max(initial=0.0))
+    x = amp[None, :, None] * unit
+    peak = multisine_peak_n(f, x, cfg.fs, horizon)
+    return x * min(1.0, cfg.level * cfg.peak_force_n / max(peak, 1e-12)), r
+
+
+def leg_disp_per_n(freqs_hz: np.ndarray, h: np.ndarray, unit: np.ndarray,
+                   jacobian: np.ndarray) -> np.ndarray:
+    """|leg displacement| (6 sub-blocks, n, 6 legs), m per N of line amplitude, of the unit
+    multisine phasors unit (6, n, 6) through H (n, 6, 6): |J (-H x) / w^2|."""
+    w2 = (2 * np.pi * np.asarray(freqs_hz, float)) ** 2
+    acc = np.einsum("nij,pnj->pni", h, unit)  # (p, n, dof)
+    return np.abs(np.einsum("li,pni->pnl", jacobian, -acc / w2[None, :, None]))
+
+
+def _multisine_pass(cfg: IdentConfig, x: np.ndarray, n_per: int, nw: int, what: str,
+                    first: list[Measurement], from_rest: bool) -> Plan:
+    """One pass of six sub-blocks at phasors x; H (n, 6, 6) from the window means."""
+    est, _ = yield from _multisine_run(cfg, x, n_per, nw, first, from_rest, what)
+    y = est.mean(axis=1).transpose(1, 2, 0)
+    return y @ np.linalg.inv(x.transpose(1, 2, 0))
+
+
+def _multisine_run(cfg: IdentConfig, x: np.ndarray, n_per: int, nw: int,
+                   first: list[Measurement], from_rest: bool, what: str = "") -> Plan:
+    """Yield the six sub-blocks (n_per windows of nw ticks each after the settle; the
+    probe settles half as long) and, for the main pass, the ramp down; the window
+    estimates (p, r, n, dof) and the handles. first collects the very first handle."""
+    f = cfg.freqs_hz
+    subs: list[list[Measurement]] = []
+    for p in range(6):
+        blend = cfg.ramp_ticks if p == 0 and from_rest else cfg.blend_ticks
+        settle = max(cfg.settle_ticks // 2 if what else cfg.settle_ticks, blend)
+        wins = [Window(settle + r * nw, nw, f, "ident") for r in range(n_per)]
+        label = f"multisine {what + ' ' if what else ''}sub-block {p + 1}/6"
+        hs = yield Segment(f, x[p], blend, settle + n_per * nw, wins, label=label,
+                           progress=0.0 if what else p / 6)
+        subs.append(hs)
+        if not first:
+            first.append(hs[0])
+    if not what:
+        yield _ramp_down(cfg, "multisine")
+    yield Wait([h for hs in subs for h in hs])
+    return np.array([[h.phasors for h in hs] for hs in subs]), subs

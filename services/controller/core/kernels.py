@@ -1,4 +1,4 @@
-"""Compiled per-tick kernels: line synthesis, synchronous demodulation, block peaks.
+"""Compiled per-tick kernels: line synthesis, the line fit's accumulator, block peaks.
 
 Frequencies travel as integer micro-hertz (int64) so that the phase of line l at tick k,
 2 pi ((f_uhz * k) mod fs_uhz) / fs_uhz, is exact however long the run; inside a block the
@@ -72,62 +72,42 @@ def synth_block(k0: int, f_uhz: np.ndarray, c_from: np.ndarray, c_to: np.ndarray
 
 
 @njit(cache=True)
-def demod_block(k0: int, accel: np.ndarray, f_uhz: np.ndarray, ka: int, kb: int,
-                fs_uhz: int, acc: np.ndarray, z: np.ndarray, rot: np.ndarray) -> int:
-    """Add accel[k] * conj(exp(j w k / fs)) over ticks in [ka, kb) of this block to acc.
-
-    accel (n, C) float; acc (L, C) complex accumulator; returns the ticks accumulated.
-    The phasor estimate of a window of N ticks is 2 * acc / N.
-    """
+def lsq_block(k0: int, accel: np.ndarray, f_uhz: np.ndarray, ka: int, kb: int,
+              fs_uhz: int, hann: bool, proj: np.ndarray, moments: np.ndarray,
+              z: np.ndarray, rot: np.ndarray) -> int:
+    """The sufficient statistics of the joint line fit (proto.estimation) over the ticks
+    of this block inside the window [ka, kb): per line proj += w x conj(exp(j w k / fs))
+    (absolute phase), per channel moments += (w x, w x u, w x^2), u = (k - ka - (N - 1)
+    / 2) / N; w = 1, or the Hann taper 0.5 - 0.5 cos(2 pi (k - ka) / N). Returns the
+    ticks accumulated. proj (L, C) complex, moments (3, C) float."""
     lo = max(k0, ka)
     hi = min(k0 + accel.shape[0], kb)
     if hi <= lo:
         return 0
     anchor(f_uhz, lo, fs_uhz, z, rot)
-    for k in range(lo, hi):
-        t = k - k0
-        for i in range(f_uhz.shape[0]):
-            zr = z[i].real
-            zi = -z[i].imag
-            for ch in range(accel.shape[1]):
-                a = accel[t, ch]
-                acc[i, ch] += a * zr + 1j * (a * zi)
-            z[i] = z[i] * rot[i]
-    return hi - lo
-
-
-@njit(cache=True)
-def demod_block_hann(k0: int, accel: np.ndarray, f_uhz: np.ndarray, ka: int, kb: int,
-                     fs_uhz: int, acc: np.ndarray, z: np.ndarray, rot: np.ndarray) -> float:
-    """demod_block with a Hann taper w = 0.5 - 0.5 cos(2 pi (k - ka) / (kb - ka)) over
-    the window; returns the sum of the weights used (the estimate is 2 * acc / sum w).
-
-    Its sidelobes fall as 1 / (df T)^3: a lightly damped mode ringing df = 0.85 Hz from a
-    5 Hz line leaks 0.8 % of its amplitude into a 4 s window instead of 9 % (rectangular).
-    """
-    lo = max(k0, ka)
-    hi = min(k0 + accel.shape[0], kb)
-    if hi <= lo:
-        return 0.0
-    anchor(f_uhz, lo, fs_uhz, z, rot)
     n = kb - ka
+    mid = (n - 1) / 2.0
     ph = 2.0 * np.pi * ((lo - ka) % n) / n
     wz = np.cos(ph) + 1j * np.sin(ph)
     wrot = np.cos(2.0 * np.pi / n) + 1j * np.sin(2.0 * np.pi / n)
-    wsum = 0.0
     for k in range(lo, hi):
         t = k - k0
-        w = 0.5 - 0.5 * wz.real
-        wsum += w
+        w = 0.5 - 0.5 * wz.real if hann else 1.0
+        u = (k - ka - mid) / n
+        for ch in range(accel.shape[1]):
+            a = w * accel[t, ch]
+            moments[0, ch] += a
+            moments[1, ch] += a * u
+            moments[2, ch] += a * accel[t, ch]
         for i in range(f_uhz.shape[0]):
             zr = w * z[i].real
             zi = -w * z[i].imag
             for ch in range(accel.shape[1]):
                 a = accel[t, ch]
-                acc[i, ch] += a * zr + 1j * (a * zi)
+                proj[i, ch] += a * zr + 1j * (a * zi)
             z[i] = z[i] * rot[i]
         wz = wz * wrot
-    return wsum
+    return hi - lo
 
 
 @njit(cache=True)
@@ -181,6 +161,7 @@ def warm_up() -> None:
     acc = np.zeros((lines, legs), complex)
     for accel in (np.frombuffer(bytes(8 * n * legs), dtype="<f8").reshape(n, legs),
                   np.zeros((n, legs))):
-        demod_block(0, accel, f_uhz, 0, n, 5000 * UHZ, acc, z, rot)
-        demod_block_hann(0, accel, f_uhz, 0, n, 5000 * UHZ, acc, z, rot)
+        for hann in (False, True):
+            lsq_block(0, accel, f_uhz, 0, n, 5000 * UHZ, hann, acc, np.zeros((3, legs)), z,
+                      rot)
         block_peaks(accel, np.zeros(legs))

@@ -2,7 +2,8 @@
 
 Any law implements `ControlLaw.update`; the PLC calls it between estimates (iterations of
 eq. (15), or continuously in online mode). Shapes: force, measured, target (L, 6) complex
-(N; SI accelerations at O); h_inv (L, 6, 6) complex, the (regularised) inverse FRF.
+(N; SI accelerations at O); uncertainty (L, 6) SI, the standard uncertainty of each
+measured amplitude; h_inv (L, 6, 6) complex, the (regularised) inverse FRF.
 """
 
 from __future__ import annotations
@@ -15,27 +16,43 @@ import numpy as np
 
 class ControlLaw(Protocol):
     def update(self, force: np.ndarray, measured: np.ndarray, target: np.ndarray,
-               h_inv: np.ndarray) -> np.ndarray:
+               uncertainty: np.ndarray, h_inv: np.ndarray) -> np.ndarray:
         """The next force phasors (L, 6) complex."""
         ...
 
 
+def significant_error(measured: np.ndarray, target: np.ndarray, uncertainty: np.ndarray,
+                      k: float) -> np.ndarray:
+    """The error A_meas - A with its noise taken out: shrunk towards 0 by k standard
+    uncertainties (soft threshold), so an error inside the noise gives no correction and
+    a larger one is corrected only by the part the measurement can vouch for. (L, 6)."""
+    err = measured - target
+    mag = np.abs(err)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shrink = np.where(mag > 0, np.maximum(0.0, 1.0 - k * uncertainty / mag), 0.0)
+    return err * np.nan_to_num(shrink)
+
+
+def conditioned_gain(gain: float, h_inv: np.ndarray, cond_soft: float) -> np.ndarray:
+    """(L,) gain per line: `gain` where the FRF is well conditioned, reduced as
+    gain * cond_soft / cond(H) above cond_soft (an ill-conditioned inverse amplifies the
+    FRF's own errors; a smaller step keeps the iteration contracting)."""
+    cond = np.linalg.cond(h_inv)
+    return gain * np.minimum(1.0, cond_soft / np.maximum(cond, 1.0))
+
+
 @dataclass(frozen=True)
 class Eq15:
-    """Eq. (15) with errata 11: F_{j+1} = F_j - K H^-1 (A_j - A); 0 < gain <= 1 (1 = Newton)."""
+    """Eq. (15) with errata 11: F_{j+1} = F_j - K H^-1 (A_j - A), 0 < gain <= 1 (1 =
+    Newton), on the significant part of the error only (noise_k standard uncertainties
+    taken out) and with the gain reduced on ill-conditioned lines (cond_soft)."""
 
     gain: float = 1.0
+    noise_k: float = 2.0
+    cond_soft: float = 100.0
 
     def update(self, force: np.ndarray, measured: np.ndarray, target: np.ndarray,
-               h_inv: np.ndarray) -> np.ndarray:
-        err = measured - target
-        return force - self.gain * np.einsum("lij,lj->li", h_inv, err)
-
-
-@dataclass(frozen=True)
-class OpenLoop:
-    """No correction: the paper's tests (F0 only)."""
-
-    def update(self, force: np.ndarray, measured: np.ndarray, target: np.ndarray,
-               h_inv: np.ndarray) -> np.ndarray:
-        return force
+               uncertainty: np.ndarray, h_inv: np.ndarray) -> np.ndarray:
+        err = significant_error(measured, target, uncertainty, self.noise_k)
+        k = conditioned_gain(self.gain, h_inv, self.cond_soft)
+        return force - k[:, None] * np.einsum("lij,lj->li", h_inv, err)

@@ -22,14 +22,17 @@ from microvib.controller.core.frf import Frf
 from microvib.controller.core.run import DriveRefused
 from microvib.controller.core.runs import (
     Run,
+    channel_budget,
     evaluate_run,
     results_msg,
     run_uid,
     start_doc,
     stop_doc,
+    total_uncertainty,
 )
 from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
+from microvib.proto.estimation import CalibrationBudget
 from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo
 from microvib.proto.testspec import TestSpec
 
@@ -48,6 +51,7 @@ class Plc(CommandsMixin):
         self.engine = Engine(self.fs)
         self.info: PlantInfo | None = None
         self.jacobian = np.eye(6)
+        self.cal_budget: CalibrationBudget | None = None
         self.spec: TestSpec | None = None
         self.frf: Frf | None = None
         self.run: Run | None = None
@@ -109,6 +113,7 @@ class Plc(CommandsMixin):
         if self.info is not None and self.info.rig != info.rig:
             self.frf = None
         self.info, self.jacobian = info, jac.reshape(6, 6).copy()
+        self.cal_budget = channel_budget(info.channels)
         self._rt_to(Runtime.RUN, k, f"plant {info.rig} ({info.kind}) configured")
         if self.io != Io.INIT:
             self._io_to(Io.INIT, k, "re-configuration")
@@ -210,7 +215,8 @@ class Plc(CommandsMixin):
         for w in windows:
             if w.tag != "monitor" or w.n == 0:
                 continue
-            ev = evaluate_run(run, w.phasors, self.s)
+            u = total_uncertainty(w.u_noise, w.phasors, self.cal_budget)
+            ev = evaluate_run(run, w.phasors, u, self.s, (w.ka, w.kb), self.fs)
             if ev.worst == "abort":
                 self._abort(f"abort band: {ev.worst_text}", Seq.ABORTED, "abort", k)
                 return
@@ -301,13 +307,17 @@ class Plc(CommandsMixin):
         self._emit(start_doc(run, meta))
         return run
 
-    def _report(self, iteration: int, measured: np.ndarray, final: bool) -> None:
+    def _report(self, iteration: int, measured: np.ndarray, uncertainty: np.ndarray,
+                final: bool, span: tuple[int, int]) -> None:
         run = self.run
         if run is None:
             return
-        ev = evaluate_run(run, measured, self.s)
+        window_s = (span[1] - span[0]) / self.fs
+        ev = evaluate_run(run, measured, uncertainty, self.s, span, self.fs)
         run.iterations = iteration
-        self._emit(results_msg(run, ev, self.k_next, iteration, final, self.frf, self.fs))
+        estimator = f"joint least squares (lines, DC, drift), rect window {window_s:g} s"
+        self._emit(results_msg(run, ev, self.k_next, iteration, final, self.frf, self.fs,
+                               estimator))
 
     # --- status --------------------------------------------------------------------------
     def snapshot(self) -> dict:

@@ -1,9 +1,14 @@
 """The test plan: ramp up, settle, optional eq. (15) iterations, dwell, ramp down.
 
 Runs on the Engine like the identification plans. Every demodulation window is tagged
-"monitor" so the PLC checks the alarm and abort bands on it as soon as it completes.
-`report(iteration, measured, final)` publishes intermediate results; `check(forces)`
+"monitor" so the PLC checks the alarm and abort bands on it as soon as it completes; the
+result is one joint fit over the whole dwell (tag "result"). `report(iteration, measured,
+uncertainty, final, (ka, kb))` publishes intermediate and final results; `check(forces)`
 returns a refusal text when a corrected drive would exceed the actuator limits.
+
+Iteration never trusts noise: the law corrects only the error beyond its random
+uncertainty, iterating stops when the error is within the tolerance or inside the noise,
+and a step that made the measured error larger is undone (the best forces are kept).
 """
 
 from __future__ import annotations
@@ -13,16 +18,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from microvib.controller.core.drive import max_rel_error_pct
-from microvib.controller.core.engine import Plan, Segment, Wait, Window
+from microvib.controller.core.drive import COVERAGE_K, error_excess
+from microvib.controller.core.engine import Measurement, Plan, Segment, Wait, Window
 from microvib.controller.core.laws import ControlLaw
+from microvib.controller.core.runs import total_uncertainty
 from microvib.controller.core.states import Seq
+from microvib.proto.estimation import CalibrationBudget
+
+Report = Callable[[int, np.ndarray, np.ndarray, bool, tuple[int, int]], None]
 
 
 @dataclass(frozen=True)
 class RunConfig:
     """freqs_hz (L,); targets (L, 6) complex SI; forces (L, 6) complex N (F0);
-    h_inv (L, 6, 6) complex. Times in ticks."""
+    h_inv (L, 6, 6) complex; cal_budget: proto.estimation.CalibrationBudget or None. Times in
+    ticks; fs the tick rate, Hz."""
 
     freqs_hz: np.ndarray
     targets: np.ndarray
@@ -37,6 +47,8 @@ class RunConfig:
     dwell_ticks: int
     window_ticks: int
     ref_radius_m: float = 0.15
+    cal_budget: CalibrationBudget | None = None
+    fs: int = 5000
 
 
 class DriveRefused(RuntimeError):
@@ -51,55 +63,122 @@ def _seg(cfg: RunConfig, forces: np.ndarray, blend: int, hold: int, label: str,
     return Segment(cfg.freqs_hz, forces, blend, hold, wins, label, state, progress)
 
 
-def test_plan(cfg: RunConfig, report: Callable[[int, np.ndarray, bool], None],
-              check: Callable[[np.ndarray], str | None]) -> Plan:
-    """Returns (final measured phasors (L, 6) complex, forces used, iterations done)."""
-    w = cfg.window_ticks
+def _u(cfg: RunConfig, h: Measurement) -> np.ndarray:
+    """The reported uncertainty: noise and calibration parts."""
+    assert h.phasors is not None and h.u_noise is not None
+    return total_uncertainty(h.u_noise, h.phasors, cfg.cal_budget)
+
+
+def _u_random(h: Measurement) -> np.ndarray:
+    """What a correction must not chase: the estimate's random (noise) part. The
+    calibration part is a fixed bias of the measurement: correcting within it moves the
+    true motion no further from the target than leaving it would."""
+    assert h.u_noise is not None
+    return np.nan_to_num(h.u_noise, nan=np.inf)
+
+
+def _excess(cfg: RunConfig, measured: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(L,) each line's largest error beyond its uncertainty, % of the reference (0:
+    inside the noise)."""
+    return error_excess(cfg.targets, measured, u, cfg.ref_radius_m, COVERAGE_K).max(axis=1)
+
+
+def _raw_error(cfg: RunConfig, measured: np.ndarray) -> np.ndarray:
+    """(L,) each line's largest error, % of the reference."""
+    return error_excess(cfg.targets, measured, np.zeros_like(cfg.targets.real),
+                        cfg.ref_radius_m, 0.0).max(axis=1)
+
+
+def test_plan(cfg: RunConfig, report: Report, check: Callable[[np.ndarray], str | None]
+              ) -> Plan:
+    """Returns (final measured phasors (L, 6) complex, iterations done)."""
     f = cfg.forces
     yield _seg(cfg, f, cfg.ramp_ticks, cfg.ramp_ticks, "ramp up", state=Seq.RAMP_UP,
                progress=0.0)
     yield _seg(cfg, f, 0, cfg.settle_ticks, "settle", state=Seq.RUNNING, progress=0.1)
+    f, done = yield from _iterate(cfg, f, report, check)
+    if cfg.online is None:
+        final, u, span = yield from _dwell(cfg, f)
+    else:
+        final, u, span = yield from _online(cfg, f, cfg.online, check)
+    report(done, final, u, True, span)
+    return final, done
+
+
+def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
+             check: Callable[[np.ndarray], str | None]) -> Plan:
+    """Eq. (15) steps, line by line (lines are independent in a linear rig): a line is
+    corrected while its error is beyond the tolerance and the noise; a correction that did
+    not make the line's error smaller is undone and the line is left alone from then on.
+    Returns (the forces to dwell with, the correction steps made)."""
+    w = cfg.window_ticks
+    blend = max(1, cfg.settle_ticks // 2)
+    best_f, best = f.copy(), np.full(len(cfg.freqs_hz), np.inf)
+    frozen = np.zeros(len(cfg.freqs_hz), bool)
     done = 0
     for it in range(cfg.iterations):
         hs = yield _seg(cfg, f, 0, w, f"iteration {it + 1}", n_win=1)
         (h,) = yield Wait(hs)
-        report(it, h.phasors, False)
-        if max_rel_error_pct(cfg.targets, h.phasors, cfg.ref_radius_m) <= cfg.tolerance_pct:
+        report(it, h.phasors, _u(cfg, h), False, (h.ka, h.kb))
+        u = _u_random(h)
+        excess = _excess(cfg, h.phasors, u)
+        worse = ~frozen & (excess >= best)
+        f = np.where(worse[:, None], best_f, f)  # undo those lines' last step
+        frozen |= worse
+        better = ~worse
+        best = np.where(better, excess, best)
+        best_f = np.where(better[:, None], f, best_f)
+        settled = frozen | (_raw_error(cfg, h.phasors) <= cfg.tolerance_pct) | (excess <= 0)
+        if np.all(settled):
+            if np.any(worse):
+                yield _seg(cfg, f, blend, max(cfg.settle_ticks, blend), "iteration undone")
             break
-        f = _checked(cfg.law.update(f, h.phasors, cfg.targets, cfg.h_inv), check)
+        step = cfg.law.update(f, h.phasors, cfg.targets, u, cfg.h_inv)
+        f = _checked(np.where(settled[:, None], f, step), check)
         done = it + 1
-        blend = max(1, cfg.settle_ticks // 2)
         yield _seg(cfg, f, blend, max(cfg.settle_ticks, blend), f"iteration {it + 1} settle")
-    if cfg.online is None:
-        n_win = max(1, round(cfg.dwell_ticks / w))
-        hs = yield _seg(cfg, f, 0, n_win * w, "dwell", n_win=n_win, progress=0.5)
-        yield _seg(cfg, np.zeros_like(f), cfg.ramp_ticks, cfg.ramp_ticks, "ramp down",
-                   state=Seq.RAMP_DOWN, progress=0.9)
-        yield Wait(hs)
-        final = np.mean([h.phasors for h in hs], axis=0)
-    else:
-        final = yield from _online(cfg, f, cfg.online, check)
-    report(done, final, True)
-    return final, done
+    return f, done
+
+
+def _dwell(cfg: RunConfig, f: np.ndarray) -> Plan:
+    """Monitor windows over the dwell and one joint fit over all of it (the result)."""
+    w = cfg.window_ticks
+    n_win = max(1, round(cfg.dwell_ticks / w))
+    seg = _seg(cfg, f, 0, n_win * w, "dwell", n_win=n_win, progress=0.5)
+    seg.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result"))
+    hs = yield seg
+    yield _seg(cfg, np.zeros_like(f), cfg.ramp_ticks, cfg.ramp_ticks, "ramp down",
+               state=Seq.RAMP_DOWN, progress=0.9)
+    (h,) = yield Wait(hs[-1:])
+    return h.phasors, _u(cfg, h), (h.ka, h.kb)
 
 
 def _online(cfg: RunConfig, f: np.ndarray, law: ControlLaw,
             check: Callable[[np.ndarray], str | None]) -> Plan:
-    """Dwell with a correction after every window; the last window is the result."""
+    """Dwell with a guarded correction after every window, line by line as in
+    `_iterate` (a line whose error did not fall goes back to its best forces); the last
+    window is the result."""
     w = cfg.window_ticks
     blend = max(1, w // 2)
     n_win = max(1, round(cfg.dwell_ticks / (w + blend)))
-    measured = None
+    h: Measurement | None = None
+    best_f, best = f.copy(), np.full(len(cfg.freqs_hz), np.inf)
     for i in range(n_win):
         hs = yield _seg(cfg, f, blend if i else 0, blend + w, f"online {i + 1}/{n_win}",
                         n_win=1, offset=blend, progress=0.5 + 0.4 * i / n_win)
         (h,) = yield Wait(hs)
-        measured = h.phasors
+        u = _u_random(h)
+        excess = _excess(cfg, h.phasors, u)
+        worse = excess > best
+        best = np.where(worse, best, excess)
+        best_f = np.where(worse[:, None], best_f, f)
         if i < n_win - 1:
-            f = _checked(law.update(f, measured, cfg.targets, cfg.h_inv), check)
+            step = law.update(f, h.phasors, cfg.targets, u, cfg.h_inv)
+            f = _checked(np.where(worse[:, None], best_f, step), check)
     yield _seg(cfg, np.zeros_like(f), cfg.ramp_ticks, cfg.ramp_ticks, "ramp down",
                state=Seq.RAMP_DOWN, progress=0.9)
-    return measured
+    assert h is not None
+    return h.phasors, _u(cfg, h), (h.ka, h.kb)
 
 
 def _checked(forces: np.ndarray, check: Callable[[np.ndarray], str | None]) -> np.ndarray:
@@ -107,4 +186,3 @@ def _checked(forces: np.ndarray, check: Callable[[np.ndarray], str | None]) -> n
     if why:
         raise DriveRefused(why)
     return forces
-

@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from microvib.controller.core.drive import LineEval, evaluate
+from microvib.controller.core.drive import Bands, LineEval, evaluate, worst_status
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.settings import PlcSettings
-from microvib.proto.messages import SCHEMA_VERSION, ResultsMsg, RunDoc
+from microvib.proto import estimation as est
+from microvib.proto.messages import SCHEMA_VERSION, ChannelInfo, ResultsMsg, RunDoc
 from microvib.proto.testspec import MG_M_S2, MRAD, TestSpec
 
 
@@ -46,22 +47,57 @@ def stop_doc(run: Run, k: int, exit_status: str, reason: str, fs: int) -> RunDoc
                   metadata={"kind": run.kind, "emulated_s": (k - run.k_start) / fs})
 
 
-def evaluate_run(run: Run, measured: np.ndarray, settings: PlcSettings) -> LineEval:
+def channel_budget(channels: list[ChannelInfo]) -> est.CalibrationBudget | None:
+    """The calibration budget of the plant's channel table, or None when the
+    table states no tolerances. The reduction is the DAQ's (noise-weighted least squares
+    over all channels, proto.estimation.reduction_matrix)."""
+    pos = np.array([c.position_m for c in channels], float)
+    d = np.array([c.direction for c in channels], float)
+    s_tol = np.array([c.sensitivity_tol_rel for c in channels], float)
+    a_tol = np.array([c.alignment_tol_rad for c in channels], float)
+    if len(channels) < 6 or not (np.any(s_tol > 0) or np.any(a_tol > 0)):
+        return None
+    nd = np.array([c.noise_density_m_s2_rthz for c in channels], float)
+    weights = 1.0 / nd**2 if np.all(nd > 0) else np.ones(len(channels))
+    try:
+        p = est.reduction_matrix(pos, d, weights / weights.mean())
+    except np.linalg.LinAlgError:
+        return None
+    return est.calibration_budget(p, pos, d, s_tol, a_tol)
+
+
+def total_uncertainty(u_noise: np.ndarray, phasors: np.ndarray,
+                      cal_budget: est.CalibrationBudget | None) -> np.ndarray:
+    """(L, 6) standard uncertainty of each amplitude: the fit's noise part and the
+    channels' calibration part (proto.estimation.calibration_budget), root sum of squares."""
+    u = np.nan_to_num(np.asarray(u_noise, float), nan=np.inf)
+    if cal_budget is None:
+        return u
+    return np.hypot(u, cal_budget.uncertainty(np.nan_to_num(phasors)))
+
+
+def evaluate_run(run: Run, measured: np.ndarray, uncertainty: np.ndarray,
+                 settings: PlcSettings, span: tuple[int, int] = (0, 0), fs: int = 5000
+                 ) -> LineEval:
+    """The line results of one estimate over the window span = (ka, kb) ticks."""
     spec = run.spec
     assert spec is not None and run.targets is not None
-    return evaluate(run.freqs_hz, run.targets, measured, spec.alarm_pct, spec.abort_pct,
-                    settings.offaxis_ref_radius_m)
+    bands = Bands(spec.alarm_pct, spec.abort_pct, settings.offaxis_ref_radius_m)
+    return evaluate(run.freqs_hz, run.targets, measured, uncertainty, bands,
+                    (span[1] - span[0]) / fs, span[0])
 
 
 def results_msg(run: Run, ev: LineEval, k: int, iteration: int, final: bool,
-                frf: Frf | None, fs: int) -> ResultsMsg:
+                frf: Frf | None, fs: int, estimator: str = "") -> ResultsMsg:
     ident: dict[str, object] = {}
     if frf is not None:
         ident = {"method": frf.method, "emulated_s": float(frf.emulated_s),
                  "n_lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
     return ResultsMsg(schema=SCHEMA_VERSION, run_uid=run.uid, test_name=run.name, k=k,
                       iteration=iteration, lines=ev.results, identification=ident,
-                      emulated_s=(k - run.k_start) / fs, final=final)
+                      emulated_s=(k - run.k_start) / fs, final=final,
+                      status=worst_status([r.status for r in ev.results]),
+                      estimator=estimator)
 
 
 def peak_limits(spec: TestSpec | None, settings: PlcSettings) -> np.ndarray:

@@ -25,18 +25,32 @@ class PlcSettings(BaseModel):
     multisine_*: the band grid of multisine identification (lines snapped to a grid of
     1 / multisine_period_s Hz, at least multisine_lines of them).
     online_gain: gain of the online correction while running (when the spec asks for it).
+    iteration_noise_k: eq. (15) corrects only the error beyond this many standard
+    uncertainties of the estimate (0: the raw error). iteration_cond_soft: above this
+    condition number of a line's FRF the iteration gain falls as cond_soft / cond.
     window_min_s / window_min_periods: a test's demodulation window holds at least this
     long and this many periods of its lowest line (integer periods of every line if <=
     max_window_s). ident_ramp_s: ramp in and out of identification.
-    ident_stroke_fraction: stepped identification keeps each line's predicted leg
-    displacement and speed within this fraction of the stroke and speed limits (measured
-    by a probe pass at ident_probe_fraction of the level); the rest is transient margin.
+    ident_stroke_fraction: identification keeps the predicted leg displacement and speed
+    within this fraction of the stroke and speed limits (stepped: each line; multisine:
+    the worst-case sum over its lines), measured by a probe pass at ident_probe_fraction
+    of the level; the rest is transient margin.
     ident_stroke_check_fraction: an identification whose measured steady-state leg
     motion exceeded this fraction of the stroke is refused (ABORTED): its transients may
-    have hit the end stops (both methods; the multisine has no probe pass).
+    have hit the end stops (both methods).
     stepped_taper: demodulation window of stepped identification; "hann" rejects the
     suspension modes still ringing after the settle (at 5 Hz with a 2 s settle: 0.016 %
     error instead of 0.13 %), "rect" is the paper's plain integral over whole periods.
+    multisine_window_periods: when the multisine holds lines off its 1 / period grid (test
+    lines, mode lines) each window spans this many base periods (its bins are
+    1 / (periods * period) apart; mode lines snap to that fine grid).
+    multisine_refine_modes: add lines around the rig's modes inside the band (rule in
+    ident.mode_lines); the settle then also lasts multisine_mode_settle_tau time
+    constants 1 / (zeta w) of the slowest such mode, so its ring has died away.
+    mode_zeta_default: the damping ratio assumed for modes the plant states without a
+    model (PlantInfo.modes only).
+    frf_fill_jump_ratio: a test line interpolated between two FRF lines whose spectral
+    norms differ by more than this factor is flagged (as is one with a mode between).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -70,6 +84,13 @@ class PlcSettings(BaseModel):
     ident_probe_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.1
     ident_stroke_check_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.5
     online_gain: Annotated[float, Field(gt=0.0, le=1.0)] = 0.3
+    iteration_noise_k: Annotated[float, Field(ge=0.0, le=10.0)] = 2.0
+    iteration_cond_soft: Annotated[float, Field(ge=1.0)] = 100.0
     max_window_s: Annotated[float, Field(gt=0.0, le=60.0)] = 2.0
     window_min_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.2
     window_min_periods: Annotated[int, Field(ge=1, le=1000)] = 5
+    multisine_window_periods: Annotated[int, Field(ge=1, le=20)] = 4
+    multisine_refine_modes: bool = True
+    multisine_mode_settle_tau: Annotated[float, Field(ge=0.0, le=20.0)] = 7.0
+    mode_zeta_default: Annotated[float, Field(gt=0.0, le=1.0)] = 0.02
+    frf_fill_jump_ratio: Annotated[float, Field(gt=1.0)] = 1.5

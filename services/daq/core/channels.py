@@ -26,6 +26,8 @@ class ChannelTable:
     position_m: (C, 3) m, relative to O. direction: (C, 3) unit vectors.
     sensitivity_v_per_m_s2: (C,) V per m/s^2. range_v: (C,) ADC full scale +/-, V.
     bits: (C,) ADC bits. noise_density_m_s2_rthz: (C,) (m/s^2)/sqrt(Hz), 0 if unknown.
+    sensitivity_tol_rel, alignment_tol_rad: (C,) standard uncertainties of the calibration
+    (relative; rad per tilt angle), 0 if unknown.
     """
 
     names: tuple[str, ...]
@@ -35,6 +37,8 @@ class ChannelTable:
     range_v: np.ndarray
     bits: np.ndarray
     noise_density_m_s2_rthz: np.ndarray
+    sensitivity_tol_rel: np.ndarray | None = None
+    alignment_tol_rad: np.ndarray | None = None
 
     @property
     def n_channels(self) -> int:
@@ -69,6 +73,8 @@ class ChannelTable:
             bits=np.array([c.bits for c in channels], dtype=np.int64),
             noise_density_m_s2_rthz=np.array([c.noise_density_m_s2_rthz for c in channels],
                                              dtype=np.float64),
+            sensitivity_tol_rel=np.array([c.sensitivity_tol_rel for c in channels], float),
+            alignment_tol_rad=np.array([c.alignment_tol_rad for c in channels], float),
         )
 
 

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from microvib.daq.core.channels import ChannelTable
+from microvib.proto import estimation as est
 from microvib.proto.messages import AXES
 
 RANK_RTOL = 1e-9  # singular values below this fraction of the largest count as zero
@@ -39,9 +40,19 @@ class SpanError(ValueError):
     """The channel set cannot resolve all six DOF (or only with a useless condition number)."""
 
 
-def geometry_matrix(position_m: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    """G (C, 6): row c = [d_c, r_c x d_c]; columns 3-5 are in m (rad/s^2 -> m/s^2)."""
-    return np.hstack([direction, np.cross(position_m, direction)])
+geometry_matrix = est.geometry_matrix  # G (C, 6): row c = [d_c, r_c x d_c], shared
+
+
+def calibration_budget(red: Reduction, table: ChannelTable) -> est.CalibrationBudget | None:
+    """The calibration part of the line uncertainty for this reduction (proto.estimation
+    calibration_budget), or None when the table states no tolerances."""
+    s_tol, a_tol = table.sensitivity_tol_rel, table.alignment_tol_rad
+    if not red.spans or s_tol is None or a_tol is None or not (
+            np.any(s_tol > 0) or np.any(a_tol > 0)):
+        return None
+    act = red.active
+    return est.calibration_budget(red.matrix_m_s2, table.position_m[act],
+                                  table.direction[act], s_tol[act], a_tol[act])
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,7 +108,7 @@ def build_reduction(table: ChannelTable, excluded: Iterable[int] = (),
     g = geometry_matrix(table.position_m[active], table.direction[active])
     sw = np.sqrt(_weights(table, active))
     gw = g * sw[:, None]
-    u, s, vt = np.linalg.svd(gw, full_matrices=False)
+    _, s, vt = np.linalg.svd(gw, full_matrices=False)
     rank = int(np.sum(s > RANK_RTOL * s[0]))
     cond = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
     if rank < 6:
@@ -107,7 +118,8 @@ def build_reduction(table: ChannelTable, excluded: Iterable[int] = (),
     if cond > cond_max:
         return Reduction(active, empty, empty, cond, rank, False,
                          f"reduction condition number {cond:.3g} exceeds {cond_max:.3g}", ex)
-    p = (vt.T / s) @ u.T * sw[None, :]  # (6, n): pinv(sqrt(W) G) sqrt(W)
+    p = est.reduction_matrix(table.position_m[active], table.direction[active],
+                             _weights(table, active))  # the one the PLC's budget assumes
     matrix_v = p / table.sensitivity_v_per_m_s2[active][None, :]
     return Reduction(active, np.ascontiguousarray(matrix_v), np.ascontiguousarray(p),
                      cond, rank, True, "", ex)

@@ -14,10 +14,18 @@
     /accel6/accel          (n, 6) m/s^2 x3, rad/s^2 x3;  /accel6/k;  /accel6/blocks;
     /accel6/excluded       (nb,) field `excluded` (C,) bool: channels excluded per block
     /drive/force_n         (n, 6) N;  /drive/k;  /drive/blocks
+    /verification/accel6_true, k, blocks  (n, 6) m/s^2 x3, rad/s^2 x3: the true noise-free
+                           acceleration at O from a simulated plant (SensorBlock.accel6_true),
+                           rows and k exactly as /sensors (NaN rows where a block had none);
+                           absent for hardware (a clean close removes it when no block
+                           carried truth)
     /gaps                  (ng,) GAP: missing ticks [k_start, k_end) per stream
     /events                (ne,) EVENT from every service
     /frf/freqs_hz, h_re, h_im, cond, coherence, info   the last identified FRF
-    /results               (nr,) RESULT: line results (every iteration, `final` marks the last)
+    /results               (nr,) RESULT: line results (every iteration, `final` marks the last):
+                           per axis and line target, actual, error, off-axis, the
+                           controller's status, its standard uncertainty and the fit's
+                           window (window_k0, window_s)
 
 Every tick appears at most once per stream (`k` strictly increasing); missing ticks are
 rows of /gaps. The file is written in SWMR mode, so after a crash it opens (with
@@ -33,6 +41,10 @@ FORMAT_VERSION = 1
 ACCEL_COLUMNS = "x,y,z,rx,ry,rz"
 ACCEL_UNITS = "m/s^2,m/s^2,m/s^2,rad/s^2,rad/s^2,rad/s^2"
 LEG_COLUMNS = "leg1,leg2,leg3,leg4,leg5,leg6"
+TRUTH_GROUP = "verification"
+TRUTH_NAME = "accel6_true"
+TRUTH_DESCRIPTION = ("true noise-free acceleration at O from a simulated plant; absent for "
+                     "hardware")
 
 STATUS = np.dtype([("status", "S16"), ("reason", "S256"), ("stop_k", "<i8"),
                    ("stop_wall_time", "S32")])
@@ -51,7 +63,8 @@ EVENT = np.dtype([("k", "<i8"), ("source", "S32"), ("kind", "S64"), ("severity",
 RESULT = np.dtype([("iteration", "<i4"), ("final", "?"), ("k", "<i8"), ("axis", "S4"),
                    ("freq_hz", "<f8"), ("target", "<f8"), ("actual", "<f8"),
                    ("phase_rad", "<f8"), ("error_pct", "<f8"), ("offaxis_pct", "<f8"),
-                   ("status", "S8")])
+                   ("status", "S12"), ("uncertainty", "<f8"), ("window_s", "<f8"),
+                   ("window_k0", "<i8")])
 FRF_INFO = np.dtype([("run_uid", "S64"), ("method", "S32"), ("emulated_s", "<f8"),
                      ("count", "<i8")])
 

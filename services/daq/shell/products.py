@@ -13,6 +13,7 @@ from microvib.daq.core.lines import LinePlan, estimate_lines
 from microvib.daq.core.ring import TickRing, decimate
 from microvib.daq.core.spectrum import AmplitudeSpectrum
 from microvib.daq.shell.settings import DaqSettings
+from microvib.proto import estimation as est
 from microvib.proto import messages as m
 from microvib.proto.codec import pack_array
 
@@ -33,8 +34,7 @@ class Products:
 
     def set_lines(self, freqs_hz: list[float] | tuple[float, ...]) -> None:
         s = self.settings
-        self.plan = LinePlan(freqs_hz, m.TICK_RATE_HZ, s.lines_window_s,
-                             s.lines_max_window_s) if freqs_hz else None
+        self.plan = LinePlan(freqs_hz, m.TICK_RATE_HZ, s.lines_window_s) if freqs_hz else None
 
     def snapshot_ticks(self) -> int:
         """How many of the newest ticks the builders need at most."""
@@ -48,18 +48,22 @@ class Products:
         n = min(ring.available(), n_max)
         return ring.latest(n) if n > 0 else None
 
-    def lines(self, k_start: int, x: np.ndarray) -> m.LinesMsg | None:
+    def lines(self, k_start: int, x: np.ndarray, budget: est.CalibrationBudget | None = None
+              ) -> m.LinesMsg | None:
+        """budget: the calibration budget of the current reduction (or None)."""
         if self.plan is None:
             return None
         k_end = k_start + x.shape[0]
-        res = estimate_lines(self.plan, x, k_end)
+        res = estimate_lines(self.plan, x, k_end, budget)
         if not res:
             return None
         return m.LinesMsg(schema=S, k_end=k_end, window_ticks=max(r.n_ticks for r in res),
                           lines=[m.LineEstimate(freq_hz=r.freq_hz,
                                                 amplitude=r.amplitude.tolist(),
                                                 phase_rad=r.phase_rad.tolist(),
-                                                n_periods=r.n_periods) for r in res])
+                                                n_periods=r.n_periods,
+                                                uncertainty=r.uncertainty.tolist())
+                                 for r in res])
 
     def spectrum_msg(self, k_start: int, x: np.ndarray) -> m.SpectrumMsg | None:
         n = self.spectrum.n_fft

@@ -93,10 +93,11 @@ def find_run(ref: str, directory: str | Path) -> Path:
 
 
 def read_stream(f: h5py.File, stream: str) -> tuple[np.ndarray, np.ndarray]:
-    """(k (n,), data (n, w)) of a sample stream ("sensors", "accel6", "drive", "applied"),
-    cut to the rows whose tick index was written."""
+    """(k (n,), data (n, w)) of a sample stream ("sensors", "accel6", "drive", "applied",
+    "verification"), cut to the rows whose tick index was written."""
     g = f[stream]
-    data_name = {"sensors": "volts", "accel6": "accel"}.get(stream, "force_n")
+    data_name = {"sensors": "volts", "accel6": "accel",
+                 L.TRUTH_GROUP: L.TRUTH_NAME}.get(stream, "force_n")
     k = g["k"][:]
     data = g[data_name][: len(k)]
     n = min(len(k), len(data))
@@ -104,6 +105,18 @@ def read_stream(f: h5py.File, stream: str) -> tuple[np.ndarray, np.ndarray]:
     if len(valid):
         n = int(valid[0])
     return k[:n], data[:n]
+
+
+def read_truth(f: h5py.File) -> tuple[np.ndarray, np.ndarray] | None:
+    """(k (n,), accel6_true (n, 6) m/s^2 x3, rad/s^2 x3): the simulated plant's true
+    acceleration at O, on the same ticks as /sensors (NaN rows where a block had none);
+    None when the file has none (a hardware plant) or no row carries it."""
+    if f"{L.TRUTH_GROUP}/{L.TRUTH_NAME}" not in f:
+        return None
+    k, truth = read_stream(f, L.TRUTH_GROUP)
+    if not np.isfinite(truth).any():
+        return None
+    return k, truth
 
 
 def read_frf(f: h5py.File) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:

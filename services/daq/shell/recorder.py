@@ -7,7 +7,9 @@ and after a SIGKILL `h5py.File(path, "r", swmr=True)` opens it with every datase
 last flush (tests/daq/test_service.py kills a real DAQ process to check this). SWMR forbids
 creating objects once it is on, so every dataset is created (empty, chunked, resizable) when
 the run starts; the final status goes into /run/status and, after a clean close, also into
-the root attributes (the file is reopened without SWMR for that).
+the root attributes (the file is reopened without SWMR for that). The verification group
+(a simulated plant's true accel6) is created at the start when the plant may send it and
+removed at a clean close when no block carried it.
 
 Memory is bounded: each stream holds at most `buffer_ticks` rows before writing them out,
 tables at most 256 rows; `flush()` (called at least every flush_interval_s of wall time)
@@ -33,6 +35,10 @@ from microvib.proto import messages as m
 
 log = logging.getLogger("microvib.daq.recorder")
 TABLE_BUFFER = 256
+
+
+def _or_zeros(values: np.ndarray | None, table: ChannelTable) -> np.ndarray:
+    return values if values is not None else np.zeros(table.n_channels)
 
 
 @dataclass(frozen=True)
@@ -140,7 +146,8 @@ class RunRecorder:
     """Writes one run. Not thread-safe: the service serialises calls with its lock."""
 
     def __init__(self, path: Path, meta: RunMeta, table: ChannelTable, matrix_v: np.ndarray,
-                 cond: float, with_applied: bool, settings: RecordingSettings) -> None:
+                 cond: float, with_applied: bool, settings: RecordingSettings, *,
+                 with_truth: bool = False) -> None:
         self.path = path
         self.meta = meta
         self.closed = False
@@ -157,6 +164,14 @@ class RunRecorder:
                                       "N", L.LEG_COLUMNS, L.SENSOR_BLOCK, s)
         self.accel6 = _Rows(self.f.create_group("accel6"), "accel", 6, L.ACCEL_UNITS,
                             L.ACCEL_COLUMNS, L.ACCEL_BLOCK, s)
+        self._truth: _Rows | None = None
+        self.truth_rows = 0  # rows that carried truth (not NaN)
+        if with_truth:
+            g = self.f.create_group(L.TRUTH_GROUP)
+            g.attrs["description"] = L.TRUTH_DESCRIPTION
+            self._truth = _Rows(g, L.TRUTH_NAME, 6, L.ACCEL_UNITS, L.ACCEL_COLUMNS,
+                                L.SENSOR_BLOCK, s)
+            self._truth.data.attrs["description"] = L.TRUTH_DESCRIPTION
         self._excluded = _Table(self.f["accel6"], "excluded",
                                 np.dtype([("excluded", np.bool_, (c,))]), "1")
         self.drive = _Rows(self.f.create_group("drive"), "force_n", 6, "N", L.LEG_COLUMNS,
@@ -192,7 +207,9 @@ class RunRecorder:
             ("position_m", table.position_m, "m"), ("direction", table.direction, "1"),
             ("sensitivity_v_per_m_s2", table.sensitivity_v_per_m_s2, "V/(m/s^2)"),
             ("range_v", table.range_v, "V"), ("bits", table.bits, "1"),
-            ("noise_density_m_s2_rthz", table.noise_density_m_s2_rthz, "(m/s^2)/sqrt(Hz)")]:
+            ("noise_density_m_s2_rthz", table.noise_density_m_s2_rthz, "(m/s^2)/sqrt(Hz)"),
+            ("sensitivity_tol_rel", _or_zeros(table.sensitivity_tol_rel, table), "1"),
+            ("alignment_tol_rad", _or_zeros(table.alignment_tol_rad, table), "rad")]:
             g.create_dataset(name, data=data).attrs["units"] = units
         red = self.f.create_group("reduction")
         ds = red.create_dataset("matrix_v", data=matrix_v)
@@ -223,7 +240,9 @@ class RunRecorder:
         return adm.skip
 
     def add_sensors(self, blk: m.SensorBlock, volts: np.ndarray,
-                    applied: np.ndarray | None) -> None:
+                    applied: np.ndarray | None, truth: np.ndarray | None = None) -> None:
+        """Rows of a sensor block: volts (B, C) V, applied (B, 6) N and truth (B, 6) SI
+        (the plant's true accel6 at O) when the block carried them (else NaN rows)."""
         skip = self._admit("sensors", self.sensors, blk.k0, blk.n_ticks)
         if skip >= blk.n_ticks:
             return
@@ -237,6 +256,13 @@ class RunRecorder:
                                                                        np.nan)
             arow = self._applied_buf.append(blk.k0 + skip, data)
             self._applied_buf.blocks.add((*info[:3], arow, *info[4:]))
+        if self._truth is not None:
+            n = blk.n_ticks - skip
+            if truth is not None:
+                self.truth_rows += n
+            data = truth[skip:] if truth is not None else np.full((n, 6), np.nan)
+            trow = self._truth.append(blk.k0 + skip, data)
+            self._truth.blocks.add((*info[:3], trow, *info[4:]))
 
     def add_accel6(self, blk: m.Accel6Block, accel: np.ndarray, excluded_mask: np.ndarray
                    ) -> None:
@@ -279,13 +305,13 @@ class RunRecorder:
         for r in msg.lines:
             self.results.add((msg.iteration, msg.final, msg.k, L.fixed(r.axis, 4), r.freq_hz,
                               r.target, r.actual, r.phase_rad, r.error_pct, r.offaxis_pct,
-                              L.fixed(r.status, 8)))
+                              L.fixed(r.status, 12), r.uncertainty, r.window_s, r.window_k0))
 
     # --- lifecycle -----------------------------------------------------------------------
 
     def _streams(self) -> list[_Rows]:
         out = [self.sensors, self.accel6, self.drive]
-        return out + ([self._applied_buf] if self._applied_buf is not None else [])
+        return out + [r for r in (self._applied_buf, self._truth) if r is not None]
 
     def flush(self) -> None:
         """Write every buffer and flush the file (readable after a crash from here on)."""
@@ -313,5 +339,7 @@ class RunRecorder:
         finally:
             self.f.close()
         with h5py.File(self.path, "a") as f:  # SWMR is off now: attributes may be added
+            if self._truth is not None and self.truth_rows == 0:
+                del f[L.TRUTH_GROUP]  # the plant never sent truth (hardware)
             f.attrs.update({"status": status, "reason": reason, "stop_k": stop_k,
                             "stop_wall_time": wall_time, **self.counters()})

@@ -78,6 +78,7 @@ class Recording:
         self.rec: RunRecorder | None = None
         self.last_frf: m.FrfMsg | None = None
         self.applied_seen: bool | None = None
+        self.truth_seen: bool | None = None  # the latest sensor block carried accel6_true
         self.failures = 0
         self.k_start = 0
         self.k_stop: int | None = None
@@ -115,7 +116,8 @@ class Recording:
                 n += 1
                 path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{n}.h5")
             self.rec = RunRecorder(path, meta, self.table, matrix_v, cond,
-                                   self.applied_seen is not False, self.settings.recording)
+                                   self.applied_seen is not False, self.settings.recording,
+                                   with_truth=self.truth_seen is not False)
             if self.last_frf is not None:
                 self.frf(self.last_frf)
         except Exception as exc:  # a full or read-only disk must not stop the acquisition

@@ -22,7 +22,7 @@ import zenoh
 
 from microvib.daq.core.channels import ChannelTable, ChannelTableError
 from microvib.daq.core.pipeline import Accel6Pipeline, BlockReport
-from microvib.daq.core.reduction import SpanError
+from microvib.daq.core.reduction import SpanError, calibration_budget
 from microvib.daq.core.ring import TickRing
 from microvib.daq.core.ticks import TickTracker
 from microvib.daq.shell.products import Products
@@ -30,6 +30,7 @@ from microvib.daq.shell.recording import Recording, lines_from
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError, pack_array, unpack_array
+from microvib.proto.estimation import CalibrationBudget
 from microvib.proto.transport import Link, fetch_plant_info
 
 log = logging.getLogger("microvib.daq")
@@ -85,6 +86,8 @@ class DaqService:
         self.info = info
         self.table = ChannelTable.from_channels(info.channels)
         self.pipe = Accel6Pipeline(self.table, settings.health, settings.cond_max)
+        self._budget_of: object = None
+        self._budget_q: CalibrationBudget | None = None
         # Compile (or load) the kernels on a throwaway pipeline, for read-only volts as
         # messages give them: the first block must not pay for it.
         Accel6Pipeline(self.table, settings.health, settings.cond_max).process(
@@ -224,6 +227,7 @@ class DaqService:
             self._health_events(rep)
         self.ring.push(blk.k0, accel)
         self.recording.applied_seen = bool(blk.force_applied_n)
+        self.recording.truth_seen = bool(blk.accel6_true)
         self._history.append((blk, out))  # for a run whose start document comes late
         if self.recording.rec is not None:
             self._record(blk, volts, accel, out)
@@ -238,13 +242,25 @@ class DaqService:
             return
         applied = unpack_array(blk.force_applied_n, (blk.n_ticks, 6)) \
             if blk.force_applied_n else None
+        truth = self._truth_of(blk)
         a, b = rows
         if (a, b) != (0, blk.n_ticks):
             blk, out = _cut(blk, a, b), _cut(out, a, b)
             volts, accel = volts[a:b], accel[a:b]
             applied = applied[a:b] if applied is not None else None
-        self.recording.guard("sensors", rec.add_sensors, blk, volts, applied)
+            truth = truth[a:b] if truth is not None else None
+        self.recording.guard("sensors", rec.add_sensors, blk, volts, applied, truth)
         self.recording.guard("accel6", rec.add_accel6, out, accel, self._mask)
+
+    def _truth_of(self, blk: m.SensorBlock) -> np.ndarray | None:
+        """The block's true accel6 (B, 6) SI, or None when absent or mis-sized (counted)."""
+        if not blk.accel6_true:
+            return None
+        try:
+            return unpack_array(blk.accel6_true, (blk.n_ticks, m.N_DOF), "accel6_true")
+        except ProtoError as exc:
+            self.link.count_error(self.link.keys.sensors, exc)
+            return None
 
     def _health_events(self, rep: BlockReport) -> None:
         was_valid = self._last_valid
@@ -401,14 +417,22 @@ class DaqService:
             self._next_ui = now_s + 1.0 / self.settings.ui_rate_hz
             snap = self.products.snapshot(self.ring, self.products.snapshot_ticks())
             status = self._status()
+            budget = self._budget()
         if snap is not None:
             k_start, x = snap
-            for name, msg in (("lines", self.products.lines(k_start, x)),
+            for name, msg in (("lines", self.products.lines(k_start, x, budget)),
                               ("spectrum", self.products.spectrum_msg(k_start, x)),
                               ("stream", self.products.stream(k_start, x))):
                 if msg is not None:
                     self._pubs[name].put(self._codec.encode(msg))
         self._pubs["status"].put(self._codec.encode(status))
+
+    def _budget(self) -> CalibrationBudget | None:
+        """The calibration budget of the current reduction (recomputed when it changes)."""
+        red = self.pipe.reduction
+        if self._budget_of is not red:
+            self._budget_of, self._budget_q = red, calibration_budget(red, self.table)
+        return self._budget_q
 
     def _status(self) -> m.DaqStatus:
         red = self.pipe.reduction

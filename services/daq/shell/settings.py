@@ -42,7 +42,6 @@ class DaqSettings(Frozen):
     cond_max: Annotated[float, Field(gt=1, le=1e12)] = 1e6
     cond_warn: Annotated[float, Field(gt=1, le=1e12)] = 1e3
     lines_window_s: Annotated[float, Field(gt=0, le=60)] = 1.0
-    lines_max_window_s: Annotated[float, Field(gt=0, le=60)] = 10.0
     spectrum_n_fft: Annotated[int, Field(ge=64, le=262_144)] = 8192
     spectrum_window: Literal["flattop", "hann", "boxcar"] = "flattop"
     stream_decimation: Annotated[int, Field(ge=1, le=1000)] = 5
@@ -52,7 +51,7 @@ class DaqSettings(Frozen):
 
     @model_validator(mode="after")
     def _ring_holds_windows(self) -> DaqSettings:
-        need_s = max(self.lines_max_window_s, self.stream_window_s,
+        need_s = max(self.lines_window_s, self.stream_window_s,
                      self.spectrum_n_fft / TICK_RATE_HZ)
         if self.ring_s < need_s:
             raise ValueError(f"ring_s: must be at least {need_s:g} s to hold the line, "

@@ -17,11 +17,20 @@ from microvib.master_ui.core.units import to_operator, unit_of
 from microvib.proto import messages as m
 
 PASS = "pass"
+OUT_OF_BAND = ("alarm", "abort")
+_RANK = {st: i for i, st in enumerate(m.LINE_STATUSES)}
+
+
+def worst(statuses: Iterable[str]) -> str:
+    """The most severe line status (pass < uncertain < alarm < abort); 'pass' if none."""
+    return max(statuses, key=lambda st: _RANK.get(st, len(_RANK)), default=PASS)
 
 
 @dataclass(frozen=True)
 class Row:
-    """One result row in operator units (mg or mrad/s^2, peak)."""
+    """One result row in operator units (mg or mrad/s^2, peak). uncertainty: standard
+    uncertainty of `actual`, same unit; status: the controller's verdict for this axis and
+    the off-axis residuals of its line (the worst of them)."""
 
     test: str
     axis: str
@@ -32,6 +41,8 @@ class Row:
     error_pct: float
     offaxis_pct: float
     status: str
+    uncertainty: float = 0.0
+    window_s: float = 0.0
 
     @property
     def passed(self) -> bool:
@@ -41,26 +52,49 @@ class Row:
 def rows_from_results(results: m.ResultsMsg) -> list[Row]:
     """The target rows of one test's results, in the order the controller sent them."""
     offaxis: dict[float, float] = {}
+    off_status: dict[float, list[str]] = {}
     for ln in results.lines:
         if ln.target == 0.0:
             key = round(ln.freq_hz, 6)
             offaxis[key] = max(offaxis.get(key, 0.0), abs(ln.offaxis_pct))
+            off_status.setdefault(key, []).append(ln.status)
     rows = []
     for ln in results.lines:
         if ln.target == 0.0:
             continue
+        key = round(ln.freq_hz, 6)
         rows.append(Row(
             test=results.test_name, axis=ln.axis, freq_hz=ln.freq_hz,
             target=to_operator(ln.axis, ln.target), actual=to_operator(ln.axis, ln.actual),
             unit=unit_of(ln.axis), error_pct=ln.error_pct,
-            offaxis_pct=max(abs(ln.offaxis_pct), offaxis.get(round(ln.freq_hz, 6), 0.0)),
-            status=ln.status))
+            offaxis_pct=max(abs(ln.offaxis_pct), offaxis.get(key, 0.0)),
+            status=worst([ln.status, *off_status.get(key, [])]),
+            uncertainty=to_operator(ln.axis, ln.uncertainty), window_s=ln.window_s))
     return rows
 
 
 def all_within_bands(results: Iterable[m.ResultsMsg]) -> bool:
-    """True when every line of every result (target and off-axis) has status 'pass'."""
-    return all(ln.status == PASS for r in results for ln in r.lines)
+    """True when no line of any result (target or off-axis) is out of its bands."""
+    return not any(ln.status in OUT_OF_BAND for r in results for ln in r.lines)
+
+
+def run_status(results: Sequence[m.ResultsMsg], ended: Sequence[str]) -> str:
+    """The verdict of a run of one or more tests: the worst line status of their final
+    results ("pass", "uncertain", "alarm", "abort"), or, when a test did not complete,
+    how it ended ("aborted", "fault", "refused", "interrupted", ...; `ended` holds the
+    end state of each test that did not complete, lower case)."""
+    if ended:
+        return ended[0]
+    return worst(ln.status for r in results for ln in r.lines)
+
+
+EXIT_CODES = {"pass": 0, "uncertain": 0, "alarm": 1, "abort": 1}
+
+
+def exit_code(status: str) -> int:
+    """0 every line passed (or is uncertain: inside its band within the noise, reported),
+    1 a line out of its alarm or abort band, 3 refused, aborted, faulted or interrupted."""
+    return EXIT_CODES.get(status, 3)
 
 
 def _fmt(value: float, unit: str) -> str:
@@ -73,7 +107,7 @@ def table_text(rows: Sequence[Row]) -> str:
             "off-axis (%)", "status")
     body = [(r.test, r.axis, f"{r.freq_hz:g}", _fmt(r.target, r.unit), _fmt(r.actual, r.unit),
              r.unit, f"{r.error_pct:+.2f}", f"{r.offaxis_pct:.2f}",
-             "PASS" if r.passed else r.status.upper()) for r in rows]
+             r.status.upper()) for r in rows]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h)
               for i, h in enumerate(head)]
     right = {2, 3, 4, 6, 7}
@@ -84,9 +118,12 @@ def table_text(rows: Sequence[Row]) -> str:
 
     out = [line(head), line(["-" * w for w in widths]), *(line(b) for b in body)]
     if rows:
-        worst = max(rows, key=lambda r: abs(r.error_pct))
-        out.append(f"max |error| {abs(worst.error_pct):.2f} % ({worst.axis}, "
-                   f"{worst.freq_hz:g} Hz); {sum(r.passed for r in rows)}/{len(rows)} pass")
+        big = max(rows, key=lambda r: abs(r.error_pct))
+        counts = ", ".join(f"{sum(r.status == st for r in rows)} {st}"
+                           for st in m.LINE_STATUSES[1:] if any(r.status == st for r in rows))
+        out.append(f"max |error| {abs(big.error_pct):.2f} % ({big.axis}, "
+                   f"{big.freq_hz:g} Hz); {sum(r.passed for r in rows)}/{len(rows)} pass"
+                   + (f", {counts}" if counts else ""))
     return "\n".join(out)
 
 
@@ -102,13 +139,17 @@ class RunSummary:
     wall_s: float
 
 
-def run_json(summary: RunSummary, rows: Sequence[Row]) -> dict[str, object]:
-    """The `--json` document: test, lines (operator units), iterations, identification, timing."""
+def run_json(summary: RunSummary, rows: Sequence[Row], status: str = ""
+             ) -> dict[str, object]:
+    """The `--json` document: test, run status, lines (operator units, each with its
+    status and standard uncertainty), iterations, identification, timing."""
     return {
         "test": summary.test,
+        "status": status or worst(r.status for r in rows),
         "lines": [{"axis": r.axis, "freq_hz": r.freq_hz, "target": r.target,
                    "actual": r.actual, "unit": r.unit, "error_pct": r.error_pct,
-                   "offaxis_pct": r.offaxis_pct} for r in rows],
+                   "offaxis_pct": r.offaxis_pct, "status": r.status,
+                   "uncertainty": r.uncertainty, "window_s": r.window_s} for r in rows],
         "iterations": summary.iterations,
         "identification": {"method": summary.ident_method,
                            "emulated_s": summary.ident_emulated_s},
@@ -117,7 +158,7 @@ def run_json(summary: RunSummary, rows: Sequence[Row]) -> dict[str, object]:
 
 
 CSV_FIELDS = ("test", "axis", "freq_hz", "target", "actual", "unit", "error_pct",
-              "offaxis_pct", "status")
+              "offaxis_pct", "status", "uncertainty", "window_s")
 
 
 def csv_text(rows: Sequence[Row]) -> str:

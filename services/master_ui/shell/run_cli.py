@@ -4,8 +4,14 @@ The lab (router, plant, DAQ, controller) runs on a free loopback port under a ri
 its own, so it never meets another lab. Each row of a multi-row preset (paper-table3,
 paper-table4) runs as its own test: load, identify, start, wait for the end.
 
-Exit codes: 0 every line within its bands; 1 a line out of band; 2 usage or spec error;
-3 the run aborted, faulted or could not complete (the lab did not start, a timeout).
+Exit codes (the run's verdict, the same as the "status" of the JSON, the table, the
+recording and the report):
+  0  every line passed, or is "uncertain" (inside its alarm band within its uncertainty:
+     listed on stderr)
+  1  a line is out of its alarm or abort band ("alarm", "abort")
+  2  usage or spec error
+  3  refused (e.g. a spec beyond the actuators, before anything moved), aborted,
+     faulted, interrupted or could not complete (the lab did not start, a timeout)
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from microvib.proto.codec import Codec
 from microvib.proto.testspec import SpecError, TestSpec, load_tests
 from microvib.proto.transport import Link
 
-EXIT_PASS, EXIT_OUT_OF_BAND, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3
+EXIT_PASS, EXIT_OUT_OF_BAND, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3  # see res.exit_code
 
 
 class _Usage(Exception):
@@ -46,7 +52,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
-    p = _Parser(prog="microvib run", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="microvib run", description=__doc__.split("\n\n")[0],
+                epilog=__doc__.split("\n\n", 2)[2],
+                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", help="test spec TOML file or preset name (e.g. paper-table5)")
     p.add_argument("--rig", dest="rig_file", help="rig description TOML (default: paper rig)")
     p.add_argument("--pace", choices=["fast", "realtime"], default="fast")
@@ -176,12 +184,15 @@ def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) 
                             on_progress=progress, recording_of=recording.path_of,
                             health=lambda: _check_children(lab))
         runner.wait_ready()
+        if _refused(runner, specs):  # every row's limits, before anything moves
+            return EXIT_ABORTED
         outcomes: list[Outcome] = []
         t0 = time.perf_counter()
         try:
             for i, spec in enumerate(specs, 1):
                 progress.begin(i, spec, follower.status.k if follower.status else 0)
                 outcomes.append(runner.run(spec))
+                _warn_fill(outcomes[-1])
                 if outcomes[-1].state == "FAULT":
                     break  # latched: the lab needs attention; an abort ends only its row
         except (RunStuck, ChildDied) as exc:
@@ -217,8 +228,13 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
     print(f"emulated {summary.emulated_s:.2f} s in {wall_s:.2f} s wall "
           f"(x{summary.emulated_s / max(wall_s, 1e-9):.0f}); identification "
           f"{summary.ident_method} {summary.ident_emulated_s:.2f} s emulated")
+    ended = [(o.state or "incomplete").lower() for o in outcomes if not o.completed]
+    if len(outcomes) < len(specs):
+        ended.append("not run")
+    status = res.run_status([o.results for o in outcomes if o.results], ended)
     if args.json_file:
-        args.json_file.write_text(json.dumps(res.run_json(summary, rows), indent=2) + "\n")
+        doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes)}
+        args.json_file.write_text(json.dumps(doc, indent=2) + "\n")
     if args.csv_file:
         args.csv_file.write_text(res.csv_text(rows))
     if args.html_file:
@@ -232,10 +248,45 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
     if len(outcomes) < len(specs):
         print(f"microvib run: {len(specs) - len(outcomes)} row(s) not run after the fault",
               file=sys.stderr)
-    if failed or len(outcomes) < len(specs):
-        return EXIT_ABORTED
-    return EXIT_PASS if all(r.passed for r in rows) and res.all_within_bands(
-        o.results for o in outcomes if o.results) else EXIT_OUT_OF_BAND
+    for r in rows:
+        if r.status == "uncertain":
+            print(f"microvib run: {r.test} {r.axis} {r.freq_hz:g} Hz: uncertain (error "
+                  f"{r.error_pct:+.2f} %, u {r.uncertainty:.3g} {r.unit}): the alarm band "
+                  "lies within the measurement's uncertainty", file=sys.stderr)
+    return res.exit_code(status)
+
+
+def _refused(runner: TestRunner, specs: list[TestSpec]) -> bool:
+    """CheckTest every row (the controller predicts the drive and the identification
+    from the rig's model); print every violation of the refused ones."""
+    refused = [o for o in (runner.check(s) for s in specs) if o is not None]
+    _print_refusals(refused)
+    return bool(refused)
+
+
+def _print_refusals(refused: list[Outcome]) -> None:
+    """Every violation of every refused row, one line each, on stderr."""
+    for o in refused:
+        print(f"microvib run: {o.spec.name} refused before identification (nothing moved)",
+              file=sys.stderr)
+        for v in o.violations:
+            print(f"microvib run:   {v.get('message', v)}", file=sys.stderr)
+        if not o.violations:
+            print(f"microvib run:   {o.reason}", file=sys.stderr)
+
+
+def _warn_fill(o: Outcome) -> None:
+    """A warning per test line whose H was not measured at its own frequency."""
+    for i, note in enumerate(o.frf_fill):
+        if note.get("method") != "measured":
+            print(f"microvib run: warning: {o.spec.name} line {i} ({note.get('freq_hz'):g} "
+                  f"Hz): FRF {note.get('note')}", file=sys.stderr)
+
+
+def _frf_fill_json(outcomes: list[Outcome]) -> list[dict[str, object]]:
+    """The results JSON's "frf_fill": per test line of every row, how H was obtained."""
+    return [{"test": o.spec.name, "line": i, **note} for o in outcomes
+            for i, note in enumerate(o.frf_fill)]
 
 
 def _check_children(lab: Lab) -> None:

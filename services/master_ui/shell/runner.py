@@ -1,4 +1,6 @@
-"""Drive tests through a running lab: load, identify, start, wait, collect (no printing).
+"""Drive tests through a running lab: check, load, identify, start, wait, collect (no
+printing). `check` asks the controller (CheckTest) before anything moves; a refusal names
+every predicted limit violation.
 
 `TestRunner` runs one TestSpec after another on a controller and returns an `Outcome` per
 test: how it ended, results, FRF, identification and emulated times. The end of each phase
@@ -41,6 +43,8 @@ class Outcome:
     emulated_s: float = 0.0
     recording: str = ""
     events: list[m.Event] = field(default_factory=list)
+    violations: list[dict[str, Any]] = field(default_factory=list)  # a refusal's, each
+    frf_fill: list[dict[str, Any]] = field(default_factory=list)  # per test line (Start)
 
     @property
     def completed(self) -> bool:
@@ -78,6 +82,17 @@ class TestRunner:
         return self.follower.wait_for(ready, timeout_s, "the controller to be ready "
                                       "(runtime RUN, I/O OP)")
 
+    def check(self, spec: TestSpec) -> Outcome | None:
+        """CheckTest before anything moves: None when the controller accepts the spec,
+        else an Outcome in state "REFUSED" with the reason and every violation (the
+        controller predicts the drive and the identification from the rig's model)."""
+        reply = self.client.send(m.CheckTest(schema=S, spec_json=spec.model_dump_json()))
+        if reply.ok:
+            return None
+        found = reply.data.get("violations", [])
+        return Outcome(spec=spec, state="REFUSED", reason=reply.error,
+                       violations=list(found) if isinstance(found, list) else [])
+
     def run(self, spec: TestSpec) -> Outcome:
         out = Outcome(spec=spec, ident_method=self.identify or spec.identification.method)
         status = self.wait_ready()
@@ -102,6 +117,8 @@ class TestRunner:
         if doc.exit_status == "success":
             reply = self._move(m.Start(schema=S, iterations=self.iterations))
             out.run_uid = str(reply.data.get("run_uid", ""))
+            fill = reply.data.get("frf_fill", [])
+            out.frf_fill = list(fill) if isinstance(fill, list) else []
             doc = self._wait_end(out.run_uid, mark, "the run")
             out.results = self._final_results(out.run_uid, doc)
         out.state = END_STATE.get(doc.exit_status, doc.exit_status.upper())

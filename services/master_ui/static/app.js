@@ -156,7 +156,7 @@
     $("results-info").textContent = `${r.test} · run ${r.run_uid} · iteration ${r.iteration}${r.final ? " (final)" : ""}`;
     body.innerHTML = r.rows.map(x => `<tr><td class=l>${esc(x.test)}</td><td class=l>${esc(x.axis)}</td><td>${x.freq_hz}</td>
       <td>${num(x.target, 2)}</td><td>${num(x.actual, 2)}</td><td class=l>${esc(x.unit)}</td><td class="error-pct">${num(x.error_pct, 2)}</td>
-      <td>${num(x.offaxis_pct, 2)}</td><td class="${x.passed ? "pass" : "fail"}">${x.passed ? "PASS" : esc(x.status.toUpperCase())}</td></tr>`).join("");
+      <td>${num(x.offaxis_pct, 2)}</td><td class="${x.passed ? "pass" : x.status === "uncertain" ? "uncertain" : "fail"}" title="u ${num(x.uncertainty, 3)} ${esc(x.unit)}, window ${x.window_s} s">${esc(x.status.toUpperCase())}</td></tr>`).join("");
   }
 
   async function loadHistory() {

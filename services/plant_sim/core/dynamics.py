@@ -7,6 +7,7 @@ axes. Newton-Euler about the moving point O with the COM offset r_c = R p_c:
     ([m E, -m [r_c]x; m [r_c]x, R I_O R^T] + M_a) [a_O; alpha]
         + [m w x (w x r_c); w x (R I_O R^T w)]
         =  J^T (F_act + f0 - k dl - c l_dot) + gravity wrench + unloading-spring wrench
+           - C_modal [v_O; w]
 
 with J row i = [u_i, r_a,i x u_i]. Corrections against the paper: the centripetal term uses
 the vector p_c (erratum 3), the inertia is about O (erratum 2), angle rates map through the
@@ -14,6 +15,8 @@ Euler-rate matrix, gravity and the unloading springs (vertical force P_j - k_s d
 attachment points) are in, and the actuator movers are a mass m_a moving along each leg
 (kinetic energy m_a l_dot^2 / 2, so M gains m_a J^T J and the velocity term
 m_a Jdot xd; erratum 5). End stops: beyond +/- stroke a contact of stiffness k_es acts.
+C_modal (6, 6, PlantParams.c_modal) is a rig's stated modal damping, a constant viscous
+generalised force on the twist about O (zero when the leg dampers c carry the damping).
 
 All functions write into preallocated arrays (no allocation per call). `Work` bundles the
 scratch arrays one caller needs.
@@ -80,7 +83,8 @@ def rotation_of(ax: float, ay: float, az: float, rot: np.ndarray
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, rot, jac, dl, q):
+def forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, rot, jac, dl,
+              q):
     """q (6,) <- all generalized forces minus velocity-product terms, at state x (12,) whose
     rotation rot (3, 3) is already filled. Fills jac (6, 6) and dl (6,); see
     generalized_force."""
@@ -158,18 +162,23 @@ def forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, rot, jac
     q[3] = q3 - (w1 * i2 - w2 * i1)
     q[4] = q4 - (w2 * i0 - w0 * i2)
     q[5] = q5 - (w0 * i1 - w1 * i0)
+    for a in range(6):  # modal damping: -C_modal [v_O; w]
+        q[a] -= (cmodal[a, 0] * vx + cmodal[a, 1] * vy + cmodal[a, 2] * vz
+                 + cmodal[a, 3] * w0 + cmodal[a, 4] * w1 + cmodal[a, 5] * w2)
 
 
 @njit(cache=True, error_model="numpy")
-def generalized_force(x, f_act, top, base, legp, body, com, inertia_o, springs,
+def generalized_force(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal,
                       rot, jac, dl, q):
     """q (6,) <- all generalized forces minus velocity-product terms, at state x (12,).
 
-    f_act (6,): actuator forces N. Also fills rot (3, 3), jac (6, 6) (the Jacobian at x) and
+    f_act (6,): actuator forces N; cmodal (6, 6) modal damping about O (may be zeros).
+    Also fills rot (3, 3), jac (6, 6) (the Jacobian at x) and
     dl (6,) (leg extensions, m). q = [force N, moment about O N m], base axes.
     """
     rotation(x[3:6], rot)
-    forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, rot, jac, dl, q)
+    forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, rot, jac, dl,
+              q)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -259,7 +268,7 @@ def solve_mass(rot, mover, ainv, body, com, inertia_o, q, s3, out):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def deriv(x, f_act, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+def deriv(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv,
           rot, jac, dl, q, s3, xdot):
     """xdot (12,) <- dx/dt at state x with actuator forces f_act (6,) N.
 
@@ -267,7 +276,8 @@ def deriv(x, f_act, top, base, legp, body, com, inertia_o, springs, mover, ainv,
     mover = M_a (6, 6), ainv = (m E + M_a,tt)^-1 (3, 3); s3 (6, 6) scratch.
     """
     cy, sy, cz, sz = rotation_of(x[3], x[4], x[5], rot)
-    forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, rot, jac, dl, q)
+    forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, rot, jac, dl,
+              q)
     solve_mass(rot, mover, ainv, body, com, inertia_o, q, s3, xdot)
     w0, w1, w2 = x[9], x[10], x[11]
     xdot[0], xdot[1], xdot[2] = x[6], x[7], x[8]
@@ -279,7 +289,7 @@ def deriv(x, f_act, top, base, legp, body, com, inertia_o, springs, mover, ainv,
 
 def kernel_args(p: PlantParams) -> tuple[np.ndarray, ...]:
     """The parameter arrays in the order `generalized_force` takes them after (x, f_act)."""
-    return (p.top_m, p.base_m, p.legp, p.body, p.com_m, p.inertia_o, p.springs)
+    return (p.top_m, p.base_m, p.legp, p.body, p.com_m, p.inertia_o, p.springs, p.c_modal)
 
 
 def mover_mass(p: PlantParams) -> np.ndarray:

@@ -37,13 +37,13 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, 
     """Advance n ticks of the nonlinear plant; returns the end-stop leg bitmask.
 
     x (12,) state and cur (6,) coil currents A, updated in place; dem (>= n, 6) force
-    demand N; mech = (top, base, legp, body, com, inertia_o, springs, mover, ainv) (see
+    demand N; mech = (top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv) (see
     dynamics.deriv); act = (kf (6,), kf_nominal (1,), g_half (6,), g_full (6,), e_full (6,)):
     stage_gains and exp(-w_amp dt); sens = (pos, dirs, sens_v); scal as in sensors.digitise;
     w = (rot, jac, dl, q, s3); sc = scratch(C) (separate 1-D arrays: no views per tick).
     Outputs (>= n rows): acc_out (6,) [a_O, alpha], fapp_out (6,) N, volts_out (C,) V.
     """
-    top, base, legp, body, com, inertia_o, springs, mover, ainv = mech
+    top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv = mech
     kf, kf_nom, g_half, g_full, e_full = act
     rot, jac, dl, q, s3 = w
     k1, k2, k3, k4, xt, f0, fh, f1 = sc
@@ -58,7 +58,7 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, 
             fh[i] = kf[i] * (ic + (c0 - ic) * g_half[i])
             f1[i] = kf[i] * (ic + (c0 - ic) * g_full[i])
             cur[i] = ic + (c0 - ic) * e_full[i]
-        dyn.deriv(x, f0, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+        dyn.deriv(x, f0, top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv,
                   rot, jac, dl, q, s3, k1)
         for j in range(6):
             acc_out[t, j] = k1[6 + j]
@@ -67,15 +67,15 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, 
         sn.reading_nonlinear(k1, x, rot, smat, dirs, dr, scal[3], volts_out, t)
         for j in range(12):
             xt[j] = x[j] + 0.5 * h * k1[j]
-        dyn.deriv(xt, fh, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+        dyn.deriv(xt, fh, top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv,
                   rot, jac, dl, q, s3, k2)
         for j in range(12):
             xt[j] = x[j] + 0.5 * h * k2[j]
-        dyn.deriv(xt, fh, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+        dyn.deriv(xt, fh, top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv,
                   rot, jac, dl, q, s3, k3)
         for j in range(12):
             xt[j] = x[j] + h * k3[j]
-        dyn.deriv(xt, f1, top, base, legp, body, com, inertia_o, springs, mover, ainv,
+        dyn.deriv(xt, f1, top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv,
                   rot, jac, dl, q, s3, k4)
         for j in range(12):
             x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])

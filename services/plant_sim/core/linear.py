@@ -5,8 +5,9 @@ Public interface:
   whole chain (mechanics + first-order amplifiers), continuous and ZOH-discretised at the
   tick rate. M, C, K are the derivatives of the nonlinear model's generalized forces
   (core/dynamics.py) at home, so they contain exactly what the nonlinear plant contains:
-  leg springs and dampers, movers, unloading springs with their preload's tilt stiffness,
-  gravity's tilt term, and any leg preload.
+  leg springs and dampers (or the rig's modal damping, exactly: a constant -C twist term),
+  movers, unloading springs with their preload's tilt stiffness, gravity's tilt term, and
+  any leg preload.
 - `frf_model(rig, freqs_hz, continuous=False) -> (n_freq, 6, 6) complex`:
   H[f, i, j] = acceleration DOF i at O (m/s^2 for x, y, z; rad/s^2 for rx, ry, rz) per N of
   force command on leg j. By default this is what the emulated rig shows at the sample

@@ -9,11 +9,14 @@ Static equilibrium at home: the unloading springs' preloads are solved (least sq
 minimum norm) to carry the weight; whatever they cannot carry (springs off the COM's
 balance) is carried by a constant axial preload `f0` in the legs, so home is always an
 equilibrium and the linearisation is taken there.
+
+Modal damping: a rig with `[modal_damping]` gets c_modal = M Phi diag(2 zeta omega) Phi^T M
+from its (K, M) at home and no leg dampers (legp's c column is zero).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -38,7 +41,9 @@ class PlantParams:
     k N/m, preload N (upward), z at home m; kf_n_a (6,) actual force constants;
     kf_nominal_n_a; amp_w_rad_s (6,) amplifier poles; peak_force_n; channel tables (C, 3)
     pos_m, dir_true; sens_true_v_per_m_s2 (C,); sens_nominal; noise_sigma_m_s2 per sample;
-    adc_lsb_v (0 when not quantising), adc_range_v."""
+    adc_lsb_v (0 when not quantising), adc_range_v; c_modal (6, 6) the modal damping
+    matrix about O (N s/m, N s, N m s; zero without [modal_damping]), acting as -c_modal
+    times the twist [v_O, omega] in base axes."""
 
     top_m: np.ndarray
     base_m: np.ndarray
@@ -62,6 +67,7 @@ class PlantParams:
     measure_gravity: bool
     seed: int
     dt_s: float = TICK_S
+    c_modal: np.ndarray = field(default_factory=lambda: np.zeros((6, 6)))
 
     @property
     def n_channels(self) -> int:
@@ -109,8 +115,38 @@ def _sensors(rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return pos, dnom, dtrue, sens
 
 
+def modal_damping_matrix(m: np.ndarray, k: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """C = M Phi diag(2 zeta_i omega_i) Phi^T M (6, 6) for M, K (6, 6) at home and damping
+    ratios zeta (6,) of the modes in ascending frequency (Phi M-normalised, as
+    modes.modes_of aligns them, so a ratio per mode means the mode `microvib modes` lists)."""
+    from microvib.plant_sim.core.modes import modes_of
+
+    found = modes_of(m, k)
+    phi = np.column_stack([x.shape for x in found])
+    omega = 2 * np.pi * np.array([x.freq_hz for x in found])
+    c = m @ phi @ np.diag(2.0 * zeta * omega) @ phi.T @ m
+    return 0.5 * (c + c.T)
+
+
+def _with_modal_damping(rig: Rig, p: PlantParams) -> PlantParams:
+    """p with the leg dampers replaced by the rig's modal damping (p if it states none)."""
+    if rig.modal_damping is None:
+        return p
+    from microvib.plant_sim.core.linear import mck  # (linear imports this module)
+
+    legp = p.legp.copy()
+    legp[:, C] = 0.0
+    undamped = replace(p, legp=legp)
+    m, _, k, _ = mck(undamped)
+    return replace(undamped, c_modal=modal_damping_matrix(m, k, rig.modal_damping.zetas()))
+
+
 def plant_params(rig: Rig) -> PlantParams:
     """The numeric parameters of `rig` (see PlantParams)."""
+    return _with_modal_damping(rig, _base_params(rig))
+
+
+def _base_params(rig: Rig) -> PlantParams:
     top, base = rig.joints()
     sp, act, lg = rig.spread, rig.actuator, rig.legs
     rng = np.random.default_rng([rig.seed, 1])

@@ -5,10 +5,15 @@ Public interface (others rely on these names):
   actuators, sensors, per-leg spread, seed, test band). Frozen, unknown keys refused, every
   field constrained; a bad rig raises `RigError` whose lines name the field
   (`body.mass_kg: Input should be greater than 0 (got -1.0)`).
-- `load_rig(path)`: a rig from a TOML file, or the bundled paper rig for `None`.
+- `load_rig(path)`: a rig from a TOML file, or the bundled paper rig for `None`; a bare
+  name that is not a file (`light-payload`) names a bundled rig in `rigs/`.
 - `Rig.ideal()`: the same rig with sensor noise, quantisation, misalignment and per-leg
   spread switched off (what `frf_model` is compared against).
 - `rig_to_toml(rig)`: the rig as TOML text (round-trips through `load_rig`).
+
+Damping: by default the leg dampers (`legs.damping_n_s_m`); an optional `[modal_damping]`
+section (`ratio = 0.02`, or `ratios = [six values]`) replaces them by the modal damping a
+modal test measured (see `ModalDamping`).
 
 Geometry is either generated from radii and angles (`[geometry.generated]`, the paper's
 layout) or given as explicit joint coordinates (`top_joints_m`, `base_joints_m`, 6 x 3 each).
@@ -267,6 +272,35 @@ class Spread(_Frozen):
     sensitivity_rel: Fraction = 0.0
 
 
+Ratio = Annotated[float, Field(ge=0, lt=1)]
+
+
+class ModalDamping(_Frozen):
+    """Damping stated per mode, as a modal test gives it: `ratio` for all six modes, or
+    `ratios` (six values, the modes in ascending frequency as `microvib modes` lists them).
+
+    The plant then uses C = M Phi diag(2 zeta_i omega_i) Phi^T M (Phi the M-normalised modes
+    of (K, M) at home, spread included) as a constant viscous generalised force -C twist
+    about O, INSTEAD of the leg dampers (legs.damping_n_s_m and spread.damping_rel are then
+    not applied), in the nonlinear and the linear model alike.
+    """
+
+    ratio: Ratio | None = None
+    ratios: tuple[Ratio, Ratio, Ratio, Ratio, Ratio, Ratio] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> ModalDamping:
+        if (self.ratio is None) == (self.ratios is None):
+            raise ValueError("give either ratio (all modes) or ratios (six values)")
+        return self
+
+    def zetas(self) -> np.ndarray:
+        """The damping ratio of each mode (6,), ascending frequency."""
+        if self.ratios is not None:
+            return np.array(self.ratios, float)
+        return np.full(6, float(self.ratio or 0.0))
+
+
 class Rig(_Frozen):
     """A complete rig. See the module docstring and `rigs/paper.toml` for the file format."""
 
@@ -282,6 +316,7 @@ class Rig(_Frozen):
     actuator: Actuator
     sensors: Sensors
     spread: Spread = Spread()
+    modal_damping: ModalDamping | None = None
 
     @field_validator("band_hz")
     @classmethod
@@ -369,11 +404,15 @@ def rig_from_dict(data: dict, where: str = "rig") -> Rig:
 
 
 def load_rig(path: str | Path | None = None) -> Rig:
-    """Load and check a rig from TOML; `None` gives the bundled paper rig.
+    """Load and check a rig from TOML; `None` gives the bundled paper rig, a bare name
+    (no suffix, not a file) the bundled rig `rigs/<name>.toml`.
 
     Raises RigError (a ValueError) naming the file and every bad field.
     """
     p = Path(path) if path is not None else PAPER_RIG
+    bundled = BUNDLED_DIR / f"{p.name}.toml"
+    if not p.exists() and p.suffix == "" and p.name == str(path) and bundled.exists():
+        p = bundled
     try:
         data = tomllib.loads(p.read_text())
     except FileNotFoundError:

@@ -2,8 +2,9 @@
 
 - Subscribes `plant/drive` (DriveBlock); each accepted block is integrated by the core
   `Plant` and answered by one SensorBlock on `plant/sensors` with the same k0 and n_ticks
-  (its own `seq`, the flags, `drive_epoch`). Tick accounting: core/ticks.py (stale blocks
-  dropped and counted, a new epoch resynchronises, short gaps are free-run).
+  (its own `seq`, the flags, `drive_epoch`, and the true noise-free accel6 at O in
+  `accel6_true`: a verification dataset for recordings). Tick accounting: core/ticks.py
+  (stale blocks dropped and counted, a new epoch resynchronises, short gaps are free-run).
 - Free-running: a real rig does not stop. When the drive stops (after `grace_s` of wall
   clock) and the master is gone (its liveliness token is absent, or the last drive block was
   paced in real time, where a pause means a lost master), the plant integrates on its own at
@@ -192,7 +193,8 @@ class PlantService:
             volts=self._volts[:n].tobytes(), force_applied_n=self._fapp[:n].tobytes(),
             saturated_legs=flags.saturated_legs, endstop_legs=flags.endstop_legs,
             watchdog_tripped=flags.watchdog_tripped, free_running=not fresh,
-            drive_epoch=self.keeper.epoch or 0)
+            drive_epoch=self.keeper.epoch or 0,
+            accel6_true=self.plant.accel_true[:n].tobytes())
         self._pub_sensors.put(self._out.encode(msg))
         self.seq += 1
         self._flag_events(flags, k0)

@@ -1,0 +1,315 @@
+"""`microvib verify`: seeded random tests on the paper rig and a light payload, checked
+against the truth.
+
+Each case is a random line set (microvib.verification.random_spec) run on a private lab
+(router, plant, DAQ, controller on loopback) as `microvib run` runs it: identify, drive,
+dwell; then again from the same FRF with `--iterate 3`. Cases are grouped by rig seed, so
+each group is a new instrument realisation (sensor misalignment and sensitivity, leg
+spread): the stated uncertainty is then checked against errors that vary as real ones do.
+
+Every figure is checked against the recording: an independent estimate from the raw
+channels and the true motion the simulated plant recorded (see verification.py), and the
+verdict is compared across the results message, the table, the JSON, the HDF5 file, the
+HTML report and the exit code. Prints the figures; --json writes them all.
+
+Exit code 0 when every acceptance point holds, 1 when one does not, 2 usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import tempfile
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from microvib import verification as ver
+from microvib.master_ui.core import results as res
+from microvib.master_ui.shell.client import ControllerClient, Follower
+from microvib.master_ui.shell.lab import Lab, LabOptions
+from microvib.master_ui.shell.net import free_port, unique_rig_key
+from microvib.master_ui.shell.reports import report_for_outcomes
+from microvib.master_ui.shell.runner import Outcome, TestRunner
+from microvib.plant_sim.core import toml_out
+from microvib.plant_sim.core.linear import frf_model
+from microvib.plant_sim.core.modes import modes
+from microvib.plant_sim.core.rig import BUNDLED_DIR, Rig, _home_jacobian, load_rig
+from microvib.polling import wait_for
+from microvib.proto import messages as m
+from microvib.proto.testspec import parse_spec
+
+RIGS = ("paper", "light-payload")
+
+
+def rig_model(rig: Rig) -> ver.RigModel:
+    """The case generator's view of a rig (its model FRF, limits, in-band modes)."""
+    ms = modes(rig)
+    lo, hi = rig.band_hz
+    in_band = tuple(md.freq_hz for md in ms if lo <= md.freq_hz <= hi)
+    # the slowest ring-down sets the settle time; leg dampers give the paper rig >= 3.5 %
+    zeta = float(rig.modal_damping.zetas().min()) if rig.modal_damping else 0.035
+    f1 = min(md.freq_hz for md in ms)
+    a = rig.actuator
+    return ver.RigModel(rig.name, (lo, hi), in_band, lambda f: frf_model(rig, f),
+                        _home_jacobian(rig), a.peak_force_n, a.continuous_force_n,
+                        a.stroke_m, a.max_speed_m_s, 1.0 / (zeta * 2 * np.pi * f1))
+
+
+def _rig_file(name: str, seed: int, folder: Path) -> Path:
+    """The bundled rig `name` with another seed (a new instrument realisation)."""
+    data = tomllib.loads((BUNDLED_DIR / f"{name}.toml").read_text())
+    data["seed"] = seed
+    path = folder / f"{name}-{seed}.toml"
+    path.write_text(toml_out.dumps(data))
+    load_rig(path)  # fail here, not in the plant, if the file does not load
+    return path
+
+
+def read_recording(path: str) -> tuple[dict[str, np.ndarray], list[m.LineResult]]:
+    """The arrays the independent check needs, and the final result rows, read from the
+    HDF5 file with h5py alone, once the DAQ has closed it (up to 20 s after the run)."""
+    def closed() -> bool:
+        try:
+            with h5py.File(path, "r", swmr=True) as f:
+                return "status" in f.attrs
+        except OSError:  # still locked by the writer before it switched to SWMR
+            return False
+
+    wait_for(closed, 20.0, f"the DAQ to close {path}", poll_s=0.1)
+    with h5py.File(path, "r", swmr=True) as f:
+        if "verification/accel6_true" not in f:
+            raise ValueError(f"{path}: no verification/accel6_true (not a simulated plant?)")
+        ch = f["channels"]
+        rec = {"volts": f["sensors/volts"][:], "k": f["sensors/k"][:],
+               "truth": f["verification/accel6_true"][:], "k_true": f["verification/k"][:],
+               "position_m": ch["position_m"][:], "direction": ch["direction"][:],
+               "sensitivity": ch["sensitivity_v_per_m_s2"][:],
+               "noise_density": ch["noise_density_m_s2_rthz"][:]}
+        rows = f["results"][:]
+    final = rows[rows["final"]]
+    lines = [m.LineResult(axis=r["axis"].decode(), freq_hz=float(r["freq_hz"]),
+                          target=float(r["target"]), actual=float(r["actual"]),
+                          phase_rad=float(r["phase_rad"]), error_pct=float(r["error_pct"]),
+                          offaxis_pct=float(r["offaxis_pct"]), status=r["status"].decode(),
+                          uncertainty=float(r["uncertainty"]), window_s=float(r["window_s"]),
+                          window_k0=int(r["window_k0"])) for r in final]
+    return rec, lines
+
+
+def verdicts_agree(o: Outcome, file_lines: list[m.LineResult], info: m.PlantInfo | None
+                   ) -> list[str]:
+    """Where the results message, the table, the JSON, the HDF5 file, the report and the
+    exit code disagree on the verdict (empty when they agree)."""
+    assert o.results is not None
+    bad: list[str] = []
+    wire = {(ln.freq_hz, ln.axis): ln.status for ln in o.results.lines}
+    disk = {(ln.freq_hz, ln.axis): ln.status for ln in file_lines}
+    if wire != disk:
+        bad.append(f"HDF5 statuses {disk} != published {wire}")
+    rows = res.rows_from_results(o.results)
+    status = res.run_status([o.results], [])
+    summary = res.RunSummary(o.spec.name, 0, o.ident_method, o.ident_emulated_s,
+                             o.emulated_s, 0.0)
+    doc = res.run_json(summary, rows, status)
+    if doc["status"] != status or [ln["status"] for ln in doc["lines"]] != [  # type: ignore[attr-defined]
+            r.status for r in rows]:
+        bad.append("JSON statuses differ from the table's")
+    table = res.table_text(rows)
+    shown = re.findall(r"\b(PASS|UNCERTAIN|ALARM|ABORT)\s*$", table, re.M)
+    if shown != [r.status.upper() for r in rows]:
+        bad.append(f"table shows {shown}")
+    html = report_for_outcomes([o], info, summary)
+    in_report = re.findall(r">(PASS|UNCERTAIN|ALARM|ABORT)</td></tr>", html)
+    want = [r.status.upper() for r in rows]
+    if not in_report or in_report != want * (len(in_report) // max(1, len(want))):
+        bad.append(f"report shows {in_report}")
+    worst = res.worst(r.status for r in rows)
+    if worst != status:
+        bad.append(f"rows' worst {worst} != run status {status}")
+    expect = 1 if any(r.status in ("alarm", "abort") for r in rows) else 0
+    if res.exit_code(status) != expect:
+        bad.append(f"exit code {res.exit_code(status)} for status {status}")
+    return bad
+
+
+@dataclass
+class CaseResult:
+    """One case: the spec, the run without and with iteration, their checks."""
+
+    name: str
+    rig: str
+    spec: dict[str, object]
+    plain: ver.RunCheck | None = None
+    iterated: ver.RunCheck | None = None
+    failures: list[str] = field(default_factory=list)
+
+
+def _check_outcome(o: Outcome, info: m.PlantInfo | None, alarm_pct: float,
+                   what: str) -> tuple[ver.RunCheck | None, list[str]]:
+    if not o.completed:
+        return None, [f"{what}: ended {o.state} ({o.reason})"]
+    rec, lines = read_recording(o.recording)
+    chk = ver.check_run(o.spec.name, lines, rec, alarm_pct)
+    return chk, [f"{what}: {x}" for x in chk.failures + verdicts_agree(o, lines, info)]
+
+
+def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: Path,
+              iterate: int, keep: bool = False) -> list[CaseResult]:
+    """Run `specs` on one lab of rig `rig_name` with rig seed `seed`."""
+    rig_path = _rig_file(rig_name, seed, folder)
+    opts = LabOptions(port=free_port(), rig_key=unique_rig_key("verify"), pace="fast",
+                      rig_file=str(rig_path), log_dir=folder / f"logs-{rig_name}-{seed}",
+                      recordings_dir=str(folder / f"rec-{rig_name}-{seed}"),
+                      services=("plant", "daq", "controller"))
+    out: list[CaseResult] = []
+    with Lab(opts) as lab:
+        assert lab.link is not None
+        follower = Follower(lab.link)
+        recordings = _Recordings(lab.link)
+        client = ControllerClient(lab.link.session, lab.link.keys)
+        runner = TestRunner(client, follower, iterations=0, recording_of=recordings.path_of)
+        runner.wait_ready()
+        info = recordings.plant_info()
+        for raw in specs:
+            spec = parse_spec(raw)
+            case = CaseResult(spec.name, rig_name, raw)
+            o0 = runner.run(spec)
+            case.plain, fails = _check_outcome(o0, info, spec.alarm_pct, "plain")
+            case.failures += fails
+            if iterate and o0.completed and o0.frf is not None:
+                it_runner = TestRunner(client, follower, iterations=iterate, frf=o0.frf,
+                                       recording_of=recordings.path_of)
+                o3 = it_runner.run(spec)
+                case.iterated, fails = _check_outcome(o3, info, spec.alarm_pct, "iterated")
+                case.failures += fails + _iteration_failures(case)
+            out.append(case)
+            if not keep and not case.failures:  # a few hundred MB a run: keep the failed
+                for path in Path(opts.recordings_dir or ".").glob(f"*_{spec.name}-*.h5"):
+                    path.unlink()
+        follower.close()
+        recordings.close()
+    return out
+
+
+def _iteration_failures(case: CaseResult) -> list[str]:
+    """Iteration may not make the true motion worse by more than one stated u."""
+    if case.plain is None or case.iterated is None:
+        return []
+    bad = []
+    for a, b in zip(case.plain.lines, case.iterated.lines, strict=True):
+        worse = abs(b.truth - b.target) - abs(a.truth - a.target)  # off-axis: target 0
+        if worse > max(a.u, b.u):
+            bad.append(f"iterated: {b.freq_hz:g} Hz {b.axis}: true error grew by "
+                       f"{worse:.3g} SI > u {max(a.u, b.u):.3g}")
+    return bad
+
+
+class _Recordings:
+    """The DAQ's recording events (run uid -> file) and the plant's description."""
+
+    def __init__(self, link: object) -> None:
+        from microvib.master_ui.shell.run_cli import _RecordingWatch
+
+        self._watch = _RecordingWatch(link)  # type: ignore[arg-type]
+
+    def path_of(self, run_uid: str) -> str:
+        return self._watch.path_of(run_uid, timeout_s=5.0)
+
+    def plant_info(self) -> m.PlantInfo | None:
+        return self._watch.plant_info()
+
+    def close(self) -> None:
+        self._watch.close()
+
+
+# --- figures -----------------------------------------------------------------------------
+
+
+def summarise(cases: list[CaseResult]) -> dict[str, object]:
+    """The acceptance figures over all cases."""
+    plain = [c for k in cases if k.plain for c in k.plain.lines]
+    iterated = [c for k in cases if k.iterated for c in k.iterated.lines]
+    targets = [c for c in plain if c.target > 0]
+    strong = [c for c in targets if c.target >= 20 * c.u]
+    off = [c for c in plain if c.target == 0]
+    z = np.array([c.z for c in plain])
+    it_t = [c for c in iterated if c.target > 0]
+    fine = [c for c in it_t if 2 * c.u <= 0.005 * c.target]
+    return {
+        "cases": len(cases), "runs_failed": sum(bool(k.failures) for k in cases),
+        "lines": len(targets), "axes_checked": len(plain),
+        "max_true_error_pct_strong": max((abs(c.true_error_pct) for c in strong), default=0),
+        "max_true_offaxis_pct": max((c.true_error_pct for c in off), default=0),
+        "false_alarms": sum(c.status in ("alarm", "abort") and abs(c.true_error_pct) <= 5
+                            for c in plain),
+        "uncertain_lines": sum(c.status == "uncertain" for c in plain),
+        "frac_beyond_2u": float(np.mean(z > 2)) if len(z) else 0.0,
+        "frac_beyond_2u_targets": float(np.mean([c.z > 2 for c in targets])) if targets
+        else 0.0,
+        "max_raw_vs_reported_rel": max((abs(c.reported - c.independent) / max(c.ref, 1e-30)
+                                        for c in plain), default=0),
+        "iterated_max_true_error_pct_where_noise_allows": max(
+            (abs(c.true_error_pct) for c in fine), default=0),
+        "iterated_frac_within_0p5_pct": float(np.mean([abs(c.true_error_pct) <= 0.5
+                                                       for c in fine])) if fine else 0.0,
+    }
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="microvib verify", description=__doc__.split("\n\n")[0])
+    p.add_argument("--cases", type=int, default=50, help="cases per rig (default 50)")
+    p.add_argument("--per-seed", type=int, default=5, help="cases per rig seed (one lab)")
+    p.add_argument("--rig", action="append", choices=RIGS, help="rig(s) (default: both)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the random cases")
+    p.add_argument("--iterate", type=int, default=3, help="eq. (15) iterations of the second "
+                   "run of each case (0: none)")
+    p.add_argument("--identify", choices=["stepped", "multisine", "mixed"], default="mixed")
+    p.add_argument("--json", dest="json_file", type=Path, help="write every figure here")
+    p.add_argument("--keep", type=Path, help="keep the recordings and logs in this folder")
+    return p.parse_args(argv)
+
+
+def cases_for(rig_name: str, n: int, seed: int, identify: str) -> list[dict[str, object]]:
+    model = rig_model(load_rig(rig_name))
+    rng = np.random.default_rng([seed, RIGS.index(rig_name)])
+    methods = ("stepped", "multisine") if identify == "mixed" else (identify,)
+    return [ver.random_spec(rng, model, f"v{rig_name[:5]}{i:03d}", methods[i % len(methods)])
+            for i in range(n)]
+
+
+def command(name: str, argv: list[str]) -> int:
+    args = parse_args(argv)
+    folder = args.keep or Path(tempfile.mkdtemp(prefix="microvib-verify-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    cases: list[CaseResult] = []
+    for rig_name in args.rig or RIGS:
+        specs = cases_for(rig_name, args.cases, args.seed, args.identify)
+        for g in range(0, len(specs), args.per_seed):
+            seed = 1000 * args.seed + g // args.per_seed
+            got = run_group(rig_name, seed, specs[g:g + args.per_seed], folder, args.iterate,
+                            keep=args.keep is not None)
+            for c in got:
+                mark = "ok" if not c.failures else "FAIL"
+                print(f"{rig_name:13s} seed {seed} {c.name}: {mark}"
+                      + "".join(f"\n    {x}" for x in c.failures), flush=True)
+            cases += got
+    figures = summarise(cases)
+    print(json.dumps(figures, indent=2))
+    if args.json_file:
+        args.json_file.write_text(json.dumps({"figures": figures, "cases": [
+            {"name": c.name, "rig": c.rig, "spec": c.spec, "failures": c.failures,
+             "lines": [vars(x) for x in (c.plain.lines if c.plain else [])]}
+            for c in cases]}, indent=2, default=float))
+    honest = 0.02 <= float(figures["frac_beyond_2u"]) <= 0.10  # type: ignore[arg-type]
+    ok = not any(c.failures for c in cases) and honest
+    if not honest:
+        print(f"microvib verify: stated uncertainty not honest: "
+              f"{figures['frac_beyond_2u']:.3f} of the estimates beyond 2 u "
+              "(expected 0.02-0.10)", file=sys.stderr)
+    return 0 if ok else 1

@@ -1,0 +1,302 @@
+"""The line estimator every service uses: a joint least-squares fit of all lines.
+
+What a line amplitude means is part of the contract: the DAQ's `daq/lines`, the PLC's
+monitor, the test results and a hardware vendor's own tools must agree on it, so the
+estimator lives here and not in one service.
+
+Model over a window of N ticks k = ka .. ka + N - 1 (n = k - ka), per channel:
+
+    x[k] = sum_l Re(C_l exp(j 2 pi f_l k / fs)) + d0 + d1 u_n,   u_n = (n - (N - 1) / 2) / N
+
+fitted jointly by (optionally Hann-weighted) least squares. C_l is the phasor with the
+cosine reference at t = k / fs (k the absolute tick), so |C_l| is the peak amplitude and
+arg C_l the phase. The lines need no common whole-period window: incommensurate
+frequencies (reaction-wheel and cryocooler harmonics) do not leak into each other, DC and
+a linear drift do not leak into the lines. Lines closer than about 1 / T are still
+separated, at the price of a larger stated uncertainty (the fit's covariance says by how
+much).
+
+The fit is computed from sufficient statistics, so a streaming accumulator (the PLC's
+5 kHz task) and a batch array (the DAQ) give the same numbers: per line the projection
+P_l = sum w x exp(-j w_l n) (phase relative to the window start), and per channel the
+moments sum w x, sum w x u, sum w x^2. The Gram matrix depends only on (frequencies, N,
+taper) and is cached.
+
+Uncertainty (standard, GUM type A + B), per line and channel:
+- noise: the residual's variance (assumed white over the window) through the fit's
+  covariance: Cov = s^2 G^-1 G2 G^-1 (G = A^T W A, G2 = A^T W^2 A), projected on the
+  phasor's direction;
+- calibration: the channels' sensitivity and alignment tolerances propagated through the
+  reduction to 6-DOF (`calibration_budget`, independent error sources).
+The total is their root sum of squares. The calibration part of an amplitude is the part of
+each error in phase with the line (radial), blended into the whole error where the line
+is itself of the order of the error (an off-axis residual).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from functools import lru_cache
+
+import numpy as np
+
+TAPERS = ("rect", "hann")
+UHZ = 1_000_000  # micro-hertz per hertz: frequencies are exact in uHz on the tick grid
+
+
+def quantised_hz(freqs_hz: np.ndarray | list[float] | tuple[float, ...]) -> np.ndarray:
+    """Frequencies rounded to the micro-hertz grid the PLC's oscillators run on, Hz."""
+    return np.round(np.asarray(freqs_hz, dtype=float) * UHZ) / UHZ
+
+
+def phase_at(freq_hz: float, k: int, fs: int) -> float:
+    """2 pi f k / fs reduced modulo 2 pi, exactly for f on the micro-hertz grid, rad."""
+    cycles = Fraction(round(freq_hz * UHZ), UHZ) * k / fs
+    return 2.0 * np.pi * float(cycles - (cycles.numerator // cycles.denominator))
+
+
+def anchors(freqs_hz: np.ndarray, k: int, fs: int) -> np.ndarray:
+    """exp(j 2 pi f_l k / fs) per line, (L,) complex, exact phase at any tick."""
+    return np.exp(1j * np.array([phase_at(float(f), k, fs) for f in freqs_hz]))
+
+
+def taper_weights(n_ticks: int, taper: str) -> np.ndarray:
+    """(N,) weights: ones ("rect") or 0.5 - 0.5 cos(2 pi n / N) ("hann")."""
+    if taper == "rect":
+        return np.ones(n_ticks)
+    if taper == "hann":
+        return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n_ticks) / n_ticks)
+    raise ValueError(f"taper {taper!r}: expected one of {', '.join(TAPERS)}")
+
+
+def design(freqs_hz: np.ndarray, n_ticks: int, fs: int) -> np.ndarray:
+    """(N, 2L + 2) columns cos(w_l n), -sin(w_l n) per line, then 1 and u_n."""
+    n = np.arange(n_ticks)
+    theta = np.outer(n, 2.0 * np.pi * np.asarray(freqs_hz, float) / fs)  # (N, L)
+    a = np.empty((n_ticks, 2 * theta.shape[1] + 2))
+    a[:, 0:-2:2] = np.cos(theta)
+    a[:, 1:-2:2] = -np.sin(theta)
+    a[:, -2] = 1.0
+    a[:, -1] = (n - (n_ticks - 1) / 2.0) / n_ticks
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class FitBasis:
+    """The fit's fixed part for one (frequencies, window, taper). p = 2L + 2 unknowns.
+
+    g_inv (p, p): G^-1; cov (p, p): G^-1 G2 G^-1 (the covariance per unit noise variance);
+    dof: effective residual degrees of freedom; wsum: sum of the weights.
+    """
+
+    freqs_hz: np.ndarray
+    n_ticks: int
+    taper: str
+    g_inv: np.ndarray
+    cov: np.ndarray
+    dof: float
+    wsum: float
+
+
+def _basis(freqs_hz: np.ndarray, n_ticks: int, fs: int, taper: str,
+           present: np.ndarray | None) -> FitBasis:
+    a = design(freqs_hz, n_ticks, fs)
+    w = taper_weights(n_ticks, taper)
+    if present is not None:
+        w = w * present
+    aw = a * w[:, None]
+    g = a.T @ aw
+    g2 = aw.T @ aw
+    # pinv: a window too short to separate two lines gives a singular G; the affected
+    # lines then come out with a huge stated uncertainty instead of an exception
+    g_inv = np.linalg.pinv(g, rcond=1e-12, hermitian=True)
+    cov = g_inv @ g2 @ g_inv
+    dof = max(1.0, float(w.sum() - np.trace(g_inv @ g2)))
+    return FitBasis(np.asarray(freqs_hz, float), n_ticks, taper, g_inv, cov, dof,
+                    float(w.sum()))
+
+
+@lru_cache(maxsize=256)
+def _basis_cached(freqs_key: tuple[float, ...], n_ticks: int, fs: int, taper: str
+                  ) -> FitBasis:
+    return _basis(np.array(freqs_key), n_ticks, fs, taper, None)
+
+
+def fit_basis(freqs_hz: np.ndarray, n_ticks: int, fs: int, taper: str = "rect",
+              present: np.ndarray | None = None) -> FitBasis:
+    """The basis for lines freqs_hz (L,) Hz over n_ticks; `present` (N,) bool marks the
+    ticks that were accumulated when some are missing (a lost feedback block)."""
+    f = quantised_hz(freqs_hz)
+    if present is not None and not np.all(present):
+        return _basis(f, n_ticks, fs, taper, present.astype(float))
+    return _basis_cached(tuple(float(v) for v in f), int(n_ticks), int(fs), taper)
+
+
+@dataclass(frozen=True)
+class LineFit:
+    """A window's estimate. phasors (L, C) complex (cosine reference at t = k / fs);
+    u_noise (L, C) standard uncertainty of each amplitude from the residual, same units;
+    sigma (C,) residual RMS per sample; dc, drift (C,) (drift: change over the window);
+    ka the window's first tick, n_ticks its length, taper its weighting."""
+
+    freqs_hz: np.ndarray
+    phasors: np.ndarray
+    u_noise: np.ndarray
+    sigma: np.ndarray
+    dc: np.ndarray
+    drift: np.ndarray
+    ka: int
+    n_ticks: int
+    taper: str
+
+    def window_s(self, fs: int) -> float:
+        return self.n_ticks / fs
+
+
+def solve(basis: FitBasis, proj: np.ndarray, moments: np.ndarray, anchor: np.ndarray,
+          ka: int) -> LineFit:
+    """The fit from sufficient statistics.
+
+    proj (L, C) complex: sum_n w x[n] exp(-j w_l n) (phase relative to the window start);
+    moments (3, C): sum w x, sum w x u, sum w x^2; anchor (L,): exp(j 2 pi f_l ka / fs).
+    """
+    n_lines = proj.shape[0]
+    b = np.empty((2 * n_lines + 2, proj.shape[1]))
+    b[0:-2:2] = proj.real
+    b[1:-2:2] = proj.imag
+    b[-2], b[-1] = moments[0], moments[1]
+    theta = basis.g_inv @ b  # (p, C)
+    rss = np.maximum(moments[2] - np.einsum("pc,pc->c", theta, b), 0.0)
+    var = rss / basis.dof  # residual variance per (unit-weight) sample
+    rel = theta[0:-2:2] + 1j * theta[1:-2:2]  # (L, C), relative to the window start
+    u2 = _radial_variance(basis.cov, rel) * var[None, :]
+    return LineFit(basis.freqs_hz, rel * np.conj(anchor)[:, None], np.sqrt(u2),
+                   np.sqrt(var), theta[-2], theta[-1], ka, basis.n_ticks, basis.taper)
+
+
+def _radial_variance(cov: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """Variance of |C_l| per unit noise variance: the covariance of (Re, Im) projected on
+    the phasor's direction (its mean over directions when the phasor is ~0). (L, C)."""
+    ia = np.arange(0, cov.shape[0] - 2, 2)
+    caa, cbb, cab = cov[ia, ia], cov[ia + 1, ia + 1], cov[ia, ia + 1]
+    mag = np.abs(rel)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ca, sa = rel.real / mag, rel.imag / mag
+    radial = caa[:, None] * ca**2 + cbb[:, None] * sa**2 + 2 * cab[:, None] * ca * sa
+    mean = 0.5 * (caa + cbb)[:, None] * np.ones_like(mag)
+    return np.where(mag > 0, radial, mean)
+
+
+def statistics(x: np.ndarray, k_start: int, freqs_hz: np.ndarray, fs: int,
+               taper: str = "rect") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Batch sufficient statistics of x (N, C) whose row n is tick k_start + n:
+    (proj (L, C), moments (3, C), anchor (L,)), as the streaming accumulator builds them."""
+    n_ticks = x.shape[0]
+    f = quantised_hz(freqs_hz)
+    w = taper_weights(n_ticks, taper)
+    wx = x * w[:, None]
+    n = np.arange(n_ticks)
+    e = np.exp(-1j * np.outer(2.0 * np.pi * f / fs, n))  # (L, N)
+    u = (n - (n_ticks - 1) / 2.0) / n_ticks
+    moments = np.stack([wx.sum(axis=0), u @ wx, np.einsum("nc,nc->c", wx, x)])
+    return e @ wx, moments, anchors(f, k_start, fs)
+
+
+def fit_lines(x: np.ndarray, k_start: int, freqs_hz: np.ndarray, fs: int,
+              taper: str = "rect") -> LineFit:
+    """The joint fit of lines freqs_hz (L,) Hz to x (N, C), row n at tick k_start + n."""
+    proj, moments, anchor = statistics(x, k_start, freqs_hz, fs, taper)
+    return solve(fit_basis(freqs_hz, x.shape[0], fs, taper), proj, moments, anchor, k_start)
+
+
+# --- reduction and the calibration part of the budget ---------------------------------------
+
+
+def geometry_matrix(position_m: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """G (n, 6): channel reading per 6-DOF acceleration at O, row [d, r x d] (m for the
+    rotational columns: rad/s^2 -> m/s^2)."""
+    return np.hstack([direction, np.cross(position_m, direction)])
+
+
+def point_matrices(position_m: np.ndarray) -> np.ndarray:
+    """E (n, 3, 6): acceleration vector at each channel's point per 6-DOF acceleration at O
+    (a_P = a_O + alpha x r, the small-motion kinematics)."""
+    n = position_m.shape[0]
+    e = np.zeros((n, 3, 6))
+    e[:, :, :3] = np.eye(3)
+    rx, ry, rz = position_m[:, 0], position_m[:, 1], position_m[:, 2]
+    # alpha x r = -[r]x alpha
+    e[:, 0, 4], e[:, 0, 5] = rz, -ry
+    e[:, 1, 3], e[:, 1, 5] = -rz, rx
+    e[:, 2, 3], e[:, 2, 4] = ry, -rx
+    return e
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationBudget:
+    """The calibration part of the line uncertainty as K independent error sources.
+
+    Source k is a unit-variance random number e_k times a channel error phasor
+    sources[k] . C (C the 6-DOF phasor at O); it reaches axis i of accel6 with weight
+    mixing[i, k]. For channel j: its sensitivity error (std s_j, relative) gives
+    s_j y_j, y_j = G_j C its reading; each of the two tilts of its axis (std t_j, rad)
+    gives t_j (e_m . a_P), e_m perpendicular to the axis, a_P = E_j C its point's
+    acceleration. sources (K, 6) real, mixing (6, K) real."""
+
+    sources: np.ndarray
+    mixing: np.ndarray
+
+    def uncertainty(self, phasors: np.ndarray) -> np.ndarray:
+        """(L, 6) standard uncertainty of each amplitude |C_i| for phasors (L, 6).
+
+        The amplitude moves with the part of each error in phase with C_i (radial);
+        where |C_i| is itself of the order of the error (an off-axis residual), with the
+        whole error: the two are blended by (u_full / |C_i|)^2."""
+        v = phasors @ self.sources.T  # (L, K) complex error phasor per source
+        w2 = self.mixing**2  # (6, K)
+        full = np.abs(v) ** 2 @ w2.T  # (L, 6)
+        mag = np.abs(phasors)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = np.where(mag > 0, np.conj(phasors) / mag, 0.0)  # (L, 6)
+        proj = (v[:, None, :] * unit[:, :, None]).real  # (L, 6, K)
+        radial = np.einsum("lik,ik->li", proj**2, w2)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            blend = np.where(mag > 0, np.minimum(1.0, full / mag**2), 1.0)
+        return np.sqrt(np.maximum(radial + blend * (full - radial), 0.0))
+
+
+def _perpendiculars(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (n, 3) each, perpendicular to each unit direction and each other."""
+    helper = np.where(np.abs(direction[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(direction, helper)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    return e1, np.cross(direction, e1)
+
+
+def calibration_budget(reduction_m_s2: np.ndarray, position_m: np.ndarray,
+                       direction: np.ndarray, sensitivity_tol_rel: np.ndarray,
+                       alignment_tol_rad: np.ndarray) -> CalibrationBudget:
+    """The budget of a reduction P (6, n) (accel6 = P @ calibrated channels) over the
+    channels j (rows of position/direction/tolerances): independent sensitivity errors
+    and tilts of each sensing axis (a small rotation phi moves the reading by
+    phi . (d x a_P), i.e. by the point's acceleration along the two perpendiculars)."""
+    g = geometry_matrix(position_m, direction)  # (n, 6)
+    e = point_matrices(position_m)  # (n, 3, 6)
+    e1, e2 = _perpendiculars(direction)
+    s = np.asarray(sensitivity_tol_rel, float)[:, None]
+    t = np.asarray(alignment_tol_rad, float)[:, None]
+    sources = np.concatenate([s * g, t * np.einsum("jk,jka->ja", e1, e),
+                              t * np.einsum("jk,jka->ja", e2, e)])  # (3n, 6)
+    mixing = np.concatenate([reduction_m_s2] * 3, axis=1)  # (6, 3n)
+    return CalibrationBudget(sources, mixing)
+
+
+def reduction_matrix(position_m: np.ndarray, direction: np.ndarray,
+                     weights: np.ndarray) -> np.ndarray:
+    """P (6, n): the weighted least-squares reduction pinv(sqrt(W) G) sqrt(W) on calibrated
+    channels (m/s^2 -> 6-DOF). weights (n,) e.g. 1 / noise density^2."""
+    sw = np.sqrt(weights)
+    u, s, vt = np.linalg.svd(geometry_matrix(position_m, direction) * sw[:, None],
+                             full_matrices=False)
+    return (vt.T / s) @ u.T * sw[None, :]

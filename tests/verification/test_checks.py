@@ -1,0 +1,97 @@
+"""The verification's own parts, without a lab: its independent estimator agrees with the
+shared one, its random cases are what they claim, and its checks can fail."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from microvib import verification as ver
+from microvib.plant_sim.core.rig import load_rig
+from microvib.proto import estimation as est
+from microvib.proto import messages as m
+from microvib.verify import cases_for, rig_model
+
+FS = 5000
+
+
+def _signal(k: np.ndarray, freqs: np.ndarray, amp: np.ndarray) -> np.ndarray:
+    return sum((amp[i][None, :] * np.exp(2j * np.pi * ((f * k) % FS) / FS)[:, None]).real
+               for i, f in enumerate(freqs))
+
+
+def test_independent_fit_equals_the_shared_estimator() -> None:
+    rng = np.random.default_rng(5)
+    freqs = np.array([7.4535, 33.0, 33.71, 151.25])
+    amp = rng.normal(size=(4, 6)) + 1j * rng.normal(size=(4, 6))
+    k0 = 9_876_543
+    k = np.arange(k0, k0 + 10_000)
+    x = _signal(k, freqs, amp) + 1e-3 * rng.standard_normal((len(k), 6)) + 0.1
+    ours = ver.fit_phasors(x, k, freqs)
+    shared = est.fit_lines(x, k0, freqs, FS).phasors
+    np.testing.assert_allclose(ours, shared, atol=1e-10)
+
+
+def test_independent_reduction_recovers_rigid_motion() -> None:
+    rig = load_rig("paper")
+    chans = rig.channels()
+    pos = np.array([c[1] for c in chans], float)
+    d = np.array([c[2] for c in chans], float)
+    acc6 = np.random.default_rng(1).normal(size=(50, 6))
+    reading = acc6 @ np.hstack([d, np.cross(pos, d)]).T
+    sens = np.full(len(chans), 0.1)
+    got = ver.reduce_channels(reading * sens, pos, d, sens, np.full(len(chans), 5e-6))
+    np.testing.assert_allclose(got, acc6, atol=1e-12)
+
+
+@pytest.mark.parametrize("rig_name", ["paper", "light-payload"])
+def test_random_cases_are_seeded_in_band_and_inside_the_limits(rig_name: str) -> None:
+    model = rig_model(load_rig(rig_name))
+    a, b = cases_for(rig_name, 12, 7, "mixed"), cases_for(rig_name, 12, 7, "mixed")
+    assert a == b  # seeded
+    near_modes = 0
+    for spec in a:
+        freqs = np.array([ln["freq_hz"] for ln in spec["lines"]])  # type: ignore[index]
+        assert 1 <= len(freqs) <= 8 and np.all(np.diff(freqs) >= 0.6)
+        assert np.all((freqs >= model.band_hz[0]) & (freqs <= model.band_hz[1]))
+        near_modes += sum(any(abs(f / fm - 1) < 0.07 for fm in model.modes_hz) for f in freqs)
+        targets = np.zeros((len(freqs), 6), complex)
+        for i, ln in enumerate(spec["lines"]):  # type: ignore[arg-type]
+            for a_i, key in enumerate(ver.UNIT):
+                targets[i, a_i] = ln.get(key, 0.0) * ver.SCALE[a_i]
+        peak, _rms, stroke, _speed = ver.leg_loads(model, freqs, targets)
+        assert peak <= 0.61 * model.peak_force_n and stroke <= 0.61 * model.stroke_m
+    if model.modes_hz:
+        assert near_modes >= 5  # lines at and next to the in-band modes
+
+
+def _rec_and_results(truth_scale: float, reported_scale: float, status: str):
+    """A synthetic recording of one 20 Hz x line and its published result row."""
+    rig = load_rig("paper")
+    chans = rig.channels()
+    pos = np.array([c[1] for c in chans], float)
+    d = np.array([c[2] for c in chans], float)
+    k = np.arange(1000, 1000 + 10_000)
+    amp = np.zeros((1, 6), complex)
+    amp[0, 0] = 0.02
+    acc6 = _signal(k, np.array([20.0]), amp)
+    sens = np.full(len(chans), 0.1)
+    rec = {"volts": acc6 @ np.hstack([d, np.cross(pos, d)]).T * sens, "k": k,
+           "truth": acc6 * truth_scale, "k_true": k, "position_m": pos, "direction": d,
+           "sensitivity": sens, "noise_density": np.full(len(chans), 5e-6)}
+    rows = [m.LineResult(axis=ax, freq_hz=20.0, target=0.02 if ax == "x" else 0.0,
+                         actual=(0.02 * reported_scale if ax == "x" else 0.0), phase_rad=0.0,
+                         error_pct=0.0, offaxis_pct=0.0, status=status, uncertainty=2e-5,
+                         window_s=2.0, window_k0=1000) for ax in ver.AXES]
+    return rec, rows
+
+
+def test_checks_pass_a_true_result_and_catch_every_kind_of_lie() -> None:
+    rec, rows = _rec_and_results(1.0, 1.0, "pass")
+    assert ver.check_run("ok", rows, rec, 5.0).failures == []
+    rec, rows = _rec_and_results(1.0, 1.01, "pass")  # reported is not what the raw say
+    assert any("raw channels" in f for f in ver.check_run("a", rows, rec, 5.0).failures)
+    rec, rows = _rec_and_results(1.0, 1.0, "alarm")  # an alarm on a line that is fine
+    assert any("false alarm" in f for f in ver.check_run("b", rows, rec, 5.0).failures)
+    rec, rows = _rec_and_results(0.97, 1.0, "pass")  # the truth is 3 % (30 u) off
+    assert any("true motion" in f for f in ver.check_run("c", rows, rec, 5.0).failures)
