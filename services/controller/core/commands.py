@@ -329,7 +329,8 @@ class CommandsMixin:
                         self._law(self.s.online_gain) if spec.iteration.online else None,
                         round(spec.ramp_s * self.fs), round(spec.settle_s * self.fs),
                         round(spec.dwell_s * self.fs), self._window(freqs),
-                        self.s.offaxis_ref_radius_m, self.cal_budget, self.fs)
+                        self.s.offaxis_ref_radius_m, self.cal_budget, self.fs,
+                        self.s.test_taper)
         self.engine.start(test_plan(cfg, self._report, self._force_check(freqs, targets)),
                           self.k_next)
         self.peak_limit = peak_limits(spec, self.s)

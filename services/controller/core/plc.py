@@ -315,7 +315,8 @@ class Plc(CommandsMixin):
         window_s = (span[1] - span[0]) / self.fs
         ev = evaluate_run(run, measured, uncertainty, self.s, span, self.fs)
         run.iterations = iteration
-        estimator = f"joint least squares (lines, DC, drift), rect window {window_s:g} s"
+        estimator = (f"joint least squares (lines, DC, drift), {self.s.test_taper} window "
+                     f"{window_s:g} s")
         self._emit(results_msg(run, ev, self.k_next, iteration, final, self.frf, self.fs,
                                estimator))
 

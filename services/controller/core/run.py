@@ -49,6 +49,7 @@ class RunConfig:
     ref_radius_m: float = 0.15
     cal_budget: CalibrationBudget | None = None
     fs: int = 5000
+    taper: str = "hann"
 
 
 class DriveRefused(RuntimeError):
@@ -58,8 +59,8 @@ class DriveRefused(RuntimeError):
 def _seg(cfg: RunConfig, forces: np.ndarray, blend: int, hold: int, label: str,
          n_win: int = 0, offset: int = 0, state: Seq | None = None,
          progress: float | None = None) -> Segment:
-    wins = [Window(offset + i * cfg.window_ticks, cfg.window_ticks, cfg.freqs_hz, "monitor")
-            for i in range(n_win)]
+    wins = [Window(offset + i * cfg.window_ticks, cfg.window_ticks, cfg.freqs_hz, "monitor",
+                   cfg.taper) for i in range(n_win)]
     return Segment(cfg.freqs_hz, forces, blend, hold, wins, label, state, progress)
 
 
@@ -111,13 +112,15 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
     corrected while its error is beyond the tolerance and the noise; a correction that did
     not make the line's error smaller is undone and the line is left alone from then on.
     Returns (the forces to dwell with, the correction steps made)."""
-    w = cfg.window_ticks
+    w = _result_ticks(cfg)  # as long as the result's window: a short one leaks more
     blend = max(1, cfg.settle_ticks // 2)
     best_f, best = f.copy(), np.full(len(cfg.freqs_hz), np.inf)
     frozen = np.zeros(len(cfg.freqs_hz), bool)
     done = 0
     for it in range(cfg.iterations):
-        hs = yield _seg(cfg, f, 0, w, f"iteration {it + 1}", n_win=1)
+        seg = Segment(cfg.freqs_hz, f, 0, w, [Window(0, w, cfg.freqs_hz, "monitor", cfg.taper)],
+                      f"iteration {it + 1}")
+        hs = yield seg
         (h,) = yield Wait(hs)
         report(it, h.phasors, _u(cfg, h), False, (h.ka, h.kb))
         u = _u_random(h)
@@ -140,12 +143,17 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
     return f, done
 
 
+def _result_ticks(cfg: RunConfig) -> int:
+    """The dwell rounded to whole monitor windows, ticks: the result's window."""
+    return max(1, round(cfg.dwell_ticks / cfg.window_ticks)) * cfg.window_ticks
+
+
 def _dwell(cfg: RunConfig, f: np.ndarray) -> Plan:
     """Monitor windows over the dwell and one joint fit over all of it (the result)."""
     w = cfg.window_ticks
-    n_win = max(1, round(cfg.dwell_ticks / w))
+    n_win = _result_ticks(cfg) // w
     seg = _seg(cfg, f, 0, n_win * w, "dwell", n_win=n_win, progress=0.5)
-    seg.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result"))
+    seg.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result", cfg.taper))
     hs = yield seg
     yield _seg(cfg, np.zeros_like(f), cfg.ramp_ticks, cfg.ramp_ticks, "ramp down",
                state=Seq.RAMP_DOWN, progress=0.9)

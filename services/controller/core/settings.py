@@ -38,6 +38,11 @@ class PlcSettings(BaseModel):
     ident_stroke_check_fraction: an identification whose measured steady-state leg
     motion exceeded this fraction of the stroke is refused (ABORTED): its transients may
     have hit the end stops (both methods).
+    test_taper: weighting of a test's joint line fits (monitor, iterations, result):
+    "hann" keeps what the fit does not model (suspension modes ringing, intermodulation of
+    large lines at their difference frequencies) from leaking into the lines, at 1.2 times
+    the noise of "rect" (measured: a 1.2 Hz intermodulation product put 3e-4 rad/s^2 into
+    a 15.5 Hz line over a 0.55 s rectangular window, and iteration "corrected" it).
     stepped_taper: demodulation window of stepped identification; "hann" rejects the
     suspension modes still ringing after the settle (at 5 Hz with a 2 s settle: 0.016 %
     error instead of 0.13 %), "rect" is the paper's plain integral over whole periods.
@@ -72,6 +77,7 @@ class PlcSettings(BaseModel):
     stepped_blend_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     stepped_min_measure_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.1
     stepped_taper: Literal["rect", "hann"] = "hann"
+    test_taper: Literal["rect", "hann"] = "hann"
     multisine_lines: Annotated[int, Field(ge=6, le=120)] = 64
     multisine_band_hz: tuple[float, float] = (5.0, 300.0)
     multisine_period_s: Annotated[float, Field(ge=0.1, le=60.0)] = 1.0

@@ -23,13 +23,15 @@ from microvib.proto import estimation as est
 class LinePlan:
     """The window for a set of active lines: the newest window_s seconds of accel6.
 
-    freqs_hz: active lines, Hz (on the micro-hertz grid of the PLC's oscillators)."""
+    freqs_hz: active lines, Hz (on the micro-hertz grid of the PLC's oscillators);
+    taper: the fit's weighting ("rect" or "hann", as the PLC's test windows)."""
 
     def __init__(self, freqs_hz: list[float] | tuple[float, ...], fs: int,
-                 window_s: float = 1.0) -> None:
+                 window_s: float = 1.0, taper: str = "rect") -> None:
         self.freqs_hz = est.quantised_hz(freqs_hz)
         self.fs = fs
         self.needed_ticks = max(1, round(window_s * fs))
+        self.taper = taper
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,7 @@ def estimate_lines(plan: LinePlan, x: np.ndarray, k_end: int,
     n = plan.needed_ticks
     if x.shape[0] < n or not len(plan.freqs_hz):
         return []
-    fit = est.fit_lines(x[x.shape[0] - n:], k_end - n, plan.freqs_hz, plan.fs)
+    fit = est.fit_lines(x[x.shape[0] - n:], k_end - n, plan.freqs_hz, plan.fs, plan.taper)
     u = np.nan_to_num(fit.u_noise, nan=np.inf)
     if budget is not None:
         u = np.hypot(u, budget.uncertainty(fit.phasors))
