@@ -132,10 +132,11 @@ def reduce_channels(volts: np.ndarray, position_m: np.ndarray, direction: np.nda
     return sol.T
 
 
-def fit_phasors(x: np.ndarray, k: np.ndarray, freqs_hz: np.ndarray) -> np.ndarray:
+def fit_phasors(x: np.ndarray, k: np.ndarray, freqs_hz: np.ndarray, taper: str = "rect"
+                ) -> np.ndarray:
     """(L, C) complex phasors (cosine reference at t = k / fs) of lines freqs_hz in x (n, C)
-    at ticks k (n,), fitted with DC and a linear drift by numpy's least squares. Phases
-    in exact integer arithmetic on the micro-hertz grid (k up to ~3e10 without overflow)."""
+    at ticks k (n,), fitted with DC and a linear drift by numpy's (weighted: taper "hann")
+    least squares. Phases in exact integer arithmetic on the micro-hertz grid."""
     f_uhz = np.round(np.asarray(freqs_hz) * 1e6).astype(np.int64)
     fs_uhz = FS * 1_000_000
     kk = k.astype(np.int64)
@@ -145,7 +146,10 @@ def fit_phasors(x: np.ndarray, k: np.ndarray, freqs_hz: np.ndarray) -> np.ndarra
         cols += [np.cos(ph), -np.sin(ph)]
     t = (kk - kk[0]) / max(1, len(kk))
     a = np.column_stack([*cols, np.ones(len(kk)), t])
-    theta, *_ = np.linalg.lstsq(a, x, rcond=None)
+    n = len(kk)
+    w = np.sqrt(0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n) / n)) if taper == "hann" \
+        else np.ones(n)
+    theta, *_ = np.linalg.lstsq(a * w[:, None], x * w[:, None], rcond=None)
     return theta[0:-2:2] + 1j * theta[1:-2:2]
 
 
@@ -189,8 +193,8 @@ class RunCheck:
     status: str = ""
 
 
-def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: int
-                ) -> tuple[np.ndarray, np.ndarray]:
+def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: int,
+                taper: str = "rect") -> tuple[np.ndarray, np.ndarray]:
     """(independent estimate from raw channels, truth), both (L, 6) complex, over the
     window [ka, ka + n). rec: the recording's arrays (see `verify.read_recording`)."""
     sel = (rec["k"] >= ka) & (rec["k"] < ka + n)
@@ -199,8 +203,8 @@ def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: in
     acc = reduce_channels(rec["volts"][sel], rec["position_m"], rec["direction"],
                           rec["sensitivity"], rec["noise_density"])
     tsel = (rec["k_true"] >= ka) & (rec["k_true"] < ka + n)
-    return (fit_phasors(acc, rec["k"][sel], freqs_hz),
-            fit_phasors(rec["truth"][tsel], rec["k_true"][tsel], freqs_hz))
+    return (fit_phasors(acc, rec["k"][sel], freqs_hz, taper),
+            fit_phasors(rec["truth"][tsel], rec["k_true"][tsel], freqs_hz, taper))
 
 
 def _ref(targets: np.ndarray, a: int, radius_m: float = 0.15) -> float:
@@ -217,7 +221,7 @@ def check_run(name: str, results: list[m.LineResult], rec: dict[str, np.ndarray]
     out = RunCheck(name)
     freqs = np.array(sorted({r.freq_hz for r in results}))
     ka, n = results[0].window_k0, round(results[0].window_s * FS)
-    indep, truth = line_truths(rec, freqs, ka, n)
+    indep, truth = line_truths(rec, freqs, ka, n, results[0].window_taper or "rect")
     by_f = {f: i for i, f in enumerate(freqs)}
     targets = np.zeros((len(freqs), 6))
     for r in results:

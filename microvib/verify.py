@@ -98,7 +98,8 @@ def read_recording(path: str) -> tuple[dict[str, np.ndarray], list[m.LineResult]
                           phase_rad=float(r["phase_rad"]), error_pct=float(r["error_pct"]),
                           offaxis_pct=float(r["offaxis_pct"]), status=r["status"].decode(),
                           uncertainty=float(r["uncertainty"]), window_s=float(r["window_s"]),
-                          window_k0=int(r["window_k0"])) for r in final]
+                          window_k0=int(r["window_k0"]),
+                          window_taper=r["window_taper"].decode()) for r in final]
     return rec, lines
 
 

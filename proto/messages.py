@@ -339,8 +339,8 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     status (computed once, by the controller; see `LINE_STATUSES`): "pass" (inside the
     alarm band by more than 2 u), "alarm" / "abort" (outside that band by more than 2 u),
     "uncertain" (the alarm band lies within +/- 2 u: the measurement cannot decide).
-    window_s, window_k0: the joint least-squares window the estimate comes from: its
-    length, s, and its first tick (-1 unknown).
+    window_s, window_k0, window_taper: the joint least-squares window the estimate comes
+    from: its length, s, its first tick (-1 unknown) and its weighting ("rect", "hann").
     """
 
     axis: str
@@ -354,6 +354,7 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     uncertainty: float = 0.0
     window_s: float = 0.0
     window_k0: int = -1
+    window_taper: str = ""
 
 
 class ResultsMsg(_Msg, tag="results"):

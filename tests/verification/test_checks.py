@@ -27,9 +27,10 @@ def test_independent_fit_equals_the_shared_estimator() -> None:
     k0 = 9_876_543
     k = np.arange(k0, k0 + 10_000)
     x = _signal(k, freqs, amp) + 1e-3 * rng.standard_normal((len(k), 6)) + 0.1
-    ours = ver.fit_phasors(x, k, freqs)
-    shared = est.fit_lines(x, k0, freqs, FS).phasors
-    np.testing.assert_allclose(ours, shared, atol=1e-10)
+    for taper in ("rect", "hann"):
+        ours = ver.fit_phasors(x, k, freqs, taper)
+        shared = est.fit_lines(x, k0, freqs, FS, taper).phasors
+        np.testing.assert_allclose(ours, shared, atol=1e-10)
 
 
 def test_independent_reduction_recovers_rigid_motion() -> None:

@@ -91,7 +91,7 @@ class Bands:
 
 def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
              uncertainty: np.ndarray, bands: Bands, window_s: float = 0.0,
-             window_k0: int = -1) -> LineEval:
+             window_k0: int = -1, window_taper: str = "") -> LineEval:
     """Compare measured phasors (L, 6) with targets (L, 6) (both SI, complex), given the
     standard uncertainty (L, 6) SI of each measured amplitude and the estimate's window
     (window_s long from tick window_k0)."""
@@ -124,7 +124,7 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
                                       actual=actual, phase_rad=float(np.angle(measured[i, a])),
                                       error_pct=float(err), offaxis_pct=float(off),
                                       status=status, uncertainty=u, window_s=window_s,
-                                      window_k0=window_k0))
+                                      window_k0=window_k0, window_taper=window_taper))
     return LineEval(results, worst, max_err, max_off, worst_text)
 
 

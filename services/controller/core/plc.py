@@ -216,7 +216,7 @@ class Plc(CommandsMixin):
             if w.tag != "monitor" or w.n == 0:
                 continue
             u = total_uncertainty(w.u_noise, w.phasors, self.cal_budget)
-            ev = evaluate_run(run, w.phasors, u, self.s, (w.ka, w.kb), self.fs)
+            ev = evaluate_run(run, w.phasors, u, self.s, (w.ka, w.kb), self.fs, w.taper)
             if ev.worst == "abort":
                 self._abort(f"abort band: {ev.worst_text}", Seq.ABORTED, "abort", k)
                 return
@@ -313,7 +313,7 @@ class Plc(CommandsMixin):
         if run is None:
             return
         window_s = (span[1] - span[0]) / self.fs
-        ev = evaluate_run(run, measured, uncertainty, self.s, span, self.fs)
+        ev = evaluate_run(run, measured, uncertainty, self.s, span, self.fs, self.s.test_taper)
         run.iterations = iteration
         estimator = (f"joint least squares (lines, DC, drift), {self.s.test_taper} window "
                      f"{window_s:g} s")

@@ -77,14 +77,14 @@ def total_uncertainty(u_noise: np.ndarray, phasors: np.ndarray,
 
 
 def evaluate_run(run: Run, measured: np.ndarray, uncertainty: np.ndarray,
-                 settings: PlcSettings, span: tuple[int, int] = (0, 0), fs: int = 5000
-                 ) -> LineEval:
+                 settings: PlcSettings, span: tuple[int, int] = (0, 0), fs: int = 5000,
+                 taper: str = "") -> LineEval:
     """The line results of one estimate over the window span = (ka, kb) ticks."""
     spec = run.spec
     assert spec is not None and run.targets is not None
     bands = Bands(spec.alarm_pct, spec.abort_pct, settings.offaxis_ref_radius_m)
     return evaluate(run.freqs_hz, run.targets, measured, uncertainty, bands,
-                    (span[1] - span[0]) / fs, span[0])
+                    (span[1] - span[0]) / fs, span[0], taper)
 
 
 def results_msg(run: Run, ev: LineEval, k: int, iteration: int, final: bool,

@@ -64,7 +64,7 @@ RESULT = np.dtype([("iteration", "<i4"), ("final", "?"), ("k", "<i8"), ("axis", 
                    ("freq_hz", "<f8"), ("target", "<f8"), ("actual", "<f8"),
                    ("phase_rad", "<f8"), ("error_pct", "<f8"), ("offaxis_pct", "<f8"),
                    ("status", "S12"), ("uncertainty", "<f8"), ("window_s", "<f8"),
-                   ("window_k0", "<i8")])
+                   ("window_k0", "<i8"), ("window_taper", "S8")])
 FRF_INFO = np.dtype([("run_uid", "S64"), ("method", "S32"), ("emulated_s", "<f8"),
                      ("count", "<i8")])
 

@@ -305,7 +305,8 @@ class RunRecorder:
         for r in msg.lines:
             self.results.add((msg.iteration, msg.final, msg.k, L.fixed(r.axis, 4), r.freq_hz,
                               r.target, r.actual, r.phase_rad, r.error_pct, r.offaxis_pct,
-                              L.fixed(r.status, 12), r.uncertainty, r.window_s, r.window_k0))
+                              L.fixed(r.status, 12), r.uncertainty, r.window_s, r.window_k0,
+                              L.fixed(r.window_taper, 8)))
 
     # --- lifecycle -----------------------------------------------------------------------
 
