@@ -28,6 +28,7 @@ G0 = 9.80665e-3  # 1 mg in m/s^2
 MRAD = 1e-3
 FS = 5000
 SCALE = np.array([G0] * 3 + [MRAD] * 3)  # SI per operator unit (mg, mrad/s^2)
+OUTLIER_U = 4.0  # a single axis beyond this many stated uncertainties fails the run
 UNIT = ("x_mg", "y_mg", "z_mg", "rx_mrad_s2", "ry_mrad_s2", "rz_mrad_s2")
 
 
@@ -239,9 +240,12 @@ def _judge(out: RunCheck, alarm_pct: float) -> None:
     """The acceptance points per axis:
     - the reported amplitude is what the raw channels give (independent reduction + fit);
     - no alarm or abort where the true motion is inside the alarm band;
-    - the reported error within 1 % of the target, or within 3 u where the noise does not
-      allow 1 % (an off-axis residual: of zero, 1 % of its reference);
-    - the true motion lies within its stated uncertainty of the target (4 u, or 1 %).
+    - the reported error within 1 % of the target, or within OUTLIER_U u where the noise
+      does not allow 1 % (an off-axis residual: of zero, 1 % of its reference);
+    - the true motion lies within its stated uncertainty of the target (OUTLIER_U u, or 1 %).
+    A 3 u bound per axis would fail 0.27 % of honest Gaussian estimates, several times in
+    a suite of thousands of axes: the run fails beyond 4 u, and how many lie beyond 2 u and
+    3 u is reported (`verify.summarise`).
     The stated uncertainty's honesty (how often |reported - truth| > 2 u) is a figure
     over many runs, see `verify.summarise`."""
     for c in out.lines:
@@ -254,10 +258,10 @@ def _judge(out: RunCheck, alarm_pct: float) -> None:
                                 f"{c.true_error_pct:+.3f} %)")
         wanted = c.target if c.target > 0 else 0.0
         dev = abs(c.reported - wanted)
-        if dev > max(3 * c.u, 0.01 * c.ref):
-            out.failures.append(f"{where}: reported deviation {dev:.3g} > 3 u ({c.u:.3g}) "
-                                f"and > 1 % of {c.ref:.3g}")
+        if dev > max(OUTLIER_U * c.u, 0.01 * c.ref):
+            out.failures.append(f"{where}: reported deviation {dev:.3g} > {OUTLIER_U:g} u "
+                                f"({c.u:.3g}) and > 1 % of {c.ref:.3g}")
         true_dev = abs(c.truth - wanted)
-        if true_dev > max(0.01 * c.ref, 4 * c.u):
+        if true_dev > max(0.01 * c.ref, OUTLIER_U * c.u):
             out.failures.append(f"{where}: true motion {c.truth:.4g} is {true_dev / c.u:.1f} u "
                                 f"from {wanted:.4g} (u {c.u:.3g})")

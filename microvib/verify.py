@@ -204,7 +204,9 @@ def _iteration_failures(case: CaseResult) -> list[str]:
         return []
     bad = []
     for a, b in zip(case.plain.lines, case.iterated.lines, strict=True):
-        worse = abs(b.truth - b.target) - abs(a.truth - a.target)  # off-axis: target 0
+        if a.target <= 0:  # off-axis residuals are held to their own bound (check_run)
+            continue
+        worse = abs(b.truth - b.target) - abs(a.truth - a.target)
         if worse > max(a.u, b.u):
             bad.append(f"iterated: {b.freq_hz:g} Hz {b.axis}: true error grew by "
                        f"{worse:.3g} SI > u {max(a.u, b.u):.3g}")
@@ -251,6 +253,7 @@ def summarise(cases: list[CaseResult]) -> dict[str, object]:
                             for c in plain),
         "uncertain_lines": sum(c.status == "uncertain" for c in plain),
         "frac_beyond_2u": float(np.mean(z > 2)) if len(z) else 0.0,
+        "frac_beyond_3u": float(np.mean(z > 3)) if len(z) else 0.0,
         "frac_beyond_2u_targets": float(np.mean([c.z > 2 for c in targets])) if targets
         else 0.0,
         "max_raw_vs_reported_rel": max((abs(c.reported - c.independent) / max(c.ref, 1e-30)
@@ -301,7 +304,7 @@ def command(name: str, argv: list[str]) -> int:
                       + "".join(f"\n    {x}" for x in c.failures), flush=True)
             cases += got
     figures = summarise(cases)
-    print(json.dumps(figures, indent=2))
+    print(json.dumps(figures, indent=2, default=float))
     if args.json_file:
         args.json_file.write_text(json.dumps({"figures": figures, "cases": [
             {"name": c.name, "rig": c.rig, "spec": c.spec, "failures": c.failures,

@@ -317,6 +317,9 @@ class FrfMsg(_Msg, tag="frf"):
 
     h_re, h_im: float64 (n_freq, 6, 6); coherence: float64 (n_freq, 6, 6) or empty;
     cond: float64 (n_freq,) condition numbers in SI.
+    plant_id: the identity of the plant it was identified on, "<info hash>/<session>"
+    (proto/README.md, "Plant identity"); "" for an FRF of no particular plant session
+    (a model FRF loaded with LoadFrf: it is bound to the plant present then).
     """
 
     run_uid: str
@@ -327,6 +330,7 @@ class FrfMsg(_Msg, tag="frf"):
     cond: bytes
     coherence: bytes = b""
     emulated_s: float = 0.0
+    plant_id: str = ""
 
 
 class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
@@ -337,8 +341,8 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     uncertainty: standard uncertainty of `actual` (same unit): the fit's noise part and
     the channels' calibration tolerances, root sum of squares (proto.estimation).
     status (computed once, by the controller; see `LINE_STATUSES`): "pass" (inside the
-    alarm band by more than 2 u), "alarm" / "abort" (outside that band by more than 2 u),
-    "uncertain" (the alarm band lies within +/- 2 u: the measurement cannot decide).
+    alarm band by more than 2 u), "alarm" / "abort" (outside that band by more than 3 u),
+    "uncertain" (in between: the measurement cannot decide).
     window_s, window_k0, window_taper: the joint least-squares window the estimate comes
     from: its length, s, its first tick (-1 unknown) and its weighting ("rect", "hann").
     """

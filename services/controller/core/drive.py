@@ -48,7 +48,11 @@ class LineEval:
 
 STATUSES = ("pass", "uncertain", "alarm", "abort")
 _RANK = {s: i for i, s in enumerate(STATUSES)}
-COVERAGE_K = 2.0  # a band is crossed when the deviation exceeds it by k standard uncertainties
+# A line passes when it is inside the alarm band by COVERAGE_K standard uncertainties
+# (95 %); it is out of a band only when beyond it by COVERAGE_FAIL (99.9 %): a false
+# alarm stops a qualification run, and a test evaluates thousands of axis-windows.
+COVERAGE_K = 2.0
+COVERAGE_FAIL = 3.0
 
 
 def worst_status(statuses: list[str]) -> str:
@@ -59,12 +63,12 @@ def worst_status(statuses: list[str]) -> str:
 def line_status(dev_pct: float, u_pct: float, alarm_pct: float, abort_pct: float) -> str:
     """The verdict of one axis at one line from its deviation and standard uncertainty
     (both in % of the reference): abort / alarm when the deviation exceeds the band by
-    more than COVERAGE_K u, pass when it stays below the alarm band by that much,
-    uncertain when the alarm band lies inside the interval (the noise cannot decide)."""
+    more than COVERAGE_FAIL u, pass when it stays below the alarm band by COVERAGE_K u,
+    uncertain in between (the measurement cannot decide)."""
     if not np.isfinite(dev_pct):
         return "abort"
     u = u_pct if np.isfinite(u_pct) else np.inf
-    lo, hi = dev_pct - COVERAGE_K * u, dev_pct + COVERAGE_K * u
+    lo, hi = dev_pct - COVERAGE_FAIL * u, dev_pct + COVERAGE_K * u
     if lo > abort_pct:
         return "abort"
     if lo > alarm_pct:
