@@ -13,7 +13,7 @@ from microvib.controller.core.drive import (
     regularised_inverse,
     worst_status,
 )
-from microvib.controller.core.laws import Eq15
+from microvib.controller.core.laws import Eq15, secant_update
 from microvib.proto.testspec import load_tests, parse_spec
 from tests.controller.closedloop import make_loop, model_frf_msg, run_spec
 from tests.controller.fakes import LinearPlant, paper_rig
@@ -120,3 +120,27 @@ def test_online_mode_corrects_while_running():
     plc, loop = make_loop()
     out = run_spec(plc, loop, spec, frf_msg=model_frf_msg(wrong, np.array([40.0])))
     assert out.state == "DONE" and out.errors().max() < 1.0
+
+
+def test_secant_update_learns_the_rig_along_a_step():
+    """An identified FRF wrong in its weak direction (where a Newton step overshoots): one
+    measured step refines it so that H dF = dA, and the next step lands on the target."""
+    rng = np.random.default_rng(8)
+    h_true = rng.normal(size=(1, 6, 6)) + 1j * rng.normal(size=(1, 6, 6))
+    u, s, vh = np.linalg.svd(h_true[0])
+    wrong = h_true.copy()
+    wrong[0] += -1.8 * s[-1] * np.outer(u[:, -1], vh[-1])  # weak direction flipped
+    target = rng.normal(size=(1, 6)) + 0j
+    inv_wrong = np.linalg.inv(wrong)
+    f0 = np.einsum("lij,lj->li", inv_wrong, target)
+    a0 = np.einsum("lij,lj->li", h_true, f0)
+    law = Eq15(1.0, noise_k=0.0, cond_soft=1e9)
+    f1 = law.update(f0, a0, target, np.zeros((1, 6)), inv_wrong)
+    a1 = np.einsum("lij,lj->li", h_true, f1)
+    h2, inv2 = secant_update(wrong, inv_wrong, f1 - f0, a1 - a0, np.zeros(1))
+    np.testing.assert_allclose(h2[0] @ (f1 - f0)[0], (a1 - a0)[0], atol=1e-12)
+    f2 = law.update(f1, a1, target, np.zeros((1, 6)), inv2)
+    a2 = np.einsum("lij,lj->li", h_true, f2)
+    assert np.abs(a2 - target).max() < 0.5 * np.abs(a1 - target).max()
+    same = secant_update(wrong, inv_wrong, f1 - f0, a1 - a0, np.full(1, 1e9))
+    np.testing.assert_array_equal(same[0], wrong)  # a step lost in the noise teaches nothing

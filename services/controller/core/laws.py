@@ -56,3 +56,23 @@ class Eq15:
         err = significant_error(measured, target, uncertainty, self.noise_k)
         k = conditioned_gain(self.gain, h_inv, self.cond_soft)
         return force - k[:, None] * np.einsum("lij,lj->li", h_inv, err)
+
+
+def secant_update(h: np.ndarray, h_inv: np.ndarray, step: np.ndarray, response: np.ndarray,
+                  noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Broyden's rank-one refinement of the FRF per line from one measured step:
+    H <- H + (dA - H dF) dF^H / (dF^H dF), so that H dF = dA exactly along the step and
+    is unchanged across it. h, h_inv (L, 6, 6); step dF, response dA (L, 6) complex;
+    noise (L,): a line is refined only where |dA| exceeds it (a step lost in the noise
+    says nothing about the rig). Returns the new (H, H^-1); a line whose update would be
+    singular keeps its old pair."""
+    h, h_inv = h.copy(), h_inv.copy()
+    for line in range(h.shape[0]):
+        ds, da = step[line], response[line]
+        norm2 = float(np.vdot(ds, ds).real)
+        if norm2 <= 0.0 or np.linalg.norm(da) <= noise[line]:
+            continue
+        new = h[line] + np.outer(da - h[line] @ ds, ds.conj()) / norm2
+        if np.linalg.cond(new) < 1e8:
+            h[line], h_inv[line] = new, np.linalg.inv(new)
+    return h, h_inv

@@ -20,7 +20,7 @@ import numpy as np
 
 from microvib.controller.core.drive import COVERAGE_K, error_excess
 from microvib.controller.core.engine import Measurement, Plan, Segment, Wait, Window
-from microvib.controller.core.laws import ControlLaw
+from microvib.controller.core.laws import ControlLaw, secant_update
 from microvib.controller.core.runs import total_uncertainty
 from microvib.controller.core.states import Seq
 from microvib.proto.estimation import CalibrationBudget
@@ -106,16 +106,33 @@ def test_plan(cfg: RunConfig, report: Report, check: Callable[[np.ndarray], str 
     return final, done
 
 
+@dataclass
+class _State:
+    """Per line (L,): the best forces so far, their measurement, its random uncertainty
+    and error beyond it, and how many corrections in a row did not help."""
+
+    f: np.ndarray
+    a: np.ndarray | None = None
+    u: np.ndarray | None = None
+    excess: np.ndarray | None = None
+    fails: np.ndarray | None = None
+
+
 def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
              check: Callable[[np.ndarray], str | None]) -> Plan:
-    """Eq. (15) steps, line by line (lines are independent in a linear rig): a line is
-    corrected while its error is beyond the tolerance and the noise; a correction that did
-    not make the line's error smaller is undone and the line is left alone from then on.
-    Returns (the forces to dwell with, the correction steps made)."""
+    """Eq. (15) steps, line by line (lines are independent in a linear rig).
+
+    A line is corrected while its error is beyond the tolerance and the noise. Each step
+    also measures the rig: the FRF is refined along the step by a secant (Broyden) update
+    from the measured change of the response, so that where the identified FRF is not
+    accurate enough (near a mode, ill-conditioned), the next step uses the rig's real
+    response. A step that did not make the line's error smaller is undone; after two such
+    in a row the line is left alone. Returns (the forces to dwell with, the steps made)."""
     w = _result_ticks(cfg)  # as long as the result's window: a short one leaks more
     blend = max(1, cfg.settle_ticks // 2)
-    best_f, best = f.copy(), np.full(len(cfg.freqs_hz), np.inf)
-    frozen = np.zeros(len(cfg.freqs_hz), bool)
+    n_lines = len(cfg.freqs_hz)
+    h_frf, h_inv = np.linalg.pinv(cfg.h_inv), cfg.h_inv.copy()
+    best = _State(f.copy(), fails=np.zeros(n_lines, int))
     done = 0
     for it in range(cfg.iterations):
         seg = Segment(cfg.freqs_hz, f, 0, w, [Window(0, w, cfg.freqs_hz, "monitor", cfg.taper)],
@@ -124,23 +141,40 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
         (h,) = yield Wait(hs)
         report(it, h.phasors, _u(cfg, h), False, (h.ka, h.kb))
         u = _u_random(h)
-        excess = _excess(cfg, h.phasors, u)
-        worse = ~frozen & (excess >= best)
-        f = np.where(worse[:, None], best_f, f)  # undo those lines' last step
-        frozen |= worse
-        better = ~worse
-        best = np.where(better, excess, best)
-        best_f = np.where(better[:, None], f, best_f)
-        settled = frozen | (_raw_error(cfg, h.phasors) <= cfg.tolerance_pct) | (excess <= 0)
+        if best.a is not None:  # what the last step really did, line by line
+            h_frf, h_inv = secant_update(h_frf, h_inv, f - best.f, h.phasors - best.a,
+                                         3.0 * np.linalg.norm(u + best.u, axis=1))
+        worse = _keep_best(best, f, h.phasors, u, _excess(cfg, h.phasors, u))
+        assert best.a is not None and best.u is not None and best.excess is not None
+        f = best.f.copy()  # undo the lines whose last step did not help
+        settled = ((best.fails >= 2) | (_raw_error(cfg, best.a) <= cfg.tolerance_pct)
+                   | (best.excess <= 0))
         if np.all(settled):
             if np.any(worse):
                 yield _seg(cfg, f, blend, max(cfg.settle_ticks, blend), "iteration undone")
             break
-        step = cfg.law.update(f, h.phasors, cfg.targets, u, cfg.h_inv)
+        step = cfg.law.update(f, best.a, cfg.targets, best.u, h_inv)
         f = _checked(np.where(settled[:, None], f, step), check)
         done = it + 1
         yield _seg(cfg, f, blend, max(cfg.settle_ticks, blend), f"iteration {it + 1} settle")
     return f, done
+
+
+def _keep_best(best: _State, f: np.ndarray, a: np.ndarray, u: np.ndarray,
+               excess: np.ndarray) -> np.ndarray:
+    """Fold a measurement into `best`; returns the lines (L,) it did not improve."""
+    if best.a is None:
+        best.f, best.a, best.u, best.excess = f.copy(), a.copy(), u.copy(), excess.copy()
+        return np.zeros(len(excess), bool)
+    assert best.u is not None and best.excess is not None and best.fails is not None
+    worse = excess >= best.excess
+    better = ~worse
+    best.f = np.where(better[:, None], f, best.f)
+    best.a = np.where(better[:, None], a, best.a)
+    best.u = np.where(better[:, None], u, best.u)
+    best.excess = np.where(better, excess, best.excess)
+    best.fails = np.where(worse, best.fails + 1, 0)
+    return worse
 
 
 def _result_ticks(cfg: RunConfig) -> int:
