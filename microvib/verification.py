@@ -29,6 +29,7 @@ MRAD = 1e-3
 FS = 5000
 SCALE = np.array([G0] * 3 + [MRAD] * 3)  # SI per operator unit (mg, mrad/s^2)
 OUTLIER_U = 4.0  # a single axis beyond this many stated uncertainties fails the run
+HARMONICS = 3  # the pipeline's default fit_harmonics / lines_harmonics
 UNIT = ("x_mg", "y_mg", "z_mg", "rx_mrad_s2", "ry_mrad_s2", "rz_mrad_s2")
 
 
@@ -194,18 +195,27 @@ class RunCheck:
     status: str = ""
 
 
+def _with_harmonics(freqs_hz: np.ndarray, order: int = HARMONICS) -> np.ndarray:
+    """The lines, then their harmonics 2..order below Nyquist that are not lines."""
+    extra = sorted({round(n * f, 6) for f in freqs_hz for n in range(2, order + 1)
+                    if n * f < FS / 2 and np.min(np.abs(freqs_hz - n * f)) > 1.5e-6})
+    return np.concatenate([freqs_hz, extra])
+
+
 def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: int,
                 taper: str = "rect") -> tuple[np.ndarray, np.ndarray]:
     """(independent estimate from raw channels, truth), both (L, 6) complex, over the
-    window [ka, ka + n). rec: the recording's arrays (see `verify.read_recording`)."""
+    window [ka, ka + n), the lines fitted with their harmonics 2 and 3 as the pipeline
+    does. rec: the recording's arrays (see `verify.read_recording`)."""
     sel = (rec["k"] >= ka) & (rec["k"] < ka + n)
     if sel.sum() != n:
         raise ValueError(f"recording holds {int(sel.sum())} of the window's {n} ticks")
     acc = reduce_channels(rec["volts"][sel], rec["position_m"], rec["direction"],
                           rec["sensitivity"], rec["noise_density"])
     tsel = (rec["k_true"] >= ka) & (rec["k_true"] < ka + n)
-    return (fit_phasors(acc, rec["k"][sel], freqs_hz, taper),
-            fit_phasors(rec["truth"][tsel], rec["k_true"][tsel], freqs_hz, taper))
+    fitted, lines = _with_harmonics(freqs_hz), len(freqs_hz)
+    return (fit_phasors(acc, rec["k"][sel], fitted, taper)[:lines],
+            fit_phasors(rec["truth"][tsel], rec["k_true"][tsel], fitted, taper)[:lines])
 
 
 def _ref(targets: np.ndarray, a: int, radius_m: float = 0.15) -> float:

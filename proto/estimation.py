@@ -61,6 +61,16 @@ def anchors(freqs_hz: np.ndarray, k: int, fs: int) -> np.ndarray:
     return np.exp(1j * np.array([phase_at(float(f), k, fs) for f in freqs_hz]))
 
 
+def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float) -> np.ndarray:
+    """The harmonics 2..order of every line below f_max_hz that are not themselves a line
+    (to 1 uHz), sorted, distinct: frequencies to fit beside the lines and drop."""
+    lines = quantised_hz(freqs_hz)
+    cand = quantised_hz([n * f for f in lines for n in range(2, order + 1)])
+    cand = np.unique(cand[cand < f_max_hz])
+    keep = [f for f in cand if np.min(np.abs(lines - f)) > 1.5e-6]
+    return np.array(keep, float)
+
+
 def taper_weights(n_ticks: int, taper: str) -> np.ndarray:
     """(N,) weights: ones ("rect") or 0.5 - 0.5 cos(2 pi n / N) ("hann")."""
     if taper == "rect":

@@ -115,3 +115,22 @@ def test_window_ticks_and_peaks():
     assert K.block_peaks(a, out) and out[3] == 7.0
     a[1, 1] = np.nan
     assert not K.block_peaks(a, out)
+
+
+def test_harmonics_fitted_beside_the_lines_keep_them_out():
+    """The rig's 2nd harmonic of a 5.612 Hz line (11.224 Hz) beside an 11.152 Hz line:
+    fitted as a nuisance it no longer passes for the line (over 4 s; the harmonics that
+    are lines themselves are not added twice)."""
+    freqs = np.array([5.612, 11.152])
+    nuisance = est.harmonics(freqs, 3, 2500.0)
+    np.testing.assert_allclose(nuisance, [11.224, 16.836, 22.304, 33.456])
+    assert list(est.harmonics(np.array([10.0, 20.0]), 3, 2500.0)) == [30.0, 40.0, 60.0]
+    k0 = 1_000_003
+    k = np.arange(k0, k0 + 20_000)
+    amp = np.zeros((3, 6), complex)
+    amp[0, 0], amp[1, 3], amp[2, 2] = 0.08, 0.03, 2.5e-4  # line, line, harmonic on z
+    sig = _lines(amp, np.array([5.612, 11.152, 11.224]), k)
+    plain = est.fit_lines(sig, k0, freqs, FS, "hann")
+    both = est.fit_lines(sig, k0, np.concatenate([freqs, nuisance]), FS, "hann")
+    assert abs(plain.phasors[1, 2]) > 1e-4  # the harmonic read as an off-axis residual
+    assert abs(both.phasors[1, 2]) < 1e-9

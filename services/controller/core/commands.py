@@ -6,6 +6,7 @@ offending field (dotted path into the command, e.g. "spec.lines.2.freq_hz").
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -33,6 +34,7 @@ from microvib.controller.core.premotion import (
 from microvib.controller.core.run import RunConfig, test_plan
 from microvib.controller.core.runs import peak_limits
 from microvib.controller.core.states import Io, Runtime, Seq, is_active
+from microvib.proto import estimation as est
 from microvib.proto.messages import (
     SCHEMA_VERSION,
     Abort,
@@ -117,7 +119,8 @@ class CommandsMixin:
                 return self.snapshot()
             case GetFrf():
                 if self.frf is None:
-                    raise Refused("no FRF yet: Identify or LoadFrf first")
+                    why = f": {self.frf_invalidated}" if self.frf_invalidated else " yet"
+                    raise Refused(f"no FRF{why}: Identify or LoadFrf first")
                 return {"frf": self.frf.to_msg(self.run.uid if self.run else "")}
             case _:
                 raise Refused(f"{type(cmd).__name__} is handled by the shell, not the core",
@@ -251,8 +254,11 @@ class CommandsMixin:
         ident = spec.identification if spec is not None else IdentSpec()
         lines = spec.freqs_hz() if spec is not None else None
         s, fs = self.s, self.fs
-        band = (max(s.multisine_band_hz[0], self.info.band_hz[0]),
-                min(s.multisine_band_hz[1], self.info.band_hz[1]))
+        band = (float(self.info.band_hz[0]), float(self.info.band_hz[1]))  # the plant's
+        if s.multisine_band_hz is not None:  # narrowed by the operator's setting
+            band = (max(s.multisine_band_hz[0], band[0]), min(s.multisine_band_hz[1], band[1]))
+        if lines is not None and len(lines):  # the test's own lines, always
+            band = (min(band[0], float(np.min(lines))), max(band[1], float(np.max(lines))))
         lim = self.info.limits
         common = dict(fs=fs, peak_force_n=lim.peak_force_n, level=ident.level,
                       max_window_ticks=round(s.max_window_s * fs),
@@ -303,7 +309,12 @@ class CommandsMixin:
         except ValueError as exc:
             text = str(exc)
             raise Refused(text, text.split(":", 1)[0]) from None
-        self.frf = frf
+        if frf.plant_id and frf.plant_id != self.plant_id:
+            raise Refused(f"plant changed since identification: this FRF is of plant "
+                          f"{frf.plant_id}, the plant now is {self.plant_id}", "frf.plant_id")
+        # an FRF of no particular plant (a model) is bound to the plant present now
+        self.frf = dataclasses.replace(frf, plant_id=self.plant_id)
+        self.frf_invalidated = ""
         if self.seq in (Seq.IDLE, Seq.READY, Seq.DONE):
             self._seq_to(self._idle_state(), k, "FRF loaded")
         self._event(k, "frf_loaded", f"FRF loaded ({frf.method}, {len(frf.freqs_hz)} lines)")
@@ -313,6 +324,8 @@ class CommandsMixin:
         spec: TestSpec | None = self.spec
         if spec is None:
             raise Refused("no test loaded", "spec")
+        if self.frf is None and self.frf_invalidated:
+            raise Refused(f"{self.frf_invalidated}: Identify again", "frf")
         self._movable((Seq.READY, Seq.DONE))
         freqs = spec.freqs_hz()
         if self.frf is None or self.frf.covers(freqs):
@@ -330,7 +343,8 @@ class CommandsMixin:
                         round(spec.ramp_s * self.fs), round(spec.settle_s * self.fs),
                         round(spec.dwell_s * self.fs), self._window(freqs),
                         self.s.offaxis_ref_radius_m, self.cal_budget, self.fs,
-                        self.s.test_taper)
+                        self.s.test_taper,
+                        est.harmonics(freqs, self.s.fit_harmonics, 0.5 * self.fs))
         self.engine.start(test_plan(cfg, self._report, self._force_check(freqs, targets)),
                           self.k_next)
         self.peak_limit = peak_limits(spec, self.s)

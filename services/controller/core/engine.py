@@ -29,15 +29,18 @@ from microvib.proto.estimation import LineFit
 
 @dataclass
 class Window:
-    """Demodulate `freqs_hz` over [offset, offset + ticks) of its segment; tag for the PLC.
-    taper "rect" (plain sum over integer periods) or "hann" (rejects transients ringing
-    at nearby frequencies, e.g. suspension modes below a 5 Hz line)."""
+    """Fit `freqs_hz` over [offset, offset + ticks) of its segment; tag for the PLC.
+    taper "rect" (plain least squares) or "hann" (weighted: rejects transients ringing
+    at nearby frequencies, e.g. suspension modes below a 5 Hz line). nuisance_hz: more
+    frequencies fitted beside them and dropped (harmonics of the lines), so that what
+    the rig adds there does not pass for the lines."""
 
     offset: int
     ticks: int
     freqs_hz: np.ndarray
     tag: str = ""
     taper: str = "rect"
+    nuisance_hz: np.ndarray | None = None
 
 
 @dataclass
@@ -67,6 +70,7 @@ class Measurement:
     freqs_hz: np.ndarray
     tag: str
     taper: str = "rect"
+    nuisance_hz: np.ndarray | None = None
     f_uhz: np.ndarray = field(init=False)
     proj: np.ndarray = field(init=False)
     moments: np.ndarray = field(init=False)
@@ -79,15 +83,18 @@ class Measurement:
     fit: LineFit | None = None
 
     def __post_init__(self) -> None:
-        self.f_uhz = K.to_uhz(self.freqs_hz)
-        self.proj = np.zeros((len(self.freqs_hz), 6), complex)
+        fitted = self.freqs_hz if self.nuisance_hz is None else np.concatenate(
+            [self.freqs_hz, self.nuisance_hz])
+        self.f_uhz = K.to_uhz(fitted)
+        self.proj = np.zeros((len(fitted), 6), complex)
         self.moments = np.zeros((3, 6))
 
     def finish(self, fs: int) -> None:
         self.done = True
+        n_lines = len(self.freqs_hz)
         if not self.n:
-            self.phasors = np.full_like(self.proj, np.nan)
-            self.u_noise = np.full(self.proj.shape, np.nan)
+            self.phasors = np.full_like(self.proj[:n_lines], np.nan)
+            self.u_noise = np.full(self.proj[:n_lines].shape, np.nan)
             return
         n_ticks = self.kb - self.ka
         present = None
@@ -101,7 +108,7 @@ class Measurement:
         rel = self.proj * anchor[:, None]
         basis = est.fit_basis(freqs, n_ticks, fs, self.taper, present)
         self.fit = est.solve(basis, rel, self.moments, anchor, self.ka)
-        self.phasors, self.u_noise = self.fit.phasors, self.fit.u_noise
+        self.phasors, self.u_noise = self.fit.phasors[:n_lines], self.fit.u_noise[:n_lines]
 
 
 @dataclass
@@ -201,7 +208,7 @@ class Engine:
         self.schedule.append((k_start, seg))
         self.schedule_end = k_start + max(seg.hold, seg.blend)
         handles = [Measurement(k_start + w.offset, k_start + w.offset + w.ticks, w.freqs_hz,
-                               w.tag, w.taper) for w in seg.windows]
+                               w.tag, w.taper, w.nuisance_hz) for w in seg.windows]
         self.windows.extend(handles)
         return handles
 

@@ -50,6 +50,7 @@ class RunConfig:
     cal_budget: CalibrationBudget | None = None
     fs: int = 5000
     taper: str = "hann"
+    nuisance_hz: np.ndarray | None = None  # fitted beside the lines (estimation.harmonics)
 
 
 class DriveRefused(RuntimeError):
@@ -60,7 +61,7 @@ def _seg(cfg: RunConfig, forces: np.ndarray, blend: int, hold: int, label: str,
          n_win: int = 0, offset: int = 0, state: Seq | None = None,
          progress: float | None = None) -> Segment:
     wins = [Window(offset + i * cfg.window_ticks, cfg.window_ticks, cfg.freqs_hz, "monitor",
-                   cfg.taper) for i in range(n_win)]
+                   cfg.taper, cfg.nuisance_hz) for i in range(n_win)]
     return Segment(cfg.freqs_hz, forces, blend, hold, wins, label, state, progress)
 
 
@@ -135,8 +136,9 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
     best = _State(f.copy(), fails=np.zeros(n_lines, int))
     done = 0
     for it in range(cfg.iterations):
-        seg = Segment(cfg.freqs_hz, f, 0, w, [Window(0, w, cfg.freqs_hz, "monitor", cfg.taper)],
-                      f"iteration {it + 1}")
+        seg = Segment(cfg.freqs_hz, f, 0, w, [
+            Window(0, w, cfg.freqs_hz, "monitor", cfg.taper, cfg.nuisance_hz)],
+            f"iteration {it + 1}")
         hs = yield seg
         (h,) = yield Wait(hs)
         report(it, h.phasors, _u(cfg, h), False, (h.ka, h.kb))
@@ -187,7 +189,8 @@ def _dwell(cfg: RunConfig, f: np.ndarray) -> Plan:
     w = cfg.window_ticks
     n_win = _result_ticks(cfg) // w
     seg = _seg(cfg, f, 0, n_win * w, "dwell", n_win=n_win, progress=0.5)
-    seg.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result", cfg.taper))
+    seg.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result", cfg.taper,
+                              cfg.nuisance_hz))
     hs = yield seg
     yield _seg(cfg, np.zeros_like(f), cfg.ramp_ticks, cfg.ramp_ticks, "ramp down",
                state=Seq.RAMP_DOWN, progress=0.9)

@@ -38,6 +38,10 @@ class PlcSettings(BaseModel):
     ident_stroke_check_fraction: an identification whose measured steady-state leg
     motion exceeded this fraction of the stroke is refused (ABORTED): its transients may
     have hit the end stops (both methods).
+    fit_harmonics: a test's line fits also fit the harmonics 2..n of every line (and drop
+    them): the rig's own harmonics of a large line must not pass for a nearby line
+    (measured: the 2nd harmonic of a 5.612 Hz line, 11.224 Hz, amplified by the 11.7 Hz
+    z mode, read as a 5 % off-axis residual at 11.152 Hz; 1 = none).
     test_taper: weighting of a test's joint line fits (monitor, iterations, result):
     "hann" keeps what the fit does not model (suspension modes ringing, intermodulation of
     large lines at their difference frequencies) from leaking into the lines, at 1.2 times
@@ -78,8 +82,11 @@ class PlcSettings(BaseModel):
     stepped_min_measure_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.1
     stepped_taper: Literal["rect", "hann"] = "hann"
     test_taper: Literal["rect", "hann"] = "hann"
+    fit_harmonics: Annotated[int, Field(ge=1, le=5)] = 3
     multisine_lines: Annotated[int, Field(ge=6, le=120)] = 64
-    multisine_band_hz: tuple[float, float] = (5.0, 300.0)
+    # None: identify over the plant's band_hz (PlantInfo); a pair narrows it (the test's own
+    # lines are identified in any case)
+    multisine_band_hz: tuple[float, float] | None = None
     multisine_period_s: Annotated[float, Field(ge=0.1, le=60.0)] = 1.0
     multisine_blend_s: Annotated[float, Field(ge=0.0, le=10.0)] = 2.0
     multisine_settle_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0

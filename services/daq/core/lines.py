@@ -24,14 +24,16 @@ class LinePlan:
     """The window for a set of active lines: the newest window_s seconds of accel6.
 
     freqs_hz: active lines, Hz (on the micro-hertz grid of the PLC's oscillators);
-    taper: the fit's weighting ("rect" or "hann", as the PLC's test windows)."""
+    taper: the fit's weighting ("rect" or "hann", as the PLC's test windows); harmonics:
+    the lines' harmonics 2..n are fitted beside them and dropped (1: none), as the PLC's."""
 
     def __init__(self, freqs_hz: list[float] | tuple[float, ...], fs: int,
-                 window_s: float = 1.0, taper: str = "rect") -> None:
+                 window_s: float = 1.0, taper: str = "rect", harmonics: int = 1) -> None:
         self.freqs_hz = est.quantised_hz(freqs_hz)
         self.fs = fs
         self.needed_ticks = max(1, round(window_s * fs))
         self.taper = taper
+        self.nuisance_hz = est.harmonics(self.freqs_hz, harmonics, 0.5 * fs)
 
 
 @dataclass(frozen=True)
@@ -55,12 +57,15 @@ def estimate_lines(plan: LinePlan, x: np.ndarray, k_end: int,
     n = plan.needed_ticks
     if x.shape[0] < n or not len(plan.freqs_hz):
         return []
-    fit = est.fit_lines(x[x.shape[0] - n:], k_end - n, plan.freqs_hz, plan.fs, plan.taper)
-    u = np.nan_to_num(fit.u_noise, nan=np.inf)
+    fitted = np.concatenate([plan.freqs_hz, plan.nuisance_hz])
+    fit = est.fit_lines(x[x.shape[0] - n:], k_end - n, fitted, plan.fs, plan.taper)
+    lines = len(plan.freqs_hz)
+    phasors = fit.phasors[:lines]
+    u = np.nan_to_num(fit.u_noise[:lines], nan=np.inf)
     if budget is not None:
-        u = np.hypot(u, budget.uncertainty(fit.phasors))
+        u = np.hypot(u, budget.uncertainty(phasors))
     periods = np.floor(plan.freqs_hz * n / plan.fs).astype(int)
-    return [LineResult(float(f), np.abs(fit.phasors[i]), np.angle(fit.phasors[i]), u[i],
+    return [LineResult(float(f), np.abs(phasors[i]), np.angle(phasors[i]), u[i],
                        int(periods[i]), n) for i, f in enumerate(plan.freqs_hz)]
 
 

@@ -34,8 +34,8 @@ class Products:
 
     def set_lines(self, freqs_hz: list[float] | tuple[float, ...]) -> None:
         s = self.settings
-        self.plan = LinePlan(freqs_hz, m.TICK_RATE_HZ, s.lines_window_s,
-                             s.lines_taper) if freqs_hz else None
+        self.plan = LinePlan(freqs_hz, m.TICK_RATE_HZ, s.lines_window_s, s.lines_taper,
+                             s.lines_harmonics) if freqs_hz else None
 
     def snapshot_ticks(self) -> int:
         """How many of the newest ticks the builders need at most."""

@@ -43,6 +43,7 @@ class DaqSettings(Frozen):
     cond_warn: Annotated[float, Field(gt=1, le=1e12)] = 1e3
     lines_window_s: Annotated[float, Field(gt=0, le=60)] = 1.0
     lines_taper: Literal["rect", "hann"] = "hann"
+    lines_harmonics: Annotated[int, Field(ge=1, le=5)] = 3
     spectrum_n_fft: Annotated[int, Field(ge=64, le=262_144)] = 8192
     spectrum_window: Literal["flattop", "hann", "boxcar"] = "flattop"
     stream_decimation: Annotated[int, Field(ge=1, le=1000)] = 5
