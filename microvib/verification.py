@@ -110,8 +110,8 @@ def random_spec(rng: np.random.Generator, model: RigModel, name: str,
             if amp[i, a] > 0:
                 line[UNIT[a]] = float(f"{amp[i, a]:.4g}")
         lines.append(line)
-    # the suspension modes' ring-down after the ramp: 4 decay times to settle
-    settle = round(float(np.clip(4 * model.tau_s, 3.0, 10.0)), 1)
+    # the suspension modes' ring-down after the ramp: 7 decay times to settle
+    settle = round(float(np.clip(7 * model.tau_s, 3.0, 12.0)), 1)
     ident_settle = round(float(np.clip(4 * model.tau_s, 2.0, 8.0)), 1)
     return {"name": name, "ramp_s": 2.0, "settle_s": settle, "dwell_s": 2.0,
             "alarm_pct": 5.0, "abort_pct": 30.0,

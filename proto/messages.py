@@ -341,7 +341,7 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     uncertainty: standard uncertainty of `actual` (same unit): the fit's noise part and
     the channels' calibration tolerances, root sum of squares (proto.estimation).
     status (computed once, by the controller; see `LINE_STATUSES`): "pass" (inside the
-    alarm band by more than 2 u), "alarm" / "abort" (outside that band by more than 3 u),
+    alarm band by more than 2 u), "alarm" / "abort" (outside that band by more than 5 u),
     "uncertain" (in between: the measurement cannot decide).
     window_s, window_k0, window_taper: the joint least-squares window the estimate comes
     from: its length, s, its first tick (-1 unknown) and its weighting ("rect", "hann").

@@ -72,12 +72,12 @@ def test_evaluate_signs_and_offaxis():
 
 
 def test_line_status_takes_the_uncertainty_into_account():
-    """Bands crossed by more than 3 u: alarm / abort; inside by 2 u: pass; else uncertain."""
+    """Bands crossed by more than 5 u: alarm / abort; inside by 2 u: pass; else uncertain."""
     assert line_status(4.0, 0.4, 5.0, 30.0) == "pass"
     assert line_status(4.5, 0.4, 5.0, 30.0) == "uncertain"
-    assert line_status(6.0, 0.4, 5.0, 30.0) == "uncertain"
-    assert line_status(6.5, 0.4, 5.0, 30.0) == "alarm"
-    assert line_status(40.0, 4.0, 5.0, 30.0) == "alarm"  # could be 28 %: not an abort
+    assert line_status(6.9, 0.4, 5.0, 30.0) == "uncertain"
+    assert line_status(7.1, 0.4, 5.0, 30.0) == "alarm"
+    assert line_status(40.0, 2.4, 5.0, 30.0) == "alarm"  # could be 28 %: not an abort
     assert line_status(40.0, 1.0, 5.0, 30.0) == "abort"
     assert line_status(float("nan"), 0.0, 5.0, 30.0) == "abort"
     assert worst_status(["pass", "uncertain", "pass"]) == "uncertain"

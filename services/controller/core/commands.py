@@ -271,21 +271,46 @@ class CommandsMixin:
                       probe_fraction=s.ident_probe_fraction)
         if method == "stepped":
             freqs = lines if lines is not None else band_grid(band, s.multisine_lines, 1.0)
-            return IdentConfig(freqs_hz=np.sort(freqs), settle_ticks=round(ident.settle_s * fs),
+            # each step's blend rings the in-band modes: let them die away before measuring
+            settle_s = max(ident.settle_s, s.stepped_mode_settle_tau * self._mode_tau_s(band))
+            return IdentConfig(freqs_hz=np.sort(freqs), settle_ticks=round(settle_s * fs),
                                periods=ident.periods, blend_ticks=round(s.stepped_blend_s * fs),
                                taper=s.stepped_taper, **common)
-        freqs, settle_s = self._multisine_lines(band, lines)
+        freqs, settle_s, modes_in_band = self._multisine_lines(band, lines)
         coarse = bool(np.all(on_grid(freqs, 1.0 / s.multisine_period_s)))
         n0 = round(s.multisine_period_s * fs)
         return IdentConfig(freqs_hz=freqs, settle_ticks=round(settle_s * fs),
-                           periods=s.multisine_periods,
+                           periods=s.multisine_periods_modes if modes_in_band
+                           else s.multisine_periods,
                            blend_ticks=round(s.multisine_blend_s * fs), base_period_ticks=n0,
                            window_ticks=0 if coarse else s.multisine_window_periods * n0,
                            **common)
 
+    def _mode_tau_s(self: Any, band: tuple[float, float]) -> float:
+        """The longest decay time 1 / (zeta w) of the rig's modes inside `band`, s (0: none
+        or the plant states none)."""
+        modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
+                                 self.s.mode_zeta_default)
+        return max([1.0 / (2 * np.pi * f * max(z, 1e-3)) for f, z in zip(modes, zetas,
+                    strict=True) if band[0] <= f <= band[1]], default=0.0)
+
+    def _test_settle_ticks(self: Any, spec: TestSpec, k: int) -> int:
+        """The spec's settle, extended (with an event saying so) to test_mode_settle_tau
+        decay times of the slowest mode inside the test's span of lines: a mode still
+        ringing beside a line reads as that line's error."""
+        freqs = spec.freqs_hz()
+        tau = self._mode_tau_s((0.8 * float(np.min(freqs)), 1.2 * float(np.max(freqs))))
+        settle_s = max(spec.settle_s, self.s.test_mode_settle_tau * tau)
+        if settle_s > spec.settle_s:
+            self._event(k, "settle_extended", f"settle {spec.settle_s:g} s extended to "
+                        f"{settle_s:.1f} s: a mode of the rig inside the test's lines rings "
+                        f"for {tau:.2f} s (decay time)", settle_s=settle_s, tau_s=tau)
+        return round(settle_s * self.fs)
+
     def _multisine_lines(self: Any, band: tuple[float, float], lines: np.ndarray | None
-                         ) -> tuple[np.ndarray, float]:
-        """The multisine's lines (Hz) and settle (s): the band grid, every test line, and
+                         ) -> tuple[np.ndarray, float, bool]:
+        """The multisine's lines (Hz), settle (s) and whether modes lie in the band: the
+        band grid, every test line, and
         lines around the in-band modes (mode_lines) on the fine grid of a window of
         multisine_window_periods base periods; an in-band mode rings at the lines beside
         it, so the settle lasts until it has died away."""
@@ -299,7 +324,8 @@ class CommandsMixin:
         freqs = multisine_lines(band_grid(band, s.multisine_lines, s.multisine_period_s),
                                 lines, extra, band, fine_df)
         tau_s = max([1.0 / (2 * np.pi * f * max(z, 1e-3)) for f, z in inband], default=0.0)
-        return freqs, max(s.multisine_settle_s, s.multisine_mode_settle_tau * tau_s)
+        return (freqs, max(s.multisine_settle_s, s.multisine_mode_settle_tau * tau_s),
+                bool(inband))
 
     def _cmd_load_frf(self: Any, msg: object, k: int) -> dict:
         if is_active(self.seq):
@@ -340,7 +366,7 @@ class CommandsMixin:
         cfg = RunConfig(freqs, targets, forces_for(inv.h_inv, targets), inv.h_inv,
                         self._law(spec.iteration.gain), n_iter, spec.iteration.tolerance_pct,
                         self._law(self.s.online_gain) if spec.iteration.online else None,
-                        round(spec.ramp_s * self.fs), round(spec.settle_s * self.fs),
+                        round(spec.ramp_s * self.fs), self._test_settle_ticks(spec, k),
                         round(spec.dwell_s * self.fs), self._window(freqs),
                         self.s.offaxis_ref_radius_m, self.cal_budget, self.fs,
                         self.s.test_taper,

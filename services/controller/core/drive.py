@@ -49,10 +49,12 @@ class LineEval:
 STATUSES = ("pass", "uncertain", "alarm", "abort")
 _RANK = {s: i for i, s in enumerate(STATUSES)}
 # A line passes when it is inside the alarm band by COVERAGE_K standard uncertainties
-# (95 %); it is out of a band only when beyond it by COVERAGE_FAIL (99.9 %): a false
-# alarm stops a qualification run, and a test evaluates thousands of axis-windows.
+# (95 %); it is out of a band only when beyond it by COVERAGE_FAIL: a false alarm stops a
+# qualification run, a run evaluates thousands of axis-windows, and the amplitude of a
+# residual in the noise has a Rayleigh tail, P(> k u) = exp(-k^2 / 2): 1 % at k = 3 (a
+# false abort on a 0.2 mg line's off-axis residual, measured), 4e-6 at k = 5.
 COVERAGE_K = 2.0
-COVERAGE_FAIL = 3.0
+COVERAGE_FAIL = 5.0
 
 
 def worst_status(statuses: list[str]) -> str:

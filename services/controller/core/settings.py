@@ -50,6 +50,15 @@ class PlcSettings(BaseModel):
     stepped_taper: demodulation window of stepped identification; "hann" rejects the
     suspension modes still ringing after the settle (at 5 Hz with a 2 s settle: 0.016 %
     error instead of 0.13 %), "rect" is the paper's plain integral over whole periods.
+    stepped_mode_settle_tau / test_mode_settle_tau: the settle of each stepped
+    identification step / of a test lasts at least this many decay times 1 / (zeta w) of
+    the slowest mode in the band / inside the test's lines (light payload, 5.612 Hz next
+    to the 5.5 Hz modes at 2 %: stepped 0.44 % with a 4-decay-time settle, 0.03 % with 7).
+    multisine_periods_modes: windows averaged per sub-block when modes lie in the band:
+    the excitation there is held low by the stroke and speed limits, so noise sets the
+    accuracy near the modes (light payload, 5.612 Hz beside the 5.5 Hz modes: 0.31 % with
+    2 windows, 0.11 % with 6, 0.22 % with 2 and twice the settle; an error that the FRF's
+    condition number of 32 makes a 4 % off-axis residual of the drive).
     multisine_window_periods: when the multisine holds lines off its 1 / period grid (test
     lines, mode lines) each window spans this many base periods (its bins are
     1 / (periods * period) apart; mode lines snap to that fine grid).
@@ -91,6 +100,9 @@ class PlcSettings(BaseModel):
     multisine_blend_s: Annotated[float, Field(ge=0.0, le=10.0)] = 2.0
     multisine_settle_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
     multisine_periods: Annotated[int, Field(ge=1, le=100)] = 2
+    multisine_periods_modes: Annotated[int, Field(ge=1, le=100)] = 6
+    stepped_mode_settle_tau: Annotated[float, Field(ge=0.0, le=20.0)] = 7.0
+    test_mode_settle_tau: Annotated[float, Field(ge=0.0, le=20.0)] = 5.0
     ident_ramp_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     ident_quiet_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
     ident_stroke_fraction: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
