@@ -279,12 +279,29 @@ class CommandsMixin:
         freqs, settle_s, modes_in_band = self._multisine_lines(band, lines)
         coarse = bool(np.all(on_grid(freqs, 1.0 / s.multisine_period_s)))
         n0 = round(s.multisine_period_s * fs)
+        refine = self._lines_at_modes(band, lines)
         return IdentConfig(freqs_hz=freqs, settle_ticks=round(settle_s * fs),
+                           refine_hz=refine, refine_blend_ticks=round(s.stepped_blend_s * fs),
+                           refine_settle_ticks=round(max(ident.settle_s, s.stepped_mode_settle_tau
+                                                         * self._mode_tau_s(band)) * fs),
                            periods=s.multisine_periods_modes if modes_in_band
                            else s.multisine_periods,
                            blend_ticks=round(s.multisine_blend_s * fs), base_period_ticks=n0,
                            window_ticks=0 if coarse else s.multisine_window_periods * n0,
                            **common)
+
+    def _lines_at_modes(self: Any, band: tuple[float, float], lines: np.ndarray | None
+                        ) -> np.ndarray:
+        """The test lines within multisine_refine_zetas half-power widths (zeta f) of an
+        in-band mode: the multisine measures them again by the stepped method."""
+        if lines is None or not len(lines) or self.s.multisine_refine_zetas <= 0:
+            return np.zeros(0)
+        modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
+                                 self.s.mode_zeta_default)
+        near = [f for f in lines for fm, z in zip(modes, zetas, strict=True)
+                if band[0] <= fm <= band[1]
+                and abs(f - fm) <= self.s.multisine_refine_zetas * max(z, 1e-3) * fm]
+        return np.unique(np.asarray(near, float))
 
     def _mode_tau_s(self: Any, band: tuple[float, float]) -> float:
         """The longest decay time 1 / (zeta w) of the rig's modes inside `band`, s (0: none

@@ -33,7 +33,7 @@ speed would exceed stroke_fraction of the limits; the force stays within level *
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -65,6 +65,12 @@ class IdentConfig:
     probe_fraction: float = 0.1
     taper: str = "rect"  # demodulation window of the stepped method (engine.Window)
     window_ticks: int = 0  # multisine demodulation window; 0: one base period
+    # multisine: test lines at an in-band mode, measured again by the stepped method
+    # (one leg at a time at full budget) after the multisine, each step settling
+    # refine_settle_ticks; the multisine's excitation there is held low by the limits
+    refine_hz: np.ndarray | None = None
+    refine_settle_ticks: int = 0
+    refine_blend_ticks: int = 2500
 
 
 def band_grid(band_hz: tuple[float, float], n_lines: int, period_s: float,
@@ -340,6 +346,17 @@ def multisine_plan(cfg: IdentConfig) -> Plan:
     disp = max(peak_leg_disp_m(f, y[:, :, p], cfg.jacobian) for p in range(6))
     info.update(gaps=gaps, max_leg_disp_m=disp, amplitude_n=amp_n.tolist(),
                 window_s=nw / cfg.fs)
+    if cfg.refine_hz is not None and len(cfg.refine_hz):
+        step = yield from stepped_plan(replace(
+            cfg, freqs_hz=np.sort(cfg.refine_hz), settle_ticks=cfg.refine_settle_ticks,
+            periods=20, blend_ticks=cfg.refine_blend_ticks, taper="hann", quiet_ticks=0))
+        at = np.searchsorted(f, step.freqs_hz)
+        h_frf[at] = step.h
+        if coh is not None:
+            coh[at] = 1.0  # measured again, one leg at a time (no multisine spread)
+        t_s += step.emulated_s
+        info.update(refined_hz=step.freqs_hz.tolist(), max_leg_disp_m=max(
+            disp, float(step.info["max_leg_disp_m"])))  # type: ignore[arg-type]
     return Frf(f, h_frf, "multisine", emulated_s=t_s, coherence=coh, info=info)
 
 

@@ -54,6 +54,10 @@ class PlcSettings(BaseModel):
     identification step / of a test lasts at least this many decay times 1 / (zeta w) of
     the slowest mode in the band / inside the test's lines (light payload, 5.612 Hz next
     to the 5.5 Hz modes at 2 %: stepped 0.44 % with a 4-decay-time settle, 0.03 % with 7).
+    multisine_refine_zetas: test lines within this many half-power widths (zeta f) of an
+    in-band mode are measured again by the stepped method after the multisine (0: never):
+    there the FRF's condition number turns the multisine's 0.1 % into a 1.5-2 % drive
+    error, the stepped method, one leg at full budget, reaches 0.03 %.
     multisine_periods_modes: windows averaged per sub-block when modes lie in the band:
     the excitation there is held low by the stroke and speed limits, so noise sets the
     accuracy near the modes (light payload, 5.612 Hz beside the 5.5 Hz modes: 0.31 % with
@@ -102,6 +106,7 @@ class PlcSettings(BaseModel):
     multisine_periods: Annotated[int, Field(ge=1, le=100)] = 2
     multisine_periods_modes: Annotated[int, Field(ge=1, le=100)] = 6
     stepped_mode_settle_tau: Annotated[float, Field(ge=0.0, le=20.0)] = 7.0
+    multisine_refine_zetas: Annotated[float, Field(ge=0.0, le=50.0)] = 5.0
     test_mode_settle_tau: Annotated[float, Field(ge=0.0, le=20.0)] = 5.0
     ident_ramp_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     ident_quiet_s: Annotated[float, Field(ge=0.0, le=60.0)] = 3.0
