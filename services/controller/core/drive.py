@@ -134,6 +134,16 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
     return LineEval(results, worst, max_err, max_off, worst_text)
 
 
+def references(targets_si: np.ndarray, ref_radius_m: float) -> np.ndarray:
+    """(L, 6) each axis's reference amplitude: its target, or for a zero-target axis the
+    off-axis reference of its line (SI)."""
+    out = np.zeros(targets_si.shape)
+    for i in range(targets_si.shape[0]):
+        amp = np.abs(targets_si[i])
+        out[i] = np.where(amp > 0, amp, _refs(amp, ref_radius_m))
+    return out
+
+
 def error_excess(targets_si: np.ndarray, measured: np.ndarray, uncertainty: np.ndarray,
                  ref_radius_m: float, k: float = COVERAGE_K) -> np.ndarray:
     """(L, 6): the error |A_meas - A| beyond k standard uncertainties (0 inside them), in %

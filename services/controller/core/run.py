@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from microvib.controller.core.drive import COVERAGE_K, error_excess
+from microvib.controller.core.drive import COVERAGE_K, error_excess, references
 from microvib.controller.core.engine import Measurement, Plan, Segment, Wait, Window
 from microvib.controller.core.laws import ControlLaw, secant_update
 from microvib.controller.core.runs import total_uncertainty
@@ -146,7 +146,8 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
         if best.a is not None:  # what the last step really did, line by line
             h_frf, h_inv = secant_update(h_frf, h_inv, f - best.f, h.phasors - best.a,
                                          3.0 * np.linalg.norm(u + best.u, axis=1))
-        worse = _keep_best(best, f, h.phasors, u, _excess(cfg, h.phasors, u))
+        worse = _keep_best(best, f, h.phasors, u, _excess(cfg, h.phasors, u), cfg.targets,
+                           1e-2 * cfg.tolerance_pct * references(cfg.targets, cfg.ref_radius_m))
         assert best.a is not None and best.u is not None and best.excess is not None
         f = best.f.copy()  # undo the lines whose last step did not help
         settled = ((best.fails >= 2) | (_raw_error(cfg, best.a) <= cfg.tolerance_pct)
@@ -163,13 +164,19 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
 
 
 def _keep_best(best: _State, f: np.ndarray, a: np.ndarray, u: np.ndarray,
-               excess: np.ndarray) -> np.ndarray:
-    """Fold a measurement into `best`; returns the lines (L,) it did not improve."""
+               excess: np.ndarray, targets: np.ndarray, tolerance: np.ndarray
+               ) -> np.ndarray:
+    """Fold a measurement into `best`; returns the lines (L,) it did not improve: the
+    line's largest error beyond the noise did not fall, or the step traded it for an
+    error on another axis that grew beyond the noise of the two measurements and the
+    tolerance (L, 6) SI."""
     if best.a is None:
         best.f, best.a, best.u, best.excess = f.copy(), a.copy(), u.copy(), excess.copy()
         return np.zeros(len(excess), bool)
     assert best.u is not None and best.excess is not None and best.fails is not None
-    worse = excess >= best.excess
+    grown = np.abs(a - targets) - np.abs(best.a - targets) > np.maximum(
+        3.0 * np.hypot(u, best.u), tolerance)
+    worse = (excess >= best.excess) | grown.any(axis=1)
     better = ~worse
     best.f = np.where(better[:, None], f, best.f)
     best.a = np.where(better[:, None], a, best.a)
