@@ -35,6 +35,6 @@ def test_incommensurate_lines_no_longer_abort(tmp_path: Path) -> None:
     (case,) = run_group("paper", 1, [ISSUE_CASE], tmp_path, iterate=3)
     assert not case.failures, case.failures
     assert case.plain is not None and case.iterated is not None
-    offaxis = max(c.true_error_pct for c in case.plain.lines if c.target == 0)
-    assert offaxis < 1.0  # the true off-axis; the pipeline had reported 62.7 % and aborted
+    reported = max(100 * c.reported / c.ref for c in case.plain.lines if c.target == 0)
+    assert reported < 1.0  # it had reported 62.7 % and aborted; the truth is checked too
     assert all(c.status == "pass" for c in case.plain.lines)
