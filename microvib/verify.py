@@ -73,7 +73,7 @@ def _rig_file(name: str, seed: int, folder: Path) -> Path:
 
 def read_recording(path: str) -> tuple[dict[str, np.ndarray], list[m.LineResult]]:
     """The arrays the independent check needs, and the final result rows, read from the
-    HDF5 file with h5py alone, once the DAQ has closed it (up to 20 s after the run)."""
+    HDF5 file with h5py alone, once the DAQ has closed it (bounded: 120 s)."""
     def closed() -> bool:
         try:
             with h5py.File(path, "r", swmr=True) as f:
@@ -81,7 +81,7 @@ def read_recording(path: str) -> tuple[dict[str, np.ndarray], list[m.LineResult]
         except OSError:  # still locked by the writer before it switched to SWMR
             return False
 
-    wait_for(closed, 20.0, f"the DAQ to close {path}", poll_s=0.1)
+    wait_for(closed, 120.0, f"the DAQ to close {path}", poll_s=0.1)
     with h5py.File(path, "r", swmr=True) as f:
         if "verification/accel6_true" not in f:
             raise ValueError(f"{path}: no verification/accel6_true (not a simulated plant?)")
@@ -155,7 +155,10 @@ def _check_outcome(o: Outcome, info: m.PlantInfo | None, alarm_pct: float,
                    what: str) -> tuple[ver.RunCheck | None, list[str]]:
     if not o.completed:
         return None, [f"{what}: ended {o.state} ({o.reason})"]
-    rec, lines = read_recording(o.recording)
+    try:
+        rec, lines = read_recording(o.recording)
+    except (OSError, ValueError, TimeoutError, KeyError) as exc:
+        return None, [f"{what}: recording {o.recording!r} unreadable: {exc}"]
     chk = ver.check_run(o.spec.name, lines, rec, alarm_pct)
     return chk, [f"{what}: {x}" for x in chk.failures + verdicts_agree(o, lines, info)]
 
