@@ -21,6 +21,7 @@ SUITES: dict[str, str] = {
     "ui": "microvib.master_ui.bench",
     "transport": "microvib.bench_transport",
     "pipeline": "microvib.bench_pipeline",
+    "ads": "microvib.bench_ads",
     "soak": "microvib.bench_soak",
 }
 

@@ -1,7 +1,7 @@
 """The lab's credentials: one Zenoh user per role, their passwords in a credentials file.
 
 A credentials file has one `user:password` line per role (controller, plant, daq, ui, cli,
-lab) and one for the router itself; it is also the router's user/password dictionary, so it
+lab, ads) and one for the router itself; it is also the router's user/password dictionary, so it
 has no comments and no blank lines (zenohd refuses them). The username is the role name: the
 access-control list in `config/router.json5` matches it.
 
@@ -24,7 +24,8 @@ from pathlib import Path
 
 from microvib.proto.settings import LinkSettings
 
-ROLES = ("controller", "plant", "daq", "ui", "cli", "lab")
+ROLES = ("controller", "plant", "daq", "ui", "cli", "lab", "ads")
+SERVICE_ROLES = ("controller", "plant", "daq", "ui", "ads")  # compose's services
 ROUTER_USER = "router"
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 DEV_FILE = CONFIG_DIR / "credentials.dev"
@@ -135,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
             creds = new_file(args.file)
             print(f"# wrote {args.file} (mode 0600); for docker-compose (.env):")
             print(f"{FILE_ENV}={args.file.resolve()}")
-            for role in ROLES[:4]:
+            for role in SERVICE_ROLES:
                 print(f"MICROVIB_PASSWORD_{role.upper()}={creds[role]}")
             return 0
         path, creds = load(args.file)

@@ -2,10 +2,10 @@
 
 The publisher of every key in proto/README.md's key table is the only role allowed to put on
 it; its subscribers and queriers are allowed to receive it; only the controller puts on
-plant/drive; only ui and cli query controller/cmd; each role declares only its own
-liveliness token. The cli role (operator tools: `microvib run`, diagnostics) may in addition
-observe every data key and ask for plant/info; it puts nothing. (The network tests in
-test_access.py check that zenoh enforces all this.)
+plant/drive; only ui, cli and ads (the ADS server) query controller/cmd; each role
+declares only its own liveliness token. The cli role (operator tools: `microvib run`,
+diagnostics) may in addition observe every data key and ask for plant/info; it puts
+nothing. (The network tests in test_access.py check that zenoh enforces all this.)
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ def test_only_the_documented_roles_may_query_a_queryable(key: str, queryable: bo
 def test_drive_and_commands_in_particular() -> None:
     drive, cmd = K + "plant/drive", K + "controller/cmd"
     assert [r for r in ROLES if allowed(r, "put", "ingress", drive)] == ["controller"]
-    assert [r for r in ROLES if allowed(r, "query", "ingress", cmd)] == ["ui", "cli"]
+    assert [r for r in ROLES if allowed(r, "query", "ingress", cmd)] == ["ui", "cli", "ads"]
     assert not any(allowed(r, "delete", "ingress", drive) for r in ROLES)
 
 

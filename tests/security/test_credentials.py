@@ -60,7 +60,7 @@ def test_production_refuses_the_dev_file_a_copy_and_one_dev_password(tmp_path: P
         cr.check_production(*cr.load(cr.DEV_FILE))
     copy = tmp_path / "copy"
     shutil.copy(cr.DEV_FILE, copy)
-    with pytest.raises(cr.CredentialsError, match="development passwords for: cli, "):
+    with pytest.raises(cr.CredentialsError, match="development passwords for: ads, cli, "):
         cr.check_production(*cr.load(copy))
     own = tmp_path / "own"
     creds = cr.new_file(own)

@@ -1,0 +1,1 @@
+"""`microvib-ads`: the emulated PLC as an ADS device (AMS/TCP, port 851)."""
