@@ -10,10 +10,12 @@ from setuptools import find_packages, setup
 ROOTS = {
     "microvib": "microvib",
     "microvib.proto": "proto",
+    "microvib.driver": "driver",  # the plant driver kit (driver/__init__.py)
     "microvib.controller": "services/controller",
     "microvib.plant_sim": "services/plant_sim",
     "microvib.daq": "services/daq",
     "microvib.master_ui": "services/master_ui",
+    "microvib.ads": "services/ads",
 }
 
 

@@ -117,3 +117,12 @@ def encode(msg: Any) -> bytes:
 def decode(payload: bytes | bytearray | memoryview, type_: Any) -> Any:
     """Decode `payload` as `type_`, raising ProtoError on anything invalid."""
     return codec_for(type_).decode(payload)
+
+
+def content_hash(msg: Any) -> str:
+    """A message's content hash: sha256 of its msgpack encoding (fields in declaration
+    order, so equal content gives an equal hash), first 16 hex digits. A plant's identity
+    is the content hash of its PlantInfo (proto/README.md, "Plant identity")."""
+    import hashlib
+
+    return hashlib.sha256(encode(msg)).hexdigest()[:16]

@@ -24,7 +24,10 @@ FS = m.TICK_RATE_HZ
 class Harness:
     """One connection to the plant under test (rig key `rig`, router `endpoint`)."""
 
-    def __init__(self, endpoint: str, rig: str) -> None:
+    def __init__(self, endpoint: str, rig: str, realtime: bool = False) -> None:
+        self.realtime = realtime  # the --realtime profile: every drive block is realtime
+        self.put_at: dict[tuple[int, int], float] = {}  # (epoch, k0) -> when it was put
+        self.got_at: dict[int, float] = {}  # id(sensor block) -> when it arrived
         # Observer and master authenticate as the roles whose keys they use (config/router.json5).
         self.obs = Link(link_settings("cli", rig, [endpoint]), "conformance")
         self.settings = link_settings("controller", rig, [endpoint])
@@ -41,10 +44,15 @@ class Harness:
         self.master: Link | None = None
         self.pub = None
         self.codec = Codec(m.DriveBlock)
+        if "controller" in self.obs.alive_services():  # the suite drives: never beside one
+            self.obs.close()
+            raise RuntimeError(f"a controller is live on rig {rig!r}: the conformance suite "
+                               "acts as the controller; run the plant on a rig key of its own")
         self.become_master()
 
     def _on_sensors(self, b: m.SensorBlock) -> None:
         with self.lock:
+            self.got_at[id(b)] = time.monotonic()
             self.sensors.append(b)
 
     def _on_status(self, st: m.PlantStatus) -> None:
@@ -67,7 +75,9 @@ class Harness:
         self.pub.put(payload)
 
     def drive(self, epoch: int, k0: int, force_n: np.ndarray, *, seq: int = 0,
-              realtime: bool = False) -> None:
+              realtime: bool | None = None) -> None:
+        realtime = self.realtime if realtime is None else realtime
+        self.put_at[(epoch, k0)] = time.monotonic()
         self.put_raw(self.codec.encode(m.DriveBlock(
             schema=S, seq=seq, epoch=epoch, k0=k0, n_ticks=force_n.shape[0],
             force_n=pack_array(force_n), realtime=realtime)))
@@ -102,7 +112,8 @@ class Harness:
             return len(self.sensors)
 
     def run_blocks(self, epoch: int, k0: int, blocks: list[np.ndarray], window: int = 4,
-                   timeout_s: float = 20.0, realtime: bool = False) -> list[m.SensorBlock]:
+                   timeout_s: float = 20.0, realtime: bool | None = None
+                   ) -> list[m.SensorBlock]:
         """Send blocks from k0 on with a credit window; the answer to each, in order."""
         ks = np.cumsum([k0] + [b.shape[0] for b in blocks])[:-1]
         deadline = time.monotonic() + timeout_s
@@ -120,6 +131,12 @@ class Harness:
                 time.sleep(0.001)
             out.append(self.answers(int(k), epoch)[0])
         return out
+
+    def latencies(self, answers: list[m.SensorBlock]) -> np.ndarray:
+        """Wall seconds from each answered drive block's put to its answer's arrival."""
+        with self.lock:
+            return np.array([self.got_at[id(b)] - self.put_at[(b.drive_epoch, b.k0)]
+                             for b in answers])
 
     def close(self) -> None:
         if self.master is not None:

@@ -1,8 +1,10 @@
 """The plant contract (proto/README.md, "What a plant must do"), checked through Zenoh only.
 
 Run against any implementation: see conftest.py (MICROVIB_CONFORMANCE_RIG/_CONNECT for a
-plant that is already running, e.g. a hardware driver). On hardware, test_limits briefly
-commands 1.2 x the peak force on one leg for 10 ms.
+plant that is already running, e.g. a hardware driver; `--realtime` for the hardware
+profile). On hardware, test_saturation briefly commands 1.2 x the peak force on one leg for
+10 ms and test_sampling_order a 0.2 ms pulse of half the peak force. The rules themselves
+are in checks.py; each failure names its rule.
 """
 
 from __future__ import annotations
@@ -13,17 +15,11 @@ import numpy as np
 import pytest
 
 from microvib.proto import messages as m
+from tests.conformance import checks as c
 from tests.conformance.harness import FS, Harness, S
 from tests.conftest import wait_for
 
 pytestmark = pytest.mark.integration
-_last_epoch = [0]
-
-
-def _fresh_epoch() -> int:
-    """A new master session: epochs grow, on the controller's scale (ms since 1970)."""
-    _last_epoch[0] = max(_last_epoch[0] + 1, time.time_ns() // 1_000_000)
-    return _last_epoch[0]
 
 
 def test_info_describes_a_usable_plant(plant: Harness) -> None:
@@ -46,99 +42,44 @@ def test_info_describes_a_usable_plant(plant: Harness) -> None:
 
 @pytest.mark.parametrize("block_ticks", [7, 50, 250])
 def test_every_drive_block_gets_one_sensor_block(plant: Harness, block_ticks: int) -> None:
-    info = plant.info()
-    epoch, k0, n_blocks = _fresh_epoch(), 10_000 * block_ticks, 24
-    rng = np.random.default_rng(block_ticks)
-    blocks = [rng.uniform(-1, 1, (block_ticks, 6)) for _ in range(n_blocks)]
-    answers = plant.run_blocks(epoch, k0, blocks)
-    time.sleep(0.2)  # any duplicate would have arrived by now
-    for n, b in enumerate(answers):
-        assert len(plant.answers(b.k0, epoch)) == 1
-        assert b.k0 == k0 + n * block_ticks and b.n_ticks == block_ticks
-        assert b.n_channels == len(info.channels) and not b.free_running
-        volts = np.frombuffer(b.volts, "<f8")
-        assert volts.size == block_ticks * b.n_channels and np.all(np.isfinite(volts))
-        if b.force_applied_n:
-            assert len(b.force_applied_n) == 8 * 6 * block_ticks
-    seqs = [b.seq for b in answers]
-    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
-    assert not any(b.saturated_legs for b in answers)
+    c.one_answer_per_block(plant, block_ticks)
 
 
-def _watchdog_checks(plant: Harness, epoch: int, first: int, k_end: int, held_n: float) -> None:
-    info = plant.info()
-    wd = info.watchdog_s * FS
-    fr = wait_for(lambda: [b for b in plant.since(first, epoch) if b.free_running
-                           and b.k0 + b.n_ticks > k_end + 2 * wd + 0.05 * FS] or None,
-                  10.0, "free-running sensor blocks past twice the watchdog time")
-    free = [b for b in plant.since(first, epoch) if b.free_running]
-    assert free and free[0].k0 == k_end, "free-running blocks continue the plant's clock"
-    ks = [b.k0 for b in free]
-    assert all(b.k0 + b.n_ticks == c for b, c in zip(free, ks[1:], strict=False))
-    tripped = [b for b in free if b.watchdog_tripped]
-    assert tripped and tripped[0].k0 <= k_end + wd + 2 * free[0].n_ticks
-    assert not any(b.watchdog_tripped for b in free if b.k0 + b.n_ticks <= k_end + 0.9 * wd)
-    last = fr[-1]
-    if last.force_applied_n:  # forces ramped to zero within the watchdog time after the trip
-        f = np.frombuffer(last.force_applied_n, "<f8").reshape(last.n_ticks, 6)
-        assert np.abs(f).max() < 1e-3 * held_n
-        early = [b for b in free if b.force_applied_n and b.k0 + b.n_ticks < k_end + 0.5 * wd]
-        if early:
-            f0 = np.frombuffer(early[0].force_applied_n, "<f8").reshape(-1, 6)
-            assert np.abs(f0).max() > 0.5 * held_n  # held until the watchdog trips
+def test_sensors_respond_through_the_declared_geometry(plant: Harness) -> None:
+    c.sensor_response(plant)
+
+
+def test_sampling_order(plant: Harness) -> None:
+    c.sampling_order(plant)
+
+
+def test_gap_ticks_are_published_free_running(plant: Harness) -> None:
+    c.gap_is_stepped(plant)
 
 
 def test_watchdog_ramps_down_when_realtime_drive_stops(plant: Harness) -> None:
-    epoch, held = _fresh_epoch(), 2.0
-    blocks = [np.full((50, 6), held) for _ in range(10)]
-    first = plant.count()
-    answers = plant.run_blocks(epoch, 0, blocks, realtime=True)
-    k_end = answers[-1].k0 + answers[-1].n_ticks
-    _watchdog_checks(plant, epoch, first, k_end, held)
-    # the master comes back (same epoch, its clock ran on): applied again, watchdog clear
-    k_back = max(b.k0 + b.n_ticks for b in plant.since(first, epoch))
-    back = plant.run_blocks(epoch, k_back + 500, [np.zeros((50, 6))] * 3, realtime=True)
-    assert not back[-1].watchdog_tripped and not back[-1].free_running
+    c.realtime_stop(plant)
 
 
 def test_watchdog_ramps_down_when_the_master_is_lost(plant: Harness) -> None:
-    epoch, held = _fresh_epoch(), 1.5
-    first = plant.count()
-    answers = plant.run_blocks(epoch, 0, [np.full((100, 6), held) for _ in range(5)])
-    time.sleep(0.3)  # fast pacing: an idle master holds time, the plant waits
-    assert not [b for b in plant.since(first, epoch) if b.free_running]
-    k_end = answers[-1].k0 + answers[-1].n_ticks
-    plant.lose_master()
-    try:
-        _watchdog_checks(plant, epoch, first, k_end, held)
-    finally:
-        plant.become_master()
-    # A block of that master's epoch after the trip was held up on the way: stale, whatever
-    # its ticks; a master that resumes comes with a new epoch and is followed again.
-    n = plant.count()
-    k_plant = max(b.k0 + b.n_ticks for b in plant.since(first))
-    for k0 in (k_end, k_plant + 1000):
-        plant.drive(epoch, k0, np.full((50, 6), held))
-    resumed = plant.run_blocks(_fresh_epoch(), 0, [np.zeros((50, 6))] * 2)
-    assert not resumed[-1].watchdog_tripped and not resumed[-1].free_running
-    assert not [b for b in plant.since(n) if not b.free_running and b.drive_epoch == epoch]
+    c.master_lost(plant)
 
 
 def test_saturation_is_limited_and_reported(plant: Harness) -> None:
     peak = plant.info().limits.peak_force_n
     f = np.zeros((50, 6))
     f[:, 1] = 1.2 * peak
-    epoch = _fresh_epoch()
-    b = plant.run_blocks(epoch, 0, [f, np.zeros((50, 6))])
-    assert b[0].saturated_legs & (1 << 1) and not b[0].saturated_legs & ~(1 << 1)
+    b = plant.run_blocks(c.fresh_epoch(), 0, [f, np.zeros((50, 6))])
+    c.rule("saturation", b[0].saturated_legs & (1 << 1) and not b[0].saturated_legs & ~(1 << 1),
+           f"saturated_legs {b[0].saturated_legs:#x} for 1.2 x peak on leg 2")
     if b[0].force_applied_n:
         fa = np.frombuffer(b[0].force_applied_n, "<f8").reshape(50, 6)
-        assert np.abs(fa).max() <= peak * (1 + 1e-9)
-    assert b[1].saturated_legs == 0
+        c.rule("saturation", np.abs(fa).max() <= peak * (1 + 1e-9), "force above the peak")
+    c.rule("saturation", b[1].saturated_legs == 0, "saturation flag stuck")
 
 
 def test_garbage_and_stale_blocks_are_counted_and_ignored(plant: Harness) -> None:
-    epoch = _fresh_epoch()
+    epoch = c.fresh_epoch()
     ok = plant.run_blocks(epoch, 0, [np.zeros((50, 6))] * 4)
     before = plant.status
     wait_for(lambda: plant.status is not None and plant.status is not before, 5.0,
@@ -151,9 +92,12 @@ def test_garbage_and_stale_blocks_are_counted_and_ignored(plant: Harness) -> Non
     for payload in (np.random.default_rng(0).bytes(200), b"", bad_schema, short):
         plant.put_raw(payload)
     plant.drive(epoch, ok[1].k0, np.full((50, 6), 3.0))  # stale: already applied
-    after = plant.run_blocks(epoch, 200, [np.zeros((50, 6))] * 2)  # still working
-    assert after[0].k0 == 200
-    assert len(plant.answers(ok[1].k0, epoch)) == 1  # the stale block got no answer
+    # still working (in realtime the plant free-ran meanwhile: continue ahead of it)
+    k_next = max(b.k0 + b.n_ticks for b in plant.since(0, epoch)) + 100 if plant.realtime \
+        else 200
+    after = plant.run_blocks(epoch, k_next, [np.zeros((50, 6))] * 2)
+    assert after[0].k0 == k_next
+    c.rule("stale", len(plant.answers(ok[1].k0, epoch)) == 1, "a stale block was answered")
     key = plant.keys.drive
     wait_for(lambda: plant.status is not None and plant.status.decode_errors.get(key, 0)
              >= st0.decode_errors.get(key, 0) + 4, 5.0, "decode errors counted in status")
@@ -161,6 +105,17 @@ def test_garbage_and_stale_blocks_are_counted_and_ignored(plant: Harness) -> Non
              and plant.status.stale_dropped >= st0.stale_dropped + 1, 5.0,
              "stale block counted in status")
     # a new epoch (restarted controller) resynchronises the plant's clock to its k0
-    restarted = _fresh_epoch()
+    restarted = c.fresh_epoch()
     again = plant.run_blocks(restarted, 0, [np.zeros((50, 6))])
     assert again[0].k0 == 0 and again[0].drive_epoch == restarted
+
+
+def test_fast_blocks_refused_in_the_realtime_profile(plant: Harness) -> None:
+    if not plant.realtime:
+        pytest.skip("realtime profile only (--realtime)")
+    c.refuses_fast_blocks(plant)
+
+
+def test_events_are_documented(plant: Harness) -> None:
+    time.sleep(0.2)  # the last test's events
+    c.events_are_documented(plant)

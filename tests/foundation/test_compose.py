@@ -31,6 +31,7 @@ SETTINGS = {
     "plant": ("microvib.plant_sim.shell.service", "PlantSettings", "MICROVIB_PLANT_"),
     "daq": ("microvib.daq.shell.settings", "DaqSettings", "MICROVIB_DAQ_"),
     "ui": ("microvib.master_ui.shell.settings", "UiSettings", "MICROVIB_UI_"),
+    "ads": ("microvib.ads.shell.settings", "AdsSettings", "MICROVIB_ADS_"),
 }
 
 
@@ -173,3 +174,15 @@ def test_production_in_env_makes_each_service_refuse_the_dev_passwords(name: str
     env = {k: _default(v) for k, v in raw.items()} | {"MICROVIB_PRODUCTION": "1"}
     with pytest.raises(SettingsError, match="production mode refuses"):
         load_settings(model, None, prefix, environ=env)
+
+
+def test_a_profile_without_the_simulated_plant() -> None:
+    """`docker compose up` is the lab for an outside driver (no plant; the controller waits
+    for one; the router reachable on the host's loopback); profile "sim" adds the plant."""
+    services = COMPOSE["services"]
+    assert services["plant"]["profiles"] == ["sim"]
+    assert all("profiles" not in svc for name, svc in services.items() if name != "plant")
+    assert not any("plant" in svc.get("depends_on", []) for svc in services.values())
+    wait = float(_env("controller")["MICROVIB_CONTROLLER_PLANT_INFO_TIMEOUT_S"])
+    assert wait >= 3600
+    assert "127.0.0.1:7447:7447" in services["router"]["ports"]

@@ -1,4 +1,5 @@
-"""`microvib lab`: five processes alive within 10 s, and Ctrl-C leaves none behind."""
+"""`microvib lab`: six processes (router, four services, the ADS server) alive within 10 s,
+and Ctrl-C leaves none behind."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def _alive(pid: int) -> bool:
 def _start_lab(procs: Processes, tmp_path: Path, *extra: str) -> subprocess.Popen[bytes]:
     argv = [sys.executable, "-m", "microvib", "lab", "--pace", "fast", "--port",
             str(free_port()), "--ui-port", str(free_port()), "--rig-key", "labtest",
-            "--log-dir", str(tmp_path / "logs"), *extra]
+            "--log-dir", str(tmp_path / "logs"), "--ads-port", str(free_port()), *extra]
     return procs.start(argv, "lab", env={"MICROVIB_DAQ_RECORDINGS_DIR": str(tmp_path / "runs")})
 
 
@@ -53,7 +54,7 @@ def test_lab_starts_five_processes_and_ctrl_c_leaves_none(procs: Processes,
     assert lab.poll() is None, procs.log_text("lab")
     assert time.monotonic() - t0 < 10.0
     pids = _child_pids(procs)
-    assert set(pids) == {"router", "plant", "daq", "controller", "ui"}
+    assert set(pids) == {"router", "plant", "daq", "controller", "ui", "ads"}
     assert all(_alive(p) for p in pids.values())
     lab.send_signal(signal.SIGINT)
     assert lab.wait(timeout=20) == 0

@@ -71,6 +71,7 @@ class Frf:
     coherence: np.ndarray | None = None
     cond: np.ndarray = field(default_factory=lambda: np.zeros(0))
     info: dict[str, object] = field(default_factory=dict)
+    plant_id: str = ""  # the plant it was identified on (FrfMsg.plant_id)
 
     def __post_init__(self) -> None:
         order = np.argsort(self.freqs_hz)
@@ -141,7 +142,7 @@ class Frf:
         return FrfMsg(schema=SCHEMA_VERSION, run_uid=run_uid, method=self.method,
                       freqs_hz=[float(f) for f in self.freqs_hz], h_re=_bytes(self.h.real),
                       h_im=_bytes(self.h.imag), cond=_bytes(self.cond), coherence=coh,
-                      emulated_s=float(self.emulated_s))
+                      emulated_s=float(self.emulated_s), plant_id=self.plant_id)
 
 
 def frf_from_msg(msg: FrfMsg) -> Frf:
@@ -160,4 +161,4 @@ def frf_from_msg(msg: FrfMsg) -> Frf:
         raise ValueError("frf.h_re/h_im: not finite")
     coh = _arr(msg.coherence, (n, 6, 6)) if len(msg.coherence) == n * 36 * 8 else None
     return Frf(freqs_hz=f, h=h, method=msg.method or "loaded", emulated_s=msg.emulated_s,
-               coherence=coh)
+               coherence=coh, plant_id=msg.plant_id)

@@ -13,6 +13,8 @@ Shell faults and the emergency stop do the same and latch FAULT until Reset.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from microvib.controller.core import kernels as K
@@ -32,6 +34,7 @@ from microvib.controller.core.runs import (
 )
 from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
+from microvib.proto.codec import content_hash
 from microvib.proto.estimation import CalibrationBudget
 from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo
 from microvib.proto.testspec import TestSpec
@@ -53,7 +56,10 @@ class Plc(CommandsMixin):
         self.jacobian = np.eye(6)
         self.cal_budget: CalibrationBudget | None = None
         self.spec: TestSpec | None = None
-        self.frf: Frf | None = None
+        self.frf: Frf | None = None  # always one of the present plant (plant_id)
+        self.plant_id = ""  # "<plant/info content hash>/<plant session seen here>"
+        self.frf_invalidated = ""  # why the last FRF was dropped (a plant change)
+        self._plant_sessions = 0
         self.run: Run | None = None
         self.outbox: list[object] = []
         self.counters: dict[str, int] = dict.fromkeys(
@@ -98,6 +104,19 @@ class Plc(CommandsMixin):
             self.spec.freqs_hz())
         return Seq.READY if ok else Seq.IDLE
 
+    def _not_ready_because(self, kind: str, k: int) -> str:
+        """Why an identification with a test loaded does not end READY ("" if it does):
+        an event and the transition's reason say so, never IDLE silently."""
+        if kind != "identification" or self.spec is None or self._idle_state() == Seq.READY:
+            return ""
+        freqs = self.spec.freqs_hz()
+        missing = freqs[self.frf.covers(freqs)] if self.frf is not None else freqs
+        why = (f"the FRF does not cover the test's lines at "
+               f"{', '.join(f'{f:g}' for f in missing)} Hz")
+        self._event(k, "not_ready", f"test {self.spec.name} not READY: {why}", "warning",
+                    missing_hz=[float(f) for f in missing])
+        return f"; not READY: {why}"
+
     # --- plant description ---------------------------------------------------------------
     def configure(self, info: PlantInfo) -> None:
         """The plant described itself: CONFIG -> RUN, INIT -> PREOP (outputs still zero)."""
@@ -108,10 +127,24 @@ class Plc(CommandsMixin):
             self._event(k, "config_refused", "plant info: jacobian missing, not finite or "
                         "singular", "error")
             return
+        # Every description is a new plant session (the shell asks again only after the
+        # plant's token came back): a restarted plant is a changed plant, even if it says
+        # the same, as its FRF may no longer hold.
+        self._plant_sessions += 1
+        self.plant_id = f"{content_hash(info)}/{self._plant_sessions}"
         if is_active(self.seq):
-            self.fault("plant re-configured during a run", k)
-        if self.info is not None and self.info.rig != info.rig:
+            self.fault("plant changed since identification: plant re-configured during a "
+                       "run", k)
+        if self.frf is not None and self.frf.plant_id != self.plant_id:
+            self.frf_invalidated = (f"plant changed since identification (FRF of plant "
+                                    f"{self.frf.plant_id}, plant now {self.plant_id}): "
+                                    "its FRF and predicted limits no longer hold")
             self.frf = None
+            self._event(k, "frf_invalidated", self.frf_invalidated + "; Identify again",
+                        "warning", plant_id=self.plant_id)
+            if self.seq == Seq.READY:
+                self._seq_to(Seq.IDLE, k, "plant changed since identification: Identify "
+                             "again")
         self.info, self.jacobian = info, jac.reshape(6, 6).copy()
         self.cal_budget = channel_budget(info.channels)
         self._rt_to(Runtime.RUN, k, f"plant {info.rig} ({info.kind}) configured")
@@ -267,8 +300,9 @@ class Plc(CommandsMixin):
                             " of the stroke): end-stop contact would corrupt the FRF; lower "
                             "identification.level", Seq.ABORTED, "abort", k)
                 return
-            self.frf = result
-            self._emit(result.to_msg(run.uid))
+            self.frf = dataclasses.replace(result, plant_id=self.plant_id)
+            self.frf_invalidated = ""
+            self._emit(self.frf.to_msg(run.uid))
             self._event(k, "frf", f"FRF identified ({result.method}, {len(result.freqs_hz)} "
                         f"lines, {result.emulated_s:.2f} s emulated, max cond "
                         f"{float(np.max(result.cond)):.3g})")
@@ -282,7 +316,8 @@ class Plc(CommandsMixin):
             self._emit(stop_doc(run, k, exit_status, reason, self.fs))
         if end == Seq.DONE:
             if run is not None and run.kind in ("identification", "jog"):
-                self._seq_to(self._idle_state(), k, f"{run.kind} complete")
+                self._seq_to(self._idle_state(), k, f"{run.kind} complete"
+                             + self._not_ready_because(run.kind, k))
             else:
                 self._seq_to(Seq.DONE, k, "test complete")
         else:

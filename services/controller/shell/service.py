@@ -57,7 +57,8 @@ class ControllerSettings(Frozen):
     # (a host that takes the CPU away) the deadlines move on instead of releasing the
     # missed blocks in a burst whose feedback would trip the PLC's 100 ms watchdog.
     realtime_slip_ms: Annotated[float, Field(gt=0, le=1000)] = 20.0
-    plant_info_timeout_s: Annotated[float, Field(gt=0, le=600)] = 60.0
+    # an outside plant (`microvib lab --plant external`) may come much later: up to a day
+    plant_info_timeout_s: Annotated[float, Field(gt=0, le=86_400)] = 60.0
     stats_window_blocks: Annotated[int, Field(ge=16, le=10_000_000)] = 8192
     plc: PlcSettings = PlcSettings()
 

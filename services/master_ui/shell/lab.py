@@ -1,10 +1,13 @@
 """`microvib lab`: the router and the four services as supervised child processes.
 
-Start order: router, plant, DAQ, controller, UI; the lab waits until every service's
+Start order: router, plant, DAQ, controller, UI (and `microvib lab`'s ADS server,
+microvib-ads, unless --no-ads); the lab waits until every service's
 liveliness token is present. Supervision: a child that dies is reported and, unless it is
 restartable, the lab stops everything and exits non-zero. Ctrl-C or SIGTERM stops every
 child (SIGTERM, then SIGKILL after a grace period). Children are started with a parent-death
-signal, so even a SIGKILLed lab leaves no orphan behind.
+signal, so even a SIGKILLed lab leaves no orphan behind. With `--plant external` no plant
+is started: the lab prints what a driver needs and reports it coming and going
+(`external.py`).
 
 Credentials: every process authenticates with the router as its role (`microvib.credentials`):
 the router gets the credentials file as its dictionary, each child its role's user and
@@ -31,6 +34,8 @@ from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings
 from microvib.proto.transport import Link
 
 SERVICES = ("plant", "daq", "controller", "ui")
+ADS_SERVICE = "ads"  # microvib-ads: `microvib lab` starts it after these (--no-ads: not)
+ADS_STATUS_PERIOD_S = "0.05"  # with ADS: controller status at 20 Hz (cycle-count notifications)
 _PR_SET_PDEATHSIG = 1
 
 
@@ -60,6 +65,7 @@ class LabOptions:
     credentials_file: str | None = None  # default: $MICROVIB_LAB_CREDENTIALS, else dev file
     production: bool = False  # also on with MICROVIB_PRODUCTION=1
     operator_session: bool = True  # open Lab.link (role cli); `microvib lab` has no use for it
+    ads_port: int = 48898  # the ADS server's AMS/TCP port (when "ads" is in services)
 
     @property
     def endpoint(self) -> str:
@@ -86,6 +92,8 @@ def service_argv(name: str, opts: LabOptions) -> list[str]:
             return [*py, "microvib.controller", "--pace", opts.pace]
         case "ui":
             return [*py, "microvib.master_ui", "--port", str(opts.ui_port)]
+        case "ads":
+            return [*py, "microvib.ads", "--port", str(opts.ads_port)]
     raise ValueError(f"unknown service {name!r}")
 
 
@@ -100,6 +108,8 @@ def service_env(name: str, opts: LabOptions, creds: dict[str, str] | None = None
            "MICROVIB_RIG": opts.rig_key, **role, **opts.extra_env}
     if opts.recordings_dir:
         env["MICROVIB_DAQ_RECORDINGS_DIR"] = opts.recordings_dir
+    if name == "controller" and ADS_SERVICE in opts.services:
+        env.setdefault("MICROVIB_CONTROLLER_STATUS_PERIOD_S", ADS_STATUS_PERIOD_S)
     return env
 
 
@@ -136,6 +146,8 @@ class Lab:
 
         self.check_credentials()
         check_port_free(self.opts.endpoint)
+        if ADS_SERVICE in self.opts.services:  # a clear error, not a dying child
+            _check_ads_port(self.opts.ads_port)
         self._spawn("router")
         self._wait_router()
         self._supervisor = Link(self._link_settings("lab"), "lab")
@@ -206,7 +218,8 @@ class Lab:
             if link is not None:
                 link.close()
         self._cli = self._supervisor = None
-        order = [n for n in ("ui", "controller", "daq", "plant", "router") if n in self.children]
+        order = [n for n in ("ads", "ui", "controller", "daq", "plant", "router")
+                 if n in self.children]
         for name in order:
             _terminate(self.children[name], grace_s)
         for f in self._logs:
@@ -226,6 +239,18 @@ class Lab:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _check_ads_port(port: int) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as asyncio's server does
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise OSError(f"ADS port {port} on 127.0.0.1 is busy ({exc.strerror}); choose "
+                          "another with --ads-port, or --no-ads") from None
 
 
 class ChildDied(RuntimeError):
@@ -252,6 +277,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--port", type=int, default=DEFAULT_ROUTER_PORT, help="router TCP port")
     p.add_argument("--ui-port", type=int, default=8080)
     p.add_argument("--rig-key", default="paper", help="the <rig> in microvib/<rig>/...")
+    p.add_argument("--plant", choices=["sim", "external"], default="sim",
+                   help="external: start no plant; print what a driver needs and wait for "
+                        "one (microvib.master_ui.shell.external)")
     p.add_argument("--log-dir", type=Path, default=Path("runs/logs"))
     p.add_argument("--restart", default="", metavar="SVC,...",
                    help="services to restart when they die (default: none; any death ends "
@@ -261,6 +289,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         f"${cr.FILE_ENV}, else the development file {cr.DEV_FILE.name})")
     p.add_argument("--production", action="store_true",
                    help=f"refuse the development credentials (also {cr.PRODUCTION_ENV}=1)")
+    p.add_argument("--ads-port", type=int, default=48898,
+                   help="AMS/TCP port of the ADS server (microvib-ads, on 127.0.0.1)")
+    p.add_argument("--no-ads", action="store_true", help="do not start the ADS server")
     return p.parse_args(argv)
 
 
@@ -270,7 +301,11 @@ def command(name: str, argv: list[str]) -> int:
                       rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
                       restart=tuple(s for s in args.restart.split(",") if s),
                       credentials_file=args.credentials, production=args.production,
-                      operator_session=False)
+                      operator_session=False, ads_port=args.ads_port,
+                      services=SERVICES if args.no_ads else (*SERVICES, ADS_SERVICE))
+    if args.plant == "external":
+        from microvib.master_ui.shell.external import external_options
+        opts = external_options(opts)
     lab = Lab(opts)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: lab._stopping.set())
@@ -282,8 +317,14 @@ def command(name: str, argv: list[str]) -> int:
         return 2
     print(f"microvib lab: all services alive (pace {opts.pace}, router {opts.endpoint})")
     print("microvib lab: pids " + " ".join(f"{n}={pid}" for n, pid in lab.pids().items()))
+    if ADS_SERVICE in opts.services:
+        print(f"microvib lab: ADS at 127.0.0.1:{opts.ads_port} (AMS Net ID 127.0.0.1.1.1, "
+              "port 851)")
     print(f"microvib lab: UI at http://127.0.0.1:{opts.ui_port}/  (Ctrl-C stops the lab)",
           flush=True)
+    if args.plant == "external":
+        from microvib.master_ui.shell.external import start_watch
+        start_watch(lab)
     code = lab.supervise()
     lab.stop()
     print("microvib lab: stopped", flush=True)

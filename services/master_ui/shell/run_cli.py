@@ -1,7 +1,9 @@
 """`microvib run SPEC`: a headless test on a private lab, results as table, JSON, CSV, HTML.
 
 The lab (router, plant, DAQ, controller) runs on a free loopback port under a rig key of
-its own, so it never meets another lab. Each row of a multi-row preset (paper-table3,
+its own, so it never meets another lab; with `--connect ENDPOINT --rig-key KEY` the test
+runs on a lab that is already running instead (`microvib lab --plant external` and a
+driver), as the operator's role `cli`. Each row of a multi-row preset (paper-table3,
 paper-table4) runs as its own test: load, identify, start, wait for the end.
 
 Exit codes (the run's verdict, the same as the "status" of the JSON, the table, the
@@ -24,9 +26,13 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
-from microvib.credentials import CredentialsError
+import zenoh
+
+from microvib.credentials import CredentialsError, link_settings
+from microvib.credentials import load as load_credentials
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.progress import ProgressView, render
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
@@ -72,7 +78,20 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--log-dir", type=Path, help="service logs (default: a temporary "
                    "directory, kept only when the run fails)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--connect", metavar="ENDPOINT", help="run on a lab that is already "
+                   "running (e.g. `microvib lab --plant external`), its plant whatever it "
+                   "is, instead of a private one (its controller's pace applies, --pace "
+                   "does not); needs --rig-key")
+    p.add_argument("--rig-key", help="with --connect: the lab's rig key")
+    p.add_argument("--credentials", metavar="FILE", help="with --connect: the lab's "
+                   "credentials file (default: $MICROVIB_LAB_CREDENTIALS, else the "
+                   "development file)")
     args = p.parse_args(argv)
+    if args.connect and not args.rig_key:
+        raise _Usage("microvib run: --connect needs --rig-key (the lab prints it)")
+    if args.connect and args.rig_file:
+        raise _Usage("microvib run: --rig describes a private lab's plant; with --connect "
+                     "the lab's own plant is used")
     if args.iterate is not None and not 0 <= args.iterate <= 20:
         raise _Usage("microvib run: --iterate: 0 to 20")
     if args.rig_file and not Path(args.rig_file).is_file():
@@ -147,6 +166,14 @@ def command(name: str, argv: list[str]) -> int:
     except SpecError as exc:
         print(f"microvib run: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if args.connect:
+        try:
+            return _run_connected(args, specs)
+        except KeyboardInterrupt:
+            print("\nmicrovib run: interrupted", file=sys.stderr)
+        except (OSError, TimeoutError, CommandError, CredentialsError, zenoh.ZError) as exc:
+            print(f"\nmicrovib run: {args.connect} ({args.rig_key}): {exc}", file=sys.stderr)
+        return EXIT_ABORTED
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="microvib-run-"))
     opts = LabOptions(port=free_port(), rig_key=unique_rig_key("run"), pace=args.pace,
                       rig_file=args.rig_file, log_dir=log_dir,
@@ -173,44 +200,62 @@ def command(name: str, argv: list[str]) -> int:
 
 
 def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) -> int:
-    progress = Progress(len(specs), args.quiet)
     with Lab(opts) as lab:
         assert lab.link is not None
-        follower = Follower(lab.link)
-        recording = _RecordingWatch(lab.link)
-        client = ControllerClient(lab.link.session, lab.link.keys)
-        runner = TestRunner(client, follower, identify=args.identify,
-                            iterations=args.iterate, frf=args.frf, stall_s=args.stall_timeout,
-                            on_progress=progress, recording_of=recording.path_of,
-                            health=lambda: _check_children(lab))
-        runner.wait_ready()
-        if _refused(runner, specs):  # every row's limits, before anything moves
-            return EXIT_ABORTED
-        outcomes: list[Outcome] = []
-        t0 = time.perf_counter()
-        try:
-            for i, spec in enumerate(specs, 1):
-                progress.begin(i, spec, follower.status.k if follower.status else 0)
-                outcomes.append(runner.run(spec))
-                _warn_fill(outcomes[-1])
-                if outcomes[-1].state == "FAULT":
-                    break  # latched: the lab needs attention; an abort ends only its row
-        except (RunStuck, ChildDied) as exc:
-            progress.end()
-            print(f"microvib run: {exc}", file=sys.stderr)
-            return EXIT_ABORTED
-        except KeyboardInterrupt:
-            progress.end()
-            with contextlib.suppress(Exception):  # ramp down before the lab goes away
-                client.send(m.Abort(schema=m.SCHEMA_VERSION, reason="microvib run "
-                                    "interrupted"), timeout_s=2.0)
-            print("microvib run: interrupted", file=sys.stderr)
-            return EXIT_ABORTED
-        wall_s = time.perf_counter() - t0
+        return _run_on(lab.link, args, specs, lambda: _check_children(lab))
+
+
+def _run_connected(args: argparse.Namespace, specs: list[TestSpec]) -> int:
+    """On a running lab (--connect, --rig-key), its plant whatever it is: as role cli."""
+    creds = load_credentials(args.credentials)[1]
+    with Link(link_settings("cli", args.rig_key, [args.connect], creds), "cli") as link:
+        client = ControllerClient(link.session, link.keys)
+        st = client.send(m.GetStatus(schema=m.SCHEMA_VERSION))
+        if st.state in ("ABORTED", "FAULT"):  # latched by an earlier run (e.g. "plant lost")
+            print(f"microvib run: the lab's controller was {st.state} "
+                  f"({st.data.get('fault_cause', '')}): reset", file=sys.stderr)
+            client.must(m.Reset(schema=m.SCHEMA_VERSION))
+        return _run_on(link, args, specs, None, ready_s=args.stall_timeout)
+
+
+def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
+            health: Callable[[], None] | None, ready_s: float = 30.0) -> int:
+    progress = Progress(len(specs), args.quiet)
+    follower = Follower(link)
+    recording = _RecordingWatch(link)
+    client = ControllerClient(link.session, link.keys)
+    runner = TestRunner(client, follower, identify=args.identify,
+                        iterations=args.iterate, frf=args.frf, stall_s=args.stall_timeout,
+                        on_progress=progress, recording_of=recording.path_of,
+                        health=health)
+    runner.wait_ready(ready_s)
+    if _refused(runner, specs):  # every row's limits, before anything moves
+        return EXIT_ABORTED
+    outcomes: list[Outcome] = []
+    t0 = time.perf_counter()
+    try:
+        for i, spec in enumerate(specs, 1):
+            progress.begin(i, spec, follower.status.k if follower.status else 0)
+            outcomes.append(runner.run(spec))
+            _warn_fill(outcomes[-1])
+            if outcomes[-1].state == "FAULT":
+                break  # latched: the lab needs attention; an abort ends only its row
+    except (RunStuck, ChildDied) as exc:
         progress.end()
-        plant_info = recording.plant_info()
-        follower.close()
-        recording.close()
+        print(f"microvib run: {exc}", file=sys.stderr)
+        return EXIT_ABORTED
+    except KeyboardInterrupt:
+        progress.end()
+        with contextlib.suppress(Exception):  # ramp down before the lab goes away
+            client.send(m.Abort(schema=m.SCHEMA_VERSION, reason="microvib run "
+                                "interrupted"), timeout_s=2.0)
+        print("microvib run: interrupted", file=sys.stderr)
+        return EXIT_ABORTED
+    wall_s = time.perf_counter() - t0
+    progress.end()
+    plant_info = recording.plant_info()
+    follower.close()
+    recording.close()
     return _report(args, specs, outcomes, wall_s, plant_info)
 
 

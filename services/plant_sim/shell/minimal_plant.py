@@ -1,27 +1,22 @@
-"""A second, minimal plant: a free rigid body a = M^-1 J^T F behind the same contract.
+"""A second, minimal plant: a free rigid body a = M^-1 J^T F on the driver kit.
 
 It exists to show that nothing else changes when the plant does: it shares only
-`microvib.proto` with the rest (no plant_sim core), and passes the same conformance suite
-(tests/conformance/). Linear, no stiffness, no amplifier, no noise; a hexapod of 6 legs at
-+/-55 deg, 30 kg, 4 triaxial accelerometers. Run: python -m microvib.plant_sim.shell.minimal_plant
-(env MICROVIB_CONNECT, MICROVIB_RIG as for every service).
+`microvib.proto` and `microvib.driver` with the rest (no plant_sim core), and passes the same
+conformance suite (tests/conformance/). Linear, no stiffness, no amplifier, no noise; a
+hexapod of 6 legs, 30 kg, 4 triaxial accelerometers. The sample of tick k is taken at its
+start, before tick k's command acts: it sees the force of tick k - 1.
+Run: python -m microvib.plant_sim.shell.minimal_plant (env MICROVIB_CONNECT, MICROVIB_RIG,
+MICROVIB_USER, MICROVIB_PASSWORD as for every plant).
 """
 
 from __future__ import annotations
 
-import signal
-import threading
-import time
-
 import numpy as np
-import zenoh
 
+from microvib.driver import Step, serve
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, ProtoError
-from microvib.proto.settings import LinkSettings, load_settings
-from microvib.proto.transport import Link
 
-S, FS, PEAK_N, WATCHDOG_S, GRACE_S, FREE_B = m.SCHEMA_VERSION, m.TICK_RATE_HZ, 40.0, 0.1, 0.05, 50
+PEAK_N, WATCHDOG_S = 40.0, 0.05
 SENS = 0.1019716  # V per m/s^2 (1 V/g)
 
 
@@ -36,108 +31,36 @@ def geometry() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.hstack([u, np.cross(top, u)]), pos, np.tile(np.eye(3), (4, 1))
 
 
-class MinimalPlant:
-    def __init__(self, link: Link) -> None:
-        self.link, self.k, self.k_drive, self.seq, self.epoch = link, 0, 0, 0, None
-        self.stale, self.n_in = 0, 0
-        jac, pos, dirs = geometry()
-        mass = np.diag([30.0, 30.0, 30.0, 0.25, 0.25, 0.4])
-        gain = np.linalg.solve(mass, jac.T)                       # accel6 per leg force
-        self.volts_per_n = (np.hstack([dirs, np.cross(pos, dirs)]) @ gain).T * SENS  # (6, 12)
-        self.hold, self.idle, self.last = np.zeros(6), 0, time.monotonic()
-        self.realtime, self.master, self.lock = False, False, threading.Lock()
-        chans = [m.ChannelInfo(name=f"S{c // 3 + 1}{'xyz'[c % 3]}", position_m=pos[c].tolist(),
-                               direction=dirs[c].tolist(), sensitivity_v_per_m_s2=SENS,
-                               range_v=10.0, bits=24) for c in range(12)]
-        self.info = Codec(m.PlantInfo).encode(m.PlantInfo(
-            schema=S, rig=link.settings.rig, kind="minimal", tick_rate_hz=FS, channels=chans,
-            limits=m.LegLimits(peak_force_n=PEAK_N, continuous_force_n=15.0, stroke_m=0.002,
-                               max_speed_m_s=0.05),
-            jacobian=jac.tobytes(), band_hz=[5.0, 300.0], watchdog_s=WATCHDOG_S))
-        self.codec, self.out = Codec(m.DriveBlock), Codec(object)
-        self.pub = link.publisher(link.keys.sensors)
-        self.status = link.publisher(link.keys.plant_status)
-        s = link.session
-        self.ents = [s.declare_queryable(link.keys.plant_info, self.on_info),
-                     s.liveliness().declare_subscriber(link.keys.alive("controller"),
-                                                       self.on_master, history=True),
-                     s.declare_subscriber(link.keys.drive, self.on_drive)]
+class FreeBody:
+    """The device: volts of every channel, one tick behind the commanded force."""
 
-    def on_info(self, q: zenoh.Query) -> None:
-        q.reply(self.link.keys.plant_info, self.info)
-        q.drop()
+    def __init__(self) -> None:
+        self.jac, self.pos, self.dirs = geometry()
+        self.mass = np.diag([30.0, 30.0, 30.0, 0.25, 0.25, 0.4])
+        gain = np.linalg.solve(self.mass, self.jac.T)                   # accel6 per leg force
+        rows = np.hstack([self.dirs, np.cross(self.pos, self.dirs)])    # channel per accel6
+        self.volts_per_n = (rows @ gain).T * SENS                      # (6, 12)
+        self.prev = np.zeros((1, 6))
 
-    def on_master(self, sample: zenoh.Sample) -> None:
-        self.master = sample.kind == zenoh.SampleKind.PUT
+    def describe(self) -> m.PlantInfo:
+        chans = [m.ChannelInfo(name=f"S{c // 3 + 1}{'xyz'[c % 3]}",
+                               position_m=self.pos[c].tolist(), direction=self.dirs[c].tolist(),
+                               sensitivity_v_per_m_s2=SENS, range_v=10.0, bits=24)
+                 for c in range(12)]
+        return m.PlantInfo(
+            schema=m.SCHEMA_VERSION, rig="", kind="minimal", tick_rate_hz=m.TICK_RATE_HZ,
+            channels=chans, limits=m.LegLimits(peak_force_n=PEAK_N, continuous_force_n=15.0,
+                                               stroke_m=0.002, max_speed_m_s=0.05),
+            jacobian=self.jac.tobytes(), band_hz=[5.0, 300.0], watchdog_s=WATCHDOG_S)
 
-    def on_drive(self, sample: zenoh.Sample) -> None:
-        try:
-            b = self.codec.decode(sample.payload.to_bytes())
-        except ProtoError as exc:
-            self.link.count_error(self.link.keys.drive, exc)
-            return
-        with self.lock:
-            self.last, self.realtime = time.monotonic(), b.realtime
-            self.n_in += 1
-            tripped = self.idle > WATCHDOG_S * FS
-            if self.epoch is None or b.epoch > self.epoch:  # a (re)started master: its clock
-                self.epoch, self.k_drive, tripped = b.epoch, b.k0, False
-            held_up = tripped and (not b.realtime or b.k0 < self.k)  # older than the trip
-            if b.epoch < self.epoch or b.k0 < self.k_drive or held_up:  # stale: never apply
-                self.stale += 1
-                return
-            self.k = b.k0              # the master's clock wins over free-run ticks
-            self.step(np.frombuffer(b.force_n).reshape(b.n_ticks, 6), True)
-
-    def step(self, force: np.ndarray, fresh: bool) -> None:
-        n = force.shape[0]
-        if fresh:
-            self.idle, self.hold = 0, force[-1].copy()
-        t = np.arange(1, n + 1) + self.idle
-        scale = 1.0 if fresh else np.clip(1 - (t - WATCHDOG_S * FS) / (0.05 * FS), 0, 1)[:, None]
-        if not fresh:
-            self.idle += n
-            force = scale * self.hold
-        clipped = np.clip(np.nan_to_num(force), -PEAK_N, PEAK_N)
-        sat = int(np.bitwise_or.reduce((np.abs(force) > PEAK_N).any(0) << np.arange(6)))
-        msg = m.SensorBlock(schema=S, seq=self.seq, k0=self.k, n_ticks=n, n_channels=12,
-                            volts=(clipped @ self.volts_per_n).tobytes(),
-                            force_applied_n=clipped.tobytes(), saturated_legs=sat,
-                            watchdog_tripped=self.idle > WATCHDOG_S * FS, free_running=not fresh,
-                            drive_epoch=self.epoch or 0)
-        self.pub.put(self.out.encode(msg))
-        self.seq, self.k = self.seq + 1, self.k + n
-        if fresh:
-            self.k_drive = self.k
-
-    def run(self, stop: threading.Event) -> None:
-        n = 0
-        while not stop.wait(FREE_B / FS):  # free-run at about real time when the master is gone
-            with self.lock:
-                if self.epoch is not None and time.monotonic() - self.last > GRACE_S and (
-                        self.realtime or not self.master):
-                    self.step(np.zeros((FREE_B, 6)), False)
-            n += 1
-            if n % 20:
-                continue
-            self.status.put(self.out.encode(m.PlantStatus(
-                schema=S, k=self.k, free_running=time.monotonic() - self.last > GRACE_S,
-                watchdog_tripped=self.idle > WATCHDOG_S * FS, blocks_in=self.n_in,
-                stale_dropped=self.stale, decode_errors=dict(self.link.decode_errors))))
+    def step(self, force_n: np.ndarray) -> Step:
+        seen = np.vstack([self.prev, force_n[:-1]])  # sample k sees the force of tick k - 1
+        self.prev = force_n[-1:].copy()
+        return Step(seen @ self.volts_per_n, force_applied_n=force_n)
 
 
 def main() -> int:
-    from microvib.proto.settings import Frozen
-
-    class Settings(Frozen):
-        link: LinkSettings = LinkSettings()
-
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    with Link(load_settings(Settings, None, "MICROVIB_MINIMAL_").link, "plant") as link:
-        MinimalPlant(link).run(stop)
-    return 0
+    return serve(FreeBody(), env_prefix="MICROVIB_MINIMAL_")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,129 @@
+"""The plant side of the contract as pure rules (no I/O, no clock): tick accounting, the
+drive watchdog and its ramp, force limiting, and the table of plant events.
+
+These are the rules of proto/README.md ("What a plant must do") and DRIVER_GUIDE.md; the
+kit (`microvib.driver.kit`) applies them around a device's `step()`, and the conformance
+suite (tests/conformance/) checks them over the wire. Tick accounting, block by block:
+
+- the first block, or a higher `epoch` (a restarted controller, or one that brings its I/O
+  up again): the plant's tick becomes the block's k0 ("resync"), then apply;
+- a lower epoch, or k0 below the end of the last applied block: stale (dropped, counted,
+  reported); a stale force is never applied;
+- k0 at or after that end but below the plant's next tick: the plant free-ran past k0 while
+  the master paused; the master's clock wins ("rewind": the label moves back), then apply;
+- after the watchdog tripped, a block of the same epoch was held up on the way: a realtime
+  one whose first tick is below the plant's next tick, and any fast or step one, is stale;
+- k0 above the next tick ("gap"): the missing ticks happened; they are stepped on the held
+  (watchdog-ramped) command and published as free-running blocks, then the block applies;
+  a gap over `max_gap_ticks` is jumped ("jump": the label moves, nothing is stepped).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+Action = Literal["apply", "stale", "resync", "rewind", "gap", "jump"]
+
+# Every plant event: kind -> (severity, the keys its `data` always has). Documented in
+# DRIVER_GUIDE.md; the conformance suite checks events against it.
+EVENT_FIELDS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "watchdog_tripped": ("error", ("k0",)),
+    "watchdog_cleared": ("info", ("k0",)),
+    "saturation": ("warning", ("k0", "legs")),
+    "endstop": ("error", ("k0", "legs")),
+    "stale_dropped": ("warning", ("k0", "count")),
+    "resync": ("info", ("k0", "epoch")),
+    "rewind": ("info", ("k0", "epoch")),
+    "jump": ("info", ("k0", "epoch")),
+    "gap": ("warning", ("k0", "ticks")),
+    "garbage": ("warning", ("count",)),
+    "refused": ("error", ("k0",)),
+    "pacing_refused": ("error", ("k0", "pacing")),
+}
+
+
+class Decision(NamedTuple):
+    """What to do with one drive block; `fill_ticks` ticks to step first (a gap)."""
+
+    action: Action
+    fill_ticks: int = 0
+
+
+class TickKeeper:
+    """The plant's view of the controller's clock (module docstring)."""
+
+    def __init__(self, max_gap_ticks: int = 50_000) -> None:
+        self.max_gap_ticks = max_gap_ticks
+        self.epoch: int | None = None
+        self.k_next = 0   # the plant's next tick label
+        self.k_drive = 0  # the tick after the last applied drive block
+        self.stale = self.resyncs = self.gaps = 0
+
+    def on_drive(self, epoch: int, k0: int, *, tripped: bool = False,
+                 realtime: bool = False) -> Decision:
+        """Classify a drive block; on resync or jump `k_next` already moved to k0.
+
+        tripped: the watchdog tripped since the last applied block; realtime: the block is
+        paced in real time (module docstring)."""
+        if self.epoch is not None and epoch < self.epoch:
+            self.stale += 1
+            return Decision("stale")
+        if self.epoch is None or epoch > self.epoch:
+            self.epoch, self.k_next = epoch, k0
+            self.resyncs += 1
+            return Decision("resync")
+        if k0 < self.k_drive or (tripped and (not realtime or k0 < self.k_next)):
+            self.stale += 1
+            return Decision("stale")
+        if k0 < self.k_next:
+            self.k_next = k0
+            self.resyncs += 1
+            return Decision("rewind")
+        if k0 > self.k_next:
+            self.gaps += 1
+            if k0 - self.k_next > self.max_gap_ticks:
+                self.k_next = k0
+                return Decision("jump")
+            return Decision("gap", k0 - self.k_next)
+        return Decision("apply")
+
+    def advanced(self, n_ticks: int, fresh: bool) -> None:
+        """n_ticks were stepped from k_next on: a drive block (fresh) or free-running."""
+        self.k_next += n_ticks
+        if fresh:
+            self.k_drive = self.k_next
+
+
+class Watchdog:
+    """Counts ticks without a fresh command; after `hold_ticks` of them it trips and the
+    held command ramps linearly to zero over `ramp_ticks` (hold + ramp <= 100 ms)."""
+
+    def __init__(self, hold_ticks: int, ramp_ticks: int) -> None:
+        self.hold_ticks, self.ramp_ticks = hold_ticks, max(1, ramp_ticks)
+        self.idle = 0
+        self.held = np.zeros(6)
+
+    @property
+    def tripped(self) -> bool:
+        return self.idle >= self.hold_ticks
+
+    def fresh(self, force_n: np.ndarray) -> None:
+        """A fresh block (n, 6) N was applied: its last tick's command is held."""
+        self.idle = 0
+        self.held = force_n[-1].copy()
+
+    def free(self, n_ticks: int) -> np.ndarray:
+        """The commands (n_ticks, 6) N of n_ticks without a fresh block: held, then ramped."""
+        t = self.idle + np.arange(1, n_ticks + 1)
+        scale = np.clip(1.0 - (t - self.hold_ticks) / self.ramp_ticks, 0.0, 1.0)
+        self.idle += n_ticks
+        return scale[:, None] * self.held
+
+
+def limit(force_n: np.ndarray, peak_n: float) -> tuple[np.ndarray, int]:
+    """(commands clamped to +/- peak_n with non-finite ones as 0 N, the legs mask of both)."""
+    bad = ~np.isfinite(force_n) | (np.abs(np.nan_to_num(force_n)) > peak_n)
+    mask = int(np.bitwise_or.reduce(bad.any(0) << np.arange(6)))
+    return np.clip(np.nan_to_num(force_n, nan=0.0, posinf=0.0, neginf=0.0), -peak_n, peak_n), mask
