@@ -46,7 +46,7 @@ class _SamplesAfter(FreeBody):
 
 class _Late(FreeBody):
     def step(self, force_n: np.ndarray) -> Step:
-        time.sleep(0.05)  # answers held back 50 ms
+        time.sleep(0.15)  # answers held back 150 ms: beyond the rule's 60 ms with margin
         return super().step(force_n)
 
 

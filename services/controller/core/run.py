@@ -128,14 +128,17 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
     from the measured change of the response, so that where the identified FRF is not
     accurate enough (near a mode, ill-conditioned), the next step uses the rig's real
     response. A step that did not make the line's error smaller is undone; after two such
-    in a row the line is left alone. Returns (the forces to dwell with, the steps made)."""
+    in a row the line is left alone. The last step is measured too, so that it can be
+    undone. Returns (the forces to dwell with, the steps made)."""
+    if cfg.iterations <= 0:
+        return f, 0
     w = _result_ticks(cfg)  # as long as the result's window: a short one leaks more
     blend = max(1, cfg.settle_ticks // 2)
     n_lines = len(cfg.freqs_hz)
     h_frf, h_inv = np.linalg.pinv(cfg.h_inv), cfg.h_inv.copy()
     best = _State(f.copy(), fails=np.zeros(n_lines, int))
     done = 0
-    for it in range(cfg.iterations):
+    for it in range(cfg.iterations + 1):  # the last measurement checks the last step
         seg = Segment(cfg.freqs_hz, f, 0, w, [
             Window(0, w, cfg.freqs_hz, "monitor", cfg.taper, cfg.nuisance_hz)],
             f"iteration {it + 1}")
@@ -152,7 +155,7 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
         f = best.f.copy()  # undo the lines whose last step did not help
         settled = ((best.fails >= 2) | (_raw_error(cfg, best.a) <= cfg.tolerance_pct)
                    | (best.excess <= 0))
-        if np.all(settled):
+        if np.all(settled) or it == cfg.iterations:
             if np.any(worse):
                 yield _seg(cfg, f, blend, max(cfg.settle_ticks, blend), "iteration undone")
             break
