@@ -263,7 +263,10 @@ class CommandsMixin:
         common = dict(fs=fs, peak_force_n=lim.peak_force_n, level=ident.level,
                       max_window_ticks=round(s.max_window_s * fs),
                       ramp_ticks=round(s.ident_ramp_s * fs),
-                      quiet_ticks=round(s.ident_quiet_s * fs),
+                      # rest after the excitation until the in-band modes have rung down:
+                      # a test would start on the ringing (a 70 mg peak abort, measured)
+                      quiet_ticks=round(max(s.ident_quiet_s, s.stepped_mode_settle_tau
+                                            * self._mode_tau_s(band)) * fs),
                       min_measure_ticks=round(s.stepped_min_measure_s * fs),
                       jacobian=self.jacobian, stroke_m=lim.stroke_m,
                       max_speed_m_s=lim.max_speed_m_s,

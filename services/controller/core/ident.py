@@ -349,7 +349,7 @@ def multisine_plan(cfg: IdentConfig) -> Plan:
     if cfg.refine_hz is not None and len(cfg.refine_hz):
         step = yield from stepped_plan(replace(
             cfg, freqs_hz=np.sort(cfg.refine_hz), settle_ticks=cfg.refine_settle_ticks,
-            periods=20, blend_ticks=cfg.refine_blend_ticks, taper="hann", quiet_ticks=0))
+            periods=20, blend_ticks=cfg.refine_blend_ticks, taper="hann"))
         at = np.searchsorted(f, step.freqs_hz)
         h_frf[at] = step.h
         if coh is not None:
