@@ -68,8 +68,9 @@ class SensorBlock(_Msg, tag="sensors"):
     (after amplifier dynamics and saturation); empty bytes if the rig cannot measure it.
     Flags are bit masks over legs (bit j = leg j + 1).
     accel6_true: float64 (n_ticks, 6), the true noise-free [ax, ay, az] m/s^2,
-    [alpha_x, alpha_y, alpha_z] rad/s^2 at O, the same ticks as volts; a verification
-    dataset from a simulated plant, empty bytes from one that does not know it (hardware).
+    [alpha_x, alpha_y, alpha_z] rad/s^2 at O in platform axes (as the DAQ's accel6: the
+    sensors ride on the platform), the same ticks as volts; a verification dataset from a
+    simulated plant, empty bytes from one that does not know it (hardware).
     """
 
     seq: NonNegInt

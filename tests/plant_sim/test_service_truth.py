@@ -96,6 +96,24 @@ def test_every_sensor_block_carries_the_plants_true_accel6(service: PlantService
         cmd = forces[b.k0 // B] if not b.free_running else None
         ref.step_block(b.k0, cmd, volts, fapp, fresh=not b.free_running)
         truth = np.frombuffer(b.accel6_true, "<f8").reshape(b.n_ticks, 6)
-        assert_array_equal(truth, ref.accel_true[:B])
+        assert_array_equal(truth, ref.accel_platform[:B])  # in platform axes, as accel6
         assert_array_equal(np.frombuffer(b.volts, "<f8").reshape(B, -1), volts)
     assert np.abs(truth).max() > 0  # the plate is still moving, not an empty default
+
+
+def test_the_truth_is_in_platform_axes() -> None:
+    """Tilted by a static rotation about z, the platform's axes turn: a base-x acceleration
+    reads along both platform x and y, as the sensors that ride on it see it."""
+    from microvib.plant_sim.core.rig import load_rig
+
+    plant = Plant(load_rig(None).ideal(), "nonlinear")
+    x = plant.state
+    x[5] = 0.01  # rz, rad
+    plant.set_state(x)
+    volts, fapp = np.zeros((B, plant.n_channels)), np.zeros((B, 6))
+    plant.step_block(0, np.full((B, 6), 2.0), volts, fapp)
+    base, body = plant.accel_true[:B], plant.accel_platform[:B]
+    c, s = np.cos(0.01), np.sin(0.01)
+    rt = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])  # R^T of a rotation about z
+    np.testing.assert_allclose(body[:, :3], base[:, :3] @ rt.T, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(body[:, 3:], base[:, 3:] @ rt.T, rtol=1e-9, atol=1e-12)

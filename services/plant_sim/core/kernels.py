@@ -33,7 +33,7 @@ def _endstops(dl, stroke, mask):
 
 @njit(cache=True, error_model="numpy")
 def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, sc,
-                    acc_out, fapp_out, volts_out):
+                    acc_out, accp_out, fapp_out, volts_out):
     """Advance n ticks of the nonlinear plant; returns the end-stop leg bitmask.
 
     x (12,) state and cur (6,) coil currents A, updated in place; dem (>= n, 6) force
@@ -41,7 +41,9 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, 
     dynamics.deriv); act = (kf (6,), kf_nominal (1,), g_half (6,), g_full (6,), e_full (6,)):
     stage_gains and exp(-w_amp dt); sens = (pos, dirs, sens_v); scal as in sensors.digitise;
     w = (rot, jac, dl, q, s3); sc = scratch(C) (separate 1-D arrays: no views per tick).
-    Outputs (>= n rows): acc_out (6,) [a_O, alpha], fapp_out (6,) N, volts_out (C,) V.
+    Outputs (>= n rows): acc_out (6,) [a_O, alpha] in base axes, accp_out (6,) the same in
+    platform axes (R^T a_O, R^T alpha: what the platform's sensors see), fapp_out (6,) N,
+    volts_out (C,) V.
     """
     top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv = mech
     kf, kf_nom, g_half, g_full, e_full = act
@@ -63,6 +65,9 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, 
         for j in range(6):
             acc_out[t, j] = k1[6 + j]
             fapp_out[t, j] = f0[j]
+        for j in range(3):  # rot (body -> base) is the one deriv just computed for x
+            accp_out[t, j] = rot[0, j] * k1[6] + rot[1, j] * k1[7] + rot[2, j] * k1[8]
+            accp_out[t, 3 + j] = rot[0, j] * k1[9] + rot[1, j] * k1[10] + rot[2, j] * k1[11]
         mask = _endstops(dl, body[3], mask)
         sn.reading_nonlinear(k1, x, rot, smat, dirs, dr, scal[3], volts_out, t)
         for j in range(12):

@@ -10,6 +10,8 @@ Public interface (used by the plant service and by the co-simulation):
   watchdog counts those ticks (trip after rig.actuator.watchdog_s, then a linear ramp to 0 N
   over ramp_down_s). volts_out (B, C) V and force_applied_out (B, 6) N are written in place.
 - Returns BlockFlags(saturated_legs, endstop_legs, watchdog_tripped) (bit j = leg j + 1).
+- plant.accel_platform[:B] (B, 6): the same in platform axes (what the sensors see, the
+  truth a recording's /verification holds); the linear kinds' frames coincide.
 - plant.accel_true[:B] (B, 6): the true [a_O, alpha] at O of the last block (base axes,
   m/s^2, rad/s^2), sampled like the volts; plant.state: the true state (copy), see
   `state_names`; plant.k_next: the tick after the last block stepped.
@@ -79,6 +81,7 @@ class Plant:
     def _alloc(self, n: int) -> None:
         self._dem = np.zeros((n, 6))
         self.accel_true = np.zeros((n, 6))
+        self.accel_platform = np.zeros((n, 6))
 
     def reset(self, k_next: int = 0) -> None:
         """Back to rest at home, watchdog clear, next tick `k_next`."""
@@ -125,16 +128,19 @@ class Plant:
             return kernels.nonlinear_block(self.x, self.cur, self._dem, n, self._mech,
                                            self._act, self._sens, p.sens_true_v_per_m_s2,
                                            self._scal, p.seed, k0, self._w, self._scr,
-                                           self.accel_true, fapp, volts)
+                                           self.accel_true, self.accel_platform, fapp, volts)
         if self.kind == "linear":
             lm = self.model
-            return kernels.linear_block(self.z, self._dem, n, lm.ad, lm.bd, lm.c_acc,
+            mask = kernels.linear_block(self.z, self._dem, n, lm.ad, lm.bd, lm.c_acc,
                                         p.kf_n_a, lm.jac, p.body[3], self._smat, self._gmat,
                                         p.sens_true_v_per_m_s2, self._scal, p.seed, k0,
                                         self._zt, self.accel_true, fapp, volts)
-        return kernels.passthrough_block(self._dem, n, self._pass_gain, self._smat,
-                                         p.sens_true_v_per_m_s2, self._scal, p.seed, k0,
-                                         self.accel_true, fapp, volts)
+        else:
+            mask = kernels.passthrough_block(self._dem, n, self._pass_gain, self._smat,
+                                             p.sens_true_v_per_m_s2, self._scal, p.seed, k0,
+                                             self.accel_true, fapp, volts)
+        self.accel_platform[:n] = self.accel_true[:n]  # linearised: the frames coincide
+        return mask
 
     def energy_j(self) -> float:
         """Mechanical energy of the nonlinear state (J), 0 at rest at home."""

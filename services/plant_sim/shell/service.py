@@ -194,7 +194,7 @@ class PlantService:
             saturated_legs=flags.saturated_legs, endstop_legs=flags.endstop_legs,
             watchdog_tripped=flags.watchdog_tripped, free_running=not fresh,
             drive_epoch=self.keeper.epoch or 0,
-            accel6_true=self.plant.accel_true[:n].tobytes())
+            accel6_true=self.plant.accel_platform[:n].tobytes())
         self._pub_sensors.put(self._out.encode(msg))
         self.seq += 1
         self._flag_events(flags, k0)
