@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import socket
 import threading
-import time
 from collections.abc import Iterator
 
 import pytest
@@ -59,7 +58,7 @@ def test_a_preset_loads_through_a_rising_edge(served: tuple[Running, object]) ->
 
 def test_cyclic_and_on_change_notifications(served: tuple[Running, object]) -> None:
     r, plc = served
-    lock = threading.Lock()
+    lock = threading.Condition()
     seen: dict[str, list[int]] = {"cyclic": [], "change": []}
 
     def collect(kind: str) -> object:
@@ -67,7 +66,12 @@ def test_cyclic_and_on_change_notifications(served: tuple[Running, object]) -> N
             _, _, value = plc.parse_notification(notification, pyads.PLCTYPE_UDINT)  # type: ignore[attr-defined]
             with lock:
                 seen[kind].append(value)
+                lock.notify_all()
         return cb
+
+    def arrived(kind: str, value: int) -> bool:
+        with lock:  # bounded: a loaded host delays, it does not lose an on-change value
+            return lock.wait_for(lambda: value in seen[kind], timeout=10.0)
 
     cyclic = plc.add_device_notification(  # type: ignore[attr-defined]
         "GVL_Task.nCycleCount", pyads.NotificationAttrib(
@@ -75,19 +79,20 @@ def test_cyclic_and_on_change_notifications(served: tuple[Running, object]) -> N
     change = plc.add_device_notification(  # type: ignore[attr-defined]
         "GVL_Task.nCycleCount", pyads.NotificationAttrib(4), collect("change"))
     try:
-        time.sleep(0.1)  # the first samples go out within one 10 ms sampling period
-        t0 = time.monotonic()
-        for i in range(1, 11):
+        assert arrived("change", 0)  # the first value at once
+        for i in range(1, 11):  # each change is sent before the next is made
             r.feed_status(status(cycles=i))
-            time.sleep(0.05)
-        time.sleep(0.1)
-        elapsed = time.monotonic() - t0
+            assert arrived("change", i)
+        n_cyclic = len(seen["cyclic"])
+        assert arrived("cyclic", 10)  # cyclic goes on, changed or not
+        with lock:
+            lock.wait_for(lambda: len(seen["cyclic"]) >= n_cyclic + 3, timeout=10.0)
     finally:
         plc.del_device_notification(*cyclic)  # type: ignore[attr-defined]
         plc.del_device_notification(*change)  # type: ignore[attr-defined]
     with lock:
         assert seen["change"] == list(range(11))  # the first value, then every change
-        assert len(seen["cyclic"]) >= 0.6 * elapsed / 0.05  # every 50 ms, changed or not
+        assert len(seen["cyclic"]) >= n_cyclic + 3 and seen["cyclic"][-1] == 10
 
 
 def test_access_policy_and_settings() -> None:

@@ -27,7 +27,8 @@ import pytest
 pytestmark = pytest.mark.integration
 WALL_ATTRS = {"start_wall_time", "stop_wall_time", "rig"}
 PROCESS_FIELDS = {("drive/blocks", "epoch"), ("sensors/blocks", "drive_epoch"),
-                  ("applied/blocks", "drive_epoch"), ("run/status", "stop_wall_time")}
+                  ("applied/blocks", "drive_epoch"), ("verification/blocks", "drive_epoch"),
+                  ("run/status", "stop_wall_time")}
 
 
 def _run(tmp_path: Path, name: str) -> tuple[dict, list[Path]]:
