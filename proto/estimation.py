@@ -198,19 +198,27 @@ def _radial_variance(cov: np.ndarray, rel: np.ndarray) -> np.ndarray:
     return np.where(mag > 0, radial, mean)
 
 
+@lru_cache(maxsize=32)
+def _projector(freqs_key: tuple[float, ...], n_ticks: int, fs: int, taper: str
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(L + 2, N) rows w exp(-j w_l n), w and w u_n, and the weights (N,): what the batch
+    statistics multiply the data by (the DAQ fits the same lines and window 5 times a
+    second: computed once)."""
+    n = np.arange(n_ticks)
+    w = taper_weights(n_ticks, taper)
+    u = (n - (n_ticks - 1) / 2.0) / n_ticks
+    e = np.exp(-1j * np.outer(2.0 * np.pi * np.array(freqs_key) / fs, n)) * w[None, :]
+    return e, np.stack([w, w * u]), w
+
+
 def statistics(x: np.ndarray, k_start: int, freqs_hz: np.ndarray, fs: int,
                taper: str = "rect") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Batch sufficient statistics of x (N, C) whose row n is tick k_start + n:
     (proj (L, C), moments (3, C), anchor (L,)), as the streaming accumulator builds them."""
-    n_ticks = x.shape[0]
     f = quantised_hz(freqs_hz)
-    w = taper_weights(n_ticks, taper)
-    wx = x * w[:, None]
-    n = np.arange(n_ticks)
-    e = np.exp(-1j * np.outer(2.0 * np.pi * f / fs, n))  # (L, N)
-    u = (n - (n_ticks - 1) / 2.0) / n_ticks
-    moments = np.stack([wx.sum(axis=0), u @ wx, np.einsum("nc,nc->c", wx, x)])
-    return e @ wx, moments, anchors(f, k_start, fs)
+    e, wu, w = _projector(tuple(float(v) for v in f), x.shape[0], int(fs), taper)
+    moments = np.concatenate([wu @ x, np.einsum("n,nc,nc->c", w, x, x)[None, :]])
+    return e @ x, moments, anchors(f, k_start, fs)
 
 
 def fit_lines(x: np.ndarray, k_start: int, freqs_hz: np.ndarray, fs: int,
