@@ -13,8 +13,8 @@ Keys:
   ladder of settle times and periods) whose error is no worse than the multisine's, i.e.
   the time the stepped method needs for the same accuracy (full mode). quick: the
   cheapest rung, timed by the plan alone (error not measured: NaN), a lower bound.
-  Measured here: 64 lines, multisine 30 s at 0.19 %, stepped 1166 s (2 s settle, 10
-  periods, Hann) at 0.11 %; cheaper stepped rungs miss (1 s settle: > 0.5 %).
+  Measured here: 64 lines, multisine 48 s at 0.12 % (the level probe takes 18 s), stepped
+  1166 s (2 s settle, 10 periods, Hann) at 0.11 %; cheaper stepped rungs miss.
 - ident_time_ratio: stepped / multisine emulated time.
 - ident_multisine_max_err_pct_default_rig: the multisine on the default rig (noise,
   spread, misalignment on) against frf_model of the as-built rig, measured on the true

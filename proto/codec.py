@@ -69,13 +69,17 @@ def check_arrays(msg: Any) -> None:
         case m.DriveBlock(n_ticks=b, force_n=f):
             _expect(f, b * m.N_LEGS, "force_n")
         case m.SensorBlock(n_ticks=b, n_channels=c, volts=v, force_applied_n=f):
+            # accel6_true is checked by the DAQ, which keeps the block's volts without it
             _expect(v, b * c, "volts")
             if f:
                 _expect(f, b * m.N_LEGS, "force_applied_n")
         case m.Accel6Block(n_ticks=b, accel=a):
             _expect(a, b * m.N_DOF, "accel")
-        case m.PlantInfo(jacobian=j):
+        case m.PlantInfo(jacobian=j, model_m=mm, model_c=mc, model_k=mk):
             _expect(j, 36, "jacobian")
+            for data, name in ((mm, "model_m"), (mc, "model_c"), (mk, "model_k")):
+                if data:
+                    _expect(data, 36, name)
         case m.SpectrumMsg(n_bins=n, amplitude=a):
             _expect(a, n * m.N_DOF, "amplitude")
         case m.StreamMsg(n=n, accel=a):

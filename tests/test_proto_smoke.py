@@ -32,3 +32,24 @@ def test_two_links_exchange_through_router(router: str, rig_name: str) -> None:
         pub.put(b"\x00garbage")
         assert got and got[0].k0 == 0
         assert "controller" in b.alive_services() and "plant" in a.alive_services()
+
+
+
+def test_plant_info_model_arrays_are_size_checked() -> None:
+    """A model matrix of the wrong size is refused at decode, naming the field."""
+    import msgspec
+    import pytest
+
+    from microvib.proto import messages as m
+    from microvib.proto.codec import Codec, ProtoError
+
+    codec = Codec(m.PlantInfo)
+    limits = m.LegLimits(peak_force_n=45.0, continuous_force_n=16.0, stroke_m=0.002,
+                         max_speed_m_s=0.05)
+    info = m.PlantInfo(schema=m.SCHEMA_VERSION, rig="r", kind="k", tick_rate_hz=5000,
+                       channels=[], limits=limits, jacobian=bytes(8 * 36),
+                       band_hz=[5.0, 300.0], watchdog_s=0.1, model_k=bytes(8 * 35))
+    with pytest.raises(ProtoError, match="model_k"):
+        codec.decode(msgspec.msgpack.encode(info))
+    ok = msgspec.structs.replace(info, model_k=bytes(8 * 36))
+    assert codec.decode(codec.encode(ok)).model_k == ok.model_k
