@@ -310,6 +310,16 @@ def calibration_budget(reduction_m_s2: np.ndarray, position_m: np.ndarray,
     return CalibrationBudget(sources, mixing)
 
 
+def noise_weights(noise_density_m_s2_rthz: np.ndarray) -> np.ndarray:
+    """(n,) least-squares weights of the channels, 1 / density^2 normalised to mean 1, or
+    ones when a density is unknown (0)."""
+    nd = np.asarray(noise_density_m_s2_rthz, float)
+    if len(nd) and np.all(nd > 0):
+        w = 1.0 / nd**2
+        return w / w.mean()
+    return np.ones(len(nd))
+
+
 def reduction_matrix(position_m: np.ndarray, direction: np.ndarray,
                      weights: np.ndarray) -> np.ndarray:
     """P (6, n): the weighted least-squares reduction pinv(sqrt(W) G) sqrt(W) on calibrated

@@ -299,20 +299,20 @@ class CommandsMixin:
         in-band mode: the multisine measures them again by the stepped method."""
         if lines is None or not len(lines) or self.s.multisine_refine_zetas <= 0:
             return np.zeros(0)
+        near = [f for f in lines for fm, z in self._modes_in(band)
+                if abs(f - fm) <= self.s.multisine_refine_zetas * max(z, 1e-3) * fm]
+        return np.unique(np.asarray(near, float))
+
+    def _modes_in(self: Any, band: tuple[float, float]) -> list[tuple[float, float]]:
+        """The rig's modes inside `band`: (frequency Hz, damping ratio) each."""
         modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
                                  self.s.mode_zeta_default)
-        near = [f for f in lines for fm, z in zip(modes, zetas, strict=True)
-                if band[0] <= fm <= band[1]
-                and abs(f - fm) <= self.s.multisine_refine_zetas * max(z, 1e-3) * fm]
-        return np.unique(np.asarray(near, float))
+        return [(f, z) for f, z in zip(modes, zetas, strict=True) if band[0] <= f <= band[1]]
 
     def _mode_tau_s(self: Any, band: tuple[float, float]) -> float:
         """The longest decay time 1 / (zeta w) of the rig's modes inside `band`, s (0: none
         or the plant states none)."""
-        modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
-                                 self.s.mode_zeta_default)
-        return max([1.0 / (2 * np.pi * f * max(z, 1e-3)) for f, z in zip(modes, zetas,
-                    strict=True) if band[0] <= f <= band[1]], default=0.0)
+        return _decay_time_s(self._modes_in(band))
 
     def _test_settle_ticks(self: Any, spec: TestSpec, k: int) -> int:
         """The spec's settle, extended (with an event saying so) to test_mode_settle_tau
@@ -336,16 +336,13 @@ class CommandsMixin:
         it, so the settle lasts until it has died away."""
         s = self.s
         fine_df = 1.0 / (s.multisine_window_periods * s.multisine_period_s)
-        modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
-                                 s.mode_zeta_default) if s.multisine_refine_modes else ([], [])
-        inband = [(f, z) for f, z in zip(modes, zetas, strict=True) if band[0] <= f <= band[1]]
+        inband = self._modes_in(band) if s.multisine_refine_modes else []
         extra = mode_lines(band, np.array([f for f, _ in inband]),
                            np.array([z for _, z in inband]), fine_df)
         freqs = multisine_lines(band_grid(band, s.multisine_lines, s.multisine_period_s),
                                 lines, extra, band, fine_df)
-        tau_s = max([1.0 / (2 * np.pi * f * max(z, 1e-3)) for f, z in inband], default=0.0)
-        return (freqs, max(s.multisine_settle_s, s.multisine_mode_settle_tau * tau_s),
-                bool(inband))
+        settle_s = max(s.multisine_settle_s, s.multisine_mode_settle_tau * _decay_time_s(inband))
+        return freqs, settle_s, bool(inband)
 
     def _cmd_load_frf(self: Any, msg: object, k: int) -> dict:
         if is_active(self.seq):
@@ -434,3 +431,9 @@ class CommandsMixin:
             self._seq_to(self._idle_state(), k, "reset")
         self.fault_cause = ""
         return None
+
+
+def _decay_time_s(modes: list[tuple[float, float]]) -> float:
+    """The longest decay time 1 / (zeta w), s, of modes (frequency Hz, damping ratio); 0
+    for none."""
+    return max((1.0 / (2 * np.pi * f * max(z, 1e-3)) for f, z in modes), default=0.0)

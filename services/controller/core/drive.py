@@ -148,10 +148,5 @@ def error_excess(targets_si: np.ndarray, measured: np.ndarray, uncertainty: np.n
                  ref_radius_m: float, k: float = COVERAGE_K) -> np.ndarray:
     """(L, 6): the error |A_meas - A| beyond k standard uncertainties (0 inside them), in %
     of the axis's target (or, for a zero-target axis, of its off-axis reference)."""
-    out = np.zeros(targets_si.shape)
-    for i in range(targets_si.shape[0]):
-        amp = np.abs(targets_si[i])
-        ref = np.where(amp > 0, amp, _refs(amp, ref_radius_m))
-        excess = np.maximum(np.abs(measured[i] - targets_si[i]) - k * uncertainty[i], 0.0)
-        out[i] = 100.0 * excess / ref
-    return out
+    excess = np.maximum(np.abs(measured - targets_si) - k * uncertainty, 0.0)
+    return 100.0 * excess / references(targets_si, ref_radius_m)

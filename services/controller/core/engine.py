@@ -75,8 +75,7 @@ class Measurement:
     proj: np.ndarray = field(init=False)
     moments: np.ndarray = field(init=False)
     n: int = 0
-    gaps: int = 0
-    missing: list[tuple[int, int]] = field(default_factory=list)
+    missing: list[tuple[int, int]] = field(default_factory=list)  # (k0, n_ticks) lost
     done: bool = False
     phasors: np.ndarray | None = None
     u_noise: np.ndarray | None = None
@@ -88,6 +87,11 @@ class Measurement:
         self.f_uhz = K.to_uhz(fitted)
         self.proj = np.zeros((len(fitted), 6), complex)
         self.moments = np.zeros((3, 6))
+
+    @property
+    def gaps(self) -> int:
+        """Feedback blocks lost over this window."""
+        return len(self.missing)
 
     def finish(self, fs: int) -> None:
         self.done = True
@@ -263,7 +267,6 @@ class Engine:
         end = k0 + n_ticks
         for w in self.windows:
             if w.ka < end and w.kb > k0:
-                w.gaps += 1
                 w.missing.append((k0, n_ticks))
         return self._complete(end)
 

@@ -58,9 +58,8 @@ def channel_budget(channels: list[ChannelInfo]) -> est.CalibrationBudget | None:
     if len(channels) < 6 or not (np.any(s_tol > 0) or np.any(a_tol > 0)):
         return None
     nd = np.array([c.noise_density_m_s2_rthz for c in channels], float)
-    weights = 1.0 / nd**2 if np.all(nd > 0) else np.ones(len(channels))
     try:
-        p = est.reduction_matrix(pos, d, weights / weights.mean())
+        p = est.reduction_matrix(pos, d, est.noise_weights(nd))
     except np.linalg.LinAlgError:
         return None
     return est.calibration_budget(p, pos, d, s_tol, a_tol)

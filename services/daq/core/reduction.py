@@ -77,11 +77,7 @@ class Reduction:
 
 
 def _weights(table: ChannelTable, active: np.ndarray) -> np.ndarray:
-    nd = table.noise_density_m_s2_rthz[active]
-    if len(nd) and np.all(nd > 0):
-        w = 1.0 / nd**2
-        return w / w.mean()
-    return np.ones(len(active))
+    return est.noise_weights(table.noise_density_m_s2_rthz[active])
 
 
 def _describe_null(vec: np.ndarray) -> str:
