@@ -82,8 +82,20 @@ def dev_passwords() -> set[str]:
 
 
 def production_requested(flag: bool = False, environ: Mapping[str, str] | None = None) -> bool:
+    """The flag, or MICROVIB_PRODUCTION read as the services read it (pydantic's bool: 1, y,
+    yes, on, t, true / 0, n, no, off, f, false), so that the lab, the router and every
+    service agree on one value; anything else is an error, as it is for the services."""
     environ = os.environ if environ is None else environ
-    return flag or environ.get(PRODUCTION_ENV, "").strip().lower() in ("1", "true", "yes", "on")
+    raw = environ.get(PRODUCTION_ENV, "").strip()
+    if flag or not raw:
+        return flag
+    from pydantic import TypeAdapter, ValidationError
+
+    try:
+        return TypeAdapter(bool).validate_python(raw)
+    except ValidationError:
+        raise CredentialsError(f"{PRODUCTION_ENV}={raw!r}: expected a boolean (1/0, yes/no, "
+                               "y/n, true/false, on/off)") from None
 
 
 def check_production(path: Path, creds: Mapping[str, str]) -> None:

@@ -39,6 +39,8 @@ def check_port_free(endpoint: str) -> None:
     """Raise OSError with a clear message when the router's TCP port is already taken."""
     host, port = endpoint_port(endpoint)
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        # As the listener itself will: a port in TIME_WAIT after a lab stopped is free.
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
         except OSError as exc:

@@ -146,15 +146,19 @@ def _request(method: str, headers: dict[str, str]):
                     "headers": [(k.encode(), v.encode()) for k, v in headers.items()]})
 
 
+def _ui() -> UiApp:
+    return UiApp(StubView(StubClient()), UiSettings())  # type: ignore[arg-type]
+
+
 def test_commands_only_from_this_pages_origin_and_as_json():
     host = {"host": "127.0.0.1:8080"}
     json_ct = {"content-type": "application/json"}
-    assert UiApp._foreign(_request("POST", {**host, **json_ct,
+    assert _ui()._foreign(_request("POST", {**host, **json_ct,
                                             "origin": "http://127.0.0.1:8080"})) == ""
-    assert UiApp._foreign(_request("POST", {**host, **json_ct})) == ""  # curl, scripts
-    assert "origin" in UiApp._foreign(_request("POST", {**host, **json_ct,
+    assert _ui()._foreign(_request("POST", {**host, **json_ct})) == ""  # curl, scripts
+    assert "origin" in _ui()._foreign(_request("POST", {**host, **json_ct,
                                                         "origin": "http://evil.example"}))
-    assert "JSON" in UiApp._foreign(_request("POST", {**host, "content-type": "text/plain"}))
+    assert "JSON" in _ui()._foreign(_request("POST", {**host, "content-type": "text/plain"}))
 
 
 def test_nan_in_a_frame_becomes_null_not_a_dead_stream():

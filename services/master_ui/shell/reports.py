@@ -80,6 +80,10 @@ def report_for_ref(ref: str, recordings_dir: Path, live_runs: dict[str, dict[str
         path = find_recording(ref, recordings_dir)
     except RecordingError:
         path = None
+    if path is not None and path.resolve().parent != Path(recordings_dir).resolve():
+        # Only the recordings folder is served: a name or path that resolves elsewhere (the
+        # UI's working directory, ../) is not a run of this lab.
+        raise LookupError(f"{ref}: not a recording in the recordings folder")
     if path is not None:
         run = _from_recording(str(path), info)
         if run is not None:

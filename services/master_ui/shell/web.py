@@ -27,6 +27,7 @@ from starlette.websockets import WebSocket
 from microvib.master_ui.core.validation import issues_json, validate
 from microvib.master_ui.shell import frames, history
 from microvib.master_ui.shell.broadcast import Broadcaster, dumps
+from microvib.master_ui.shell.guard import RequestGuard, host_refusal
 from microvib.master_ui.shell.hub import LabView
 from microvib.master_ui.shell.plant import info_json
 from microvib.master_ui.shell.settings import UiSettings
@@ -53,7 +54,9 @@ class UiApp:
         self.settings = settings
         self.bus = Broadcaster(settings.queue_size)
         self.recordings = Path(settings.recordings_dir)
-        self.app = Starlette(routes=self._routes(), lifespan=self._lifespan)
+        self.starlette = Starlette(routes=self._routes(), lifespan=self._lifespan)
+        # Host, Origin and body size are checked before any route sees a request.
+        self.app = RequestGuard(self.starlette, settings.allowed_hosts, settings.max_body_bytes)
 
     def _routes(self) -> list[Any]:
         return [
@@ -147,15 +150,16 @@ class UiApp:
             return {}
         return body if isinstance(body, dict) else {}
 
-    @staticmethod
-    def _foreign(request: Request | WebSocket) -> str:
+    def _foreign(self, request: Request | WebSocket) -> str:
         """Why a request may not act on the lab ('' if it may): commands must come as JSON
-        from this page's own origin, so another web page in the operator's browser can
-        neither post a command (a JSON POST from elsewhere needs a CORS preflight, which
-        this app never grants) nor read the live stream."""
-        origin = request.headers.get("origin")
-        if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
-            return f"origin {origin} is not this UI"
+        from this page's own origin, on one of the UI's own host names, so another web page
+        in the operator's browser can neither post a command (a JSON POST from elsewhere
+        needs a CORS preflight, which this app never grants) nor read the live stream, even
+        through a name that rebinds to 127.0.0.1 (the guard checks this first; here again
+        for a route called without it)."""
+        why = host_refusal(dict(request.headers), self.settings.allowed_hosts)
+        if why:
+            return why
         if isinstance(request, Request) and request.method == "POST" and \
                 request.headers.get("content-type", "").split(";")[0] != "application/json":
             return "commands are JSON (Content-Type: application/json)"

@@ -190,6 +190,9 @@ class Unloading(_Frozen):
         return np.stack([r * np.cos(a), r * np.sin(a), np.full_like(a, self.attach_z_m)], 1)
 
 
+WATCHDOG_BUDGET_S = 0.1  # hold + ramp, s (proto/README.md, plant rule 4)
+
+
 class Actuator(_Frozen):
     """Current-controlled voice coil: force = Kf * i, i follows its command through a
     first-order amplifier of bandwidth f_amp; the command is clamped at the peak force.
@@ -205,13 +208,19 @@ class Actuator(_Frozen):
     continuous_force_n: Annotated[float, Field(gt=0, le=1e5)]
     stroke_m: Annotated[float, Field(gt=0, le=0.5)]
     max_speed_m_s: Annotated[float, Field(gt=0, le=100)]
-    watchdog_s: Annotated[float, Field(gt=0, le=10)] = 0.05
-    ramp_down_s: Annotated[float, Field(gt=0, le=10)] = 0.045
+    # The contract promises zero force within 100 ms of the last fresh drive tick.
+    watchdog_s: Annotated[float, Field(gt=0, le=WATCHDOG_BUDGET_S)] = 0.05
+    ramp_down_s: Annotated[float, Field(gt=0, le=WATCHDOG_BUDGET_S)] = 0.045
 
     @model_validator(mode="after")
     def _forces(self) -> Actuator:
         if self.continuous_force_n > self.peak_force_n:
             raise ValueError("continuous_force_n must not exceed peak_force_n")
+        if self.watchdog_s + self.ramp_down_s > WATCHDOG_BUDGET_S + 1e-12:
+            raise ValueError(f"watchdog_s + ramp_down_s = {self.watchdog_s + self.ramp_down_s:g}"
+                             f" s: the hold and the ramp together must end within "
+                             f"{WATCHDOG_BUDGET_S:g} s (zero force within 100 ms of the last "
+                             "fresh drive tick)")
         return self
 
 
