@@ -30,7 +30,7 @@ import msgspec
 import numpy as np
 import zenoh
 
-from microvib.driver.rules import EVENT_FIELDS, TickKeeper, Watchdog, limit
+from microvib.driver.rules import EVENT_FIELDS, SafeLatch, TickKeeper, Watchdog, limit
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.transport import Link
@@ -108,6 +108,7 @@ class Driver:
         self.n_channels = len(self.info.channels)
         self.keeper = TickKeeper()
         self.watchdog = Watchdog(round(self.info.watchdog_s * FS), round(self.cfg.ramp_s * FS))
+        self.latch = SafeLatch()
         self.pacer = _Pacer(self.cfg.slip_s)
         self.lock = threading.RLock()
         self.seq = self.blocks_in = 0
@@ -172,7 +173,7 @@ class Driver:
         self.last_realtime = block.realtime
         self.blocks_in += 1
         d = self.keeper.on_drive(block.epoch, block.k0, tripped=self.watchdog.tripped,
-                                 realtime=block.realtime)
+                                 realtime=block.realtime, session=block.session)
         if d.action == "stale":
             s = self.keeper.stale
             if s <= 10 or s % 100 == 0:
@@ -188,6 +189,12 @@ class Driver:
             self.free_run(d.fill_ticks)
         self.free_running = False
         force = np.frombuffer(block.force_n, "<f8").reshape(block.n_ticks, 6)
+        was = self.latch.latched
+        if not self.latch.admit(block.session, block.motion):
+            force = np.zeros_like(force)  # latched safe state: answered, never energised
+        elif was:
+            self.event("safe_released", f"new motion {block.motion}: legs driven again",
+                       k0=block.k0, session=block.session, motion=block.motion)
         self.step(force, fresh=True)
 
     def free_run(self, n_ticks: int) -> None:
@@ -212,10 +219,11 @@ class Driver:
             volts=np.ascontiguousarray(res.volts, "<f8").tobytes(),
             force_applied_n=b"" if fa is None else np.ascontiguousarray(fa, "<f8").tobytes(),
             saturated_legs=sat, endstop_legs=res.endstop_legs,
-            watchdog_tripped=self.watchdog.tripped, free_running=not fresh,
-            drive_epoch=self.keeper.epoch or 0,
+            watchdog_tripped=self.watchdog.tripped or self.latch.latched,
+            free_running=not fresh, drive_epoch=self.keeper.epoch or 0,
             accel6_true=b"" if res.accel6_true is None else
-            np.ascontiguousarray(res.accel6_true, "<f8").tobytes())))
+            np.ascontiguousarray(res.accel6_true, "<f8").tobytes(),
+            drive_session=self.keeper.session or 0)))
         self.seq += 1
         self._flag_events(sat, res.endstop_legs, k0)
 
@@ -226,6 +234,11 @@ class Driver:
             if tripped:
                 self.event("watchdog_tripped", f"drive watchdog tripped: no fresh drive for "
                            f"{1e3 * self.info.watchdog_s:.0f} ms, forces ramp to 0", k0=k0)
+                if self.latch.trip():
+                    session, motion = self.latch.held
+                    self.event("safe_latched", "legs held at zero force until the controller "
+                               "is Reset and starts a new motion", k0=k0, session=session,
+                               motion=motion)
             else:
                 self.event("watchdog_cleared", "fresh drive again", k0=k0)
         if sat and sat != e["sat"]:

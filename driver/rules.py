@@ -16,6 +16,17 @@ suite (tests/conformance/) checks them over the wire. Tick accounting, block by 
 - k0 above the next tick ("gap"): the missing ticks happened; they are stepped on the held
   (watchdog-ramped) command and published as free-running blocks, then the block applies;
   a gap over `max_gap_ticks` is jumped ("jump": the label moves, nothing is stepped).
+
+Session identity: ticks and epochs are compared within one controller `session` only (the
+random id in every drive block). A block of a session the plant has not followed yet starts
+over as a resync whatever its epoch (a restarted controller whose wall clock is behind its
+predecessor's is followed at once); a block of a session it has left behind is stale.
+
+The latched safe state (`SafeLatch`): once the watchdog has tripped, no block of any epoch
+or session drives the legs until one of a newer motion comes (the controller counts the
+motions it begins: identify, start, jog; it begins one only after an operator's Reset of
+the fault the trip caused). Until then blocks are answered at zero force and their sensor
+blocks say `watchdog_tripped`.
 """
 
 from __future__ import annotations
@@ -41,7 +52,10 @@ EVENT_FIELDS: dict[str, tuple[str, tuple[str, ...]]] = {
     "garbage": ("warning", ("count",)),
     "refused": ("error", ("k0",)),
     "pacing_refused": ("error", ("k0", "pacing")),
+    "safe_latched": ("error", ("k0", "session", "motion")),
+    "safe_released": ("info", ("k0", "session", "motion")),
 }
+RETIRED_SESSIONS = 64  # sessions left behind that are remembered as stale
 
 
 class Decision(NamedTuple):
@@ -56,22 +70,31 @@ class TickKeeper:
 
     def __init__(self, max_gap_ticks: int = 50_000) -> None:
         self.max_gap_ticks = max_gap_ticks
+        self.session: int | None = None
+        self.retired: list[int] = []  # sessions followed before (newest last)
         self.epoch: int | None = None
         self.k_next = 0   # the plant's next tick label
         self.k_drive = 0  # the tick after the last applied drive block
         self.stale = self.resyncs = self.gaps = 0
 
     def on_drive(self, epoch: int, k0: int, *, tripped: bool = False,
-                 realtime: bool = False) -> Decision:
+                 realtime: bool = False, session: int = 0) -> Decision:
         """Classify a drive block; on resync or jump `k_next` already moved to k0.
 
         tripped: the watchdog tripped since the last applied block; realtime: the block is
-        paced in real time (module docstring)."""
+        paced in real time; session: the controller's session id (module docstring)."""
+        if session != self.session:
+            if session in self.retired:
+                self.stale += 1
+                return Decision("stale")
+            if self.session is not None:
+                self.retired = [*self.retired, self.session][-RETIRED_SESSIONS:]
+            self.session, self.epoch = session, None
         if self.epoch is not None and epoch < self.epoch:
             self.stale += 1
             return Decision("stale")
         if self.epoch is None or epoch > self.epoch:
-            self.epoch, self.k_next = epoch, k0
+            self.epoch, self.k_next, self.k_drive = epoch, k0, k0
             self.resyncs += 1
             return Decision("resync")
         if k0 < self.k_drive or (tripped and (not realtime or k0 < self.k_next)):
@@ -94,6 +117,38 @@ class TickKeeper:
         self.k_next += n_ticks
         if fresh:
             self.k_drive = self.k_next
+
+
+class SafeLatch:
+    """The latched safe state after a watchdog trip (module docstring).
+
+    `trip()` when the watchdog trips; `admit(session, motion)` for every block the tick
+    rules accept: True to apply its forces, False to apply zero force instead. Released
+    by a block of a motion the plant has not seen before the trip: a higher `motion` of
+    the same session, or any motion (> 0) of a new session (a restarted controller begins
+    motions only on an operator's command)."""
+
+    def __init__(self) -> None:
+        self.latched = False
+        self.last: tuple[int, int] = (0, 0)   # (session, motion) of the last applied block
+        self.held: tuple[int, int] = (0, 0)   # ... when the latch closed
+
+    def trip(self) -> bool:
+        """The watchdog tripped: latch (True if it was open)."""
+        if self.latched:
+            return False
+        self.latched, self.held = True, self.last
+        return True
+
+    def admit(self, session: int, motion: int) -> bool:
+        if self.latched:
+            h_session, h_motion = self.held
+            newer = motion > h_motion if session == h_session else motion > 0
+            if not newer:
+                return False
+            self.latched = False
+        self.last = (session, motion)
+        return True
 
 
 class Watchdog:

@@ -27,6 +27,13 @@ N_DOF = 6
 AXES = ("x", "y", "z", "rx", "ry", "rz")
 
 NonNegInt = Annotated[int, Meta(ge=0)]
+# A block's first tick: int64, non-negative, and far enough below 2^63 that k0 + n_ticks and
+# the receivers' arithmetic (HDF5 int64 indices) never overflow. A forged k0 near 2^63
+# (msgspec alone accepts up to 2^64 - 1) is refused at decode.
+MAX_TICK = 2**62
+Tick = Annotated[int, Meta(ge=0, le=MAX_TICK)]
+# A controller session: a random 63-bit id drawn at process start (never 0; 0 = unknown).
+SessionId = Annotated[int, Meta(ge=0, le=2**63 - 1)]
 BlockTicks = Annotated[int, Meta(ge=1, le=50_000)]
 Vec3 = Annotated[list[float], Meta(min_length=3, max_length=3)]
 
@@ -50,14 +57,21 @@ class DriveBlock(_Msg, tag="drive"):
     realtime: True when the controller paces on the wall clock. In fast and step pacing the
     controller holds emulated time while it is idle, so a pause in drive blocks is not a
     lost master there; only the controller's liveliness token going away is.
+    session: the controller process's random id (proto/README.md, "Session identity"):
+    ticks and epochs are compared only within one session, so a restarted controller, one
+    whose wall clock is behind its predecessor's, never collides with an old one.
+    motion: how many motions (identify, start, jog) this session has begun; a plant whose
+    watchdog tripped applies no force until a block of a newer motion comes (rule 4).
     """
 
     seq: NonNegInt
     epoch: NonNegInt
-    k0: int
+    k0: Tick
     n_ticks: BlockTicks
     force_n: bytes
     realtime: bool = False
+    session: SessionId = 0
+    motion: NonNegInt = 0
 
 
 class SensorBlock(_Msg, tag="sensors"):
@@ -71,10 +85,12 @@ class SensorBlock(_Msg, tag="sensors"):
     [alpha_x, alpha_y, alpha_z] rad/s^2 at O in platform axes (as the DAQ's accel6: the
     sensors ride on the platform), the same ticks as volts; a verification dataset from a
     simulated plant, empty bytes from one that does not know it (hardware).
+    watchdog_tripped is also set while the plant holds its safe state after a trip (rule 4).
+    drive_session: the `session` of the drive blocks the plant follows (0 before any).
     """
 
     seq: NonNegInt
-    k0: int
+    k0: Tick
     n_ticks: BlockTicks
     n_channels: Annotated[int, Meta(ge=1, le=256)]
     volts: bytes
@@ -85,6 +101,7 @@ class SensorBlock(_Msg, tag="sensors"):
     free_running: bool = False
     drive_epoch: NonNegInt = 0
     accel6_true: bytes = b""
+    drive_session: SessionId = 0
 
 
 class Accel6Block(_Msg, tag="accel6"):
@@ -92,16 +109,20 @@ class Accel6Block(_Msg, tag="accel6"):
 
     accel: float64 (n_ticks, 6): [ax, ay, az] m/s^2, [alpha_x, alpha_y, alpha_z] rad/s^2.
     valid is False when the healthy channels no longer span six DOF: the controller aborts.
+    session: the sensor block's drive_session (a controller ignores another session's);
+    plant_tripped: the sensor block's watchdog_tripped (the plant holds zero force).
     """
 
     seq: NonNegInt
-    k0: int
+    k0: Tick
     n_ticks: BlockTicks
     accel: bytes
     valid: bool = True
     excluded_channels: list[int] = []
     cond: float = 0.0
     source_seq: NonNegInt = 0
+    session: SessionId = 0
+    plant_tripped: bool = False
 
 
 # --- plant description (queryable plant/info) ----------------------------------------------
@@ -283,6 +304,7 @@ class ControllerStatus(_Msg, tag="controller_status"):
     fault_cause: str = ""
     counters: dict[str, int] = {}
     epoch: int = 0
+    session: SessionId = 0
 
 
 class Event(_Msg, tag="event"):
@@ -311,6 +333,7 @@ class RunDoc(_Msg, tag="run_doc"):
     exit_status: str = ""
     reason: str = ""
     metadata: dict[str, object] = {}
+    session: SessionId = 0  # the controller session whose ticks `k` counts
 
 
 class FrfMsg(_Msg, tag="frf"):

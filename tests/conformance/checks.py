@@ -288,8 +288,9 @@ def master_lost(plant: Harness) -> None:
 
 
 def realtime_stop(plant: Harness) -> None:
-    """Realtime blocks stop (the controller's token stays): free-run, trip, ramp; a block of
-    the same epoch ahead of the plant's clock is applied again and clears the watchdog."""
+    """Realtime blocks stop (the controller's token stays): free-run, trip, ramp; blocks of
+    the same epoch ahead of the plant's clock are answered at zero force with the watchdog
+    still tripped (the latched safe state), until a block of a newer motion clears it."""
     epoch, held = fresh_epoch(), 2.0
     quiet = quiet_volts(plant, epoch, 0)
     first = plant.count()
@@ -297,8 +298,20 @@ def realtime_stop(plant: Harness) -> None:
     answers = plant.run_blocks(epoch, 200, blocks, realtime=True)
     k_end = answers[-1].k0 + answers[-1].n_ticks
     watchdog_after_stop(plant, epoch, first, k_end, np.full(6, held), quiet)
-    # the master comes back (same epoch, its clock ran on): applied again, watchdog clear
+    # the master comes back (same epoch and motion, its clock ran on): answered, but the
+    # legs stay at zero force and the sensor blocks say so
     k_back = max(b.k0 + b.n_ticks for b in plant.since(first, epoch))
-    back = plant.run_blocks(epoch, k_back + 500, [np.zeros((50, 6))] * 3, realtime=True)
-    rule("watchdog-trip", not back[-1].watchdog_tripped and not back[-1].free_running,
-         "a fresh block after the trip must clear the watchdog")
+    back = plant.run_blocks(epoch, k_back + 500, [np.full((50, 6), held)] * 3, realtime=True)
+    rule("safe-latch", all(b.watchdog_tripped and not b.free_running for b in back),
+         "after a watchdog trip, blocks of the same motion must be answered with "
+         "watchdog_tripped set (latched safe state)")
+    if back[-1].force_applied_n:
+        f = float(np.abs(np.vstack([_forces(b) for b in back])).max())
+        rule("safe-latch", f < 1e-3 * held, f"{f:.3g} N applied after the watchdog trip "
+             "before a new motion")
+    # a new motion (the operator's Reset and start): driven again, watchdog clear
+    k_new = back[-1].k0 + back[-1].n_ticks
+    new = plant.run_blocks(epoch, k_new, [np.zeros((50, 6))] * 3, realtime=True,
+                           motion=epoch + 1)
+    rule("watchdog-trip", not new[-1].watchdog_tripped and not new[-1].free_running,
+         "a block of a new motion after the trip must clear the watchdog")

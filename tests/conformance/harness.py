@@ -75,12 +75,15 @@ class Harness:
         self.pub.put(payload)
 
     def drive(self, epoch: int, k0: int, force_n: np.ndarray, *, seq: int = 0,
-              realtime: bool | None = None) -> None:
+              realtime: bool | None = None, motion: int | None = None) -> None:
+        """motion: DriveBlock.motion, by default the epoch (each fresh master begins its own
+        motion, which a plant latched after a watchdog trip follows again)."""
         realtime = self.realtime if realtime is None else realtime
         self.put_at[(epoch, k0)] = time.monotonic()
         self.put_raw(self.codec.encode(m.DriveBlock(
             schema=S, seq=seq, epoch=epoch, k0=k0, n_ticks=force_n.shape[0],
-            force_n=pack_array(force_n), realtime=realtime)))
+            force_n=pack_array(force_n), realtime=realtime,
+            motion=epoch if motion is None else motion)))
 
     # --- observations ---------------------------------------------------------------------
 
@@ -112,8 +115,8 @@ class Harness:
             return len(self.sensors)
 
     def run_blocks(self, epoch: int, k0: int, blocks: list[np.ndarray], window: int = 4,
-                   timeout_s: float = 20.0, realtime: bool | None = None
-                   ) -> list[m.SensorBlock]:
+                   timeout_s: float = 20.0, realtime: bool | None = None,
+                   motion: int | None = None) -> list[m.SensorBlock]:
         """Send blocks from k0 on with a credit window; the answer to each, in order."""
         ks = np.cumsum([k0] + [b.shape[0] for b in blocks])[:-1]
         deadline = time.monotonic() + timeout_s
@@ -122,7 +125,7 @@ class Harness:
                 if time.monotonic() > deadline:
                     raise TimeoutError(f"no answer to the block at k0={ks[n - window]}")
                 time.sleep(0.001)
-            self.drive(epoch, int(k), f, seq=n, realtime=realtime)
+            self.drive(epoch, int(k), f, seq=n, realtime=realtime, motion=motion)
         out = []
         for k in ks:
             while not self.answers(int(k), epoch):

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from microvib.driver import Driver, Step
-from microvib.driver.rules import TickKeeper, Watchdog
+from microvib.driver.rules import SafeLatch, TickKeeper, Watchdog
 from microvib.plant_sim.shell.minimal_plant import FreeBody
 from microvib.proto.settings import Frozen, LinkSettings, load_settings
 from microvib.proto.transport import Link
@@ -51,8 +51,17 @@ class _Late(FreeBody):
 
 
 class _IgnoresTrip(TickKeeper):
-    def on_drive(self, epoch: int, k0: int, *, tripped: bool, realtime: bool):  # type: ignore[override]
-        return super().on_drive(epoch, k0, tripped=False, realtime=realtime)
+    def on_drive(self, epoch: int, k0: int, *, tripped: bool, realtime: bool,  # type: ignore[override]
+                 session: int = 0):
+        return super().on_drive(epoch, k0, tripped=False, realtime=realtime, session=session)
+
+
+class _NoLatch(SafeLatch):
+    """Lets the legs be driven again by any block after a trip."""
+
+    def admit(self, session: int, motion: int) -> bool:
+        self.latched = False
+        return True
 
 
 class _Blind(Driver):
@@ -73,11 +82,13 @@ def build(name: str, link: Link) -> Driver:
         driver.watchdog = _Holds(driver.watchdog.hold_ticks, driver.watchdog.ramp_ticks)
     elif name == "applies-after-trip":
         driver.keeper = _IgnoresTrip()
+    elif name == "no-latch":
+        driver.latch = _NoLatch()
     return driver
 
 
 NAMES = ("no-ramp", "zero-volts", "sampling-order", "late-blocks", "applies-after-trip",
-         "blind-to-controller")
+         "blind-to-controller", "no-latch")
 
 
 def main(argv: list[str]) -> int:

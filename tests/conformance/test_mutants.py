@@ -25,6 +25,7 @@ CASES: dict[str, tuple[Callable[[Harness], None], str]] = {
     "late-blocks": (lambda h: c.one_answer_per_block(h, 50), "answer-latency"),
     "applies-after-trip": (c.master_lost, "stale-after-trip"),
     "blind-to-controller": (c.master_lost, "watchdog-free-run"),
+    "no-latch": (c.realtime_stop, "safe-latch"),
 }
 
 

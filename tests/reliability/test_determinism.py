@@ -7,7 +7,8 @@ wall-clock times or identities of one process by design:
   (wall clock); the attribute `rig` and metadata_json's `rig` (the lab's private Zenoh rig
   key, a fresh random one per `microvib run` so that two labs never meet); the drive
   `epoch` (drive/blocks.epoch, sensors/ and applied/blocks.drive_epoch: the controller
-  process's start time in ms, so that a plant can tell a restarted controller); the message and
+  process's start time in ms, so that a plant can tell a restarted controller) and the
+  attribute `session` (the controller process's random session id); the message and
   data of the DAQ's recording_* events (they carry the file path, named after the wall-clock
   start). File names carry the wall-clock start too.
 """
@@ -25,7 +26,7 @@ import numpy as np
 import pytest
 
 pytestmark = pytest.mark.integration
-WALL_ATTRS = {"start_wall_time", "stop_wall_time", "rig"}
+WALL_ATTRS = {"start_wall_time", "stop_wall_time", "rig", "session"}
 PROCESS_FIELDS = {("drive/blocks", "epoch"), ("sensors/blocks", "drive_epoch"),
                   ("applied/blocks", "drive_epoch"), ("verification/blocks", "drive_epoch"),
                   ("run/status", "stop_wall_time")}

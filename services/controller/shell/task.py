@@ -9,6 +9,7 @@ so it runs the same over Zenoh, in-process in tests, and in the benchmark.
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 import time
 from collections import deque
@@ -26,6 +27,14 @@ from microvib.proto.codec import pack_array
 log = logging.getLogger("microvib.controller")
 BUSY_STATES = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN", "JOGGING"})
 S = m.SCHEMA_VERSION
+MOTIONS = (m.Start, m.Identify, m.Jog)  # commands that begin a motion (DriveBlock.motion)
+PLANT_TRIPPED = ("plant watchdog tripped: legs held at zero force until Reset and a new "
+                 "start")
+
+
+def new_session_id() -> int:
+    """A random 63-bit controller session id, never 0 (0 means unknown on the wire)."""
+    return secrets.randbits(63) or 1
 
 
 class PlcCore(Protocol):
@@ -79,6 +88,7 @@ class TaskConfig:
     feedback_timeout_s: float = 5.0
     status_period_s: float = 0.2
     slip_s: float = 0.02  # realtime: a stall longer than this moves the deadlines on
+    session: int = 0  # 0: draw a random one (new_session_id)
 
 
 class Task:
@@ -96,7 +106,13 @@ class Task:
         self.n = 0                      # next block to produce
         self.next_feedback_k = 0        # first tick whose feedback has not been consumed
         self.counters: dict[str, int] = {"feedback_missing": 0, "feedback_stale": 0,
-                                         "feedback_invalid": 0, "feedback_foreign": 0}
+                                         "feedback_invalid": 0, "feedback_foreign": 0,
+                                         "feedback_other_session": 0}
+        # Session identity (proto/README.md): ticks are this session's; `motion` counts the
+        # motions begun, from tick `motion_k` on (a tripped plant waits for a newer one).
+        self.session = cfg.session or new_session_id()
+        self.motion = 0
+        self.motion_k = 0
         self.granted_k = 0              # step pacing: ticks granted so far
         self._step_waiters: list[tuple[int, Reply]] = []
         self.lost: set[str] = set()     # services whose presence token went away
@@ -184,13 +200,16 @@ class Task:
         self.out.drive(m.DriveBlock(schema=S, seq=self.n, epoch=self.epoch, k0=k0,
                                     n_ticks=self.cfg.block_ticks,
                                     force_n=pack_array(self._force),
-                                    realtime=self.cfg.pace == "realtime"))
+                                    realtime=self.cfg.pace == "realtime",
+                                    session=self.session, motion=self.motion))
         self.n += 1
         self._flush_outbox()
         self._publish_status()
 
     def _flush_outbox(self) -> None:
         for msg in self.plc.take_outbox():
+            if isinstance(msg, m.RunDoc):  # a run's ticks are this session's
+                msg = msgspec.structs.replace(msg, session=self.session)
             self.out.publish(msg)
 
     # --- feedback ------------------------------------------------------------------------
@@ -227,6 +246,12 @@ class Task:
         fb = self.inbox.feedback
         while fb:
             block = fb[0]
+            if block.session not in (0, self.session):
+                # Another controller session's feedback (a predecessor's blocks still on
+                # the way): its ticks are not ours.
+                fb.popleft()
+                self.counters["feedback_other_session"] += 1
+                continue
             if block.k0 < self.next_feedback_k:
                 fb.popleft()
                 self.counters["feedback_stale"] += 1
@@ -243,11 +268,21 @@ class Task:
             fb.popleft()
             while block.k0 > self.next_feedback_k:
                 self._missing(self.next_feedback_k)
+            if block.plant_tripped:
+                self._plant_tripped(block.k0)
             if not block.valid:
                 self.counters["feedback_invalid"] += 1
             accel = np.frombuffer(block.accel, dtype="<f8").reshape(block.n_ticks, m.N_DOF)
             self.plc.feedback(block.k0, accel, block.valid)
             self.next_feedback_k = block.k0 + block.n_ticks
+
+    def _plant_tripped(self, k0: int) -> None:
+        """Feedback of the current motion says the plant's watchdog tripped: its legs are
+        held at zero force (driver.rules.SafeLatch), so the motion cannot go on; FAULT, so
+        that only an operator's Reset and a new motion drive them again."""
+        if k0 >= self.motion_k and self.plc.snapshot()["sequencer_state"] in BUSY_STATES:
+            self.counters["plant_tripped"] = self.counters.get("plant_tripped", 0) + 1
+            self.plc.fault(PLANT_TRIPPED, self.k)
 
     def _missing(self, k0: int) -> None:
         self.counters["feedback_missing"] += 1
@@ -303,6 +338,9 @@ class Task:
                 self.stop()
             case _:
                 answer = self.plc.command(cmd, self.k)
+                if answer.ok and isinstance(cmd, MOTIONS):
+                    self.motion += 1
+                    self.motion_k = self.k
                 reply(msgspec.structs.replace(answer, data={**answer.data, "k": self.k}))
                 self._flush_outbox()
                 self._publish_status(force=True)
@@ -337,7 +375,7 @@ class Task:
             sequencer_state=snap["sequencer_state"], test_name=snap.get("test_name", ""),
             phase=snap.get("phase", ""), progress=float(snap.get("progress", 0.0)),
             task=self.stats.info(), fault_cause=snap.get("fault_cause", ""),
-            counters=counters, epoch=self.epoch)
+            counters=counters, epoch=self.epoch, session=self.session)
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()

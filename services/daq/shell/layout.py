@@ -2,8 +2,9 @@
 
     /                      attrs: format, format_version, run_uid, test_name, rig, start_k,
                            start_wall_time, tick_rate_hz, software_version, spec_json,
-                           rig_toml, metadata_json, seeds_json, lines_hz; at clean close also
-                           status, reason, stop_k, stop_wall_time
+                           rig_toml, metadata_json, seeds_json, lines_hz, session (the
+                           controller session whose ticks every row counts); at clean close
+                           also status, reason, stop_k, stop_wall_time
     /run/status            (1,) STATUS: "running" until closed, then the exit status
     /channels/*            the channel table (name, position_m, direction, sensitivity, ...)
     /reduction/matrix_v    (6, C) the reduction in use at start; attrs cond

@@ -58,6 +58,7 @@ class RunMeta:
     lines_hz: tuple[float, ...] = ()
     metadata: dict[str, Any] = field(default_factory=dict)
     seeds: dict[str, Any] = field(default_factory=dict)
+    session: int = 0  # the controller session whose ticks the file holds
 
 
 def _resizable(g: h5py.Group, name: str, width: tuple[int, ...], dtype: Any, chunk: int,
@@ -195,7 +196,8 @@ class RunRecorder:
                   "plant_kind": meta.plant_kind,
                   "plant_software_version": meta.plant_software_version,
                   "metadata_json": _json(meta.metadata), "seeds_json": _json(meta.seeds),
-                  "lines_hz": np.asarray(meta.lines_hz, dtype=np.float64)})
+                  "lines_hz": np.asarray(meta.lines_hz, dtype=np.float64),
+                  "session": np.int64(meta.session)})
         st = self.f.create_group("run").create_dataset("status", shape=(1,), dtype=L.STATUS)
         st.attrs["units"] = "1"
         st[0] = (b"running", b"", -1, b"")

@@ -32,6 +32,8 @@ from microvib.proto.codec import unpack_array
 log = logging.getLogger("microvib.daq.recording")
 GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
 HOLD_TICKS = 5000  # events are written once the sensor stream is 1 s (emulated) past them
+# A block this far beyond the latest one of the run (10 min emulated) is no tick of it.
+PLAUSIBLE_AHEAD_TICKS = 600 * m.TICK_RATE_HZ
 
 
 @functools.cache
@@ -82,6 +84,9 @@ class Recording:
         self.failures = 0
         self.k_start = 0
         self.k_stop: int | None = None
+        self.session = 0  # the run's controller session (0: unknown, any block's)
+        self.k_last = 0   # end of the latest block taken into the run
+        self.refused = 0  # blocks of another session or implausibly far ahead
         self.pending: tuple[str, str, int, float] | None = None  # status, reason, k, t_stop
         self.recent_events: deque[m.Event] = deque(maxlen=64)
         self._held: list[m.Event] = []  # events of this run not written yet
@@ -95,6 +100,7 @@ class Recording:
         if self.rec is not None:
             self.close("superseded", f"new run {doc.run_uid} started", doc.k)
         self.k_start, self.k_stop = doc.k, None
+        self.session, self.k_last, self.refused = doc.session, doc.k, 0
         if not self.settings.recording.enabled:
             return
         start = wall_time_iso()
@@ -106,7 +112,8 @@ class Recording:
                        software_version=software_version(), spec_json=doc.spec_json,
                        rig_toml=self.info.rig_toml, plant_kind=self.info.kind,
                        plant_software_version=self.info.software_version,
-                       lines_hz=lines_from(doc), metadata=dict(doc.metadata), seeds=seeds)
+                       lines_hz=lines_from(doc), metadata=dict(doc.metadata), seeds=seeds,
+                       session=doc.session)
         directory = Path(self.settings.recordings_dir)
         try:
             directory.mkdir(parents=True, exist_ok=True)
@@ -180,11 +187,26 @@ class Recording:
                 keep.append(ev)
         self._held = keep
 
-    def window(self, k0: int, n_ticks: int) -> tuple[int, int] | None:
-        """Rows [a, b) of a block of ticks [k0, k0 + n_ticks) inside the run's window."""
+    def window(self, k0: int, n_ticks: int, session: int = 0) -> tuple[int, int] | None:
+        """Rows [a, b) of a block of ticks [k0, k0 + n_ticks) inside the run's window, or
+        None. Only the run's controller session counts (a predecessor's blocks, their ticks
+        from another clock, never enter the file), and only within PLAUSIBLE_AHEAD_TICKS
+        of the latest block taken (a forged k0 far ahead would end the stream)."""
+        if self.session and session != self.session:
+            self.refused += 1
+            return None
+        if k0 - self.k_last > PLAUSIBLE_AHEAD_TICKS:
+            self.refused += 1
+            if self.refused == 1:
+                log.warning("block k0=%d is %d ticks ahead of the run (at %d): refused", k0,
+                            k0 - self.k_last, self.k_last)
+            return None
         a = max(0, self.k_start - k0)
         b = n_ticks if self.k_stop is None else min(n_ticks, self.k_stop - k0)
-        return (a, b) if a < b else None
+        if a >= b:
+            return None
+        self.k_last = max(self.k_last, k0 + b)
+        return a, b
 
     def event(self, ev: m.Event) -> None:
         self.recent_events.append(ev)

@@ -115,6 +115,7 @@ class DaqService:
         self._history: deque[tuple[m.SensorBlock, m.Accel6Block]] = deque(maxlen=HISTORY)
         self._drive_history: deque[m.DriveBlock] = deque(maxlen=HISTORY)
         self._drive_end = 0
+        self._session = self._drive_session = 0  # controller sessions of the latest blocks
         self._next_ui = 0.0
         self._plant_gone = False
         self._refused: str | None = None  # why the latest plant's channels were refused
@@ -202,7 +203,8 @@ class DaqService:
             out = m.Accel6Block(schema=S, seq=self.accel_seq, k0=blk.k0, n_ticks=blk.n_ticks,
                                 accel=pack_array(accel), valid=rep.valid,
                                 excluded_channels=self._excluded_list, cond=rep.cond,
-                                source_seq=blk.seq)
+                                source_seq=blk.seq, session=blk.drive_session,
+                                plant_tripped=blk.watchdog_tripped)
             self._pub_accel.put(self._codec.encode(out))
             self.accel_seq += 1
             self._after_block(blk, volts, accel, out, rep)
@@ -211,15 +213,27 @@ class DaqService:
         """accel6 for a plant whose channels the DAQ refused: zeros, valid = False."""
         out = m.Accel6Block(schema=S, seq=self.accel_seq, k0=blk.k0, n_ticks=blk.n_ticks,
                             accel=bytes(8 * m.N_DOF * blk.n_ticks), valid=False,
-                            excluded_channels=[], cond=0.0, source_seq=blk.seq)
+                            excluded_channels=[], cond=0.0, source_seq=blk.seq,
+                            session=blk.drive_session, plant_tripped=blk.watchdog_tripped)
         self._pub_accel.put(self._codec.encode(out))
         self.accel_seq += 1
-        self.k_now = max(self.k_now, blk.k0 + blk.n_ticks)
+        self._clock(blk)
+
+    def _clock(self, blk: m.SensorBlock) -> None:
+        """The DAQ's tick: the latest block's end, within one controller session. Another
+        session's ticks are another clock: the tracker and the tick start over with it
+        (a restarted controller counts from 0 again)."""
+        if blk.drive_session != self._session:
+            self._session = blk.drive_session
+            self.tracker = TickTracker()
+            self.k_now = blk.k0 + blk.n_ticks
+        else:
+            self.k_now = max(self.k_now, blk.k0 + blk.n_ticks)
 
     def _after_block(self, blk: m.SensorBlock, volts: np.ndarray, accel: np.ndarray,
                      out: m.Accel6Block, rep: BlockReport) -> None:
+        self._clock(blk)
         adm = self.tracker.admit(blk.k0, blk.n_ticks)
-        self.k_now = max(self.k_now, blk.k0 + blk.n_ticks)
         if adm.gap is not None:
             self._emit("gap", f"sensor ticks {adm.gap[0]}..{adm.gap[1]} missing", "warning",
                        {"k_start": adm.gap[0], "k_end": adm.gap[1]})
@@ -236,7 +250,7 @@ class DaqService:
                 out: m.Accel6Block) -> None:
         """Record the block's ticks inside the run's window (a run's first and last block
         may be cut)."""
-        rows = self.recording.window(blk.k0, blk.n_ticks)
+        rows = self.recording.window(blk.k0, blk.n_ticks, blk.drive_session)
         rec = self.recording.rec
         if rows is None or rec is None:
             return
@@ -293,12 +307,15 @@ class DaqService:
     def on_drive(self, blk: m.DriveBlock) -> None:
         with self.lock:
             self._drive_history.append(blk)
+            if blk.session != self._drive_session:  # another controller's clock
+                self._drive_session, self._drive_end = blk.session, 0
             self._drive_end = max(self._drive_end, blk.k0 + blk.n_ticks)
             self._record_drive(blk)
 
     def _record_drive(self, blk: m.DriveBlock) -> None:
         rec = self.recording.rec
-        rows = self.recording.window(blk.k0, blk.n_ticks) if rec is not None else None
+        rows = self.recording.window(blk.k0, blk.n_ticks, blk.session) \
+            if rec is not None else None
         if rec is None or rows is None:
             return
         force = unpack_array(blk.force_n, (blk.n_ticks, m.N_LEGS), "force_n")

@@ -24,6 +24,6 @@ pure as this core), which the simulated plant uses too.
 
 from __future__ import annotations
 
-from microvib.driver.rules import Action, Decision, TickKeeper
+from microvib.driver.rules import Action, Decision, SafeLatch, TickKeeper
 
-__all__ = ["Action", "Decision", "TickKeeper"]
+__all__ = ["Action", "Decision", "SafeLatch", "TickKeeper"]

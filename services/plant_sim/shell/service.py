@@ -32,7 +32,7 @@ from pydantic import Field
 from microvib.plant_sim.core.info import plant_info
 from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import Rig
-from microvib.plant_sim.core.ticks import TickKeeper
+from microvib.plant_sim.core.ticks import SafeLatch, TickKeeper
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
@@ -72,6 +72,7 @@ class PlantService:
         self.rig = rig
         self.plant = Plant(rig, settings.model, max_block=settings.max_block_ticks)
         self.keeper = TickKeeper(settings.max_gap_ticks)
+        self.latch = SafeLatch()
         n, c = settings.max_block_ticks, self.plant.n_channels
         self._cmd = np.zeros((n, 6))
         self._volts = np.zeros((n, c))
@@ -155,7 +156,7 @@ class PlantService:
                         f"{self._cmd.shape[0]}", "error", {"k0": block.k0})
             return
         d = self.keeper.on_drive(block.epoch, block.k0, tripped=self._edges.tripped,
-                                 realtime=block.realtime)
+                                 realtime=block.realtime, session=block.session)
         if d.action == "stale":
             s = self.keeper.stale
             if s <= 10 or s % 100 == 0:
@@ -172,8 +173,21 @@ class PlantService:
                         {"k0": block.k0, "ticks": d.fill_ticks})
             self._free_run(d.fill_ticks)
         self.free_running = False
-        self._cmd[:n] = np.frombuffer(block.force_n, dtype="<f8").reshape(n, 6)
+        if self._admit(block):
+            self._cmd[:n] = np.frombuffer(block.force_n, dtype="<f8").reshape(n, 6)
+        else:
+            self._cmd[:n] = 0.0  # latched safe state: answered, never energised
         self._step(n, fresh=True)
+
+    def _admit(self, block: m.DriveBlock) -> bool:
+        """The latch's verdict on an accepted block (rules.SafeLatch), with its events."""
+        was = self.latch.latched
+        ok = self.latch.admit(block.session, block.motion)
+        if was and ok:
+            self._event("safe_released", f"new motion {block.motion}: legs driven again",
+                        "info", {"k0": block.k0, "session": block.session,
+                                 "motion": block.motion})
+        return ok
 
     def _free_run(self, n_ticks: int) -> None:
         """Integrate n_ticks on the plant's own clock (not fresh), in free-run blocks."""
@@ -192,9 +206,10 @@ class PlantService:
             schema=S, seq=self.seq, k0=k0, n_ticks=n, n_channels=self.plant.n_channels,
             volts=self._volts[:n].tobytes(), force_applied_n=self._fapp[:n].tobytes(),
             saturated_legs=flags.saturated_legs, endstop_legs=flags.endstop_legs,
-            watchdog_tripped=flags.watchdog_tripped, free_running=not fresh,
-            drive_epoch=self.keeper.epoch or 0,
-            accel6_true=self.plant.accel_platform[:n].tobytes())
+            watchdog_tripped=flags.watchdog_tripped or self.latch.latched,
+            free_running=not fresh, drive_epoch=self.keeper.epoch or 0,
+            accel6_true=self.plant.accel_platform[:n].tobytes(),
+            drive_session=self.keeper.session or 0)
         self._pub_sensors.put(self._out.encode(msg))
         self.seq += 1
         self._flag_events(flags, k0)
@@ -207,6 +222,11 @@ class PlantService:
                 self._event("watchdog_tripped", "drive watchdog tripped: no fresh drive for "
                             f"{self.rig.actuator.watchdog_s * 1000:.0f} ms, forces ramp to 0",
                             "error", {"k0": k0})
+                if self.latch.trip():
+                    session, motion = self.latch.held
+                    self._event("safe_latched", "legs held at zero force until the "
+                                "controller is Reset and starts a new motion", "error",
+                                {"k0": k0, "session": session, "motion": motion})
             else:
                 self._event("watchdog_cleared", "fresh drive again", "info", {"k0": k0})
         if flags.saturated_legs and flags.saturated_legs != e.sat:
