@@ -427,10 +427,11 @@ class CommandsMixin:
     def _cmd_reset(self: Any, k: int) -> None:
         if not self.engine.idle(self.k_next) or self.pending is not None:
             raise Refused("ramp down in progress: reset when the outputs are zero")
-        if self.seq == Seq.FAULT and self.io == Io.OP:
+        if self.io == Io.OP and self._feedback_stale(self.k_next):
             # A fault (a peer lost) left the outputs enabled on feedback that stopped long
-            # ago: they wait for fresh feedback again, or the next motion would abort at
-            # once on the feedback watchdog ("no accel6 for 200 ms").
+            # ago (an idle task makes no blocks, so its watchdog never looked): they wait
+            # for fresh feedback again, or the next motion would abort at once on the
+            # feedback watchdog ("no accel6 for 200 ms").
             self._io_to(Io.SAFEOP, k, "reset: waiting for fresh feedback")
             self.fb_end = self.k_next
         if self.seq in (Seq.FAULT, Seq.ABORTED, Seq.DONE):

@@ -192,14 +192,17 @@ class Plc(CommandsMixin):
         if self.pending is not None and self.engine.idle(self.k_next):
             self._finish_run(self.k_next)
 
-    def _watchdog(self, k0: int) -> None:
+    def _feedback_stale(self, k0: int) -> bool:
         # No feedback for watchdog_s, or for the credit window when that is longer (fast
         # pacing with large blocks, where W blocks are in flight by design): the sum of the
         # two let a realtime run (W * B = 4 ms) go 104 ms without feedback.
         allow = max(self.s.credit_window_blocks * self.B, round(self.s.watchdog_s * self.fs))
-        lag = k0 - (self.fb_end if self.fb_end is not None else k0)
-        if lag < allow:
+        return k0 - (self.fb_end if self.fb_end is not None else k0) >= allow
+
+    def _watchdog(self, k0: int) -> None:
+        if not self._feedback_stale(k0):
             return
+        lag = k0 - (self.fb_end if self.fb_end is not None else k0)
         if is_active(self.seq) and self.pending is None:
             self._abort(f"feedback watchdog: no accel6 for {1000 * lag / self.fs:.0f} ms",
                         Seq.ABORTED, "abort", k0)

@@ -140,6 +140,8 @@ class ControllerService:
         self._subs = [
             link.subscribe(keys.accel6, Codec(m.Accel6Block),
                            lambda b: self.inbox.put(self.inbox.feedback, b)),
+            # A recording that failed (a full disk) stops the run it records.
+            link.subscribe(keys.events("daq"), Codec(m.Event), self._on_daq_event),
             # history: tokens present now arrive as declarations too, so that zenoh resolves
             # their later loss by the right key (without it, a peer's loss was seen as a
             # loss of this process's own token now and then)
@@ -147,6 +149,10 @@ class ControllerService:
                                                          history=True),
         ]
         self._queryable = link.session.declare_queryable(keys.controller_cmd, self._on_query)
+
+    def _on_daq_event(self, ev: m.Event) -> None:
+        if ev.kind == "recording_failed":
+            self.inbox.put(self.inbox.alerts, ev.message)  # "recording failed: <cause>"
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]

@@ -28,6 +28,7 @@ log = logging.getLogger("microvib.controller")
 BUSY_STATES = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN", "JOGGING"})
 S = m.SCHEMA_VERSION
 MOTIONS = (m.Start, m.Identify, m.Jog)  # commands that begin a motion (DriveBlock.motion)
+RECORDING_FAILED = "recording failed"  # the DAQ's recording_failed event message
 PLANT_TRIPPED = ("plant watchdog tripped: legs held at zero force until Reset and a new "
                  "start")
 
@@ -312,6 +313,12 @@ class Task:
         """Presence changes: "<service> lost" is a fault; "<service> back" clears it."""
         while self.inbox.alerts:
             alert = self.inbox.alerts.popleft()
+            if alert.startswith(RECORDING_FAILED):
+                # The run's data cannot be kept: stop it (ramped, exit "abort", the cause
+                # as its reason); nothing is lost, so no FAULT.
+                if self.plc.snapshot()["sequencer_state"] in BUSY_STATES:
+                    self.plc.command(m.Abort(schema=S, reason=alert), self.k)
+                continue
             service, _, what = alert.partition(" ")
             if what == "back":
                 self.lost.discard(service)

@@ -86,6 +86,7 @@ class _Rows:
         self._kbuf = np.empty(s.buffer_ticks, np.int64)
         self._n = 0
         self.rows = 0  # rows taken (written or buffered)
+        self.unflushed = 0  # bytes written since the file's last flush
         self.tracker = TickTracker()
 
     def append(self, k0: int, x: np.ndarray) -> int:
@@ -104,6 +105,7 @@ class _Rows:
         return row
 
     def _write(self, x: np.ndarray, k: np.ndarray) -> None:
+        self.unflushed += x.nbytes + k.nbytes  # in HDF5's cache until the file is flushed
         n0 = self.data.shape[0]
         n = x.shape[0]
         self.data.resize(n0 + n, axis=0)
@@ -116,6 +118,20 @@ class _Rows:
             self._write(self._buf[:self._n], self._kbuf[:self._n])
             self._n = 0
         self.blocks.write()
+
+    def pending_bytes(self) -> int:
+        """What the file's next flush may put on disk, bytes (data and tick index): the
+        buffered rows and those written since the last flush (HDF5 caches chunks)."""
+        return self._n * (self._buf.shape[1] + 1) * 8 + self.unflushed + \
+            self.blocks.pending_bytes()
+
+    def discard(self) -> None:
+        """Drop the rows not written yet (a recording stopped for lack of space)."""
+        self._n = 0
+        self.blocks.discard()
+
+    def datasets(self) -> list[h5py.Dataset]:
+        return [self.data, self.k, self.blocks.ds]
 
 
 class _Table:
@@ -137,6 +153,12 @@ class _Table:
             self.ds.resize(n0 + len(self._rows), axis=0)
             self.ds[n0:] = np.array(self._rows, dtype=self.ds.dtype)
             self._rows.clear()
+
+    def pending_bytes(self) -> int:
+        return len(self._rows) * self.ds.dtype.itemsize
+
+    def discard(self) -> None:
+        self._rows.clear()
 
 
 def _json(obj: Any) -> str:
@@ -183,6 +205,7 @@ class RunRecorder:
         self._create_frf()
         self.f.swmr_mode = True
         self.f.flush()
+        self._good = self._lengths()
 
     # --- creation ------------------------------------------------------------------------
 
@@ -316,13 +339,55 @@ class RunRecorder:
         out = [self.sensors, self.accel6, self.drive]
         return out + [r for r in (self._applied_buf, self._truth) if r is not None]
 
+    def _tables(self) -> list[_Table]:
+        return [self._excluded, self.gaps, self.events, self.results]
+
     def flush(self) -> None:
         """Write every buffer and flush the file (readable after a crash from here on)."""
         for rows in self._streams():
             rows.write()
-        for tab in (self._excluded, self.gaps, self.events, self.results):
+        for tab in self._tables():
             tab.write()
         self.f.flush()
+        self._good = self._lengths()
+        for rows in self._streams():
+            rows.unflushed = 0
+
+    def _lengths(self) -> dict[str, int]:
+        sets = [d for r in self._streams() for d in r.datasets()] + \
+            [t.ds for t in self._tables()]
+        return {d.name: d.shape[0] for d in sets}
+
+    def pending_bytes(self) -> int:
+        """What the next flush() may add to the file, bytes: the buffered rows, a new chunk
+        of every stream (HDF5 allocates chunks whole) and 64 kB of metadata."""
+        chunks = sum(r.data.chunks[0] * (r.data.shape[1] + 1) * 8 for r in self._streams())
+        return sum(r.pending_bytes() for r in self._streams()) + \
+            sum(t.pending_bytes() for t in self._tables()) + chunks + 65536
+
+    def stop(self, reason: str, stop_k: int, wall_time: str) -> None:
+        """End a recording that cannot go on (no space, a failed write): the rows not yet
+        flushed are dropped, every dataset is cut back to its length at the last good flush
+        (a failed write may have grown one whose rows never reached the disk: their tick
+        index would read -1), the status says "failed" with the reason, and the file is
+        closed. Every later call is a no-op."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            for rows in self._streams():
+                rows.discard()
+            for tab in self._tables():
+                tab.discard()
+            for name, n in getattr(self, "_good", {}).items():
+                ds = self.f[name]
+                if ds.shape[0] != n:
+                    ds.resize(n, axis=0)
+            self.f["run/status"][0] = (b"failed", L.fixed(reason, 256), stop_k,
+                                       L.fixed(wall_time, 32))
+            self.f.flush()
+        finally:
+            self.f.close()
 
     def counters(self) -> dict[str, int]:
         main = (self.sensors, self.accel6, self.drive)

@@ -7,14 +7,26 @@ after the stop document the file stays open until the sensor blocks still in fli
 the stop tick have arrived (at most `close_linger_s` of wall time: a dead plant sends none),
 so the same run always records the same data. Events are kept when k_start <= k < k_stop
 (one stamped k_stop, like the sequencer's move at the end, belongs with the next run); the
-few that arrive just before the start document (another topic) come from a short history."""
+few that arrive just before the start document (another topic) come from a short history.
+
+Storage: a run starts recording only with `min_free_mb` free; before every write the free
+space is checked against what the write adds, and a recording that would take the disk below
+`min_free_mb` stops cleanly: rows not flushed are dropped, the file (status "failed",
+reason "no space left") reads up to its last flush. A write that fails anyway (another
+process filled the disk) stops the recording at the first error the same way, after giving
+back the reserve file kept beside it, and nothing touches that file again. Either way the
+DAQ publishes `recording_failed` with the message "recording failed: <cause>", which the
+controller takes as the reason to stop the run."""
 
 from __future__ import annotations
 
 import datetime as dt
+import errno
 import functools
 import logging
+import os
 import re
+import shutil
 from collections import deque
 from collections.abc import Callable
 from importlib import metadata as importlib_metadata
@@ -32,6 +44,8 @@ from microvib.proto.codec import unpack_array
 log = logging.getLogger("microvib.daq.recording")
 GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
 HOLD_TICKS = 5000  # events are written once the sensor stream is 1 s (emulated) past them
+NO_SPACE = "no space left"
+DATA_CALLS = frozenset({"sensors", "accel6", "drive", "flush", "results", "frf"})
 # A block this far beyond the latest one of the run (10 min emulated) is no tick of it.
 PLAUSIBLE_AHEAD_TICKS = 600 * m.TICK_RATE_HZ
 
@@ -82,6 +96,7 @@ class Recording:
         self.applied_seen: bool | None = None
         self.truth_seen: bool | None = None  # the latest sensor block carried accel6_true
         self.failures = 0
+        self._reserve: Path | None = None
         self.k_start = 0
         self.k_stop: int | None = None
         self.session = 0  # the run's controller session (0: unknown, any block's)
@@ -117,11 +132,16 @@ class Recording:
         directory = Path(self.settings.recordings_dir)
         try:
             directory.mkdir(parents=True, exist_ok=True)
+            short = self.space_short(self._mb(self.settings.recording.reserve_mb))
+            if short:
+                self._report(NO_SPACE, short, "")
+                return
             path = directory / run_file_name(start, doc.test_name, doc.run_uid)
             n = 1
             while path.exists():
                 n += 1
                 path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{n}.h5")
+            self._reserve = self._make_reserve(path)
             self.rec = RunRecorder(path, meta, self.table, matrix_v, cond,
                                    self.applied_seen is not False, self.settings.recording,
                                    with_truth=self.truth_seen is not False)
@@ -136,23 +156,90 @@ class Recording:
         self._held = [ev for ev in self.recent_events if ev.k >= doc.k]  # published with
         # the start document but arrived before it
 
-    def _failed(self, what: str, exc: Exception) -> None:
-        self.failures += 1
-        log.exception("recording %s failed", what)
-        path = self.path
-        if self.rec is not None:
+    # --- storage ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _mb(mb: float) -> int:
+        return round(mb * 1024 * 1024)
+
+    def headroom(self) -> int:
+        """Bytes the recordings folder can take before it is down to min_free_mb (< 0:
+        below it already; -1 when it cannot be asked)."""
+        try:
+            free = shutil.disk_usage(self.settings.recordings_dir).free
+        except OSError:
+            return -1
+        return free - self._mb(self.settings.recording.min_free_mb)
+
+    def space_short(self, extra_bytes: int = 0) -> str:
+        """'' when the recordings folder keeps min_free_mb after writing extra_bytes, else
+        what is missing."""
+        room = self.headroom()
+        if room >= extra_bytes:
+            return ""
+        return (f"{self.settings.recordings_dir}: {(room - extra_bytes) / -1e6:.2f} MB short "
+                f"of keeping {self.settings.recording.min_free_mb:g} MB free")
+
+    def _make_reserve(self, path: Path) -> Path | None:
+        """A file of reserve_mb beside the recording, given back when a write fails."""
+        size = self._mb(self.settings.recording.reserve_mb)
+        if size <= 0:
+            return None
+        reserve = path.with_name(f".{path.name}.reserve")
+        with open(reserve, "wb") as fh:
+            os.posix_fallocate(fh.fileno(), 0, size)
+        return reserve
+
+    def _drop_reserve(self) -> None:
+        reserve, self._reserve = self._reserve, None
+        if reserve is not None:
             try:
-                self.rec.f.close()
+                reserve.unlink()
+            except OSError:
+                log.warning("could not remove %s", reserve)
+
+    def _report(self, cause: str, detail: str, path: str) -> None:
+        self.failures += 1
+        self.emit("recording_failed", f"recording failed: {cause}", "error",
+                  {"path": path, "cause": cause, "detail": detail})
+
+    def _stop(self, cause: str, detail: str) -> None:
+        """End the current recording at its last good flush (recorder.stop), once."""
+        rec, self.rec, self.pending = self.rec, None, None
+        self._drop_reserve()  # room for the cut-back and the status
+        path = str(rec.path) if rec is not None else ""
+        if rec is not None:
+            try:
+                rec.stop(f"recording failed: {cause}", self.k_last, wall_time_iso())
             except Exception:
-                log.exception("closing %s after a failure", path)
-        self.rec = None
-        self.emit("recording_failed", f"recording {path or '(none)'}: {what} failed: {exc}",
-                  "error", {"path": path})
+                # Nothing more is written to it: the file stays as of its last flush.
+                log.exception("stopping %s after a failure", path)
+        log.error("recording %s stopped: %s (%s)", path or "(none)", cause, detail)
+        self._report(cause, detail, path)
+
+    def _failed(self, what: str, exc: Exception) -> None:
+        log.error("recording %s failed: %s", what, exc)
+        no_space = (isinstance(exc, OSError) and exc.errno == errno.ENOSPC) or \
+            "No space left" in str(exc)
+        self._stop(NO_SPACE if no_space else f"{what} failed", str(exc))
 
     def guard(self, what: str, fn: Callable[..., None], *args: Any) -> None:
-        """Run one recorder call; on an error abandon the recording (reported once)."""
-        if self.rec is None:
+        """Run one recorder call; stop the recording before a write that would leave less
+        than min_free_mb, and at the first error (reported once)."""
+        rec = self.rec
+        if rec is None:
             return
+        if what in DATA_CALLS:
+            need, room = rec.pending_bytes(), self.headroom()
+            if need > room:
+                self._stop(NO_SPACE, self.space_short(need))
+                return
+            if what != "flush" and need > room // 4:
+                # A filling disk: flush early and often, so that what is on it when the
+                # recording has to stop is as recent as can be.
+                self.guard("flush", rec.flush)
+                if self.rec is None:
+                    return
         try:
             fn(*args)
         except Exception as exc:
@@ -175,7 +262,8 @@ class Recording:
             return
         if k_now is not None:
             self._write_events(k_now - HOLD_TICKS)
-        self.guard("flush", self.rec.flush)
+        if self.rec is not None:
+            self.guard("flush", self.rec.flush)
 
     def _write_events(self, below_k: int | None) -> None:
         keep = []
@@ -246,10 +334,14 @@ class Recording:
             return
         try:
             counters = rec.counters()
+            short = self.space_short(rec.pending_bytes())
+            if short:
+                raise OSError(errno.ENOSPC, f"No space left: {short}")
             rec.close(status or "stopped", reason, stop_k, wall_time_iso())
         except Exception as exc:
             self.rec = rec
             self._failed("close", exc)
             return
+        self._drop_reserve()
         self.emit("recording_closed", f"recording {rec.path} closed: {status} {reason}".strip(),
                   "info", {"path": str(rec.path), "status": status, **counters})

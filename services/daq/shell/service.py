@@ -94,7 +94,9 @@ class DaqService:
             0, np.frombuffer(bytes(8 * 2 * self.table.n_channels)).reshape(2, -1))
         self.ring = TickRing(round(settings.ring_s * m.TICK_RATE_HZ))
         self.products = Products(settings)
-        self.lock = threading.Lock()
+        # Every recorder (HDF5) call happens under this lock, re-entrant because an event
+        # emitted while it is held is recorded too.
+        self.lock = threading.RLock()
         self.recording = Recording(settings, info, self.table, self._emit)
         self.tracker = TickTracker()
         self.accel_seq = 0
@@ -178,9 +180,10 @@ class DaqService:
         log.log({"info": logging.INFO, "warning": logging.WARNING}.get(severity, logging.ERROR),
                 message)
         self._pub_events.put(self._codec.encode(ev))
-        rec = self.recording.rec
-        if rec is not None:
-            self.recording.guard("event", rec.add_event, ev)
+        with self.lock:
+            rec = self.recording.rec
+            if rec is not None:
+                self.recording.guard("event", rec.add_event, ev)
 
     # --- hot path ------------------------------------------------------------------------
 

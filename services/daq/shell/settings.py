@@ -16,7 +16,12 @@ class RecordingSettings(Frozen):
     a SIGKILL can lose at most); buffer_ticks: rows held per stream before a write;
     chunk_ticks: HDF5 chunk length in ticks; compression applies to the sample datasets;
     close_linger_s: after a run's stop document, wall seconds to wait at most for its
-    blocks still in flight (up to the stop tick) before the file is closed."""
+    blocks still in flight (up to the stop tick) before the file is closed.
+    min_free_mb: free space the recordings folder must keep, MB: a run does not start
+    recording below it, and a recording stops cleanly (its file as of the last flush) when
+    the next write would take the disk below it; reserve_mb: a file of that size kept
+    beside each open recording and given back on a failed write, so that the file can
+    still be closed with a consistent index."""
 
     enabled: bool = True
     flush_interval_s: Annotated[float, Field(gt=0, le=1.0)] = 0.5
@@ -24,6 +29,8 @@ class RecordingSettings(Frozen):
     chunk_ticks: Annotated[int, Field(ge=64, le=1_000_000)] = 5000
     compression: Literal["none", "gzip"] = "none"
     close_linger_s: Annotated[float, Field(gt=0, le=60)] = 2.0
+    min_free_mb: Annotated[float, Field(ge=0, le=1e6)] = 64.0
+    reserve_mb: Annotated[float, Field(ge=0, le=1024)] = 1.0
 
 
 class DaqSettings(Frozen):
