@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 
 from microvib.daq.shell import reader
-from tests.conftest import wait_for
 from microvib.proto import messages as m
+from tests.conftest import wait_for
 from tests.reliability.kit import S, command, jog, lab_options, running_lab
 
 pytestmark = pytest.mark.integration

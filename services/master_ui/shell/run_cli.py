@@ -39,7 +39,7 @@ from microvib.master_ui.shell.client import CommandError, ControllerClient, Foll
 from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions
 from microvib.master_ui.shell.net import free_port, unique_rig_key
 from microvib.master_ui.shell.plant import fetch_plant_info
-from microvib.master_ui.shell.runner import Outcome, RunStuck, TestRunner
+from microvib.master_ui.shell.runner import FaultLatched, Outcome, RunStuck, TestRunner
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
 from microvib.proto.testspec import SpecError, TestSpec, load_tests
@@ -78,6 +78,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--log-dir", type=Path, help="service logs (default: a temporary "
                    "directory, kept only when the run fails)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--reset-faults", action="store_true",
+                   help="Reset a controller latched in FAULT (a plant or DAQ lost before) "
+                        "instead of stopping with exit 3")
     p.add_argument("--connect", metavar="ENDPOINT", help="run on a lab that is already "
                    "running (e.g. `microvib lab --plant external`), its plant whatever it "
                    "is, instead of a private one (its controller's pace applies, --pace "
@@ -171,7 +174,8 @@ def command(name: str, argv: list[str]) -> int:
             return _run_connected(args, specs)
         except KeyboardInterrupt:
             print("\nmicrovib run: interrupted", file=sys.stderr)
-        except (OSError, TimeoutError, CommandError, CredentialsError, zenoh.ZError) as exc:
+        except (OSError, TimeoutError, CommandError, FaultLatched, CredentialsError,
+                zenoh.ZError) as exc:
             print(f"\nmicrovib run: {args.connect} ({args.rig_key}): {exc}", file=sys.stderr)
         return EXIT_ABORTED
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="microvib-run-"))
@@ -188,7 +192,7 @@ def command(name: str, argv: list[str]) -> int:
         if args.log_dir is None:
             shutil.rmtree(log_dir, ignore_errors=True)
         return EXIT_ABORTED
-    except (OSError, TimeoutError, ChildDied, CommandError) as exc:
+    except (OSError, TimeoutError, ChildDied, CommandError, FaultLatched) as exc:
         print(f"\nmicrovib run: {exc}\nmicrovib run: service logs in {log_dir}",
               file=sys.stderr)
         return EXIT_ABORTED
@@ -209,12 +213,8 @@ def _run_connected(args: argparse.Namespace, specs: list[TestSpec]) -> int:
     """On a running lab (--connect, --rig-key), its plant whatever it is: as role cli."""
     creds = load_credentials(args.credentials)[1]
     with Link(link_settings("cli", args.rig_key, [args.connect], creds), "cli") as link:
-        client = ControllerClient(link.session, link.keys)
-        st = client.send(m.GetStatus(schema=m.SCHEMA_VERSION))
-        if st.state in ("ABORTED", "FAULT"):  # latched by an earlier run (e.g. "plant lost")
-            print(f"microvib run: the lab's controller was {st.state} "
-                  f"({st.data.get('fault_cause', '')}): reset", file=sys.stderr)
-            client.must(m.Reset(schema=m.SCHEMA_VERSION))
+        # A FAULT latched by an earlier run (e.g. "plant lost"): Reset with --reset-faults
+        # (TestRunner.wait_ready), else stop saying so.
         return _run_on(link, args, specs, None, ready_s=args.stall_timeout)
 
 
@@ -227,8 +227,13 @@ def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
     runner = TestRunner(client, follower, identify=args.identify,
                         iterations=args.iterate, frf=args.frf, stall_s=args.stall_timeout,
                         on_progress=progress, recording_of=recording.path_of,
-                        health=health)
-    runner.wait_ready(ready_s)
+                        health=health, reset_faults=args.reset_faults,
+                        say=lambda text: print(f"microvib run: {text}", file=sys.stderr))
+    try:
+        runner.wait_ready(ready_s)
+    except FaultLatched as exc:
+        print(f"microvib run: {exc}", file=sys.stderr)
+        return EXIT_ABORTED
     if _refused(runner, specs):  # every row's limits, before anything moves
         return EXIT_ABORTED
     outcomes: list[Outcome] = []

@@ -28,6 +28,10 @@ class RunStuck(TimeoutError):
     """The controller stopped making progress (or never answered)."""
 
 
+class FaultLatched(RuntimeError):
+    """The controller is in FAULT and the runner was not asked to Reset it."""
+
+
 @dataclass
 class Outcome:
     """How one test ended. Times in s."""
@@ -70,17 +74,62 @@ class TestRunner:
     on_progress: ProgressFn | None = None
     recording_of: Callable[[str], str] | None = None
     health: Callable[[], None] | None = None  # raises when a lab process died
+    reset_faults: bool = False  # Reset a latched FAULT before a test (--reset-faults)
+    say: Callable[[str], None] | None = None  # what the runner waits for, for the operator
 
     def wait_ready(self, timeout_s: float = 30.0) -> m.ControllerStatus:
         """Wait until the controller runs with its outputs enabled (runtime RUN, I/O OP):
-        it has the plant's description and valid feedback flows."""
+        it has the plant's description and valid feedback flows.
+
+        A latched FAULT (a plant or DAQ lost before) keeps the I/O from coming up: with
+        reset_faults it is Reset first, else this fails at once saying so. ABORTED (an
+        earlier test's end) is Reset. While it waits, `say` tells what for."""
+        st = self._current()
+        if st.sequencer_state in ("FAULT", "ABORTED"):
+            if st.sequencer_state == "FAULT" and not self.reset_faults:
+                cause = st.fault_cause or "no cause given"
+                raise FaultLatched(f"the controller is in FAULT ({cause}): Reset it, or run "
+                                   "with --reset-faults")
+            self._say(f"the controller is {st.sequencer_state}"
+                      f"{f' ({st.fault_cause})' if st.fault_cause else ''}: Reset")
+            self.client.must(m.Reset(schema=S))
+
         def ready() -> m.ControllerStatus | None:
             st = self.follower.status
             ok = st is not None and st.runtime_state == "RUN" and st.io_state == "OP"
             return st if ok else None
 
-        return self.follower.wait_for(ready, timeout_s, "the controller to be ready "
-                                      "(runtime RUN, I/O OP)")
+        try:
+            return self.follower.wait_for(ready, min(timeout_s, 2.0), "")
+        except TimeoutError:
+            pass
+        self._say(f"waiting for the controller to be ready (runtime RUN, I/O OP): "
+                  f"{self._state_text()}")
+        try:
+            return self.follower.wait_for(ready, max(0.0, timeout_s - 2.0), "")
+        except TimeoutError:
+            raise TimeoutError(f"timed out after {timeout_s:g} s waiting for the controller "
+                               f"to be ready (runtime RUN, I/O OP): {self._state_text()}"
+                               ) from None
+
+    def _current(self) -> m.ControllerStatus:
+        st = self.follower.status
+        if st is None:
+            st = self.follower.wait_for(lambda: self.follower.status, self.stall_s,
+                                        "a controller status")
+        return st
+
+    def _state_text(self) -> str:
+        st = self.follower.status
+        if st is None:
+            return "no status from the controller yet"
+        cause = f", cause {st.fault_cause}" if st.fault_cause else ""
+        return (f"runtime {st.runtime_state}, I/O {st.io_state}, sequencer "
+                f"{st.sequencer_state}{cause}")
+
+    def _say(self, text: str) -> None:
+        if self.say is not None:
+            self.say(text)
 
     def check(self, spec: TestSpec) -> Outcome | None:
         """CheckTest before anything moves: None when the controller accepts the spec,
@@ -96,8 +145,6 @@ class TestRunner:
     def run(self, spec: TestSpec) -> Outcome:
         out = Outcome(spec=spec, ident_method=self.identify or spec.identification.method)
         status = self.wait_ready()
-        if status.sequencer_state in ("ABORTED", "FAULT"):
-            self.client.must(m.Reset(schema=S))
         k_start = status.k
         mark = self.follower.mark()
         self.client.must(m.LoadTest(schema=S, spec_json=spec.model_dump_json()))
