@@ -59,13 +59,28 @@ def dictionary_path(conf: zenoh.Config, config_file: Path, override: str | Path 
     return (config_file.resolve().parent / configured).resolve()
 
 
+def tls_config(tls_dir: str | Path, mtls: bool) -> dict[str, object]:
+    """transport/link/tls of a router serving TLS with the certificates of microvib.tls in
+    tls_dir; mtls: clients must show a certificate signed by the lab CA."""
+    d = Path(tls_dir).resolve()
+    files = {"root_ca_certificate": d / "ca.pem", "listen_certificate": d / "router.pem",
+             "listen_private_key": d / "router.key"}
+    missing = [str(p) for p in files.values() if not p.is_file()]
+    if missing:
+        raise ValueError(f"TLS: missing {', '.join(missing)} (make them with "
+                         "`python -m microvib.tls make DIR`)")
+    return {**{k: str(v) for k, v in files.items()}, "enable_mtls": mtls}
+
+
 def router_config(config_file: Path, listen: str | None,
-                  dictionary: str | Path | None = None, production: bool = False
-                  ) -> zenoh.Config:
+                  dictionary: str | Path | None = None, production: bool = False,
+                  tls_dir: str | Path | None = None, mtls: bool = False) -> zenoh.Config:
     """The router's config; raises CredentialsError for a bad or (production) dev dictionary."""
     conf = zenoh.Config.from_file(str(config_file))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps([listen]))
+    if tls_dir:
+        conf.insert_json5("transport/link/tls", json.dumps(tls_config(tls_dir, mtls)))
     path = dictionary_path(conf, config_file, dictionary)
     if path is not None:
         users = cr.read_file(path)  # zenoh's own error for a bad file is far less clear
@@ -89,11 +104,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--credentials", metavar="FILE",
                         default=os.environ.get("MICROVIB_ROUTER_CREDENTIALS"),
                         help="user/password dictionary (default: the config's)")
+    parser.add_argument("--tls-dir", default=os.environ.get("MICROVIB_ROUTER_TLS_DIR"),
+                        help="serve TLS with the certificates of `python -m microvib.tls "
+                             "make DIR` (listen on tls/...)")
+    parser.add_argument("--mtls", action="store_true",
+                        default=os.environ.get("MICROVIB_ROUTER_MTLS", "") in ("1", "true"),
+                        help="with --tls-dir: clients must show a certificate of the lab CA")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(message)s")
     try:
         conf = router_config(args.config, args.listen, args.credentials,
-                             cr.production_requested())
+                             cr.production_requested(), args.tls_dir, args.mtls)
         listen = json.loads(conf.get_json("listen/endpoints"))[0]
         check_port_free(listen)
     except (OSError, ValueError, zenoh.ZError) as exc:

@@ -31,6 +31,9 @@ LINK_ENV = {
     "password": "MICROVIB_PASSWORD",
     "credentials_file": "MICROVIB_CREDENTIALS_FILE",
     "production": "MICROVIB_PRODUCTION",
+    "tls_root_ca": "MICROVIB_TLS_ROOT_CA",
+    "tls_cert": "MICROVIB_TLS_CERT",
+    "tls_key": "MICROVIB_TLS_KEY",
 }
 
 
@@ -56,6 +59,11 @@ class LinkSettings(Frozen):
     # Production mode (MICROVIB_PRODUCTION=1): the bundled development passwords are refused,
     # by every process and not only by the lab (in containers no lab checks them).
     production: bool = False
+    # TLS links (a `tls/host:port` endpoint): the lab CA that signed the router's
+    # certificate, and for mutual TLS this node's certificate and key (microvib.tls).
+    tls_root_ca: str = ""
+    tls_cert: str = ""
+    tls_key: str = ""
 
     @field_validator("rig")
     @classmethod
@@ -70,6 +78,20 @@ class LinkSettings(Frozen):
             if proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream") or not addr:
                 raise ValueError(f"endpoint {ep!r}: expected like tcp/127.0.0.1:7447")
         return v
+
+    @model_validator(mode="after")
+    def _tls(self) -> LinkSettings:
+        if bool(self.tls_cert) != bool(self.tls_key):
+            raise ValueError("tls_cert and tls_key: give both (mutual TLS) or neither")
+        tls = [ep for ep in self.connect if ep.startswith("tls/")]
+        if tls and not self.tls_root_ca:
+            raise ValueError(f"tls_root_ca: needed for the TLS endpoint {tls[0]} (the lab "
+                             "CA's ca.pem, MICROVIB_TLS_ROOT_CA)")
+        for name in ("tls_root_ca", "tls_cert", "tls_key"):
+            path = getattr(self, name)
+            if path and not Path(path).is_file():
+                raise ValueError(f"{name}: {path}: no such file")
+        return self
 
     @model_validator(mode="after")
     def _no_dev_password_in_production(self) -> LinkSettings:

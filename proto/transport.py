@@ -57,6 +57,15 @@ def client_config(link: LinkSettings) -> zenoh.Config:
     if creds:
         user, password = creds
         _insert(conf, "transport/auth/usrpwd", {"user": user, "password": password})
+    if link.tls_root_ca:
+        # The router's certificate must chain to the lab CA and name the host connected to;
+        # with a certificate of its own the node authenticates too (mutual TLS).
+        tls: dict[str, Any] = {"root_ca_certificate": link.tls_root_ca,
+                               "verify_name_on_connect": True}
+        if link.tls_cert:
+            tls |= {"enable_mtls": True, "connect_certificate": link.tls_cert,
+                    "connect_private_key": link.tls_key}
+        _insert(conf, "transport/link/tls", tls)
     return conf
 
 

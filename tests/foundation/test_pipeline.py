@@ -69,10 +69,10 @@ def _contiguous(blocks: list[tuple[int, int, bytes]]) -> bool:
     return all(b[0] + b[1] == c[0] for b, c in itertools.pairwise(blocks))
 
 
-def run_jog(tmp_path: Path, name: str) -> tuple[Observer, str]:
+def run_jog(tmp_path: Path, name: str, **lab: object) -> tuple[Observer, str]:
     opts = LabOptions(port=free_port(), rig_key=f"pipe{name}", pace="fast",
                       ui_port=free_port(), log_dir=tmp_path / f"logs-{name}",
-                      recordings_dir=str(tmp_path / f"runs-{name}"))
+                      recordings_dir=str(tmp_path / f"runs-{name}"), **lab)  # type: ignore[arg-type]
     with Lab(opts) as lab:
         obs = Observer(lab)
         assert lab.link is not None

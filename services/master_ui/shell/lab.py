@@ -66,10 +66,20 @@ class LabOptions:
     production: bool = False  # also on with MICROVIB_PRODUCTION=1
     operator_session: bool = True  # open Lab.link (role cli); `microvib lab` has no use for it
     ads_port: int = 48898  # the ADS server's AMS/TCP port (when "ads" is in services)
+    tls_dir: str | None = None  # certificates of `python -m microvib.tls make`: mutual TLS
 
     @property
     def endpoint(self) -> str:
-        return f"tcp/127.0.0.1:{self.port}"
+        return f"{'tls' if self.tls_dir else 'tcp'}/127.0.0.1:{self.port}"
+
+    def tls_env(self, role: str) -> dict[str, str]:
+        """A role's TLS link settings (environment), with its own client certificate."""
+        if not self.tls_dir:
+            return {}
+        d = Path(self.tls_dir).resolve()
+        return {"MICROVIB_TLS_ROOT_CA": str(d / "ca.pem"),
+                "MICROVIB_TLS_CERT": str(d / f"{role}.pem"),
+                "MICROVIB_TLS_KEY": str(d / f"{role}.key")}
 
 
 def service_argv(name: str, opts: LabOptions) -> list[str]:
@@ -77,8 +87,9 @@ def service_argv(name: str, opts: LabOptions) -> list[str]:
     py = [sys.executable, "-m"]
     match name:
         case "router":
-            return [*py, "microvib.router", "--listen", opts.endpoint, "--credentials",
+            argv = [*py, "microvib.router", "--listen", opts.endpoint, "--credentials",
                     str(cr.resolve_file(opts.credentials_file))]
+            return argv + (["--tls-dir", opts.tls_dir, "--mtls"] if opts.tls_dir else [])
         case "plant":
             argv = [*py, "microvib.plant_sim"]
             if opts.rig_file:
@@ -105,7 +116,7 @@ def service_env(name: str, opts: LabOptions, creds: dict[str, str] | None = None
     if name in cr.ROLES:
         role = cr.role_env(name, creds if creds else cr.load(opts.credentials_file)[1])
     env = {**inherited, "PYTHONUNBUFFERED": "1", "MICROVIB_CONNECT": opts.endpoint,
-           "MICROVIB_RIG": opts.rig_key, **role, **opts.extra_env}
+           "MICROVIB_RIG": opts.rig_key, **role, **opts.tls_env(name), **opts.extra_env}
     if opts.recordings_dir:
         env["MICROVIB_DAQ_RECORDINGS_DIR"] = opts.recordings_dir
     if name == "controller" and ADS_SERVICE in opts.services:
@@ -132,7 +143,10 @@ class Lab:
         return self._cli
 
     def _link_settings(self, role: str) -> LinkSettings:
-        return cr.link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds)
+        tls = {k.removeprefix("MICROVIB_").lower(): v
+               for k, v in self.opts.tls_env(role).items()}
+        return cr.link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds,
+                                **tls)
 
     def check_credentials(self) -> None:
         """Load the credentials file; CredentialsError when it is unusable or, in production
@@ -292,6 +306,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--ads-port", type=int, default=48898,
                    help="AMS/TCP port of the ADS server (microvib-ads, on 127.0.0.1)")
     p.add_argument("--no-ads", action="store_true", help="do not start the ADS server")
+    p.add_argument("--tls-dir", metavar="DIR",
+                   help="links over mutual TLS with the certificates of `python -m "
+                        "microvib.tls make DIR`")
     return p.parse_args(argv)
 
 
@@ -301,7 +318,7 @@ def command(name: str, argv: list[str]) -> int:
                       rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
                       restart=tuple(s for s in args.restart.split(",") if s),
                       credentials_file=args.credentials, production=args.production,
-                      operator_session=False, ads_port=args.ads_port,
+                      operator_session=False, ads_port=args.ads_port, tls_dir=args.tls_dir,
                       services=SERVICES if args.no_ads else (*SERVICES, ADS_SERVICE))
     if args.plant == "external":
         from microvib.master_ui.shell.external import external_options
