@@ -60,6 +60,9 @@ class ControllerSettings(Frozen):
     # an outside plant (`microvib lab --plant external`) may come much later: up to a day
     plant_info_timeout_s: Annotated[float, Field(gt=0, le=86_400)] = 60.0
     stats_window_blocks: Annotated[int, Field(ge=16, le=10_000_000)] = 8192
+    # The first drive epoch, ms (0: the start time). Epochs are compared within a session
+    # only, so a host clock that is behind is harmless; the chaos suite sets it to prove so.
+    epoch_start_ms: Annotated[int, Field(ge=0, le=2**62)] = 0
     plc: PlcSettings = PlcSettings()
 
     @model_validator(mode="after")
@@ -117,7 +120,7 @@ class ControllerService:
         self.inbox = Inbox()
         cfg = TaskConfig(pace=settings.pace, block_ticks=settings.block_size,
                          window_blocks=settings.window,
-                         epoch=time.time_ns() // 1_000_000,  # start, ms: later is higher
+                         epoch=settings.epoch_start_ms or time.time_ns() // 1_000_000,
                          feedback_timeout_s=settings.feedback_timeout_s,
                          status_period_s=settings.status_period_s,
                          slip_s=settings.realtime_slip_ms / 1e3)
