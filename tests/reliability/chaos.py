@@ -96,9 +96,7 @@ class Chaos:
         if kind == "disk_full" and self.disk is None:
             kind = "sigstop"
         target = ""
-        if kind == "sigkill":
-            target = self.rng.choice(("plant", "daq", "controller"))
-        elif kind == "sigstop":
+        if kind == "sigkill" or kind == "sigstop":
             target = self.rng.choice(("plant", "daq", "controller"))
         name = f"{kind}:{target}" if target else kind
         self.tally.injections[name] += 1
