@@ -103,7 +103,7 @@ class Driver:
     def __init__(self, device: Device, link: Link, cfg: DriverConfig | None = None) -> None:
         self.device, self.link, self.cfg = device, link, cfg or DriverConfig()
         info = device.describe()
-        self.info = msgspec.structs.replace(info, schema=S, rig=link.settings.rig)
+        self.info = msgspec.structs.replace(info, rig=link.settings.rig)
         self.peak_n = self.info.limits.peak_force_n
         self.n_channels = len(self.info.channels)
         self.keeper = TickKeeper()
@@ -187,7 +187,7 @@ class Driver:
                        "on the held command", k0=block.k0, ticks=d.fill_ticks)
             self.free_run(d.fill_ticks)
         self.free_running = False
-        force = np.frombuffer(block.force_n, "<f8").reshape(block.n_ticks, 6)
+        force = block.force_n_array()
         self.step(force, fresh=True)
 
     def free_run(self, n_ticks: int) -> None:
@@ -207,15 +207,12 @@ class Driver:
         res = out if isinstance(out, Step) else Step(np.asarray(out))
         self.keeper.advanced(n, fresh)
         fa = res.force_applied_n
-        self._pub.put(self._out.encode(m.SensorBlock(
-            schema=S, seq=self.seq, k0=k0, n_ticks=n, n_channels=self.n_channels,
-            volts=np.ascontiguousarray(res.volts, "<f8").tobytes(),
-            force_applied_n=b"" if fa is None else np.ascontiguousarray(fa, "<f8").tobytes(),
+        volts = np.asarray(res.volts, float).reshape(n, self.n_channels)
+        self._pub.put(self._out.encode(m.SensorBlock.of(
+            seq=self.seq, k0=k0, volts=volts, force_applied_n=fa,
             saturated_legs=sat, endstop_legs=res.endstop_legs,
             watchdog_tripped=self.watchdog.tripped, free_running=not fresh,
-            drive_epoch=self.keeper.epoch or 0,
-            accel6_true=b"" if res.accel6_true is None else
-            np.ascontiguousarray(res.accel6_true, "<f8").tobytes())))
+            drive_epoch=self.keeper.epoch or 0, accel6_true=res.accel6_true)))
         self.seq += 1
         self._flag_events(sat, res.endstop_legs, k0)
 
@@ -239,7 +236,7 @@ class Driver:
         """Publish a plant event; its severity is the kind's (rules.EVENT_FIELDS)."""
         severity = EVENT_FIELDS[kind][0]
         self._pub_events.put(self._out.encode(m.Event(
-            schema=S, k=self.keeper.k_next, source="plant", kind=kind, message=message,
+            k=self.keeper.k_next, source="plant", kind=kind, message=message,
             severity=severity, data=data)))  # type: ignore[arg-type]
         if severity != "info":
             log.warning("%s: %s", kind, message)
@@ -278,7 +275,7 @@ class Driver:
 
     def _status(self) -> None:
         self._pub_status.put(self._out.encode(m.PlantStatus(
-            schema=S, k=self.keeper.k_next, free_running=self.free_running,
+            k=self.keeper.k_next, free_running=self.free_running,
             watchdog_tripped=self.watchdog.tripped, blocks_in=self.blocks_in,
             stale_dropped=self.keeper.stale, decode_errors=dict(self.link.decode_errors))))
 

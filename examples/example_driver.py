@@ -66,12 +66,13 @@ class SuspendedTable:
                                range_v=10.0, bits=24, sensitivity_tol_rel=0.002)
                  for c, (p, d) in enumerate(zip(self.pos, self.dirs, strict=True))]
         return m.PlantInfo(
-            schema=m.SCHEMA_VERSION, rig="", kind="example-table", tick_rate_hz=m.TICK_RATE_HZ,
+            rig="", kind="example-table", tick_rate_hz=m.TICK_RATE_HZ,
             channels=chans, limits=m.LegLimits(peak_force_n=100.0, continuous_force_n=40.0,
                                                stroke_m=0.005, max_speed_m_s=0.1),
-            jacobian=self.jac.tobytes(), band_hz=[2.0, 400.0], watchdog_s=0.05,
+            jacobian=m.pack_matrix(self.jac), band_hz=[2.0, 400.0], watchdog_s=0.05,
             rig_toml="# examples/example_driver.py: suspended table, modes 3-4.5 Hz\n",
-            model_m=MASS.tobytes(), model_c=DAMP.tobytes(), model_k=STIFF.tobytes())
+            model_m=m.pack_matrix(MASS), model_c=m.pack_matrix(DAMP),
+            model_k=m.pack_matrix(STIFF))
 
     def step(self, force_n: np.ndarray) -> Step:
         accel = np.empty((force_n.shape[0], 6))

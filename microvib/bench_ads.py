@@ -64,7 +64,7 @@ def _notification_rate(lab: Lab, plc: object, jog_s: float) -> float:
     handles = plc.add_device_notification("GVL_Task.nCycleCount", attr, on_note)  # type: ignore[attr-defined]
     try:
         assert lab.link is not None
-        reply = send_command(lab.link, m.Jog(schema=m.SCHEMA_VERSION, leg=1, freq_hz=20.0,
+        reply = send_command(lab.link, m.Jog(leg=1, freq_hz=20.0,
                                              amplitude_n=1.0, duration_s=jog_s))
         if not reply.ok:
             raise RuntimeError(f"jog refused: {reply.error}")

@@ -38,10 +38,11 @@ from microvib.daq.core.pipeline import Accel6Pipeline
 from microvib.plant_sim.core import info as plant_info_mod
 from microvib.plant_sim.core.linear import frf_model
 from microvib.plant_sim.core.plant import Plant
-from microvib.plant_sim.core.rig import Rig, load_rig
+from microvib.plant_sim.core.rig import Rig
+from microvib.plant_sim.rig_file import load_rig
 from microvib.proto import messages as m
+from microvib.proto.states import Seq
 
-S = m.SCHEMA_VERSION
 FS = m.TICK_RATE_HZ
 
 
@@ -105,10 +106,10 @@ class SimLoop:
         return self.plc.command(cmd, self.k)
 
     def identify(self, method: str) -> Frf:
-        reply = self.command(m.Identify(schema=S, method=method))  # type: ignore[arg-type]
+        reply = self.command(m.Identify(method=method))  # type: ignore[arg-type]
         if not reply.ok:
             raise RuntimeError(reply.error)
-        self.run_until(lambda: self.plc.seq.value != "IDENTIFYING", 20_000)
+        self.run_until(lambda: self.plc.seq != Seq.IDENTIFYING, 20_000)
         if self.plc.frf is None:
             raise RuntimeError(f"identification failed: {self.plc.fault_cause}")
         return self.plc.frf

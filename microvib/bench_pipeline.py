@@ -21,9 +21,8 @@ from pathlib import Path
 from microvib.master_ui.shell.lab import Lab, LabOptions
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
+from microvib.proto.states import ACTIVE, Io, Seq
 from microvib.proto.transport import LatestValue, send_command
-
-S = m.SCHEMA_VERSION
 
 
 def _free_port() -> int:
@@ -43,7 +42,7 @@ def _jog_and_time(lab: Lab, duration_s: float,
 
     def on_status(st: m.ControllerStatus) -> None:
         status.set(st)
-        if st.sequencer_state not in ("RAMP_UP", "RUNNING", "RAMP_DOWN", "IDENTIFYING", "JOGGING"):
+        if st.sequencer_state not in ACTIVE:
             done.set()
 
     sub = lab.link.subscribe(lab.link.keys.controller_status, Codec(m.ControllerStatus),
@@ -51,11 +50,11 @@ def _jog_and_time(lab: Lab, duration_s: float,
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:  # the I/O comes up to OP once blocks flow
         st = status.get()
-        if st is not None and st.io_state == "OP":
+        if st is not None and st.io_state == Io.OP:
             break
         time.sleep(0.05)
     time.sleep(1.0)  # let start-up transients (first blocks, JIT caches) pass
-    reply = send_command(lab.link, m.Jog(schema=S, leg=1, freq_hz=20.0, amplitude_n=1.0,
+    reply = send_command(lab.link, m.Jog(leg=1, freq_hz=20.0, amplitude_n=1.0,
                                          duration_s=duration_s))
     if not reply.ok:
         raise RuntimeError(f"jog refused: {reply.error}")
@@ -97,7 +96,7 @@ def realtime_lateness(duration_s: float) -> dict[str, float]:
         "realtime_overrun_fraction": task.exceed_count / max(task.cycle_count, 1),
         "realtime_slip_count": float(task.slip_count),
         "realtime_slipped_s": task.slipped_ms / 1e3,
-        "realtime_completed": float(st.sequencer_state == "IDLE"),  # 0: the jog aborted
+        "realtime_completed": float(st.sequencer_state == Seq.IDLE),  # 0: the jog aborted
     }
 
 

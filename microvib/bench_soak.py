@@ -25,11 +25,10 @@ from microvib.master_ui.shell.net import free_port, unique_rig_key
 from microvib.polling import wait_for
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
+from microvib.proto.states import ACTIVE, Io
 from microvib.proto.transport import LatestValue, send_command
 
-S = m.SCHEMA_VERSION
 SERVICES = ("plant", "daq", "controller", "ui")
-BUSY = ("IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN", "JOGGING")
 
 
 def rss_mb(pid: int) -> float:
@@ -72,10 +71,10 @@ def _lost(ctl: m.ControllerStatus, plant: m.PlantStatus, daq: m.DaqStatus
 
 def _recorded(recordings: Path) -> tuple[int, int]:
     """(accel6 ticks, gap rows) over the run files written."""
-    from microvib.daq.shell import reader
+    from microvib.proto import runfile
 
     ticks = gaps = 0
-    for run in reader.list_runs(recordings):
+    for run in runfile.list_runs(recordings):
         ticks += run.ticks
         gaps += run.gaps
     return ticks, gaps
@@ -101,9 +100,9 @@ def soak(emulated_s: float) -> dict[str, float]:
 
 def _run(lab: Lab, st: _Statuses, emulated_s: float) -> dict[str, float]:
     assert lab.link is not None
-    wait_for(lambda: (s := st.ctl.get()) is not None and s.io_state == "OP"
-             and s.sequencer_state not in BUSY, 60, "controller in OP", poll_s=0.1)
-    reply = send_command(lab.link, m.Jog(schema=S, leg=3, freq_hz=20.0, amplitude_n=2.0,
+    wait_for(lambda: (s := st.ctl.get()) is not None and s.io_state == Io.OP
+             and s.sequencer_state not in ACTIVE, 60, "controller in OP", poll_s=0.1)
+    reply = send_command(lab.link, m.Jog(leg=3, freq_hz=20.0, amplitude_n=2.0,
                                          duration_s=emulated_s))
     if not reply.ok:
         raise RuntimeError(f"soak: jog refused: {reply.error}")
@@ -114,7 +113,7 @@ def _run(lab: Lab, st: _Statuses, emulated_s: float) -> dict[str, float]:
     settle = max(n_ticks // 10, 30 * m.TICK_RATE_HZ)  # buffers, caches, compiled code
     wait_for(lambda: st.ctl.get().k >= k0 + settle, timeout, "the baseline", poll_s=0.1)
     base = {name: rss_mb(pid) for name, pid in pids.items()}
-    wait_for(lambda: (s := st.ctl.get()).k >= k0 + n_ticks and s.sequencer_state not in BUSY,
+    wait_for(lambda: (s := st.ctl.get()).k >= k0 + n_ticks and s.sequencer_state not in ACTIVE,
              timeout, "the end of the run", poll_s=0.5)
     wall = time.monotonic() - t0
     growth = {name: rss_mb(pid) - base[name] for name, pid in pids.items()}

@@ -41,7 +41,7 @@ def _cpu_s(pid: int | None = None) -> float:
 
 def _worker(role: str, endpoint: str, rig: str, n: int) -> None:
     """One side of the hop, in its own process: prints 'ready', then its CPU as JSON."""
-    from microvib.credentials import link_settings
+    from microvib.proto.settings import link_settings
     from microvib.proto.transport import Link
 
     link = Link(link_settings(role, rig, [endpoint]), role)

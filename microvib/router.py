@@ -16,34 +16,17 @@ import json
 import logging
 import os
 import signal
-import socket
 import sys
 import threading
 from pathlib import Path
 
 import zenoh
 
-from microvib import credentials as cr
+from microvib.master_ui.shell.net import check_port_free
+from microvib.proto import credentials as cr
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "router.json5"
 log = logging.getLogger("microvib.router")
-
-
-def endpoint_port(endpoint: str) -> tuple[str, int]:
-    """('127.0.0.1', 7447) from 'tcp/127.0.0.1:7447'."""
-    host, _, port = endpoint.partition("/")[2].rpartition(":")
-    return host.strip("[]"), int(port)
-
-
-def check_port_free(endpoint: str) -> None:
-    """Raise OSError with a clear message when the router's TCP port is already taken."""
-    host, port = endpoint_port(endpoint)
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind((host, port))
-        except OSError as exc:
-            raise OSError(f"router endpoint {endpoint}: port {port} on {host} is busy "
-                          f"({exc.strerror}); choose another with --port") from None
 
 
 def dictionary_path(conf: zenoh.Config, config_file: Path, override: str | Path | None

@@ -39,7 +39,8 @@ from microvib.master_ui.shell.runner import Outcome, TestRunner
 from microvib.plant_sim.core import toml_out
 from microvib.plant_sim.core.linear import frf_model
 from microvib.plant_sim.core.modes import modes
-from microvib.plant_sim.core.rig import BUNDLED_DIR, Rig, _home_jacobian, load_rig
+from microvib.plant_sim.core.rig import Rig, _home_jacobian
+from microvib.plant_sim.rig_file import BUNDLED_DIR, load_rig
 from microvib.polling import wait_for
 from microvib.proto import messages as m
 from microvib.proto.testspec import parse_spec

@@ -4,7 +4,7 @@ This package is the only thing the four services share. A hardware driver that r
 `plant_sim` implements what `proto/README.md` describes and nothing else.
 """
 
-from microvib.proto.codec import ProtoError, decode, encode, pack_array, unpack_array
+from microvib.proto.codec import ProtoError, decode, encode
 from microvib.proto.messages import SCHEMA_VERSION
 
-__all__ = ["SCHEMA_VERSION", "ProtoError", "decode", "encode", "pack_array", "unpack_array"]
+__all__ = ["SCHEMA_VERSION", "ProtoError", "decode", "encode"]

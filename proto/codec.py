@@ -10,33 +10,11 @@ from __future__ import annotations
 from typing import Any, Generic, TypeVar
 
 import msgspec
-import numpy as np
 
 from microvib.proto import messages as m
+from microvib.proto.arrays import ProtoError
 
 T = TypeVar("T")
-
-_F64 = np.dtype("<f8")
-
-
-class ProtoError(ValueError):
-    """A payload that is not a valid message: garbage, wrong version, wrong array size."""
-
-
-def pack_array(a: np.ndarray) -> bytes:
-    """A float array as raw little-endian float64 bytes, row-major."""
-    return np.ascontiguousarray(a, dtype=_F64).tobytes()
-
-
-def unpack_array(data: bytes, shape: tuple[int, ...], what: str = "array") -> np.ndarray:
-    """Raw float64 bytes back to an array of `shape` (read-only view, no copy).
-
-    Raises ProtoError when the byte count does not match the shape.
-    """
-    expected = 8 * int(np.prod(shape))
-    if len(data) != expected:
-        raise ProtoError(f"{what}: {len(data)} bytes, expected {expected} for shape {shape}")
-    return np.frombuffer(data, dtype=_F64).reshape(shape)
 
 
 class Codec(Generic[T]):
@@ -45,7 +23,6 @@ class Codec(Generic[T]):
     def __init__(self, type_: Any) -> None:
         self._decoder = msgspec.msgpack.Decoder(type_)
         self._encoder = msgspec.msgpack.Encoder()
-        self._buffer = bytearray()
 
     def encode(self, msg: Any) -> bytes:
         return self._encoder.encode(msg)

@@ -4,10 +4,13 @@ Conventions (see proto/README.md for the full contract):
 - Time is the controller's tick counter k (int64); fs = TICK_RATE_HZ, t = k / fs. Block
   messages carry `k0` (first tick) and `n_ticks` (B); a block covers ticks [k0, k0 + B).
 - Sample arrays travel as raw little-endian float64 bytes, row-major, with their shape given
-  by the message's integer fields (never as lists: lists cost ten times more to code).
+  by the message's integer fields (never as lists: lists cost ten times more to code). Build
+  a block with its `of(...)` constructor from arrays and read it with its `*_array()`
+  accessors; nothing else touches the bytes (proto/arrays.py).
 - SI units inside: N, m, s, m/s^2, rad/s^2, V. Operator units (mg, mrad/s^2) never travel.
-- Every message has `schema` (must equal SCHEMA_VERSION) and a tag; each topic carries one
-  closed union, decoded once with a Decoder built at start-up.
+- Every message has `schema` (must equal SCHEMA_VERSION; the default when building one) and
+  a tag; each topic carries one closed union, decoded once with a Decoder built at start-up.
+- States travel as their names; they decode to the enums of proto/states.py.
 - Evolution: new fields are appended with defaults; removing or retyping one bumps
   SCHEMA_VERSION.
 """
@@ -17,7 +20,11 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import msgspec
+import numpy as np
 from msgspec import Meta, Struct
+
+from microvib.proto.arrays import pack, view
+from microvib.proto.states import Io, Runtime, Seq
 
 SCHEMA_VERSION = 1
 TICK_RATE_HZ = 5000
@@ -31,10 +38,10 @@ BlockTicks = Annotated[int, Meta(ge=1, le=50_000)]
 Vec3 = Annotated[list[float], Meta(min_length=3, max_length=3)]
 
 
-class _Msg(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type"):
+class _Msg(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type", kw_only=True):
     """Base of every wire message: the tag names the type, `schema` the contract version."""
 
-    schema: int
+    schema: int = SCHEMA_VERSION
 
 
 # --- the control loop: controller -> plant -> daq -> controller -----------------------------
@@ -58,6 +65,17 @@ class DriveBlock(_Msg, tag="drive"):
     n_ticks: BlockTicks
     force_n: bytes
     realtime: bool = False
+
+    @classmethod
+    def of(cls, *, seq: int, epoch: int, k0: int, force_n: np.ndarray,
+           realtime: bool = False) -> DriveBlock:
+        """A block from its forces, (n_ticks, 6) N."""
+        return cls(seq=seq, epoch=epoch, k0=k0, n_ticks=len(force_n),
+                   force_n=pack(force_n, (len(force_n), N_LEGS), "force_n"), realtime=realtime)
+
+    def force_n_array(self) -> np.ndarray:
+        """(n_ticks, 6) leg forces, N (read-only)."""
+        return view(self.force_n, (self.n_ticks, N_LEGS), "force_n")
 
 
 class SensorBlock(_Msg, tag="sensors"):
@@ -86,6 +104,38 @@ class SensorBlock(_Msg, tag="sensors"):
     drive_epoch: NonNegInt = 0
     accel6_true: bytes = b""
 
+    @classmethod
+    def of(cls, *, seq: int, k0: int, volts: np.ndarray,
+           force_applied_n: np.ndarray | None = None, accel6_true: np.ndarray | None = None,
+           saturated_legs: int = 0, endstop_legs: int = 0, watchdog_tripped: bool = False,
+           free_running: bool = False, drive_epoch: int = 0) -> SensorBlock:
+        """A block from its channels, (n_ticks, n_channels) V, and the optional arrays."""
+        n, c = np.shape(volts)
+        return cls(seq=seq, k0=k0, n_ticks=n, n_channels=c, volts=pack(volts, (n, c), "volts"),
+                   force_applied_n=b"" if force_applied_n is None
+                   else pack(force_applied_n, (n, N_LEGS), "force_applied_n"),
+                   accel6_true=b"" if accel6_true is None
+                   else pack(accel6_true, (n, N_DOF), "accel6_true"),
+                   saturated_legs=saturated_legs, endstop_legs=endstop_legs,
+                   watchdog_tripped=watchdog_tripped, free_running=free_running,
+                   drive_epoch=drive_epoch)
+
+    def volts_array(self) -> np.ndarray:
+        """(n_ticks, n_channels) channel voltages, V (read-only)."""
+        return view(self.volts, (self.n_ticks, self.n_channels), "volts")
+
+    def force_applied_n_array(self) -> np.ndarray | None:
+        """(n_ticks, 6) applied leg forces, N, or None when the plant does not report them."""
+        if not self.force_applied_n:
+            return None
+        return view(self.force_applied_n, (self.n_ticks, N_LEGS), "force_applied_n")
+
+    def accel6_true_array(self) -> np.ndarray | None:
+        """(n_ticks, 6) true acceleration at O, platform axes, SI; None from hardware."""
+        if not self.accel6_true:
+            return None
+        return view(self.accel6_true, (self.n_ticks, N_DOF), "accel6_true")
+
 
 class Accel6Block(_Msg, tag="accel6"):
     """6-DOF acceleration at O for ticks [k0, k0 + n_ticks). Published by the DAQ.
@@ -102,6 +152,20 @@ class Accel6Block(_Msg, tag="accel6"):
     excluded_channels: list[int] = []
     cond: float = 0.0
     source_seq: NonNegInt = 0
+
+    @classmethod
+    def of(cls, *, seq: int, k0: int, accel: np.ndarray, valid: bool = True,
+           excluded_channels: list[int] | None = None, cond: float = 0.0,
+           source_seq: int = 0) -> Accel6Block:
+        """A block from its 6-DOF acceleration, (n_ticks, 6) SI."""
+        return cls(seq=seq, k0=k0, n_ticks=len(accel),
+                   accel=pack(accel, (len(accel), N_DOF), "accel"), valid=valid,
+                   excluded_channels=list(excluded_channels or []), cond=cond,
+                   source_seq=source_seq)
+
+    def accel_array(self) -> np.ndarray:
+        """(n_ticks, 6) acceleration at O, SI (read-only)."""
+        return view(self.accel, (self.n_ticks, N_DOF), "accel")
 
 
 # --- plant description (queryable plant/info) ----------------------------------------------
@@ -179,6 +243,23 @@ class PlantInfo(_Msg, tag="plant_info"):
     model_c: bytes = b""
     model_k: bytes = b""
 
+    def jacobian_array(self) -> np.ndarray:
+        """(6, 6) leg-rate-per-pose-rate Jacobian at home (read-only)."""
+        return view(self.jacobian, (N_LEGS, N_DOF), "jacobian")
+
+    def model_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(M, C, K), each (6, 6) in pose coordinates about O, or None when unknown."""
+        if not (self.model_m and self.model_c and self.model_k):
+            return None
+        return (view(self.model_m, (N_DOF, N_DOF), "model_m"),
+                view(self.model_c, (N_DOF, N_DOF), "model_c"),
+                view(self.model_k, (N_DOF, N_DOF), "model_k"))
+
+
+def pack_matrix(a: np.ndarray) -> bytes:
+    """A (6, 6) matrix of PlantInfo (jacobian, model_m/c/k) as its wire bytes."""
+    return pack(a, (N_DOF, N_DOF), "matrix")
+
 
 class PlantStatus(_Msg, tag="plant_status"):
     """Plant health, ~5 Hz wall: its tick, watchdog, counters (blocks in, stale drive blocks
@@ -227,6 +308,15 @@ class SpectrumMsg(_Msg, tag="spectrum"):
     window: str
     amplitude: bytes
 
+    @classmethod
+    def of(cls, *, k_end: int, df_hz: float, window: str, amplitude: np.ndarray) -> SpectrumMsg:
+        return cls(k_end=k_end, df_hz=df_hz, n_bins=len(amplitude), window=window,
+                   amplitude=pack(amplitude, (len(amplitude), N_DOF), "amplitude"))
+
+    def amplitude_array(self) -> np.ndarray:
+        """(n_bins, 6) peak amplitudes, SI (read-only)."""
+        return view(self.amplitude, (self.n_bins, N_DOF), "amplitude")
+
 
 class StreamMsg(_Msg, tag="stream"):
     """Decimated accel6 time stream for live plots: float64 (n, 6) at tick_rate/decimation."""
@@ -235,6 +325,15 @@ class StreamMsg(_Msg, tag="stream"):
     decimation: int
     n: int
     accel: bytes
+
+    @classmethod
+    def of(cls, *, k0: int, decimation: int, accel: np.ndarray) -> StreamMsg:
+        return cls(k0=k0, decimation=decimation, n=len(accel),
+                   accel=pack(accel, (len(accel), N_DOF), "accel"))
+
+    def accel_array(self) -> np.ndarray:
+        """(n, 6) decimated acceleration at O, SI (read-only)."""
+        return view(self.accel, (self.n, N_DOF), "accel")
 
 
 class DaqStatus(_Msg, tag="daq_status"):
@@ -273,9 +372,9 @@ class ControllerStatus(_Msg, tag="controller_status"):
     k: int
     pace: str
     block_ticks: int
-    runtime_state: str
-    io_state: str
-    sequencer_state: str
+    runtime_state: Runtime
+    io_state: Io
+    sequencer_state: Seq
     test_name: str
     phase: str
     progress: float
@@ -333,6 +432,37 @@ class FrfMsg(_Msg, tag="frf"):
     emulated_s: float = 0.0
     plant_id: str = ""
 
+    @classmethod
+    def of(cls, *, run_uid: str, method: str, freqs_hz: np.ndarray | list[float],
+           h: np.ndarray, cond: np.ndarray, coherence: np.ndarray | None = None,
+           emulated_s: float = 0.0, plant_id: str = "") -> FrfMsg:
+        """An FRF set from H (n_freq, 6, 6) complex, cond (n_freq,), coherence or None."""
+        n = len(freqs_hz)
+        shape = (n, N_DOF, N_LEGS)
+        return cls(run_uid=run_uid, method=method,
+                   freqs_hz=[float(f) for f in freqs_hz],
+                   h_re=pack(np.real(h), shape, "h_re"), h_im=pack(np.imag(h), shape, "h_im"),
+                   cond=pack(cond, (n,), "cond"),
+                   coherence=b"" if coherence is None else pack(coherence, shape, "coherence"),
+                   emulated_s=emulated_s, plant_id=plant_id)
+
+    def h_array(self) -> np.ndarray:
+        """(n_freq, 6, 6) complex H, DOF i per unit force on leg j, SI per N (a new array)."""
+        shape = (len(self.freqs_hz), N_DOF, N_LEGS)
+        h = np.empty(shape, complex)
+        h.real, h.imag = view(self.h_re, shape, "h_re"), view(self.h_im, shape, "h_im")
+        return h
+
+    def cond_array(self) -> np.ndarray:
+        """(n_freq,) condition numbers (read-only)."""
+        return view(self.cond, (len(self.freqs_hz),), "cond")
+
+    def coherence_array(self) -> np.ndarray | None:
+        """(n_freq, 6, 6) coherence, or None when not estimated (read-only)."""
+        if not self.coherence:
+            return None
+        return view(self.coherence, (len(self.freqs_hz), N_DOF, N_LEGS), "coherence")
+
 
 class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     """The measured result of one axis at one line, SI units (m/s^2 or rad/s^2, peak).
@@ -384,8 +514,8 @@ LINE_STATUSES = ("pass", "uncertain", "alarm", "abort")  # in rising severity
 # --- commands on controller/cmd (a queryable) ----------------------------------------------
 
 
-class _Cmd(Struct, frozen=True, forbid_unknown_fields=True, tag_field="cmd"):
-    schema: int
+class _Cmd(Struct, frozen=True, forbid_unknown_fields=True, tag_field="cmd", kw_only=True):
+    schema: int = SCHEMA_VERSION
 
 
 class LoadTest(_Cmd, tag="load_test"):
@@ -465,11 +595,12 @@ Command = (
 )
 
 
-class CmdReply(Struct, frozen=True, forbid_unknown_fields=True):
+class CmdReply(Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
     """The answer to every command. On refusal ok is False, `error` says why and `field`
-    names the offending field (dotted path) when one is to blame."""
+    names the offending field (dotted path) when one is to blame. `state` is the sequencer
+    state's name after the command ("SHUTDOWN" once the controller is ending)."""
 
-    schema: int
+    schema: int = SCHEMA_VERSION
     ok: bool
     state: str = ""
     error: str = ""

@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from microvib.proto.credentials import dev_passwords, load
 from microvib.proto.keys import check_rig_name
 
 M = TypeVar("M", bound=BaseModel)
@@ -75,8 +76,6 @@ class LinkSettings(Frozen):
     def _no_dev_password_in_production(self) -> LinkSettings:
         if not self.production:
             return self
-        from microvib.credentials import dev_passwords  # (it imports this module)
-
         creds = self.credentials()
         if creds is not None and creds[1] in dev_passwords():
             raise ValueError(f"password: production mode refuses the bundled development "
@@ -160,3 +159,11 @@ def load_settings(model: type[M], path: str | Path | None, env_prefix: str,
         return model.model_validate(data)
     except ValidationError as exc:
         raise SettingsError(format_validation_error(exc, str(path or env_prefix))) from None
+
+
+def link_settings(role: str, rig: str, connect: list[str],
+                  creds: Mapping[str, str] | None = None, **kw: object) -> LinkSettings:
+    """LinkSettings authenticated as `role` (default: the lab's credentials file)."""
+    creds = load()[1] if creds is None else creds
+    return LinkSettings(rig=rig, connect=connect, user=role, password=creds[role],
+                        **kw)  # type: ignore[arg-type]

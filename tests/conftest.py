@@ -14,7 +14,10 @@ from pathlib import Path
 
 import pytest
 
+from microvib.plant_sim.shell import numba_cache
 from microvib.polling import wait_for  # tests import it from here too
+
+numba_cache.check()  # as the plant's entry point does, before tests load its kernels
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -4,9 +4,10 @@ import threading
 
 import numpy as np
 
-from microvib.credentials import link_settings
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec
+from microvib.proto.settings import link_settings
 from microvib.proto.transport import Link
 
 
@@ -23,8 +24,8 @@ def test_two_links_exchange_through_router(router: str, rig_name: str) -> None:
 
         b.subscribe(a.keys.drive, codec, on_drive)
         pub = a.publisher(a.keys.drive)
-        block = m.DriveBlock(schema=m.SCHEMA_VERSION, seq=0, epoch=0, k0=0, n_ticks=2,
-                             force_n=pack_array(np.ones((2, 6))))
+        block = m.DriveBlock(seq=0, epoch=0, k0=0, n_ticks=2,
+                             force_n=pack(np.ones((2, 6))))
         for _ in range(50):  # bounded: the subscription may take a moment to propagate
             pub.put(codec.encode(block))
             if done.wait(0.1):
@@ -46,7 +47,7 @@ def test_plant_info_model_arrays_are_size_checked() -> None:
     codec = Codec(m.PlantInfo)
     limits = m.LegLimits(peak_force_n=45.0, continuous_force_n=16.0, stroke_m=0.002,
                          max_speed_m_s=0.05)
-    info = m.PlantInfo(schema=m.SCHEMA_VERSION, rig="r", kind="k", tick_rate_hz=5000,
+    info = m.PlantInfo(rig="r", kind="k", tick_rate_hz=5000,
                        channels=[], limits=limits, jacobian=bytes(8 * 36),
                        band_hz=[5.0, 300.0], watchdog_s=0.1, model_k=bytes(8 * 35))
     with pytest.raises(ProtoError, match="model_k"):

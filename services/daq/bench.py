@@ -26,10 +26,8 @@ import numpy as np
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.pipeline import Accel6Pipeline
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto.codec import Codec
 from microvib.proto.keys import Keys
-
-S = m.SCHEMA_VERSION
 
 
 def _channels() -> list[m.ChannelInfo]:
@@ -47,11 +45,11 @@ def _channels() -> list[m.ChannelInfo]:
 
 
 def _info() -> m.PlantInfo:
-    return m.PlantInfo(schema=S, rig="bench", kind="bench", tick_rate_hz=m.TICK_RATE_HZ,
+    return m.PlantInfo(rig="bench", kind="bench", tick_rate_hz=m.TICK_RATE_HZ,
                        channels=_channels(),
                        limits=m.LegLimits(peak_force_n=45, continuous_force_n=16,
                                           stroke_m=2e-3, max_speed_m_s=0.015),
-                       jacobian=pack_array(np.eye(6)), band_hz=[5.0, 300.0], watchdog_s=0.1)
+                       jacobian=m.pack_matrix(np.eye(6)), band_hz=[5.0, 300.0], watchdog_s=0.1)
 
 
 def _volts(n: int, seed: int = 0) -> np.ndarray:
@@ -111,20 +109,18 @@ def _service(tmp: str) -> Any:
 def _service_us(n: int, record: bool) -> tuple[float, float]:
     enc, dec = Codec(object), Codec(m.SensorBlock)
     volts = _volts(250)
-    force = pack_array(np.full((250, 6), 0.3))
+    force = np.full((250, 6), 0.3)
     with tempfile.TemporaryDirectory() as tmp:
         svc = _service(tmp)
         if record:
-            svc.on_run(m.RunDoc(schema=S, kind="start", run_uid="bench", k=0,
+            svc.on_run(m.RunDoc(kind="start", run_uid="bench", k=0,
                                 test_name="bench", metadata={"lines_hz": [20.0, 150.0, 300.0]}))
 
         def one(i: int) -> None:
-            payload = enc.encode(m.SensorBlock(schema=S, seq=i, k0=i * 250, n_ticks=250,
-                                               n_channels=12, volts=pack_array(volts)))
+            payload = enc.encode(m.SensorBlock.of(seq=i, k0=i * 250, volts=volts))
             svc.on_sensors(dec.decode(payload))
             if record:
-                svc.on_drive(m.DriveBlock(schema=S, seq=i, epoch=1, k0=i * 250, n_ticks=250,
-                                          force_n=force))
+                svc.on_drive(m.DriveBlock.of(seq=i, epoch=1, k0=i * 250, force_n=force))
                 if i % 1000 == 0:
                     svc.tick(now_s=float(i))  # a flush every 1000 blocks: every 0.5 s of
                     # wall time (the default flush interval) at the lab's 2000 blocks/s

@@ -16,7 +16,7 @@ import os
 import sys
 
 from microvib.daq.shell.export import ExportError, export_csv, export_uff58
-from microvib.daq.shell.reader import RunFileError, find_run, list_runs
+from microvib.proto.runfile import RunFileError, find_run, list_runs
 
 
 def _default_dir() -> str:

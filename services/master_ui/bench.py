@@ -17,7 +17,6 @@ import numpy as np
 from microvib.master_ui.core.live import envelope, reduce_spectrum
 from microvib.master_ui.core.validation import FrfTable, validate
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
 from microvib.proto.testspec import load_tests
 
 
@@ -32,11 +31,11 @@ def _timed(fn, n: int) -> float:
 def _plant_info() -> m.PlantInfo:
     ch = [m.ChannelInfo(name="A", position_m=[0.0, 0.0, 0.0], direction=[1.0, 0.0, 0.0],
                         sensitivity_v_per_m_s2=0.1, range_v=10.0, bits=24)]
-    return m.PlantInfo(schema=m.SCHEMA_VERSION, rig="bench", kind="sim", tick_rate_hz=5000,
+    return m.PlantInfo(rig="bench", kind="sim", tick_rate_hz=5000,
                        channels=ch, limits=m.LegLimits(peak_force_n=45.0,
                                                        continuous_force_n=16.0,
                                                        stroke_m=0.002, max_speed_m_s=0.05),
-                       jacobian=pack_array(np.eye(6)), band_hz=[5.0, 300.0], watchdog_s=0.1)
+                       jacobian=m.pack_matrix(np.eye(6)), band_hz=[5.0, 300.0], watchdog_s=0.1)
 
 
 def _e2e_table5() -> dict[str, float]:

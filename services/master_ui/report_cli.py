@@ -12,8 +12,9 @@ import os
 import sys
 from pathlib import Path
 
-from microvib.master_ui.recording import RecordingError, find_recording, load_recording
 from microvib.master_ui.report import render_html
+from microvib.master_ui.report_data import load_recording
+from microvib.proto.runfile import RunFileError, find_run
 
 
 def parse_args(argv: list[str]) -> argparse.Namespace:
@@ -35,9 +36,9 @@ def command(name: str, argv: list[str]) -> int:
     runs = []
     for ref in args.runs:
         try:
-            path = find_recording(ref, args.recordings_dir)
+            path = find_run(ref, args.recordings_dir)
             runs.append(load_recording(path))
-        except (RecordingError, OSError, KeyError, ValueError) as exc:
+        except (RunFileError, OSError, KeyError, ValueError) as exc:
             print(f"microvib report: {exc}", file=sys.stderr)
             return 2
     title = args.title or ("microvib report: " + ", ".join(r.test for r in runs[:3])

@@ -14,6 +14,10 @@ import os
 import signal
 import sys
 
+from microvib.plant_sim.shell import numba_cache
+
+numba_cache.check()  # before any kernel of the core loads its on-disk cache
+
 
 def _parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib-plant", description=__doc__,
@@ -33,7 +37,7 @@ def _warmup() -> int:
     import numpy as np
 
     from microvib.plant_sim.core.plant import KINDS, Plant
-    from microvib.plant_sim.core.rig import load_rig
+    from microvib.plant_sim.rig_file import load_rig
 
     rig = load_rig(None)
     for kind in KINDS:
@@ -49,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s plant %(levelname)s %(message)s")
     if args.warmup:
         return _warmup()
-    from microvib.plant_sim.core.rig import RigError, load_rig
+    from microvib.plant_sim.core.rig import RigError
+    from microvib.plant_sim.rig_file import load_rig
     from microvib.plant_sim.shell.service import PlantService, PlantSettings
     from microvib.proto.settings import SettingsError, load_settings
 

@@ -24,7 +24,7 @@ from scipy.integrate import solve_ivp
 
 from microvib.plant_sim.core import dynamics as dyn
 from microvib.plant_sim.core.plant import Plant
-from microvib.plant_sim.core.rig import load_rig
+from microvib.plant_sim.rig_file import load_rig
 
 B = 250
 
@@ -129,9 +129,10 @@ def service_rtf(model: str, block_ticks: int = B, n_blocks: int = 400, window: i
     import sys
     import threading
 
-    from microvib.credentials import link_settings, role_env
     from microvib.proto import messages as m
-    from microvib.proto.codec import Codec, pack_array
+    from microvib.proto.codec import Codec
+    from microvib.proto.credentials import role_env
+    from microvib.proto.settings import link_settings
     from microvib.proto.transport import Link, query
 
     with socket.socket() as s:
@@ -172,15 +173,15 @@ def service_rtf(model: str, block_ticks: int = B, n_blocks: int = 400, window: i
                 except TimeoutError:
                     time.sleep(0.1)
             pub, codec = link.publisher(link.keys.drive), Codec(m.DriveBlock)
-            force = pack_array(np.random.default_rng(0).standard_normal((block_ticks, 6)))
+            force = np.random.default_rng(0).standard_normal((block_ticks, 6))
             warm = 20
             for n in range(n_blocks + warm):
                 if n == warm:
                     wait_for(warm)
                     t0 = time.perf_counter()
                 wait_for(n - window + 1)  # credit: at most `window` blocks in flight
-                pub.put(codec.encode(m.DriveBlock(schema=1, seq=n, epoch=1, k0=n * block_ticks,
-                                                  n_ticks=block_ticks, force_n=force)))
+                pub.put(codec.encode(m.DriveBlock.of(seq=n, epoch=1, k0=n * block_ticks,
+                                                     force_n=force)))
             wait_for(n_blocks + warm)
             wall = time.perf_counter() - t0
         return n_blocks * block_ticks / m.TICK_RATE_HZ / wall

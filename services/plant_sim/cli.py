@@ -20,7 +20,8 @@ import sys
 
 import numpy as np
 
-from microvib.plant_sim.core.rig import Rig, RigError, load_rig, rig_to_toml
+from microvib.plant_sim.core.rig import Rig, RigError, rig_to_toml
+from microvib.plant_sim.rig_file import load_rig
 from microvib.proto.messages import AXES
 
 DEFAULT_FREQS_HZ = (5.0, 10.0, 20.0, 50.0, 100.0, 150.0, 200.0, 300.0)

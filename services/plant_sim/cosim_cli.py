@@ -15,7 +15,8 @@ import json
 import sys
 
 from microvib.plant_sim.core.cosim import CosimLine, CosimSettings, run_table2
-from microvib.plant_sim.core.rig import RigError, load_rig
+from microvib.plant_sim.core.rig import RigError
+from microvib.plant_sim.rig_file import load_rig
 from microvib.proto.messages import AXES
 
 ENGINES = ("plant", "mujoco")

@@ -21,14 +21,13 @@ from microvib.ads.shell.settings import AccessPolicy
 from microvib.proto import messages as m
 from microvib.proto.testspec import load_tests
 
-S = m.SCHEMA_VERSION
 SERVER_NET_ID = "127.0.0.1.1.1"
 CLIENT_NET_ID = "127.0.0.1.1.1"
 
 
 def status(seq: str = "IDLE", k: int = 0, cycles: int = 0, runtime: str = "RUN"
            ) -> m.ControllerStatus:
-    return m.ControllerStatus(schema=S, k=k, pace="fast", block_ticks=250,
+    return m.ControllerStatus(k=k, pace="fast", block_ticks=250,
                               runtime_state=runtime, io_state="OP", sequencer_state=seq,
                               test_name="", phase="", progress=0.0,
                               task=m.TaskInfo(cycle_count=cycles, last_exec_us=1.0,
@@ -45,7 +44,7 @@ class FakeController:
 
     def __call__(self, cmd: Any) -> m.CmdReply:
         self.sent.append(cmd)
-        ok = m.CmdReply(schema=S, ok=True, state=self.state)
+        ok = m.CmdReply(ok=True, state=self.state)
         match cmd:
             case m.LoadTest():
                 if self.state not in ("IDLE", "READY", "DONE", "ABORTED"):
@@ -56,7 +55,7 @@ class FakeController:
                 if not self.loaded:
                     return self._no("no test loaded", "spec")
                 self.state = "IDENTIFYING" if isinstance(cmd, m.Identify) else "RUNNING"
-                return m.CmdReply(schema=S, ok=True, state=self.state, data={"run_uid": "u1"})
+                return m.CmdReply(ok=True, state=self.state, data={"run_uid": "u1"})
             case m.Stop() | m.Abort():
                 if self.state not in ("IDENTIFYING", "RUNNING"):
                     return self._no(f"nothing to stop (sequencer {self.state})")
@@ -68,7 +67,7 @@ class FakeController:
         return self._no("unexpected")
 
     def _no(self, why: str, fld: str = "") -> m.CmdReply:
-        return m.CmdReply(schema=S, ok=False, state=self.state, error=why, field=fld)
+        return m.CmdReply(ok=False, state=self.state, error=why, field=fld)
 
 
 @dataclass

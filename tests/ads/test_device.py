@@ -32,7 +32,6 @@ from tests.ads.helpers import rd, rw, status, wr
 
 NET = ams.net_id_bytes("127.0.0.1.1.1")
 CLIENT = (ams.net_id_bytes("127.0.0.1.1.1"), 30000)
-S = m.SCHEMA_VERSION
 
 
 def _device(alive_at: float | None = 0.0) -> Device:
@@ -152,7 +151,7 @@ def test_a_rising_edge_is_a_command_answered_with_the_verdict() -> None:
     p = _ask(s, Cmd.WRITE, wr(VALBYHND, bit, b"\x01"))
     assert isinstance(p, Pending) and isinstance(p.command, m.LoadTest)
     assert p.spec is not None and p.spec.name == "table5"
-    ok = s.complete(p, m.CmdReply(schema=S, ok=True))
+    ok = s.complete(p, m.CmdReply(ok=True))
     assert struct.unpack_from("<I", ams.parse_header(ok[6:])[1])[0] == 0
     assert dev.table.get("GVL_Cmd.bLoad") is True and dev.table.get("GVL_Test.nLines") == 3
     # TRUE over TRUE fires nothing; FALSE re-arms
@@ -161,7 +160,7 @@ def test_a_rising_edge_is_a_command_answered_with_the_verdict() -> None:
     start = _handle(s, "GVL_Cmd.bStart")
     p = _ask(s, Cmd.WRITE, wr(VALBYHND, start, b"\x01"))
     assert isinstance(p, Pending)
-    no = s.complete(p, m.CmdReply(schema=S, ok=False, error="sequencer RUNNING: no"))
+    no = s.complete(p, m.CmdReply(ok=False, error="sequencer RUNNING: no"))
     assert struct.unpack_from("<I", ams.parse_header(no[6:])[1])[0] == Err.INVALID_STATE
     assert dev.table.get("GVL_Cmd.bStart") is False  # refused: nothing changed
     assert dev.table.get("GVL_Cmd.sLastCmdError") == "sequencer RUNNING: no"
@@ -208,7 +207,7 @@ def test_results_and_frf_land_in_their_arrays() -> None:
     lines = [m.LineResult(axis=a, freq_hz=f, target=1.0, actual=1.0 + i, phase_rad=0.0,
                           error_pct=0.5, offaxis_pct=0.0, status="pass" if a != "z" else "alarm")
              for f in (20.0, 150.0) for i, a in enumerate(m.AXES)]
-    image.apply_results(table, m.ResultsMsg(schema=S, run_uid="u", test_name="t", k=0,
+    image.apply_results(table, m.ResultsMsg(run_uid="u", test_name="t", k=0,
                                             iteration=0, lines=lines, status="alarm"))
     actual = np.array(table.get("GVL_Result.aActual")).reshape(16, 6)
     assert actual[1, 5] == 6.0 and actual[2, 0] == 0.0
@@ -216,7 +215,7 @@ def test_results_and_frf_land_in_their_arrays() -> None:
     assert st[0, 2] == 2 and st[0, 0] == 0 and st[2, 0] == -1
     assert table.get("GVL_Result.nLines") == 2 and table.get("GVL_Result.nCount") == 1
     h = np.arange(2 * 36, dtype="<f8")
-    image.apply_frf(table, m.FrfMsg(schema=S, run_uid="u", method="stepped",
+    image.apply_frf(table, m.FrfMsg(run_uid="u", method="stepped",
                                     freqs_hz=[20.0, 30.0], h_re=h.tobytes(),
                                     h_im=(-h).tobytes(), cond=np.ones(2).tobytes()))
     assert table.get("GVL_Frf.aRe")[:72] == h.tolist()

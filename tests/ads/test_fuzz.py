@@ -89,7 +89,7 @@ def test_twenty_thousand_frames_into_the_device_raise_nothing() -> None:
         for hdr, data in parsed:
             out = session.handle(hdr, data, 0.5)
             if isinstance(out, Pending):
-                out = session.complete(out, m.CmdReply(schema=1, ok=rng.random() < 0.5,
+                out = session.complete(out, m.CmdReply(ok=rng.random() < 0.5,
                                                        error="fuzz"))
             answered += out is not None
         session.due(i * 0.01)

@@ -137,7 +137,7 @@ def test_cycle_count_notifications_and_leg_forces_during_a_run(lab: Lab, plc: ob
     forces = plc.read_by_name("GVL_Io.aLegForce_N", pyads.PLCTYPE_LREAL * 6)  # type: ignore[attr-defined]  # starts the drive subscription
     assert lab.link is not None
     try:
-        reply = send_command(lab.link, m.Jog(schema=m.SCHEMA_VERSION, leg=1, freq_hz=20.0,
+        reply = send_command(lab.link, m.Jog(leg=1, freq_hz=20.0,
                                              amplitude_n=2.0, duration_s=120.0))
         assert reply.ok, reply.error
         t0 = time.perf_counter()

@@ -49,11 +49,11 @@ def fresh_epoch() -> int:
 
 
 def _forces(b: m.SensorBlock) -> np.ndarray:
-    return np.frombuffer(b.force_applied_n, "<f8").reshape(b.n_ticks, 6)
+    return b.force_applied_n_array()
 
 
 def _volts(b: m.SensorBlock) -> np.ndarray:
-    return np.frombuffer(b.volts, "<f8").reshape(b.n_ticks, b.n_channels)
+    return b.volts_array()
 
 
 def _geometry(info: m.PlantInfo) -> tuple[np.ndarray, np.ndarray]:
@@ -65,7 +65,7 @@ def _geometry(info: m.PlantInfo) -> tuple[np.ndarray, np.ndarray]:
 
 def _wrench_forces(info: m.PlantInfo, wrench: np.ndarray) -> np.ndarray:
     """Leg forces (6,) N whose wrench at O is `wrench` (J^T f = w)."""
-    jac = np.frombuffer(info.jacobian, "<f8").reshape(6, 6)
+    jac = info.jacobian_array()
     return np.linalg.solve(jac.T, wrench)
 
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from microvib.credentials import role_env
+from microvib.proto.credentials import role_env
 from tests.conformance.harness import Harness
 from tests.conftest import REPO, Processes, free_port, wait_for
 

@@ -12,12 +12,12 @@ import time
 
 import numpy as np
 
-from microvib.credentials import link_settings
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec
+from microvib.proto.settings import link_settings
 from microvib.proto.transport import Link, query
 
-S = m.SCHEMA_VERSION
 FS = m.TICK_RATE_HZ
 
 
@@ -79,8 +79,8 @@ class Harness:
         realtime = self.realtime if realtime is None else realtime
         self.put_at[(epoch, k0)] = time.monotonic()
         self.put_raw(self.codec.encode(m.DriveBlock(
-            schema=S, seq=seq, epoch=epoch, k0=k0, n_ticks=force_n.shape[0],
-            force_n=pack_array(force_n), realtime=realtime)))
+            seq=seq, epoch=epoch, k0=k0, n_ticks=force_n.shape[0],
+            force_n=pack(force_n), realtime=realtime)))
 
     # --- observations ---------------------------------------------------------------------
 

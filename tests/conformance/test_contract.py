@@ -16,7 +16,7 @@ import pytest
 
 from microvib.proto import messages as m
 from tests.conformance import checks as c
-from tests.conformance.harness import FS, Harness, S
+from tests.conformance.harness import FS, Harness
 from tests.conftest import wait_for
 
 pytestmark = pytest.mark.integration
@@ -24,11 +24,11 @@ pytestmark = pytest.mark.integration
 
 def test_info_describes_a_usable_plant(plant: Harness) -> None:
     info = plant.info()
-    assert info.schema == S and info.tick_rate_hz == FS
+    assert info.schema == m.SCHEMA_VERSION and info.tick_rate_hz == FS
     assert info.watchdog_s > 0 and 0 < info.band_hz[0] < info.band_hz[1] <= FS / 2
     lim = info.limits
     assert lim.peak_force_n >= lim.continuous_force_n > 0 and lim.stroke_m > 0
-    jac = np.frombuffer(info.jacobian, "<f8").reshape(6, 6)
+    jac = info.jacobian_array()
     assert np.linalg.cond(jac) < 1e6
     np.testing.assert_allclose(np.linalg.norm(jac[:, :3], axis=1), 1.0, rtol=1e-9)
     rows = []
@@ -73,7 +73,7 @@ def test_saturation_is_limited_and_reported(plant: Harness) -> None:
     c.rule("saturation", b[0].saturated_legs & (1 << 1) and not b[0].saturated_legs & ~(1 << 1),
            f"saturated_legs {b[0].saturated_legs:#x} for 1.2 x peak on leg 2")
     if b[0].force_applied_n:
-        fa = np.frombuffer(b[0].force_applied_n, "<f8").reshape(50, 6)
+        fa = b[0].force_applied_n_array()
         c.rule("saturation", np.abs(fa).max() <= peak * (1 + 1e-9), "force above the peak")
     c.rule("saturation", b[1].saturated_legs == 0, "saturation flag stuck")
 
@@ -85,9 +85,10 @@ def test_garbage_and_stale_blocks_are_counted_and_ignored(plant: Harness) -> Non
     wait_for(lambda: plant.status is not None and plant.status is not before, 5.0,
              "plant/status")
     st0 = plant.status
-    bad_schema = plant.codec.encode(m.DriveBlock(schema=S + 7, seq=0, epoch=epoch, k0=200,
-                                                 n_ticks=50, force_n=bytes(8 * 300)))
-    short = plant.codec.encode(m.DriveBlock(schema=S, seq=0, epoch=epoch, k0=200, n_ticks=50,
+    bad_schema = plant.codec.encode(m.DriveBlock(schema=m.SCHEMA_VERSION + 7, seq=0,
+                                                 epoch=epoch, k0=200, n_ticks=50,
+                                                 force_n=bytes(8 * 300)))
+    short = plant.codec.encode(m.DriveBlock(seq=0, epoch=epoch, k0=200, n_ticks=50,
                                             force_n=bytes(8 * 299)))
     for payload in (np.random.default_rng(0).bytes(200), b"", bad_schema, short):
         plant.put_raw(payload)

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from microvib.credentials import link_settings, role_env
+from microvib.proto.credentials import role_env
+from microvib.proto.settings import link_settings
 from microvib.proto.transport import Link
 from tests.conformance import checks as c
 from tests.conformance.harness import Harness

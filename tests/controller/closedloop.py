@@ -13,7 +13,6 @@ from microvib.proto import messages as m
 from microvib.proto.testspec import TestSpec
 from tests.controller.fakes import FS, LinearPlant, Loop, paper_rig, plant_info
 
-S = m.SCHEMA_VERSION
 BLOCK = 250
 END = ("DONE", "ABORTED", "FAULT")
 
@@ -45,7 +44,7 @@ def make_loop(plant: LinearPlant | None = None, window: int = 4, block: int = BL
 
 
 def identify(plc: Plc, loop: Loop, method: str) -> Frf:
-    r = plc.command(m.Identify(schema=S, method=method), loop.k)
+    r = plc.command(m.Identify(method=method), loop.k)
     assert r.ok, r.error
     assert loop.run_until(lambda: plc.seq.value != "IDENTIFYING", 5000)
     assert plc.frf is not None, plc.fault_cause
@@ -56,15 +55,15 @@ def run_spec(plc: Plc, loop: Loop, spec: TestSpec, method: str | None = "stepped
              iterations: int | None = None, frf_msg: m.FrfMsg | None = None,
              max_s: float = 600.0) -> Outcome:
     """Load spec, identify (or load frf_msg), start, run to the end; the final results."""
-    r = plc.command(m.LoadTest(schema=S, spec_json=spec.model_dump_json()), loop.k)
+    r = plc.command(m.LoadTest(spec_json=spec.model_dump_json()), loop.k)
     assert r.ok, (r.field, r.error)
     if frf_msg is not None:
-        r = plc.command(m.LoadFrf(schema=S, frf=frf_msg), loop.k)
+        r = plc.command(m.LoadFrf(frf=frf_msg), loop.k)
         assert r.ok, r.error
     elif method is not None:
         identify(plc, loop, method)
     plc.take_outbox()
-    r = plc.command(m.Start(schema=S, iterations=iterations), loop.k)
+    r = plc.command(m.Start(iterations=iterations), loop.k)
     assert r.ok, (r.field, r.error)
     loop.run_until(lambda: plc.seq.value in END, max_s)
     out = plc.take_outbox()

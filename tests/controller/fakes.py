@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 from scipy.linalg import eigh, expm
 
-from microvib.proto.messages import SCHEMA_VERSION, ChannelInfo, LegLimits, PlantInfo
+from microvib.proto.messages import ChannelInfo, LegLimits, PlantInfo
 
 A_MM = np.array([[74.456, -90.621, -40.0], [74.456, 90.621, -40.0], [41.252, 109.791, -40.0],
                  [-115.708, 19.170, -40.0], [-115.708, -19.170, -40.0],
@@ -125,7 +125,7 @@ def plant_info(peak_force_n: float = 45.0, stroke_m: float = 2e-3, rig: str = "p
                      sensitivity_v_per_m_s2=0.102, range_v=10.0, bits=24)
     lim = LegLimits(peak_force_n=peak_force_n, continuous_force_n=16.0, stroke_m=stroke_m,
                     max_speed_m_s=0.05)
-    return PlantInfo(schema=SCHEMA_VERSION, rig=rig, kind="fake-linear", tick_rate_hz=FS,
+    return PlantInfo(rig=rig, kind="fake-linear", tick_rate_hz=FS,
                      channels=[ch], limits=lim, jacobian=paper_jacobian().astype("<f8")
                      .tobytes(), band_hz=list(band_hz), watchdog_s=0.1)
 

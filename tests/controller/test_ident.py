@@ -100,7 +100,7 @@ def test_stepped_identification_at_test_lines():
     from microvib.proto.testspec import parse_spec
     spec = parse_spec({"name": "s", "lines": [{"freq_hz": 20.0, "x_mg": 1}, {"freq_hz": 150.0,
                        "y_mg": 1}], "identification": {"settle_s": 1.0, "periods": 20}})
-    assert plc.command(m.LoadTest(schema=1, spec_json=spec.model_dump_json()), loop.k).ok
+    assert plc.command(m.LoadTest(spec_json=spec.model_dump_json()), loop.k).ok
     frf = identify(plc, loop, "stepped")
     assert frf.method == "stepped" and frf.freqs_hz.tolist() == [20.0, 150.0]
     assert col_err_pct(frf.h, plant.frf(frf.freqs_hz)).max() < 0.2

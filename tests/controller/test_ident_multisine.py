@@ -26,10 +26,10 @@ from microvib.controller.core.ident import (
 )
 from microvib.controller.core.premotion import rig_model, rig_modes
 from microvib.plant_sim.core.linear import frf_model
-from microvib.plant_sim.core.rig import Rig, load_rig
+from microvib.plant_sim.core.rig import Rig
+from microvib.plant_sim.rig_file import load_rig
 from microvib.proto import messages as m
 
-S = m.SCHEMA_VERSION
 TEST_LINES = (5.5, 7.4535, 10.2, 33.0)
 SPEC = {"name": "light-offgrid", "identification": {"method": "multisine", "level": 0.2},
         "lines": [{"freq_hz": 5.5, "x_mg": 1.0}, {"freq_hz": 7.4535, "y_mg": 1.0},
@@ -56,7 +56,7 @@ class LegRecorder:
 
     def __init__(self, loop: SimLoop) -> None:
         self.loop, self.stroke_m, self.speed_m_s = loop, 0.0, 0.0
-        self.jac = np.frombuffer(loop.info.jacobian, "<f8").reshape(6, 6)
+        self.jac = loop.info.jacobian_array()
         self._step = loop.step
         loop.step = self.step  # type: ignore[method-assign]
 
@@ -73,9 +73,9 @@ def identified():
     rig = light_rig()
     loop = SimLoop(rig, block=50)  # 10 ms blocks: the recorder samples the legs finely
     rec = LegRecorder(loop)
-    r = loop.command(m.LoadTest(schema=S, spec_json=json.dumps(SPEC)))
+    r = loop.command(m.LoadTest(spec_json=json.dumps(SPEC)))
     assert r.ok, r.error
-    r = loop.command(m.Identify(schema=S, method="multisine"))
+    r = loop.command(m.Identify(method="multisine"))
     assert r.ok, r.error
     assert loop.run_until(lambda: loop.plc.seq.value != "IDENTIFYING", 600)
     assert loop.plc.frf is not None, loop.plc.fault_cause
@@ -95,7 +95,7 @@ def test_every_test_line_is_a_multisine_line_and_measured(identified):
         assert np.min(np.abs(frf.freqs_hz - f)) < 1e-9, f
     notes = loop.plc._frf_fill(np.array(TEST_LINES))
     assert [n["note"] for n in notes] == ["measured"] * len(TEST_LINES)
-    r = loop.command(m.CheckTest(schema=S, spec_json=json.dumps(SPEC)))
+    r = loop.command(m.CheckTest(spec_json=json.dumps(SPEC)))
     assert r.ok and [n["method"] for n in r.data["frf_fill"]] == ["measured"] * 4
     assert r.data["predicted"]["source"].startswith("identified FRF")
 
@@ -150,12 +150,12 @@ def test_the_probe_keeps_every_leg_inside_its_limits(identified):
 def test_start_reply_and_run_metadata_carry_the_fill_note(identified):
     _rig, loop, _rec, _frf = identified
     loop.plc.take_outbox()
-    r = loop.command(m.Start(schema=S))
+    r = loop.command(m.Start())
     assert r.ok, r.error
     assert [n["note"] for n in r.data["frf_fill"]] == ["measured"] * 4
     start = [x for x in loop.plc.take_outbox() if isinstance(x, m.RunDoc) and x.kind == "start"]
     assert start and len(start[-1].metadata["frf_fill"]) == 4
-    loop.command(m.Stop(schema=S))
+    loop.command(m.Stop())
     loop.run_until(lambda: loop.plc.seq.value == "DONE", 30)
 
 

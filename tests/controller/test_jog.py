@@ -7,12 +7,10 @@ import numpy as np
 from microvib.proto import messages as m
 from tests.controller.closedloop import make_loop
 
-S = m.SCHEMA_VERSION
-
 
 def test_jog_drives_one_leg_with_the_requested_sine_and_returns_to_rest() -> None:
     plc, loop = make_loop()
-    reply = plc.command(m.Jog(schema=S, leg=3, freq_hz=20.0, amplitude_n=2.0, duration_s=2.0),
+    reply = plc.command(m.Jog(leg=3, freq_hz=20.0, amplitude_n=2.0, duration_s=2.0),
                         loop.k)
     assert reply.ok, reply.error
     assert plc.seq.value == "JOGGING"
@@ -36,7 +34,7 @@ def test_jog_drives_one_leg_with_the_requested_sine_and_returns_to_rest() -> Non
 def test_jog_refuses_a_force_over_the_limit_and_nothing_moves() -> None:
     plc, loop = make_loop()
     limit = plc.info.limits.peak_force_n
-    reply = plc.command(m.Jog(schema=S, leg=1, freq_hz=20.0, amplitude_n=limit * 1.5,
+    reply = plc.command(m.Jog(leg=1, freq_hz=20.0, amplitude_n=limit * 1.5,
                               duration_s=1.0), loop.k)
     assert not reply.ok and reply.field == "amplitude_n"
     loop.step(10)
@@ -45,10 +43,10 @@ def test_jog_refuses_a_force_over_the_limit_and_nothing_moves() -> None:
 
 def test_jog_can_be_aborted_and_ramps_down() -> None:
     plc, loop = make_loop()
-    assert plc.command(m.Jog(schema=S, leg=1, freq_hz=20.0, amplitude_n=1.0,
+    assert plc.command(m.Jog(leg=1, freq_hz=20.0, amplitude_n=1.0,
                              duration_s=10.0), loop.k).ok
     loop.step(20)
-    assert plc.command(m.Abort(schema=S, reason="test"), loop.k).ok
+    assert plc.command(m.Abort(reason="test"), loop.k).ok
     assert loop.run_until(lambda: plc.seq.value == "ABORTED", 2.0)
     loop.step(2)
     assert np.abs(loop.out).max() == 0.0
@@ -56,7 +54,7 @@ def test_jog_can_be_aborted_and_ramps_down() -> None:
 
 def test_a_watchdog_abort_during_identification_ramps_down_to_aborted() -> None:
     plc, loop = make_loop()
-    assert plc.command(m.Identify(schema=S, method="stepped"), loop.k).ok
+    assert plc.command(m.Identify(method="stepped"), loop.k).ok
     loop.step(10)
     loop.drop_feedback = True  # feedback stops: the emulated-time watchdog must trip
     assert loop.run_until(lambda: plc.seq.value in ("ABORTED", "FAULT"), 3.0), plc.seq

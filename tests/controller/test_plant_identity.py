@@ -12,7 +12,7 @@ from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Seq
 from microvib.proto import messages as m
 from microvib.proto.testspec import parse_spec
-from tests.controller.closedloop import END, S, make_loop, model_frf_msg
+from tests.controller.closedloop import END, make_loop, model_frf_msg
 from tests.controller.fakes import LinearPlant, paper_rig, plant_info
 
 NOMINAL = LinearPlant(paper_rig())
@@ -22,9 +22,9 @@ SPEC = parse_spec({"name": "id", "lines": [{"freq_hz": 50.0, "x_mg": 10.0}], "ra
 
 def _ready() -> tuple[Plc, object]:
     plc, loop = make_loop()
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, SPEC.freqs_hz())),
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, SPEC.freqs_hz())),
                        loop.k).ok
-    assert plc.command(m.LoadTest(schema=S, spec_json=SPEC.model_dump_json()), loop.k).ok
+    assert plc.command(m.LoadTest(spec_json=SPEC.model_dump_json()), loop.k).ok
     assert plc.seq.value == "READY"
     return plc, loop
 
@@ -44,20 +44,20 @@ def test_a_restarted_plant_invalidates_the_frf_and_start_refuses() -> None:
     ev = [e for e in plc.take_outbox() if isinstance(e, m.Event) and e.kind == "frf_invalidated"]
     assert ev and "plant changed since identification" in ev[0].message
     loop.step(6)
-    r = plc.command(m.Start(schema=S), loop.k)
+    r = plc.command(m.Start(), loop.k)
     assert not r.ok and "plant changed since identification" in r.error and r.field == "frf"
     # an FRF stamped with the old plant is refused; identifying (or a model FRF) again works
     old = msgspec.structs.replace(model_frf_msg(NOMINAL, SPEC.freqs_hz()), plant_id=before)
-    r = plc.command(m.LoadFrf(schema=S, frf=old), loop.k)
+    r = plc.command(m.LoadFrf(frf=old), loop.k)
     assert not r.ok and r.field == "frf.plant_id"
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, SPEC.freqs_hz())),
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, SPEC.freqs_hz())),
                        loop.k).ok
-    assert plc.seq.value == "READY" and plc.command(m.Start(schema=S), loop.k).ok
+    assert plc.seq.value == "READY" and plc.command(m.Start(), loop.k).ok
 
 
 def test_a_plant_swap_during_a_run_faults_with_that_cause() -> None:
     plc, loop = _ready()
-    assert plc.command(m.Start(schema=S), loop.k).ok
+    assert plc.command(m.Start(), loop.k).ok
     loop.step(10)
     other = plant_info(peak_force_n=60.0)  # another plant answers plant/info
     plc.configure(other)

@@ -7,7 +7,7 @@ from microvib.controller.core.plc import Plc
 from microvib.controller.core.settings import PlcSettings
 from microvib.proto import messages as m
 from microvib.proto.testspec import load_tests, parse_spec
-from tests.controller.closedloop import S, make_loop, model_frf_msg, run_spec
+from tests.controller.closedloop import make_loop, model_frf_msg, run_spec
 from tests.controller.fakes import LinearPlant, Loop, paper_rig, plant_info
 
 SPEC = parse_spec({"name": "p", "lines": [{"freq_hz": 40.0, "x_mg": 5.0, "rz_mrad_s2": 300},
@@ -20,7 +20,7 @@ def test_io_lifecycle_outputs_zero_until_op():
     plc = Plc(PlcSettings(), 250)
     loop = Loop(plc, NOMINAL, 250, 3)
     assert (plc.runtime.value, plc.io.value) == ("CONFIG", "INIT")
-    r = plc.command(m.Identify(schema=S), 0)
+    r = plc.command(m.Identify(), 0)
     assert not r.ok and "CONFIG" in r.error
     loop.step(5)
     assert plc.io.value == "INIT" and loop.max_force == 0.0
@@ -29,7 +29,7 @@ def test_io_lifecycle_outputs_zero_until_op():
     out = np.ones((250, 6))
     plc.drive(loop.k, out)  # process data runs, but no feedback yet: outputs held at zero
     assert plc.io.value == "SAFEOP" and np.all(out == 0.0)
-    r = plc.command(m.Identify(schema=S), loop.k)
+    r = plc.command(m.Identify(), loop.k)
     assert not r.ok and "SAFEOP" in r.error
     plc.feedback(loop.k, np.zeros((250, 6)), True)
     assert plc.io.value == "OP"
@@ -48,17 +48,17 @@ def test_bad_jacobian_is_refused():
 
 
 @pytest.mark.parametrize("cmd,field,text", [
-    (m.LoadTest(schema=S, spec_json="{not json"), "spec", "JSON"),
-    (m.LoadTest(schema=S, spec_json='{"name": "a", "lines": [{"freq_hz": 400, "x_mg": 1}]}'),
+    (m.LoadTest(spec_json="{not json"), "spec", "JSON"),
+    (m.LoadTest(spec_json='{"name": "a", "lines": [{"freq_hz": 400, "x_mg": 1}]}'),
      "spec.lines.0.freq_hz", "outside the rig's band"),
-    (m.LoadTest(schema=S, spec_json='{"name": "a", "lines": [{"freq_hz": 10, "x_mg": -1}]}'),
+    (m.LoadTest(spec_json='{"name": "a", "lines": [{"freq_hz": 10, "x_mg": -1}]}'),
      "spec.lines.0.x_mg", "greater than or equal"),
-    (m.Start(schema=S), "spec", "no test loaded"),
-    (m.Abort(schema=S), "", "nothing to abort"),
-    (m.Stop(schema=S), "", "nothing to stop"),
-    (m.GetFrf(schema=S), "", "no FRF"),
-    (m.StepTicks(schema=S, n_ticks=10), "cmd", "shell"),
-    (m.LoadFrf(schema=S, frf=m.FrfMsg(schema=S, run_uid="", method="x", freqs_hz=[10.0],
+    (m.Start(), "spec", "no test loaded"),
+    (m.Abort(), "", "nothing to abort"),
+    (m.Stop(), "", "nothing to stop"),
+    (m.GetFrf(), "", "no FRF"),
+    (m.StepTicks(n_ticks=10), "cmd", "shell"),
+    (m.LoadFrf(frf=m.FrfMsg(run_uid="", method="x", freqs_hz=[10.0],
                                       h_re=b"123", h_im=b"", cond=b"")), "frf.h_re", "bytes"),
 ])
 def test_refusals_are_explicit(cmd, field, text):
@@ -70,11 +70,11 @@ def test_refusals_are_explicit(cmd, field, text):
 
 def test_status_and_documents_of_a_run():
     plc, loop = make_loop()
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
                        loop.k).ok
     out = run_spec(plc, loop, SPEC, method=None)
     assert out.state == "DONE" and len(out.results) == 12
-    st = plc.command(m.GetStatus(schema=S), loop.k).data
+    st = plc.command(m.GetStatus(), loop.k).data
     assert st["sequencer_state"] == "DONE" and st["io_state"] == "OP"
     assert {"phase", "progress", "fault_cause", "counters", "test_name"} <= set(st)
     docs = [x for x in out.outbox if isinstance(x, m.RunDoc)]
@@ -82,7 +82,7 @@ def test_status_and_documents_of_a_run():
     assert docs[0].metadata["lines_hz"] == [40.0, 120.0]
     assert parse_spec(docs[0].spec_json) == SPEC
     assert docs[0].run_uid == docs[1].run_uid and docs[1].exit_status == "success"
-    frf = plc.command(m.GetFrf(schema=S), loop.k).data["frf"]
+    frf = plc.command(m.GetFrf(), loop.k).data["frf"]
     assert isinstance(frf, m.FrfMsg) and frf.freqs_hz == [40.0, 120.0]
     states = [e.data["to"] for e in out.outbox if isinstance(e, m.Event)
               and e.kind == "sequencer_state"]
@@ -91,8 +91,8 @@ def test_status_and_documents_of_a_run():
 
 def test_identification_run_publishes_its_frf_and_documents():
     plc, loop = make_loop()
-    assert plc.command(m.LoadTest(schema=S, spec_json=SPEC.model_dump_json()), loop.k).ok
-    r = plc.command(m.Identify(schema=S, method="stepped"), loop.k)
+    assert plc.command(m.LoadTest(spec_json=SPEC.model_dump_json()), loop.k).ok
+    r = plc.command(m.Identify(method="stepped"), loop.k)
     assert r.ok and r.data["lines_hz"] == [40.0, 120.0]
     assert loop.run_until(lambda: plc.seq.value == "READY", 200)
     out = plc.take_outbox()
@@ -105,7 +105,7 @@ def test_identification_run_publishes_its_frf_and_documents():
 def test_frf_interpolated_to_test_lines():
     plc, loop = make_loop()
     grid = np.arange(30.0, 131.0, 1.0)
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, grid)), loop.k).ok
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, grid)), loop.k).ok
     spec = parse_spec({**SPEC.model_dump(), "lines": [{"freq_hz": 40.5, "x_mg": 5.0}]})
     out = run_spec(plc, loop, spec, method=None)
     assert out.state == "DONE" and out.errors().max() < 1.0
@@ -114,7 +114,7 @@ def test_frf_interpolated_to_test_lines():
 def test_runs_are_deterministic():
     def once():
         plc, loop = make_loop(LinearPlant(paper_rig(), noise_m_s2=1e-3, seed=5))
-        assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
+        assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
                            loop.k).ok
         return run_spec(plc, loop, SPEC, method=None)
     a, b = once(), once()
@@ -125,10 +125,10 @@ def test_runs_are_deterministic():
 
 def test_missing_feedback_blocks_are_counted_and_survived():
     plc, loop = make_loop()
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, [40.0, 120.0])),
                        loop.k).ok
-    assert plc.command(m.LoadTest(schema=S, spec_json=SPEC.model_dump_json()), loop.k).ok
-    assert plc.command(m.Start(schema=S), loop.k).ok
+    assert plc.command(m.LoadTest(spec_json=SPEC.model_dump_json()), loop.k).ok
+    assert plc.command(m.Start(), loop.k).ok
     loop.seconds(0.8)
     loop.drop_feedback = True
     loop.step(1)

@@ -16,14 +16,13 @@ from microvib.controller.core.premotion import RigModel, rig_model
 from microvib.master_ui.shell import run_cli
 from microvib.master_ui.shell.runner import TestRunner
 from microvib.plant_sim.core.linear import linear_model
-from microvib.plant_sim.core.rig import load_rig
+from microvib.plant_sim.rig_file import load_rig
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
 from microvib.proto.messages import LegLimits
 from microvib.proto.testspec import check_drive_limits, issues_data, issues_text, parse_spec
 from tests.controller.fakes import frf_continuous, modes_hz, paper_rig
 
-S = m.SCHEMA_VERSION
 RIG = load_rig(None)
 # y 10 Hz at 250 mg needs ~54 N on legs 3-6 (peak 45 N); x 5 Hz at 400 mg ~96 N and
 # 2.2 mm of the 2 mm stroke on legs 1 and 2
@@ -90,7 +89,7 @@ def test_spec_beyond_the_actuators_refused_before_identification():
     loop = SimLoop(RIG)
     loop.plc.take_outbox()
     for cmd in (m.CheckTest, m.LoadTest):
-        r = loop.command(cmd(schema=S, spec_json=json.dumps(BIG)))
+        r = loop.command(cmd(spec_json=json.dumps(BIG)))
         assert not r.ok
         found = r.data["violations"]
         assert len(found) >= 2 and r.error.startswith(f"{len(found)} problems")
@@ -111,7 +110,7 @@ def test_spec_beyond_the_actuators_refused_before_identification():
 def test_load_reply_predicts_drive_and_identification_from_the_model():
     loop = SimLoop(RIG)
     spec = {"name": "ok", "lines": [{"freq_hz": 10.0, "y_mg": 50.0}]}
-    r = loop.command(m.CheckTest(schema=S, spec_json=json.dumps(spec)))
+    r = loop.command(m.CheckTest(spec_json=json.dumps(spec)))
     assert r.ok, r.error
     pred = r.data["predicted"]
     assert pred["source"] == "model FRF"
@@ -130,7 +129,7 @@ def test_identify_refused_when_its_own_excitation_is_beyond_the_stroke():
     loop = SimLoop(tiny)
     loop.plc.take_outbox()
     for method in ("stepped", "multisine"):
-        r = loop.command(m.Identify(schema=S, method=method))
+        r = loop.command(m.Identify(method=method))
         assert not r.ok and f"{method} probe" in r.error, r.error
         assert all(v["quantity"] == "leg stroke" or v["quantity"] == "leg speed"
                    for v in r.data["violations"])
@@ -151,7 +150,7 @@ class _Client:
 
 def test_microvib_run_prints_every_violation_before_identification(capsys):
     loop = SimLoop(RIG)
-    reply = loop.command(m.CheckTest(schema=S, spec_json=json.dumps(BIG)))
+    reply = loop.command(m.CheckTest(spec_json=json.dumps(BIG)))
     client = _Client(reply)
     runner = TestRunner(client, follower=None)  # type: ignore[arg-type]
     out = runner.check(parse_spec(BIG))

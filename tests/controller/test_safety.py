@@ -4,7 +4,7 @@ import numpy as np
 
 from microvib.proto import messages as m
 from microvib.proto.testspec import parse_spec
-from tests.controller.closedloop import END, S, make_loop, model_frf_msg, run_spec
+from tests.controller.closedloop import END, make_loop, model_frf_msg, run_spec
 from tests.controller.fakes import LinearPlant, paper_rig, plant_info
 
 NOMINAL = LinearPlant(paper_rig())
@@ -18,11 +18,11 @@ def _spec(**kw):
 
 def _start(spec, frf_plant=NOMINAL, plant=None, **settings):
     plc, loop = make_loop(plant, **settings)
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(frf_plant, spec.freqs_hz())),
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(frf_plant, spec.freqs_hz())),
                        loop.k).ok
-    r = plc.command(m.LoadTest(schema=S, spec_json=spec.model_dump_json()), loop.k)
+    r = plc.command(m.LoadTest(spec_json=spec.model_dump_json()), loop.k)
     assert r.ok, r.error
-    r = plc.command(m.Start(schema=S), loop.k)
+    r = plc.command(m.Start(), loop.k)
     assert r.ok, r.error
     return plc, loop
 
@@ -45,11 +45,11 @@ def _ends_ramped_down(plc, loop, state, cause):
 def test_force_over_the_limit_is_refused_before_motion():
     plc, loop = make_loop()
     spec = _spec(lines=[{"freq_hz": 100.0, "z_mg": 3000.0}])
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [100.0])), loop.k).ok
-    r = plc.command(m.LoadTest(schema=S, spec_json=spec.model_dump_json()), loop.k)
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, [100.0])), loop.k).ok
+    r = plc.command(m.LoadTest(spec_json=spec.model_dump_json()), loop.k)
     assert not r.ok and r.field == "spec.lines.0"
     assert "leg 1" in r.error and "peak force" in r.error and "100 Hz" in r.error
-    r = plc.command(m.CheckTest(schema=S, spec_json=spec.model_dump_json()), loop.k)
+    r = plc.command(m.CheckTest(spec_json=spec.model_dump_json()), loop.k)
     assert not r.ok and r.field == "spec.lines.0"
     assert plc.seq.value == "READY" or plc.seq.value == "IDLE"
     loop.step(10)
@@ -60,8 +60,8 @@ def test_stroke_over_the_limit_is_refused():
     plc, loop = make_loop()
     plc.configure(plant_info(stroke_m=0.3e-3))  # a rig with a short stroke
     spec = _spec(lines=[{"freq_hz": 5.0, "x_mg": 90.0}])  # legs move up to 0.48 mm
-    assert plc.command(m.LoadFrf(schema=S, frf=model_frf_msg(NOMINAL, [5.0])), loop.k).ok
-    r = plc.command(m.LoadTest(schema=S, spec_json=spec.model_dump_json()), loop.k)
+    assert plc.command(m.LoadFrf(frf=model_frf_msg(NOMINAL, [5.0])), loop.k).ok
+    r = plc.command(m.LoadTest(spec_json=spec.model_dump_json()), loop.k)
     assert not r.ok and "stroke" in r.error and r.field == "spec.lines.0"
 
 
@@ -84,11 +84,11 @@ def test_force_saturation_abort_during_iteration():
     plc, loop = make_loop()
     msg = model_frf_msg(NOMINAL, [100.0])
     h = np.frombuffer(msg.h_re, "<f8") * 3, np.frombuffer(msg.h_im, "<f8") * 3
-    msg = m.FrfMsg(schema=S, run_uid="x", method="model", freqs_hz=[100.0], h_re=h[0].tobytes(),
+    msg = m.FrfMsg(run_uid="x", method="model", freqs_hz=[100.0], h_re=h[0].tobytes(),
                    h_im=h[1].tobytes(), cond=msg.cond)
-    assert plc.command(m.LoadFrf(schema=S, frf=msg), loop.k).ok
-    assert plc.command(m.LoadTest(schema=S, spec_json=spec.model_dump_json()), loop.k).ok
-    assert plc.command(m.Start(schema=S), loop.k).ok
+    assert plc.command(m.LoadFrf(frf=msg), loop.k).ok
+    assert plc.command(m.LoadTest(spec_json=spec.model_dump_json()), loop.k).ok
+    assert plc.command(m.Start(), loop.k).ok
     _ends_ramped_down(plc, loop, "ABORTED", "force saturation")
     assert loop.max_force <= 45.0
 
@@ -122,15 +122,15 @@ def test_invalid_measurement_aborts():
 def test_estop_latches_fault_until_reset():
     plc, loop = _start(_spec(dwell_s=3.0))
     loop.seconds(0.8)
-    r = plc.command(m.EStop(schema=S), loop.k)
+    r = plc.command(m.EStop(), loop.k)
     assert r.ok
     loop.step(1)  # 10 ms ramp: within one 50 ms block
     loop.step(1)
     assert np.all(loop.out == 0.0)
     _ends_ramped_down(plc, loop, "FAULT", "emergency stop")
-    r = plc.command(m.Start(schema=S), loop.k)
+    r = plc.command(m.Start(), loop.k)
     assert not r.ok and "FAULT" in r.error
-    r = plc.command(m.Reset(schema=S), loop.k)
+    r = plc.command(m.Reset(), loop.k)
     assert r.ok and plc.seq.value == "READY" and plc.fault_cause == ""
     out = run_spec(plc, loop, _spec(), method=None)
     assert out.state == "DONE"
@@ -141,17 +141,17 @@ def test_shell_fault_ramps_down_and_latches():
     loop.seconds(0.8)
     plc.fault("plant lost (liveliness)", loop.k)
     _ends_ramped_down(plc, loop, "FAULT", "plant lost")
-    assert plc.snapshot()["fault_cause"] == "plant lost (liveliness)"
+    assert plc.snapshot().fault_cause == "plant lost (liveliness)"
 
 
 def test_operator_abort_and_stop():
     plc, loop = _start(_spec(dwell_s=3.0))
     loop.seconds(0.8)
-    assert plc.command(m.Abort(schema=S, reason="operator says no"), loop.k).ok
+    assert plc.command(m.Abort(reason="operator says no"), loop.k).ok
     _ends_ramped_down(plc, loop, "ABORTED", "operator says no")
-    assert plc.command(m.Reset(schema=S), loop.k).ok
-    assert plc.command(m.Start(schema=S), loop.k).ok
+    assert plc.command(m.Reset(), loop.k).ok
+    assert plc.command(m.Start(), loop.k).ok
     loop.seconds(0.8)
-    assert plc.command(m.Stop(schema=S), loop.k).ok
+    assert plc.command(m.Stop(), loop.k).ok
     assert loop.run_until(lambda: plc.seq.value in END, 5)
     assert plc.seq.value == "DONE" and _stop_doc(plc).exit_status == "success"

@@ -10,10 +10,10 @@ from microvib.bench_ident import SimLoop, col_err_pct
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.ident import stepped_plan
 from microvib.plant_sim.core.linear import frf_model
-from microvib.plant_sim.core.rig import load_rig
+from microvib.plant_sim.rig_file import load_rig
 from microvib.proto import messages as m
 from microvib.proto.testspec import load_tests, parse_spec
-from tests.controller.closedloop import S, identify, run_spec
+from tests.controller.closedloop import identify, run_spec
 
 RIG = load_rig(None)
 NOMINAL = RIG.model_copy(update={"spread": RIG.spread.model_copy(update={"enabled": False})})
@@ -155,23 +155,23 @@ def test_force_over_the_limit_refused_before_motion_on_the_emulated_rig():
     is identified, Start (and LoadTest) refuse it from that FRF, and nothing moves."""
     loop = SimLoop(RIG)
     big = parse_spec({"name": "y10-big", "lines": [{"freq_hz": 10.0, "y_mg": 250.0}]})
-    r = loop.command(m.LoadTest(schema=S, spec_json=big.model_dump_json()))
+    r = loop.command(m.LoadTest(spec_json=big.model_dump_json()))
     assert not r.ok and "model FRF" in r.error and "peak force" in r.error, r.error
     assert len({v["leg"] for v in r.data["violations"]}) >= 2
     small = big.model_copy(update={"lines": [big.lines[0].model_copy(update={"y_mg": 50.0})]})
-    assert loop.command(m.LoadTest(schema=S, spec_json=small.model_dump_json())).ok
+    assert loop.command(m.LoadTest(spec_json=small.model_dump_json())).ok
     identify(loop.plc, loop, "stepped")
     assert loop.max_force <= big.identification.level * 45.0 + 1e-9  # level * peak force
     loop.plc.spec = big  # as if loaded before the limits were known: Start still refuses
     loop.seconds(1.0)
     loop.max_force = 0.0
-    r = loop.command(m.Start(schema=S))
+    r = loop.command(m.Start())
     assert not r.ok and r.field == "spec.lines.0", r
     assert "peak force" in r.error and "10 Hz" in r.error and "leg " in r.error, r.error
     assert "identified FRF" in r.error
     loop.seconds(2.0)
     assert loop.max_force == 0.0 and loop.plc.seq.value == "READY"
-    r = loop.command(m.LoadTest(schema=S, spec_json=big.model_dump_json()))
+    r = loop.command(m.LoadTest(spec_json=big.model_dump_json()))
     assert not r.ok and "peak force" in r.error
 
 
@@ -183,7 +183,7 @@ def test_identification_on_a_short_stroke_rig():
         update={"stroke_m": 0.4e-3})})
     spec = parse_spec({"name": "s", "lines": [{"freq_hz": 5.0, "x_mg": 10.0}]})
     loop = SimLoop(short)
-    assert loop.command(m.LoadTest(schema=S, spec_json=spec.model_dump_json())).ok
+    assert loop.command(m.LoadTest(spec_json=spec.model_dump_json())).ok
     frf = identify(loop.plc, loop, "stepped")
     assert loop.endstop_legs == 0 and frf.info["max_leg_disp_m"] < 0.15e-3
     loop = SimLoop(short)

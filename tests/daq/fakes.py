@@ -18,7 +18,8 @@ import zenoh
 from microvib.daq.shell.service import DaqService
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, ProtoError, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.keys import Keys
 from tests.daq.helpers import MG, plant_info, triax_channels
 
@@ -84,7 +85,6 @@ class FakeLink:
 
 # --- an in-process DAQ service on a fake link, and the controller's messages ---------------
 
-S = m.SCHEMA_VERSION
 ENC = Codec(object)
 
 
@@ -97,7 +97,7 @@ def make_service(tmp_path: Path, keep: bool = True, **kw) -> tuple[DaqService, F
 
 
 def run_doc(kind: str, k: int, **kw) -> bytes:
-    return ENC.encode(m.RunDoc(schema=S, kind=kind, run_uid="run-0001", k=k,
+    return ENC.encode(m.RunDoc(kind=kind, run_uid="run-0001", k=k,
                                test_name="paper-table5", **kw))
 
 
@@ -108,9 +108,9 @@ def frf_h() -> np.ndarray:
 
 def frf_msg() -> m.FrfMsg:
     h = frf_h()
-    return m.FrfMsg(schema=S, run_uid="id-1", method="stepped", freqs_hz=[5.0, 20.0, 150.0,
-                    300.0], h_re=pack_array(h.real), h_im=pack_array(h.imag),
-                    cond=pack_array(np.array([85.0, 30, 29.6, 29.6])))
+    return m.FrfMsg(run_uid="id-1", method="stepped", freqs_hz=[5.0, 20.0, 150.0,
+                    300.0], h_re=pack(h.real), h_im=pack(h.imag),
+                    cond=pack(np.array([85.0, 30, 29.6, 29.6])))
 
 
 def results_msg() -> m.ResultsMsg:
@@ -118,5 +118,5 @@ def results_msg() -> m.ResultsMsg:
                           phase_rad=0.1, error_pct=-3.0, offaxis_pct=0.0, status="pass"),
              m.LineResult(axis="rz", freq_hz=20.0, target=0.6, actual=0.5866, phase_rad=0.2,
                           error_pct=-2.23, offaxis_pct=0.0, status="pass")]
-    return m.ResultsMsg(schema=S, run_uid="run-0001", test_name="paper-table5", k=2000,
+    return m.ResultsMsg(run_uid="run-0001", test_name="paper-table5", k=2000,
                         iteration=0, lines=lines)

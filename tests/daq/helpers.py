@@ -12,7 +12,7 @@ import numpy as np
 
 from microvib.daq.core.channels import ChannelTable
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
+from microvib.proto.arrays import pack
 from microvib.proto.estimation import fit_lines
 
 G_M_S2 = 9.80665
@@ -39,8 +39,8 @@ def triax_channels(radius_m: float = 0.12, angles_deg: Sequence[float] = (45, 13
 def plant_info(channels: list[m.ChannelInfo], rig: str = "test") -> m.PlantInfo:
     limits = m.LegLimits(peak_force_n=45.0, continuous_force_n=16.0, stroke_m=2e-3,
                          max_speed_m_s=0.015)
-    return m.PlantInfo(schema=m.SCHEMA_VERSION, rig=rig, kind="test", tick_rate_hz=FS,
-                       channels=channels, limits=limits, jacobian=pack_array(np.eye(6)),
+    return m.PlantInfo(rig=rig, kind="test", tick_rate_hz=FS,
+                       channels=channels, limits=limits, jacobian=m.pack_matrix(np.eye(6)),
                        band_hz=[5.0, 300.0], watchdog_s=0.1, seed=7,
                        rig_toml='name = "test"\n', software_version="test")
 
@@ -78,8 +78,8 @@ def sensor_volts(table: ChannelTable, acc: np.ndarray, w: np.ndarray | None = No
 
 def sensor_block(seq: int, k0: int, volts: np.ndarray) -> m.SensorBlock:
     n, c = volts.shape
-    return m.SensorBlock(schema=m.SCHEMA_VERSION, seq=seq, k0=k0, n_ticks=n, n_channels=c,
-                         volts=pack_array(volts))
+    return m.SensorBlock(seq=seq, k0=k0, n_ticks=n, n_channels=c,
+                         volts=pack(volts))
 
 
 def demodulate(x: np.ndarray, k_start: int, freq_hz: float, fs: int

@@ -14,7 +14,7 @@ from microvib.daq.core.pipeline import Accel6Pipeline
 from microvib.plant_sim.core.info import plant_info
 from microvib.plant_sim.core.inverse_dynamics import rig_line_forces_n
 from microvib.plant_sim.core.plant import Plant
-from microvib.plant_sim.core.rig import load_rig
+from microvib.plant_sim.rig_file import load_rig
 from tests.daq.helpers import FS, MG, demodulate
 
 B = 250

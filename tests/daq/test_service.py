@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from microvib.credentials import link_settings, role_env
-from microvib.daq.shell import reader
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto import runfile
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec
+from microvib.proto.credentials import role_env
+from microvib.proto.settings import link_settings
 from microvib.proto.transport import Link
 from tests.conftest import Processes, wait_for
 from tests.daq.helpers import (
@@ -28,7 +30,6 @@ from tests.daq.helpers import (
 )
 
 pytestmark = pytest.mark.integration
-S = m.SCHEMA_VERSION
 B = 250
 ENC = Codec(object)
 
@@ -83,13 +84,13 @@ class FakeLab:
                                                                             1], [0.0] * 6)])
         volts = sensor_volts(self.table, acc, w)  # whole periods: every block is the same
         self.pub["sensors"].put(ENC.encode(sensor_block(i, k0, volts)))
-        self.pub["drive"].put(ENC.encode(m.DriveBlock(schema=S, seq=i, epoch=1, k0=k0,
+        self.pub["drive"].put(ENC.encode(m.DriveBlock(seq=i, epoch=1, k0=k0,
                                                       n_ticks=B,
-                                                      force_n=pack_array(np.ones((B, 6))))))
+                                                      force_n=pack(np.ones((B, 6))))))
 
     def run_doc(self, kind: str, k: int, **kw) -> None:
         self.pub["controller_run"].put(ENC.encode(m.RunDoc(
-            schema=S, kind=kind, run_uid="run-abc", k=k, test_name="it", **kw)))
+            kind=kind, run_uid="run-abc", k=k, test_name="it", **kw)))
 
     def close(self) -> None:
         for link in (self.observer, self.controller, self.link):
@@ -147,10 +148,10 @@ def test_daq_process_blocks_garbage_and_sigterm(procs: Processes, router: str,
             assert errors.get(key) == 3, errors
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=20) == 0
-        (run,) = reader.list_runs(tmp_path / "runs")
+        (run,) = runfile.list_runs(tmp_path / "runs")
         assert run.status == "terminated" and run.ticks == 40 * B
-        with reader.open_run(run.path) as f:
-            assert reader.check_ticks(f, "sensors")["ok"] == 1
+        with runfile.open_run(run.path) as f:
+            assert runfile.check_ticks(f, "sensors")["ok"] == 1
     finally:
         lab.close()
 
@@ -173,14 +174,14 @@ def test_sigkill_leaves_the_recording_readable_to_its_last_flush(
         proc.kill()  # SIGKILL, by pid
         proc.wait(timeout=10)
         path = next((tmp_path / "runs").glob("*.h5"))
-        run = reader.summarize(path)
+        run = runfile.summarize(path)
         assert run.status == "incomplete"
-        with reader.open_run(path) as f:
+        with runfile.open_run(path) as f:
             for stream in ("sensors", "accel6", "drive"):
-                acc = reader.check_ticks(f, stream)
+                acc = runfile.check_ticks(f, stream)
                 assert acc["ok"] == 1 and acc["first"] == 0, (stream, acc)
                 assert acc["rows"] >= n_a * B, (stream, acc)  # everything before the flush
-            k, accel = reader.read_stream(f, "accel6")
+            k, accel = runfile.read_stream(f, "accel6")
             assert np.all(np.isfinite(accel)) and len(k) == len(accel)
     finally:
         lab.close()

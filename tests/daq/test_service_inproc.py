@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from microvib.daq.shell import reader
 from microvib.daq.shell.service import DaqService
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array, unpack_array
+from microvib.proto import runfile
+from microvib.proto.arrays import pack, view
+from microvib.proto.codec import Codec
 from tests.daq.fakes import FakeLink, frf_h, frf_msg, make_service, results_msg, run_doc
 from tests.daq.helpers import (
     MG,
@@ -24,7 +25,6 @@ from tests.daq.helpers import (
     sensor_volts,
 )
 
-S = m.SCHEMA_VERSION
 B = 250
 ENC = Codec(object)
 LINES = [(20.0, np.array([3, 3, 3, 0, 0, 0]) * MG + np.array([0, 0, 0, 0.3, 0.5, 0.6]),
@@ -53,7 +53,7 @@ def test_one_accel6_block_per_sensor_block_on_the_same_ticks(tmp_path: Path) -> 
     assert [(b.seq, b.k0, b.n_ticks, b.source_seq) for b in blocks] == \
         [(i, 5000 + i * B, B, 100 + i) for i in range(8)]
     acc, _ = rigid_motion(5000 + 7 * B, B, LINES)
-    assert_allclose(unpack_array(blocks[-1].accel, (B, 6)), acc, atol=1e-4)  # w x (w x r)
+    assert_allclose(view(blocks[-1].accel, (B, 6)), acc, atol=1e-4)  # w x (w x r)
     assert all(b.valid and b.excluded_channels == [] and b.cond > 1 for b in blocks)
 
 
@@ -126,7 +126,7 @@ def test_ui_products_after_run_start(tmp_path: Path) -> None:
     assert lines.window_ticks == 5000 and lines.k_end == 24 * B
     assert_allclose(lines.lines[0].amplitude, LINES[0][1], rtol=1e-3, atol=1e-6)
     spec = Codec(m.SpectrumMsg).decode(link.pubs[link.keys.daq_spectrum].last)
-    amp = unpack_array(spec.amplitude, (spec.n_bins, 6))
+    amp = spec.amplitude_array()
     assert amp[:, 3].max() == pytest.approx(0.3, rel=2e-3)
     stream = Codec(m.StreamMsg).decode(link.pubs[link.keys.daq_stream].last)
     assert stream.k0 % 5 == 0 and stream.n == 1000 and stream.decimation == 5
@@ -145,27 +145,27 @@ def test_recording_lifecycle_with_frf_results_and_events(tmp_path: Path) -> None
             continue  # a lost block: recorded as a gap
         feed(svc, link, i, i * B, volts_for(svc, i * B))
         link.deliver(link.keys.drive, ENC.encode(m.DriveBlock(
-            schema=S, seq=i, epoch=1, k0=i * B, n_ticks=B, force_n=pack_array(np.ones((B, 6))))))
+            seq=i, epoch=1, k0=i * B, n_ticks=B, force_n=pack(np.ones((B, 6))))))
     link.deliver(link.keys.events("controller"), ENC.encode(m.Event(
-        schema=S, k=900, source="controller", kind="state", message="RUNNING")))
+        k=900, source="controller", kind="state", message="RUNNING")))
     link.deliver(link.keys.controller_results, ENC.encode(results_msg()))
     link.deliver(link.keys.controller_run, run_doc("stop", 9 * B, exit_status="success"))
     svc.tick(now_s=time.monotonic() + 5)  # the file closes once the run's blocks are in
-    (summary,) = reader.list_runs(tmp_path / "runs")
+    (summary,) = runfile.list_runs(tmp_path / "runs")
     assert (summary.status, summary.test, summary.ticks, summary.gaps) == \
         ("success", "paper-table5", 7 * B, 1)
-    with reader.open_run(summary.path) as f:
+    with runfile.open_run(summary.path) as f:
         assert f.attrs["spec_json"] == '{"name": "x"}' and f.attrs["seeds_json"]
         assert f.attrs["rig_toml"] and f["accel6/accel"].attrs["units"].startswith("m/s^2")
         for stream in ("sensors", "accel6", "drive"):
-            acc = reader.check_ticks(f, stream)
+            acc = runfile.check_ticks(f, stream)
             assert acc["ok"] and acc["first"] == B and acc["gap_ticks"] == B
-        _, h, _, info = reader.read_frf(f)
+        _, h, _, info = runfile.read_frf(f)
         assert_allclose(h, frf_h()) and info["method"] == "stepped"
-        assert [r["axis"] for r in reader.read_results(f)] == ["x", "rz"]
-        kinds = {e["kind"] for e in reader.read_events(f)}
+        assert [r["axis"] for r in runfile.read_results(f)] == ["x", "rz"]
+        kinds = {e["kind"] for e in runfile.read_events(f)}
         assert {"state", "recording_opened"} <= kinds
-        _, x = reader.read_stream(f, "sensors")
+        _, x = runfile.read_stream(f, "sensors")
         assert_allclose(x[:B], volts_for(svc, B))
         assert "applied" not in f
 
@@ -175,13 +175,13 @@ def test_close_on_sigterm_and_on_lost_controller(tmp_path: Path) -> None:
     link.deliver(link.keys.controller_run, run_doc("start", 0))
     feed(svc, link, 0, 0, volts_for(svc, 0))
     svc.close("terminated", "SIGTERM")
-    (s,) = reader.list_runs(tmp_path / "runs")
+    (s,) = runfile.list_runs(tmp_path / "runs")
     assert (s.status, s.reason) == ("terminated", "SIGTERM")
     _, link2 = make_service(tmp_path / "b")
     link2.deliver(link2.keys.controller_run, run_doc("start", 0))
     import zenoh
     link2.presence[0](type("S", (), {"kind": zenoh.SampleKind.DELETE})())
-    (s2,) = reader.list_runs(tmp_path / "b" / "runs")
+    (s2,) = runfile.list_runs(tmp_path / "b" / "runs")
     assert (s2.status, s2.reason) == ("fault", "controller lost")
 
 
@@ -199,7 +199,7 @@ def test_ten_minute_run_bounded_memory_every_tick_once(tmp_path: Path) -> None:
     svc, link = make_service(tmp_path, keep=False)
     n_blocks = 10 * 60 * m.TICK_RATE_HZ // B
     volts = volts_for(svc, 0)  # 250 ticks = whole periods of 20 and 150 Hz: seamless repeat
-    force = pack_array(np.full((B, 6), 0.5))
+    force = pack(np.full((B, 6), 0.5))
     feed(svc, link, 0, 0, volts)
     link.deliver(link.keys.controller_run, run_doc("start", B))
     rss0 = 0.0
@@ -207,7 +207,7 @@ def test_ten_minute_run_bounded_memory_every_tick_once(tmp_path: Path) -> None:
         if i == 2000:
             rss0 = _rss_mb()  # after the buffers, caches and compiled code have settled
         svc.on_sensors(sensor_block(i, i * B, volts))
-        svc.on_drive(m.DriveBlock(schema=S, seq=i, epoch=1, k0=i * B, n_ticks=B,
+        svc.on_drive(m.DriveBlock(seq=i, epoch=1, k0=i * B, n_ticks=B,
                                   force_n=force))
         if i % 2000 == 0:
             svc.tick(now_s=float(i))  # flushes
@@ -217,10 +217,10 @@ def test_ten_minute_run_bounded_memory_every_tick_once(tmp_path: Path) -> None:
     svc.tick(now_s=time.monotonic() + 5)
     print(f"RSS growth {growth:.1f} MB")
     assert growth < 50, f"RSS grew {growth:.1f} MB"
-    (s,) = reader.list_runs(tmp_path / "runs")
+    (s,) = runfile.list_runs(tmp_path / "runs")
     with h5py.File(s.path, "r") as f:
         for stream in ("sensors", "accel6", "drive"):
-            acc = reader.check_ticks(f, stream)
+            acc = runfile.check_ticks(f, stream)
             assert acc == {"rows": n_blocks * B, "first": B, "last": (n_blocks + 1) * B - 1,
                            "gap_ticks": 0, "ok": 1}
         assert f["accel6/blocks"].shape == (n_blocks,)
@@ -248,7 +248,7 @@ def test_a_plant_that_comes_back_with_other_channels_gets_a_new_reduction(
     acc, _ = rigid_motion(B, B, LINES)
     last = accel_blocks(link)[-1]
     assert last.valid and last.k0 == B
-    assert_allclose(unpack_array(last.accel, (B, 6)), acc, atol=1e-4)
+    assert_allclose(last.accel_array(), acc, atol=1e-4)
 
 
 def test_a_plant_whose_channels_cannot_span_six_dof_makes_accel6_invalid(
@@ -262,7 +262,7 @@ def test_a_plant_whose_channels_cannot_span_six_dof_makes_accel6_invalid(
     assert refused and "flat" in refused[0].message and refused[0].severity == "error"
     feed(svc, link, 0, 0, volts_for(svc, 0))  # still 12 channels on the wire: not trusted
     last = accel_blocks(link)[-1]
-    assert not last.valid and not np.any(unpack_array(last.accel, (B, 6)))
+    assert not last.valid and not np.any(last.accel_array())
     svc.reconfigure(plant_info(triax_channels(), rig="good again"))
     feed(svc, link, 1, B, volts_for(svc, B))
     assert accel_blocks(link)[-1].valid

@@ -16,7 +16,7 @@ import pytest
 import yaml
 import zenoh
 
-from microvib import credentials as cr
+from microvib.proto import credentials as cr
 from microvib.proto.settings import LINK_ENV, LinkSettings, load_settings
 from microvib.proto.transport import client_config
 from microvib.router import DEFAULT_CONFIG

@@ -18,11 +18,11 @@ from microvib.master_ui.shell.external import driver_env, external_options
 from microvib.master_ui.shell.lab import Lab, LabOptions
 from microvib.master_ui.shell.runner import TestRunner
 from microvib.proto import messages as m
+from microvib.proto.states import Seq
 from microvib.proto.testspec import parse_spec
 from tests.conftest import REPO, Processes, free_port, wait_for
 
 pytestmark = pytest.mark.integration
-S = m.SCHEMA_VERSION
 DRIVER = [sys.executable, str(REPO / "examples" / "example_driver.py")]
 SPEC = """name = "ext-x-80hz"
 lines = [{ freq_hz = 80.0, x_mg = 50.0 }]
@@ -74,11 +74,11 @@ def test_start_refuses_after_a_plant_swap(procs: Processes, tmp_path: Path) -> N
                            "ramp_s": 0.5, "settle_s": 0.5, "dwell_s": 1.0,
                            "identification": {"settle_s": 1.0, "periods": 20}})
         client = runner.client
-        client.must(m.LoadTest(schema=S, spec_json=spec.model_dump_json()))
+        client.must(m.LoadTest(spec_json=spec.model_dump_json()))
         mark = follower.mark()
-        uid = str(client.must(m.Identify(schema=S)).data["run_uid"])
+        uid = str(client.must(m.Identify()).data["run_uid"])
         runner._wait_end(uid, mark, "identification")
-        follower.wait_status({"READY"}, mark, 30.0)
+        follower.wait_status({Seq.READY}, mark, 30.0)
         # the swap: this driver goes, another plant process comes on the same rig key
         mark = follower.mark()
         procs.stop(driver)
@@ -86,20 +86,20 @@ def test_start_refuses_after_a_plant_swap(procs: Processes, tmp_path: Path) -> N
                     "minimal", env=driver_env(opts))
         follower.wait_for(lambda: [e for e in follower.events_after(mark)
                                    if e.kind == "frf_invalidated"], 30.0, "frf_invalidated")
-        st = follower.wait_status({"FAULT", "IDLE"}, mark, 30.0)  # FAULT: "plant lost"
+        st = follower.wait_status({Seq.FAULT, Seq.IDLE}, mark, 30.0)  # FAULT: "plant lost"
         if st.sequencer_state == "FAULT":
-            client.must(m.Reset(schema=S))
+            client.must(m.Reset())
         runner.wait_ready(60.0)
-        reply = client.send(m.Start(schema=S))
+        reply = client.send(m.Start())
         assert not reply.ok and "plant changed since identification" in reply.error
         # identified again on the new plant, started; a swap during the run faults it
         mark = follower.mark()
-        uid = str(client.must(m.Identify(schema=S)).data["run_uid"])
+        uid = str(client.must(m.Identify()).data["run_uid"])
         runner._wait_end(uid, mark, "identification")
-        follower.wait_status({"READY"}, mark, 30.0)
+        follower.wait_status({Seq.READY}, mark, 30.0)
         long = spec.model_copy(update={"dwell_s": 60.0})  # a run that lasts a few s of wall
-        client.must(m.LoadTest(schema=S, spec_json=long.model_dump_json()))
-        uid = str(client.must(m.Start(schema=S)).data["run_uid"])
+        client.must(m.LoadTest(spec_json=long.model_dump_json()))
+        uid = str(client.must(m.Start()).data["run_uid"])
         procs.stop(procs.children[-1])
         procs.start(DRIVER, "driver2", env=driver_env(opts))
         doc = runner._wait_end(uid, mark, "the run")

@@ -22,7 +22,6 @@ from microvib.proto.transport import send_command
 from tests.conftest import free_port, wait_for
 
 pytestmark = pytest.mark.integration
-S = m.SCHEMA_VERSION
 JOG_S = 10.0
 BUSY = ("RUNNING", "RAMP_UP", "RAMP_DOWN", "JOGGING")
 
@@ -79,8 +78,8 @@ def run_jog(tmp_path: Path, name: str) -> tuple[Observer, str]:
         wait_for(lambda: obs.status is not None and obs.status.io_state == "OP", 30,
                  "controller OP")
         # The I/O bring-up may lose a block to a DAQ still subscribing; the jog may not.
-        before = send_command(lab.link, m.GetStatus(schema=S)).data["counters"]
-        reply = send_command(lab.link, m.Jog(schema=S, leg=2, freq_hz=7.0, amplitude_n=2.0,
+        before = send_command(lab.link, m.GetStatus()).data["counters"]
+        reply = send_command(lab.link, m.Jog(leg=2, freq_hz=7.0, amplitude_n=2.0,
                                              duration_s=JOG_S))
         assert reply.ok, reply.error
         k_before = int(reply.data["k"])  # the tick the jog starts at (the held clock)

@@ -9,11 +9,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from microvib.controller.shell.task import Inbox, Task, TaskConfig
+from microvib.controller.core.plc import PlcSnapshot
+from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
-
-S = m.SCHEMA_VERSION
+from microvib.proto.arrays import pack
+from microvib.proto.states import Io, Presence, Runtime, Seq
 
 
 class CountingPlc:
@@ -32,10 +32,16 @@ class CountingPlc:
     def command(self, cmd: Any, k: int) -> m.CmdReply:
         if isinstance(cmd, m.Jog):
             self.busy_until = k + int(cmd.duration_s * m.TICK_RATE_HZ)
-        return m.CmdReply(schema=S, ok=True, state=self._seq(k))
+        return m.CmdReply(ok=True, state=self._seq(k))
 
-    def _seq(self, k: int) -> str:
-        return "RUNNING" if k < self.busy_until else "IDLE"
+    def _seq(self, k: int) -> Seq:
+        return Seq.RUNNING if k < self.busy_until else Seq.IDLE
+
+    io = Io.OP
+
+    @property
+    def seq(self) -> Seq:
+        return self._seq(self.k)
 
     def feedback(self, k0: int, accel: np.ndarray, valid: bool) -> None:
         self.feedback_k.append(k0)
@@ -51,9 +57,10 @@ class CountingPlc:
         out[:] = 0.0
         out[:, 0] = np.arange(k0, k0 + out.shape[0])
 
-    def snapshot(self) -> dict[str, Any]:
-        return {"runtime_state": "RUN", "io_state": "OP", "sequencer_state": self._seq(self.k),
-                "counters": {}}
+    def snapshot(self) -> PlcSnapshot:
+        return PlcSnapshot(runtime_state=Runtime.RUN, io_state=Io.OP,
+                           sequencer_state=self._seq(self.k), test_name="", phase="",
+                           progress=0.0, fault_cause="", counters={})
 
     def take_outbox(self) -> list[Any]:
         return []
@@ -73,8 +80,8 @@ class EchoPlant:
         self.drives.append(block)
         if block.k0 in self.drop_k0:
             return
-        accel = m.Accel6Block(schema=S, seq=block.seq, k0=block.k0, n_ticks=block.n_ticks,
-                              accel=pack_array(np.zeros((block.n_ticks, 6))))
+        accel = m.Accel6Block(seq=block.seq, k0=block.k0, n_ticks=block.n_ticks,
+                              accel=pack(np.zeros((block.n_ticks, 6))))
         self.inbox.put(self.inbox.feedback, accel)
 
     def publish(self, msg: Any) -> None:
@@ -106,7 +113,7 @@ def _run(pace: str, commands: list[Any], drop: frozenset[int] = frozenset(),
     if pace != "step":
         # wait (bounded) until the jog is over and the task holds again
         for _ in range(500):
-            if not task._busy() and task._all_feedback_in():
+            if not task._busy() and task.ledger.next_k >= task.k:
                 break
             threading.Event().wait(0.01)
     task.stop()
@@ -117,32 +124,32 @@ def _run(pace: str, commands: list[Any], drop: frozenset[int] = frozenset(),
 
 
 def test_fast_pacing_runs_the_jog_and_holds_time_when_idle() -> None:
-    plc, out, _ = _run("fast", [m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
+    plc, out, _ = _run("fast", [m.Jog(leg=1, freq_hz=10, amplitude_n=1,
                                          duration_s=0.1)])
     ks = [b.k0 for b in out.drives]
     assert ks == list(range(0, 500, 50)), "exactly the jog's ticks, then the clock holds"
     assert plc.feedback_k == ks and not plc.missing
     assert all(b.epoch == 7 and b.n_ticks == 50 for b in out.drives)
-    forces = np.concatenate([np.frombuffer(b.force_n).reshape(-1, 6)[:, 0] for b in out.drives])
+    forces = np.concatenate([b.force_n_array()[:, 0] for b in out.drives])
     np.testing.assert_array_equal(forces, np.arange(500))
 
 
 def test_fast_pacing_counts_missing_feedback_and_goes_on() -> None:
-    plc, out, task = _run("fast", [m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
+    plc, out, task = _run("fast", [m.Jog(leg=1, freq_hz=10, amplitude_n=1,
                                          duration_s=0.1)], drop=frozenset({100, 250}))
     assert plc.missing == [100, 250]
-    assert task.counters["feedback_missing"] == 2
+    assert task.ledger.counters["feedback_missing"] == 2
     assert [b.k0 for b in out.drives] == list(range(0, 500, 50))
 
 
 def test_step_pacing_runs_exactly_the_granted_ticks() -> None:
-    _, out, task = _run("step", [m.StepTicks(schema=S, n_ticks=300)], window=1)
+    _, out, task = _run("step", [m.StepTicks(n_ticks=300)], window=1)
     assert [b.k0 for b in out.drives] == [0, 50, 100, 150, 200, 250]
     assert task.replies[-1].ok and task.replies[-1].data["k"] == 300  # type: ignore[attr-defined]
 
 
 def test_step_refuses_a_grant_that_is_not_whole_blocks() -> None:
-    _, out, task = _run("step", [m.StepTicks(schema=S, n_ticks=30)], window=1)
+    _, out, task = _run("step", [m.StepTicks(n_ticks=30)], window=1)
     reply = task.replies[-1]  # type: ignore[attr-defined]
     assert not reply.ok and reply.field == "n_ticks" and not out.drives
 
@@ -161,7 +168,7 @@ def test_credit_window_bounds_blocks_in_flight(pace: str) -> None:
                            feedback_timeout_s=5.0, status_period_s=0.01),
                 plc, inbox, Holding(inbox))
     inbox.put(inbox.plant_info, object())
-    inbox.put(inbox.commands, (m.Jog(schema=S, leg=1, freq_hz=1, amplitude_n=1,
+    inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=1, amplitude_n=1,
                                      duration_s=1.0), lambda r: None))
     thread = threading.Thread(target=task.run, daemon=True)
     thread.start()
@@ -184,7 +191,7 @@ class FaultingPlc(CountingPlc):
 
     def fault(self, cause: str, k: int) -> None:
         super().fault(cause, k)
-        self.outbox.append(m.Event(schema=S, k=k, source="controller", kind="fault",
+        self.outbox.append(m.Event(k=k, source="controller", kind="fault",
                                    message=cause, severity="error"))
 
     def take_outbox(self) -> list[Any]:
@@ -200,7 +207,7 @@ def test_a_fault_found_while_idle_is_published_without_another_block() -> None:
     task = Task(TaskConfig(pace="fast", block_ticks=50, window_blocks=2, epoch=7,
                            feedback_timeout_s=30.0, status_period_s=0.01), plc, inbox, out)
     inbox.put(inbox.plant_info, object())
-    inbox.put(inbox.commands, (m.Jog(schema=S, leg=1, freq_hz=10, amplitude_n=1,
+    inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=10, amplitude_n=1,
                                      duration_s=200 / m.TICK_RATE_HZ), lambda r: None))
     thread = threading.Thread(target=task.run, daemon=True)
     thread.start()
@@ -210,7 +217,7 @@ def test_a_fault_found_while_idle_is_published_without_another_block() -> None:
                 break
             threading.Event().wait(0.01)
         assert len(out.drives) == 4, "the jog's four blocks went out"
-        inbox.put(inbox.alerts, "plant lost")
+        inbox.put(inbox.alerts, Alert("plant", Presence.LOST))
         for _ in range(500):
             if any(isinstance(x, m.Event) and x.kind == "fault" for x in out.published):
                 break

@@ -10,7 +10,7 @@ import numpy as np
 
 from microvib.master_ui.core.validation import FrfTable
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
+from microvib.proto.arrays import pack
 
 H_TRANS, H_ROT = 0.1, 1.0  # |H| of the diagonal test FRF, (m/s^2)/N and (rad/s^2)/N
 
@@ -18,11 +18,11 @@ H_TRANS, H_ROT = 0.1, 1.0  # |H| of the diagonal test FRF, (m/s^2)/N and (rad/s^
 def plant_info(band=(5.0, 300.0), peak_force_n=45.0) -> m.PlantInfo:
     ch = [m.ChannelInfo(name=f"A{i}", position_m=[0.1, 0.0, 0.0], direction=[1.0, 0.0, 0.0],
                         sensitivity_v_per_m_s2=0.1, range_v=10.0, bits=24) for i in range(12)]
-    return m.PlantInfo(schema=m.SCHEMA_VERSION, rig="test", kind="sim", tick_rate_hz=5000,
+    return m.PlantInfo(rig="test", kind="sim", tick_rate_hz=5000,
                        channels=ch, limits=m.LegLimits(peak_force_n=peak_force_n,
                                                        continuous_force_n=16.0,
                                                        stroke_m=0.002, max_speed_m_s=0.05),
-                       jacobian=pack_array(np.eye(6)), band_hz=list(band), watchdog_s=0.1,
+                       jacobian=m.pack_matrix(np.eye(6)), band_hz=list(band), watchdog_s=0.1,
                        rig_toml='name = "test"\n')
 
 
@@ -35,9 +35,9 @@ def diagonal_frf(freqs_hz=(20.0, 150.0, 300.0)) -> FrfTable:
 
 def frf_msg(table: FrfTable, run_uid: str = "ident1") -> m.FrfMsg:
     n = table.freqs_hz.size
-    return m.FrfMsg(schema=m.SCHEMA_VERSION, run_uid=run_uid, method="stepped",
-                    freqs_hz=table.freqs_hz.tolist(), h_re=pack_array(table.h.real),
-                    h_im=pack_array(table.h.imag), cond=pack_array(np.full(n, 10.0)),
+    return m.FrfMsg(run_uid=run_uid, method="stepped",
+                    freqs_hz=table.freqs_hz.tolist(), h_re=pack(table.h.real),
+                    h_im=pack(table.h.imag), cond=pack(np.full(n, 10.0)),
                     emulated_s=3.0)
 
 

@@ -6,8 +6,9 @@ import pytest
 
 from microvib.master_ui import report_cli
 from microvib.master_ui.core.spectra import amplitude_spectrum, plot_window, steady_segment
-from microvib.master_ui.recording import RecordingError, find_recording, load_recording
 from microvib.master_ui.report import render_html
+from microvib.master_ui.report_data import load_recording
+from microvib.proto.runfile import RunFileError, find_run
 from tests.master_ui.helpers import TABLE5, write_recording
 
 
@@ -67,9 +68,9 @@ def test_report_cli_by_uid_and_multi_run(tmp_path, capsys):
 def test_find_recording_refuses_ambiguous_prefix(tmp_path):
     write_recording(tmp_path / "a.h5", TABLE5, run_uid="abc1")
     write_recording(tmp_path / "b.h5", TABLE5, run_uid="abc2")
-    with pytest.raises(RecordingError, match="2 runs"):
-        find_recording("abc", tmp_path)
-    assert find_recording("abc2", tmp_path).name == "b.h5"
+    with pytest.raises(RunFileError, match="2 runs"):
+        find_run("abc", tmp_path)
+    assert find_run("abc2", tmp_path).name == "b.h5"
 
 
 def test_a_run_without_results_gets_a_row_saying_how_it_ended(tmp_path):

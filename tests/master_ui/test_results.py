@@ -14,7 +14,7 @@ def _line(axis, f, target, actual, err=0.0, off=0.0, status="pass"):
 
 
 def _results(lines, name="t"):
-    return m.ResultsMsg(schema=m.SCHEMA_VERSION, run_uid="u1", test_name=name, k=1000,
+    return m.ResultsMsg(run_uid="u1", test_name=name, k=1000,
                         iteration=0, lines=lines)
 
 

@@ -18,7 +18,8 @@ import pytest
 from microvib.master_ui.shell import run_cli
 from microvib.plant_sim import cli as plant_cli
 from microvib.plant_sim.core.linear import frf_model
-from microvib.plant_sim.core.rig import load_rig, rig_to_toml
+from microvib.plant_sim.core.rig import rig_to_toml
+from microvib.plant_sim.rig_file import load_rig
 
 
 def _model_json(tmp_path: Path, capsys, freqs: str = "5,6") -> Path:

@@ -12,8 +12,6 @@ from microvib.master_ui.shell.web import UiApp
 from microvib.proto import messages as m
 from tests.master_ui.helpers import TABLE5, diagonal_frf, plant_info
 
-S = m.SCHEMA_VERSION
-
 
 class StubClient:
     def __init__(self, refuse: str = "") -> None:
@@ -23,21 +21,21 @@ class StubClient:
     def _reply(self, cmd: object) -> m.CmdReply:
         self.commands.append(cmd)
         if self.refuse and type(cmd).__name__ == self.refuse:
-            return m.CmdReply(schema=S, ok=False, state="IDLE", error="no",
+            return m.CmdReply(ok=False, state="IDLE", error="no",
                               field="spec.lines.0.freq_hz")
-        return m.CmdReply(schema=S, ok=True, state="IDENTIFYING")
+        return m.CmdReply(ok=True, state="IDENTIFYING")
 
     def load_test(self, spec_json: str) -> m.CmdReply:
-        return self._reply(m.LoadTest(schema=S, spec_json=spec_json))
+        return self._reply(m.LoadTest(spec_json=spec_json))
 
     def identify(self, method: str) -> m.CmdReply:
-        return self._reply(m.Identify(schema=S, method=method))
+        return self._reply(m.Identify(method=method))
 
     def start(self, iterations):
-        return self._reply(m.Start(schema=S, iterations=iterations))
+        return self._reply(m.Start(iterations=iterations))
 
     def abort(self, reason: str) -> m.CmdReply:
-        return self._reply(m.Abort(schema=S, reason=reason))
+        return self._reply(m.Abort(reason=reason))
 
     def send(self, cmd: object) -> m.CmdReply:
         return self._reply(cmd)

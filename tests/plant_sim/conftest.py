@@ -7,7 +7,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from microvib.plant_sim.core.rig import PAPER_RIG, Rig, load_rig, rig_from_dict
+from microvib.plant_sim.core.rig import Rig, rig_from_dict
+from microvib.plant_sim.rig_file import PAPER_RIG, load_rig
 
 
 def paper_dict() -> dict:

@@ -8,7 +8,8 @@ import numpy as np
 
 from microvib.plant_sim.cli import command
 from microvib.plant_sim.core.linear import frf_model
-from microvib.plant_sim.core.rig import load_rig, rig_to_toml
+from microvib.plant_sim.core.rig import rig_to_toml
+from microvib.plant_sim.rig_file import load_rig
 from tests.plant_sim.conftest import paper_dict
 
 

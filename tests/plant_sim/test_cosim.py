@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 
 from microvib.plant_sim import cosim_cli
 from microvib.plant_sim.core import cosim
-from microvib.plant_sim.core.rig import load_rig
+from microvib.plant_sim.rig_file import load_rig
 from tests.plant_sim.test_inverse_dynamics import other_rig
 
 

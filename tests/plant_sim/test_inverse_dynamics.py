@@ -13,7 +13,8 @@ from microvib.plant_sim.core.inverse_dynamics import (
     rig_line_forces_n,
 )
 from microvib.plant_sim.core.linear import frf_model, linear_model
-from microvib.plant_sim.core.rig import load_rig, rig_from_dict
+from microvib.plant_sim.core.rig import rig_from_dict
+from microvib.plant_sim.rig_file import load_rig
 
 
 def other_rig():

@@ -12,7 +12,8 @@ from microvib.plant_sim.core.linear import linear_model
 from microvib.plant_sim.core.modes import modes
 from microvib.plant_sim.core.params import plant_params
 from microvib.plant_sim.core.plant import Plant
-from microvib.plant_sim.core.rig import BUNDLED_DIR, Rig, load_rig, validate_rig
+from microvib.plant_sim.core.rig import Rig, validate_rig
+from microvib.plant_sim.rig_file import BUNDLED_DIR, load_rig
 from tests.plant_sim.test_modal_damping import damping_ratios
 
 FILE = BUNDLED_DIR / "light-payload.toml"

@@ -17,7 +17,8 @@ from microvib.plant_sim.core.mujoco_model import (
     split_inertia,
     static_preloads_n,
 )
-from microvib.plant_sim.core.rig import load_rig, rig_from_dict
+from microvib.plant_sim.core.rig import rig_from_dict
+from microvib.plant_sim.rig_file import load_rig
 from tests.plant_sim.test_inverse_dynamics import other_rig
 
 RIGS = {"paper": lambda: load_rig(None).ideal(), "other": other_rig}

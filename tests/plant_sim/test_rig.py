@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from microvib.plant_sim.core.rig import Rig, RigError, load_rig, rig_from_dict, rig_to_toml
+from microvib.plant_sim.core.rig import Rig, RigError, rig_from_dict, rig_to_toml
+from microvib.plant_sim.rig_file import load_rig
 from tests.plant_sim.conftest import other_rig_dict, paper_dict
 
 

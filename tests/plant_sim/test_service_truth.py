@@ -16,7 +16,8 @@ from microvib.plant_sim.core.rig import Rig
 from microvib.plant_sim.shell import service as svc_mod
 from microvib.plant_sim.shell.service import PlantService, PlantSettings
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec
 from microvib.proto.keys import Keys
 
 B = 50
@@ -83,8 +84,8 @@ def test_every_sensor_block_carries_the_plants_true_accel6(service: PlantService
     for i, f in enumerate(forces):
         if i == 2:
             continue  # a lost drive block: the plant free-runs over its ticks
-        service._apply(m.DriveBlock(schema=m.SCHEMA_VERSION, seq=i, epoch=7, k0=i * B,
-                                    n_ticks=B, force_n=pack_array(f)))
+        service._apply(m.DriveBlock(seq=i, epoch=7, k0=i * B,
+                                    n_ticks=B, force_n=pack(f)))
     service._free_run(2 * B)  # the master is gone: free-running blocks
     blocks = _sent(service)
     assert [(b.k0, b.free_running) for b in blocks] == [
@@ -95,16 +96,16 @@ def test_every_sensor_block_carries_the_plants_true_accel6(service: PlantService
     for b in blocks:
         cmd = forces[b.k0 // B] if not b.free_running else None
         ref.step_block(b.k0, cmd, volts, fapp, fresh=not b.free_running)
-        truth = np.frombuffer(b.accel6_true, "<f8").reshape(b.n_ticks, 6)
+        truth = b.accel6_true_array()
         assert_array_equal(truth, ref.accel_platform[:B])  # in platform axes, as accel6
-        assert_array_equal(np.frombuffer(b.volts, "<f8").reshape(B, -1), volts)
+        assert_array_equal(b.volts_array(), volts)
     assert np.abs(truth).max() > 0  # the plate is still moving, not an empty default
 
 
 def test_the_truth_is_in_platform_axes() -> None:
     """Tilted by a static rotation about z, the platform's axes turn: a base-x acceleration
     reads along both platform x and y, as the sensors that ride on it see it."""
-    from microvib.plant_sim.core.rig import load_rig
+    from microvib.plant_sim.rig_file import load_rig
 
     plant = Plant(load_rig(None).ideal(), "nonlinear")
     x = plant.state

@@ -15,59 +15,59 @@ import msgspec
 import numpy as np
 
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, ProtoError, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec, ProtoError
 
-S = m.SCHEMA_VERSION
 Mutation = Callable[[np.random.Generator, dict[str, Any]], dict[str, Any] | None]
 
 
 def _arr(n: int) -> bytes:
-    return pack_array(np.linspace(-1.0, 1.0, n))
+    return pack(np.linspace(-1.0, 1.0, n))
 
 
 def samples() -> dict[str, list[Any]]:
     """Valid messages of each topic (suffix of the key under microvib/<rig>/)."""
     line = m.LineResult(axis="x", freq_hz=10.0, target=1.0, actual=1.01, phase_rad=0.1,
                         error_pct=1.0, offaxis_pct=0.0, status="pass")
-    frf = m.FrfMsg(schema=S, run_uid="r1", method="stepped", freqs_hz=[10.0, 20.0],
+    frf = m.FrfMsg(run_uid="r1", method="stepped", freqs_hz=[10.0, 20.0],
                    h_re=_arr(72), h_im=_arr(72), cond=_arr(2))
-    event = m.Event(schema=S, k=10, source="x", kind="k", message="hello", data={"a": 1})
+    event = m.Event(k=10, source="x", kind="k", message="hello", data={"a": 1})
     task = m.TaskInfo(cycle_count=1, last_exec_us=1.0, max_exec_us=2.0, exceed_count=0)
     return {
-        "plant/drive": [m.DriveBlock(schema=S, seq=3, epoch=7, k0=100, n_ticks=25,
+        "plant/drive": [m.DriveBlock(seq=3, epoch=7, k0=100, n_ticks=25,
                                      force_n=_arr(150))],
-        "plant/sensors": [m.SensorBlock(schema=S, seq=3, k0=100, n_ticks=25, n_channels=12,
+        "plant/sensors": [m.SensorBlock(seq=3, k0=100, n_ticks=25, n_channels=12,
                                         volts=_arr(300), force_applied_n=_arr(150))],
-        "daq/accel6": [m.Accel6Block(schema=S, seq=3, k0=100, n_ticks=25, accel=_arr(150))],
-        "controller/run": [m.RunDoc(schema=S, kind="start", run_uid="r1", k=0,
+        "daq/accel6": [m.Accel6Block(seq=3, k0=100, n_ticks=25, accel=_arr(150))],
+        "controller/run": [m.RunDoc(kind="start", run_uid="r1", k=0,
                                     test_name="t", spec_json="{}")],
         "controller/frf": [frf],
-        "controller/results": [m.ResultsMsg(schema=S, run_uid="r1", test_name="t", k=5,
+        "controller/results": [m.ResultsMsg(run_uid="r1", test_name="t", k=5,
                                             iteration=0, lines=[line])],
         "controller/status": [m.ControllerStatus(
-            schema=S, k=0, pace="fast", block_ticks=25, runtime_state="RUN", io_state="OP",
+            k=0, pace="fast", block_ticks=25, runtime_state="RUN", io_state="OP",
             sequencer_state="IDLE", test_name="", phase="", progress=0.0, task=task)],
         "controller/events": [event],
         "plant/events": [event],
         "daq/events": [event],
-        "plant/status": [m.PlantStatus(schema=S, k=0, free_running=False,
+        "plant/status": [m.PlantStatus(k=0, free_running=False,
                                        watchdog_tripped=False, blocks_in=0, stale_dropped=0,
                                        decode_errors={})],
-        "daq/status": [m.DaqStatus(schema=S, k=0, excluded_channels=[], cond=1.0, valid=True,
+        "daq/status": [m.DaqStatus(k=0, excluded_channels=[], cond=1.0, valid=True,
                                    recording="", blocks_in=0, gaps=0, decode_errors={})],
-        "daq/lines": [m.LinesMsg(schema=S, k_end=10, window_ticks=10, lines=[
+        "daq/lines": [m.LinesMsg(k_end=10, window_ticks=10, lines=[
             m.LineEstimate(freq_hz=10.0, amplitude=[0.0] * 6, phase_rad=[0.0] * 6,
                            n_periods=2)])],
-        "daq/spectrum": [m.SpectrumMsg(schema=S, k_end=10, df_hz=1.0, n_bins=4,
+        "daq/spectrum": [m.SpectrumMsg(k_end=10, df_hz=1.0, n_bins=4,
                                        window="hann", amplitude=_arr(24))],
-        "daq/stream": [m.StreamMsg(schema=S, k0=0, decimation=5, n=4, accel=_arr(24))],
+        "daq/stream": [m.StreamMsg(k0=0, decimation=5, n=4, accel=_arr(24))],
         "controller/cmd": [
-            m.LoadTest(schema=S, spec_json="{}"), m.CheckTest(schema=S, spec_json="{}"),
-            m.Identify(schema=S), m.LoadFrf(schema=S, frf=frf), m.Start(schema=S),
-            m.Stop(schema=S), m.Abort(schema=S), m.EStop(schema=S), m.Reset(schema=S),
-            m.GetStatus(schema=S), m.GetFrf(schema=S),
-            m.Jog(schema=S, leg=1, freq_hz=10.0, amplitude_n=1.0, duration_s=1.0),
-            m.StepTicks(schema=S, n_ticks=25), m.Shutdown(schema=S)],
+            m.LoadTest(spec_json="{}"), m.CheckTest(spec_json="{}"),
+            m.Identify(), m.LoadFrf(frf=frf), m.Start(),
+            m.Stop(), m.Abort(), m.EStop(), m.Reset(),
+            m.GetStatus(), m.GetFrf(),
+            m.Jog(leg=1, freq_hz=10.0, amplitude_n=1.0, duration_s=1.0),
+            m.StepTicks(n_ticks=25), m.Shutdown()],
     }
 
 

@@ -28,7 +28,6 @@ from microvib.proto.settings import LinkSettings
 from microvib.proto.transport import client_config, send_command
 from tests.conftest import free_port, wait_for
 
-S = m.SCHEMA_VERSION
 FS = m.TICK_RATE_HZ
 BUSY = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN", "JOGGING"})
 # What each observed topic carries (name -> (key attribute or events source, type)).
@@ -174,11 +173,12 @@ def respawn(lab: Lab, name: str, env: dict[str, str] | None = None) -> subproces
 def role_settings(lab: Lab, role: str) -> LinkSettings:
     """Link settings that authenticate as `role` with the lab's credentials (if any)."""
     try:
-        from microvib import credentials as cr
+        from microvib.proto import credentials as cr
+        from microvib.proto.settings import link_settings
     except ImportError:  # a tree without authentication
         return LinkSettings(rig=lab.opts.rig_key, connect=[lab.opts.endpoint])
     creds = cr.load(getattr(lab.opts, "credentials_file", None))[1]
-    return cr.link_settings(role, lab.opts.rig_key, [lab.opts.endpoint], creds)
+    return link_settings(role, lab.opts.rig_key, [lab.opts.endpoint], creds)
 
 
 def raw_session(lab: Lab, role: str) -> zenoh.Session:
@@ -194,7 +194,7 @@ def command(lab: Lab, cmd: Any, timeout_s: float = 10.0) -> m.CmdReply:
 
 def jog(lab: Lab, duration_s: float, leg: int = 2, freq_hz: float = 7.0,
         amplitude_n: float = 2.0) -> m.CmdReply:
-    reply = command(lab, m.Jog(schema=S, leg=leg, freq_hz=freq_hz, amplitude_n=amplitude_n,
+    reply = command(lab, m.Jog(leg=leg, freq_hz=freq_hz, amplitude_n=amplitude_n,
                                duration_s=duration_s))
     assert reply.ok, reply
     return reply
@@ -206,11 +206,11 @@ def end_tick(blocks: list[Any]) -> int:
 
 
 def applied(block: m.SensorBlock) -> np.ndarray:
-    return np.frombuffer(block.force_applied_n, "<f8").reshape(block.n_ticks, 6)
+    return block.force_applied_n_array()
 
 
 def force(block: m.DriveBlock) -> np.ndarray:
-    return np.frombuffer(block.force_n, "<f8").reshape(block.n_ticks, 6)
+    return block.force_n_array()
 
 
 def first_zero_tick(blocks: list[m.SensorBlock], threshold_n: float) -> int | None:

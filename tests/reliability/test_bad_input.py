@@ -26,10 +26,10 @@ import pytest
 
 from microvib.cli import main as microvib
 from microvib.plant_sim.core import toml_out
-from microvib.plant_sim.core.rig import PAPER_RIG
+from microvib.plant_sim.rig_file import PAPER_RIG
 from microvib.proto import messages as m
 from microvib.proto.testspec import load_tests
-from tests.reliability.kit import S, command, lab_options, running_lab
+from tests.reliability.kit import command, lab_options, running_lab
 
 NAN, INF = math.nan, math.inf
 Mut = Callable[[dict[str, Any]], Any]
@@ -261,15 +261,15 @@ def test_load_test_refuses_every_bad_spec_naming_the_field_and_nothing_moves(
         refused = 0
         for case, mut, field in SPEC_CASES + RIG_DEPENDENT:
             text = json.dumps(_spec(mut))  # NaN and inf as JSON's NaN / Infinity
-            for cmd in (m.LoadTest(schema=S, spec_json=text),
-                        m.CheckTest(schema=S, spec_json=text)):
+            for cmd in (m.LoadTest(spec_json=text),
+                        m.CheckTest(spec_json=text)):
                 reply = command(lab, cmd)
                 assert not reply.ok and reply.error, (case, reply)
                 assert reply.field == f"spec.{field}", (case, reply.field, reply.error)
                 assert reply.state == st0.sequencer_state
                 refused += 1
         assert refused == 2 * (len(SPEC_CASES) + len(RIG_DEPENDENT))
-        good = command(lab, m.LoadTest(schema=S, spec_json=json.dumps(_base_spec())))
+        good = command(lab, m.LoadTest(spec_json=json.dumps(_base_spec())))
         assert good.ok, good  # the lab still takes a valid spec (and nothing moved so far)
         st = obs.status()
         assert st.k == st0.k and obs.count("drive") == n_drive

@@ -16,12 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from microvib.daq.shell import reader
 from microvib.proto import messages as m
+from microvib.proto import runfile
 from tests.conftest import wait_for
 from tests.reliability.kit import (
     FS,
-    S,
     applied,
     command,
     end_tick,
@@ -82,10 +81,10 @@ def test_plant_sigkill_faults_closes_the_recording_and_the_lab_recovers(tmp_path
         assert stop[0].exit_status == "fault" and stop[0].reason == "plant lost"
         closed, path = _closed_recording(obs, run_uid)
         assert closed.data["status"] == "fault" and "plant lost" in closed.message
-        with reader.open_run(path) as f:
+        with runfile.open_run(path) as f:
             status = f["run/status"][0]
             assert status["status"] == b"fault" and status["reason"] == b"plant lost"
-            assert reader.check_ticks(f, "accel6")["ok"] == 1
+            assert runfile.check_ticks(f, "accel6")["ok"] == 1
 
         # A new plant process for the same rig key: the controller asks plant/info again
         # (I/O back through PREOP), the operator resets and runs without restarting others.
@@ -95,7 +94,7 @@ def test_plant_sigkill_faults_closes_the_recording_and_the_lab_recovers(tmp_path
         wait_for(lambda: [e for e in obs.events_of("events", "io_state", n_ev)
                           if e.data.get("to") == "PREOP"], 30,
                  "the controller re-configured from the new plant's plant/info")
-        assert command(lab, m.Reset(schema=S)).ok
+        assert command(lab, m.Reset()).ok
         obs.wait_op()
         reply = jog(lab, 1.0, leg=4)
         obs.wait_state({"IDLE", "READY"}, 60, obs.count("status"))
@@ -135,15 +134,15 @@ def test_daq_sigkill_ramps_down_faults_and_leaves_a_readable_recording(tmp_path:
         assert zero_at - fault.k <= LIMIT_TICKS
         ramp = f[ticks < zero_at]  # the jog's sine under a cosine envelope going to zero
         assert ramp.max() <= 2.0 + 1e-9 and ramp[-len(ramp) // 10:].max() <= 0.05 * 2.0
-        with reader.open_run(path) as h5:  # the writer died: opens as of its last flush
+        with runfile.open_run(path) as h5:  # the writer died: opens as of its last flush
             assert h5["run/status"][0]["status"] == b"running"
             for stream in ("accel6", "drive", "sensors"):
-                acct = reader.check_ticks(h5, stream)
+                acct = runfile.check_ticks(h5, stream)
                 assert acct["ok"] == 1 and acct["gap_ticks"] == 0, (stream, acct)
                 assert acct["last"] + 1 >= flushed_k, (stream, acct, flushed_k)
-            _k, accel = reader.read_stream(h5, "accel6")
+            _k, accel = runfile.read_stream(h5, "accel6")
             assert np.all(np.isfinite(accel)) and np.abs(accel).max() > 0
-        assert reader.summarize(path).status == "incomplete"
+        assert runfile.summarize(path).status == "incomplete"
 
 
 def _ui_state(port: int) -> dict:

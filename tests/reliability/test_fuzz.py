@@ -149,7 +149,7 @@ def _malformed_commands(lab) -> tuple[int, list[m.CmdReply]]:
                 assert len(got) == 1, "one reply per command"
                 replies.append(got[0])
         info_codec = Codec(m.PlantInfo)
-        junk = Fuzzer(m.PlantInfo, [m.Reset(schema=1)], [], 7)
+        junk = Fuzzer(m.PlantInfo, [m.Reset()], [], 7)
         for _ in range(0, N_INFO, 50):
             handles = [session.get(lab.link.keys.plant_info, payload=junk.rng.bytes(
                 int(junk.rng.integers(0, 300))), timeout=10.0) for _ in range(50)]

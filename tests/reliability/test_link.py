@@ -27,7 +27,6 @@ from tests.conftest import wait_for
 from tests.reliability.kit import (
     FS,
     LinkCutter,
-    S,
     applied,
     command,
     end_tick,
@@ -95,7 +94,7 @@ def test_fast_link_loss_faults_recovers_and_drops_replayed_blocks(tmp_path: Path
             assert not [b for b in obs.since("sensors", n_sens)
                         if not b.free_running and b.drive_epoch == old_epoch], \
                 "a drive block of the session before the cut was applied after the trip"
-            assert command(lab, m.Reset(schema=S)).ok
+            assert command(lab, m.Reset()).ok
             obs.wait_op()
             k_again = int(jog(lab, 0.5).data["k"])
             obs.wait_state({"IDLE", "READY"}, 60, obs.count("status"))
@@ -138,7 +137,7 @@ def _jog_when_op(lab, obs, timeout_s: float = 30.0) -> int:
     moment (a stall beyond the feedback watchdog), so retry until it is accepted."""
     def attempt() -> int | None:
         obs.wait_op()
-        reply = command(lab, m.Jog(schema=S, leg=2, freq_hz=7.0, amplitude_n=2.0,
+        reply = command(lab, m.Jog(leg=2, freq_hz=7.0, amplitude_n=2.0,
                                    duration_s=600.0))
         return int(reply.data["k"]) if reply.ok else None
     return wait_for(attempt, timeout_s, "a jog accepted", poll_s=0.2)
@@ -148,11 +147,11 @@ def _warm_up(lab, obs) -> None:
     """A first short jog: whatever the first drive costs once (compiled kernels loading,
     first allocations) happens here, not in the measured run."""
     k = _jog_when_op(lab, obs)
-    command(lab, m.Abort(schema=S, reason="warm-up done"))
+    command(lab, m.Abort(reason="warm-up done"))
     wait_for(lambda: (st := obs.status()) and st.k > k and st.sequencer_state in
              ("ABORTED", "IDLE", "READY"), 20, "the warm-up jog to end")
     if obs.status().sequencer_state == "ABORTED":
-        assert command(lab, m.Reset(schema=S)).ok
+        assert command(lab, m.Reset()).ok
 
 
 def test_realtime_blocks_held_up_by_a_cut_are_stale_not_applied(tmp_path: Path) -> None:

@@ -17,23 +17,23 @@ import numpy as np
 import pytest
 import zenoh
 
-from microvib import credentials as cr
+from microvib.proto import credentials as cr
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec
 from microvib.proto.keys import Keys
-from microvib.proto.settings import LinkSettings
+from microvib.proto.settings import LinkSettings, link_settings
 from microvib.proto.transport import Link, client_config
 from tests.conftest import Processes, wait_for
 
 pytestmark = pytest.mark.integration
-S = m.SCHEMA_VERSION
 DRIVE = Codec(m.DriveBlock)
 N_PUTS = 20  # valid drive blocks per intruder, and as many garbage payloads
 
 
 def _session(role: str, rig: str, router: str, **kw: object) -> zenoh.Session:
     """A session as `role`, without a liveliness token (an intruder needs none)."""
-    return zenoh.open(client_config(cr.link_settings(role, rig, [router], **kw)))
+    return zenoh.open(client_config(link_settings(role, rig, [router], **kw)))
 
 
 @contextmanager
@@ -47,8 +47,8 @@ def _sessions(*roles: str, rig: str, router: str) -> Iterator[list[zenoh.Session
 
 
 def _blocks(epoch: int, n: int = N_PUTS) -> list[bytes]:
-    force = pack_array(np.full((50, 6), 5.0))
-    return [DRIVE.encode(m.DriveBlock(schema=S, seq=i, epoch=epoch, k0=i * 50, n_ticks=50,
+    force = pack(np.full((50, 6), 5.0))
+    return [DRIVE.encode(m.DriveBlock(seq=i, epoch=epoch, k0=i * 50, n_ticks=50,
                                       force_n=force)) for i in range(n)]
 
 
@@ -94,7 +94,7 @@ def test_wrong_or_missing_credentials_cannot_connect(router: str, rig_name: str,
                         open_timeout_s=1.0)
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         zenoh.open(client_config(link))
-    zenoh.open(client_config(cr.link_settings("ui", rig_name, [router]))).close()  # control
+    zenoh.open(client_config(link_settings("ui", rig_name, [router]))).close()  # control
 
 
 # --- plant/drive ----------------------------------------------------------------------------
@@ -155,7 +155,7 @@ def test_unauthorised_drive_leaves_a_real_plant_untouched(procs: Processes, rout
                      **cr.role_env("plant")})
     keys = Keys(rig_name)
     status: list[m.PlantStatus] = []
-    with Link(cr.link_settings("ui", rig_name, [router]), "ui") as ui_link, \
+    with Link(link_settings("ui", rig_name, [router]), "ui") as ui_link, \
             _sessions("daq", "cli", "controller", rig=rig_name, router=router) as (
                 daq, cli, ctl):
         ui_link.subscribe(keys.plant_status, Codec(m.PlantStatus), status.append)
@@ -216,12 +216,12 @@ def test_a_role_cannot_pose_as_the_controller(router: str, rig_name: str) -> Non
     controller user may declare it."""
     keys = Keys(rig_name)
     with _sessions("daq", "ui", "cli", rig=rig_name, router=router) as intruders, \
-            Link(cr.link_settings("lab", rig_name, [router]), "lab") as lab:
+            Link(link_settings("lab", rig_name, [router]), "lab") as lab:
         tokens = [s.liveliness().declare_token(keys.alive("controller")) for s in intruders]
         tokens.append(intruders[0].liveliness().declare_token(keys.alive("daq")))  # its own
         wait_for(lambda: "daq" in lab.alive_services(0.5), 10.0, "the daq's own token")
         assert lab.alive_services(0.5) == {"daq", "lab"}
-        with Link(cr.link_settings("controller", rig_name, [router]), "controller"):
+        with Link(link_settings("controller", rig_name, [router]), "controller"):
             wait_for(lambda: "controller" in lab.alive_services(0.5), 10.0, "the controller")
         for t in tokens:
             t.undeclare()

@@ -16,7 +16,7 @@ import re
 import pytest
 import zenoh
 
-from microvib.credentials import ROLES
+from microvib.proto.credentials import ROLES
 from microvib.router import DEFAULT_CONFIG
 from tests.conftest import REPO
 

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from microvib import credentials as cr
 from microvib.master_ui.shell.lab import Lab, LabOptions, service_argv, service_env
+from microvib.proto import credentials as cr
 from tests.conftest import free_port
 
 

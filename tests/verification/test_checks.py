@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from microvib import verification as ver
-from microvib.plant_sim.core.rig import load_rig
+from microvib.plant_sim.rig_file import load_rig
 from microvib.proto import estimation as est
 from microvib.proto import messages as m
 from microvib.verify import cases_for, rig_model

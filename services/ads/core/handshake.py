@@ -23,7 +23,6 @@ from microvib.ads.core.table import MAX_LINES
 from microvib.proto import messages as m
 from microvib.proto.testspec import TARGET_FIELDS, SpecError, TestSpec, parse_spec
 
-S = m.SCHEMA_VERSION
 PresetLoader = Callable[[str], list[TestSpec]]
 
 
@@ -76,24 +75,24 @@ def command_for(bit: str, table: SymbolTable, loaded: TestSpec | None,
     match bit:
         case "bLoad":
             spec = spec_for_load(table, presets)
-            return m.LoadTest(schema=S, spec_json=spec.model_dump_json()), spec
+            return m.LoadTest(spec_json=spec.model_dump_json()), spec
         case "bIdentify":
             method = str(table.get("GVL_Cmd.sIdentMethod")).strip() or (
                 loaded.identification.method if loaded is not None else "stepped")
             if method not in ("stepped", "multisine"):
                 raise InputError(f"GVL_Cmd.sIdentMethod {method!r}: stepped or multisine")
-            return m.Identify(schema=S, method=method), None  # type: ignore[arg-type]
+            return m.Identify(method=method), None  # type: ignore[arg-type]
         case "bStart":
             n = int(table.get("GVL_Cmd.nIterations"))  # type: ignore[call-overload]
             if n > 20:
                 raise InputError(f"GVL_Cmd.nIterations {n}: -1 (the test's) or 0..20")
-            return m.Start(schema=S, iterations=None if n < 0 else n), None
+            return m.Start(iterations=None if n < 0 else n), None
         case "bStop":
-            return m.Stop(schema=S), None
+            return m.Stop(), None
         case "bAbort":
-            return m.Abort(schema=S, reason="ADS abort (GVL_Cmd.bAbort)"), None
+            return m.Abort(reason="ADS abort (GVL_Cmd.bAbort)"), None
         case "bReset":
-            return m.Reset(schema=S), None
+            return m.Reset(), None
     raise InputError(f"{bit}: not a command bit")
 
 

@@ -12,9 +12,11 @@ from microvib.ads.core.ams import AdsState
 from microvib.ads.core.symbols import SymbolTable
 from microvib.ads.core.table import LINE_STATUS_CODES, MAX_FRF_FREQS, MAX_LINES, SEQ_STATES
 from microvib.proto import messages as m
+from microvib.proto.states import Runtime, Seq
 from microvib.proto.testspec import TestSpec
 
-ADS_STATE = {"RUN": AdsState.RUN, "STOP": AdsState.STOP, "CONFIG": AdsState.CONFIG}
+ADS_STATE = {Runtime.RUN: AdsState.RUN, Runtime.STOP: AdsState.STOP,
+             Runtime.CONFIG: AdsState.CONFIG}
 
 
 def apply_status(table: SymbolTable, st: m.ControllerStatus) -> None:
@@ -30,7 +32,7 @@ def apply_status(table: SymbolTable, st: m.ControllerStatus) -> None:
     s("GVL_State.sPace", st.pace)
     s("GVL_State.nTick", int(st.k))
     s("GVL_State.fEmulatedTime_s", st.k * m.TICK_S)
-    s("GVL_State.bFault", seq == "FAULT")
+    s("GVL_State.bFault", seq == Seq.FAULT)
     s("GVL_State.sFaultCause", st.fault_cause)
     s("GVL_State.bControllerAlive", True)
     s("GVL_State.nStatusCount", (int(table.get("GVL_State.nStatusCount")) + 1) % 2**32)
@@ -101,9 +103,8 @@ def apply_results(table: SymbolTable, res: m.ResultsMsg) -> None:
 
 def apply_frf(table: SymbolTable, frf: m.FrfMsg) -> None:
     n = min(len(frf.freqs_hz), MAX_FRF_FREQS)
-    re = np.frombuffer(frf.h_re, "<f8")[: n * 36]
-    im = np.frombuffer(frf.h_im, "<f8")[: n * 36]
-    cond = np.frombuffer(frf.cond, "<f8")[:n]
+    h = frf.h_array()[:n]
+    re, im, cond = h.real.ravel(), h.imag.ravel(), frf.cond_array()[:n]
     table.set("GVL_Frf.sMethod", frf.method)
     table.set("GVL_Frf.nFreqs", n)
     table.set("GVL_Frf.aFreq_Hz", frf.freqs_hz[:n])
@@ -114,7 +115,7 @@ def apply_frf(table: SymbolTable, frf: m.FrfMsg) -> None:
 
 
 def apply_drive(table: SymbolTable, block: m.DriveBlock) -> None:
-    force = np.frombuffer(block.force_n, "<f8")
-    if force.size >= 6:
-        table.set("GVL_Io.aLegForce_N", force[-6:].tolist())
+    force = block.force_n_array()
+    if len(force):
+        table.set("GVL_Io.aLegForce_N", force[-1].tolist())
     table.set("GVL_Io.nDriveBlocks", (int(table.get("GVL_Io.nDriveBlocks")) + 1) % 2**32)

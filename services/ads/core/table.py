@@ -10,12 +10,14 @@ Arrays of lines hold MAX_LINES rows, axes in the order x, y, z, rx, ry, rz.
 from __future__ import annotations
 
 from microvib.ads.core.symbols import SymbolDef, SymbolTable, t
+from microvib.proto.states import Seq
 
 MAX_LINES = 16
 MAX_FRF_FREQS = 256
 COMMANDS = ("bLoad", "bIdentify", "bStart", "bStop", "bAbort", "bReset")
-SEQ_STATES = ("IDLE", "IDENTIFYING", "READY", "RAMP_UP", "RUNNING", "JOGGING", "RAMP_DOWN",
-              "DONE", "ABORTED", "FAULT")
+# nSequencer codes (ADS.md): fixed, whatever order the enum has
+SEQ_STATES = (Seq.IDLE, Seq.IDENTIFYING, Seq.READY, Seq.RAMP_UP, Seq.RUNNING, Seq.JOGGING,
+              Seq.RAMP_DOWN, Seq.DONE, Seq.ABORTED, Seq.FAULT)
 LINE_STATUS_CODES = {"pass": 0, "uncertain": 1, "alarm": 2, "abort": 3}
 
 S15, S31, S63, S255 = (t("STRING", strlen=n) for n in (15, 31, 63, 255))

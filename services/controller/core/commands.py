@@ -36,7 +36,6 @@ from microvib.controller.core.runs import peak_limits
 from microvib.controller.core.states import Io, Runtime, Seq, is_active
 from microvib.proto import estimation as est
 from microvib.proto.messages import (
-    SCHEMA_VERSION,
     Abort,
     CheckTest,
     CmdReply,
@@ -79,14 +78,14 @@ class CommandsMixin:
         self.counters["commands"] += 1
         try:
             data = self._dispatch(cmd, k) or {}
-            return CmdReply(schema=SCHEMA_VERSION, ok=True, state=self.seq.value, data=data)
+            return CmdReply(ok=True, state=self.seq.value, data=data)
         except Refused as exc:
             self.counters["refused"] += 1
-            return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
+            return CmdReply(ok=False, state=self.seq.value,
                             error=exc.error, field=exc.field, data=exc.data)
         except Exception as exc:  # a bug answered, not raised into the shell
             self.counters["refused"] += 1
-            return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
+            return CmdReply(ok=False, state=self.seq.value,
                             error=f"internal error: {type(exc).__name__}: {exc}")
 
     def _dispatch(self: Any, cmd: object, k: int) -> dict | None:
@@ -116,7 +115,7 @@ class CommandsMixin:
             case Jog():
                 return self._cmd_jog(cmd, k)
             case GetStatus():
-                return self.snapshot()
+                return self.snapshot().as_data()
             case GetFrf():
                 if self.frf is None:
                     why = f": {self.frf_invalidated}" if self.frf_invalidated else " yet"

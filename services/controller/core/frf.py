@@ -10,15 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from microvib.proto.messages import SCHEMA_VERSION, FrfMsg
-
-
-def _bytes(a: np.ndarray) -> bytes:
-    return np.ascontiguousarray(a, dtype="<f8").tobytes()
-
-
-def _arr(b: bytes, shape: tuple[int, ...]) -> np.ndarray:
-    return np.frombuffer(b, dtype="<f8").reshape(shape).copy()
+from microvib.proto.messages import FrfMsg
 
 
 @dataclass(frozen=True)
@@ -138,11 +130,9 @@ class Frf:
         return notes
 
     def to_msg(self, run_uid: str) -> FrfMsg:
-        coh = b"" if self.coherence is None else _bytes(self.coherence)
-        return FrfMsg(schema=SCHEMA_VERSION, run_uid=run_uid, method=self.method,
-                      freqs_hz=[float(f) for f in self.freqs_hz], h_re=_bytes(self.h.real),
-                      h_im=_bytes(self.h.imag), cond=_bytes(self.cond), coherence=coh,
-                      emulated_s=float(self.emulated_s), plant_id=self.plant_id)
+        return FrfMsg.of(run_uid=run_uid, method=self.method, freqs_hz=self.freqs_hz,
+                         h=self.h, cond=self.cond, coherence=self.coherence,
+                         emulated_s=float(self.emulated_s), plant_id=self.plant_id)
 
 
 def frf_from_msg(msg: FrfMsg) -> Frf:
@@ -156,9 +146,9 @@ def frf_from_msg(msg: FrfMsg) -> Frf:
     for name, data in (("h_re", msg.h_re), ("h_im", msg.h_im)):
         if len(data) != n * 36 * 8:
             raise ValueError(f"frf.{name}: {len(data)} bytes, expected {n * 36 * 8}")
-    h = _arr(msg.h_re, (n, 6, 6)) + 1j * _arr(msg.h_im, (n, 6, 6))
+    h = msg.h_array()
     if not np.all(np.isfinite(h)):
         raise ValueError("frf.h_re/h_im: not finite")
-    coh = _arr(msg.coherence, (n, 6, 6)) if len(msg.coherence) == n * 36 * 8 else None
+    coh = msg.coherence_array().copy() if len(msg.coherence) == n * 36 * 8 else None
     return Frf(freqs_hz=f, h=h, method=msg.method or "loaded", emulated_s=msg.emulated_s,
                coherence=coh, plant_id=msg.plant_id)

@@ -151,7 +151,7 @@ def warm_up() -> None:
     """Compile (or load from numba's cache) every kernel for the argument types the task
     uses, before the first block: a first jog or identification must not spend a few
     hundred ms compiling inside a 1 ms realtime task. Feedback arrays come read-only (as
-    `np.frombuffer` of a message gives them) or writable (in-process loops)."""
+    a message's accessor gives them) or writable (in-process loops)."""
     n, lines, legs = 4, 2, 6
     f_uhz = to_uhz(np.array([5.0, 20.0]))
     c = np.zeros((lines, legs), complex)
@@ -159,8 +159,9 @@ def warm_up() -> None:
     out = np.zeros((n, legs))
     synth_block(0, f_uhz, c, c, 0, 2, 5000 * UHZ, out[:2], z, rot)
     acc = np.zeros((lines, legs), complex)
-    for accel in (np.frombuffer(bytes(8 * n * legs), dtype="<f8").reshape(n, legs),
-                  np.zeros((n, legs))):
+    read_only = np.zeros((n, legs))
+    read_only.flags.writeable = False
+    for accel in (read_only, np.zeros((n, legs))):
         for hann in (False, True):
             lsq_block(0, accel, f_uhz, 0, n, 5000 * UHZ, hann, acc, np.zeros((3, legs)), z,
                       rot)

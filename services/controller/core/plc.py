@@ -36,10 +36,29 @@ from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
 from microvib.proto.codec import content_hash
 from microvib.proto.estimation import CalibrationBudget
-from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo
+from microvib.proto.messages import AXES, Event, PlantInfo
 from microvib.proto.testspec import TestSpec
 
 _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class PlcSnapshot:
+    """What the PLC shows outside (ControllerStatus, GetStatus): states and progress."""
+
+    runtime_state: Runtime
+    io_state: Io
+    sequencer_state: Seq
+    test_name: str
+    phase: str
+    progress: float
+    fault_cause: str
+    counters: dict[str, int]
+
+    def as_data(self) -> dict[str, object]:
+        """JSON-like, as GetStatus replies carry it (states by name)."""
+        return {**dataclasses.asdict(self), "runtime_state": self.runtime_state.value,
+                "io_state": self.io_state.value, "sequencer_state": self.sequencer_state.value}
 
 
 class Plc(CommandsMixin):
@@ -81,7 +100,7 @@ class Plc(CommandsMixin):
 
     def _event(self, k: int, kind: str, message: str, severity: str = "info",
                **data: object) -> None:
-        self._emit(Event(schema=SCHEMA_VERSION, k=k, source="controller", kind=kind,
+        self._emit(Event(k=k, source="controller", kind=kind,
                          message=message, severity=severity, data=data))
 
     def _seq_to(self, target: Seq, k: int, reason: str = "") -> None:
@@ -120,10 +139,12 @@ class Plc(CommandsMixin):
     # --- plant description ---------------------------------------------------------------
     def configure(self, info: PlantInfo) -> None:
         """The plant described itself: CONFIG -> RUN, INIT -> PREOP (outputs still zero)."""
-        jac = np.frombuffer(info.jacobian, dtype="<f8")
         k = self.k_next
-        if jac.size != 36 or not np.all(np.isfinite(jac)) or abs(np.linalg.det(
-                jac.reshape(6, 6))) < 1e-12:
+        try:
+            jac = info.jacobian_array()
+        except ValueError:
+            jac = np.full((6, 6), np.nan)
+        if not np.all(np.isfinite(jac)) or abs(np.linalg.det(jac)) < 1e-12:
             self._event(k, "config_refused", "plant info: jacobian missing, not finite or "
                         "singular", "error")
             return
@@ -145,7 +166,7 @@ class Plc(CommandsMixin):
             if self.seq == Seq.READY:
                 self._seq_to(Seq.IDLE, k, "plant changed since identification: Identify "
                              "again")
-        self.info, self.jacobian = info, jac.reshape(6, 6).copy()
+        self.info, self.jacobian = info, jac.copy()
         self.cal_budget = channel_budget(info.channels)
         self._rt_to(Runtime.RUN, k, f"plant {info.rig} ({info.kind}) configured")
         if self.io != Io.INIT:
@@ -356,12 +377,12 @@ class Plc(CommandsMixin):
                                estimator))
 
     # --- status --------------------------------------------------------------------------
-    def snapshot(self) -> dict:
-        return {"runtime_state": self.runtime.value, "io_state": self.io.value,
-                "sequencer_state": self.seq.value,
-                "test_name": self.spec.name if self.spec is not None else "",
-                "phase": self.phase, "progress": float(self.progress),
-                "fault_cause": self.fault_cause, "counters": dict(self.counters)}
+    def snapshot(self) -> PlcSnapshot:
+        return PlcSnapshot(runtime_state=self.runtime, io_state=self.io,
+                           sequencer_state=self.seq,
+                           test_name=self.spec.name if self.spec is not None else "",
+                           phase=self.phase, progress=float(self.progress),
+                           fault_cause=self.fault_cause, counters=dict(self.counters))
 
     def take_outbox(self) -> list:
         out, self.outbox = self.outbox, []

@@ -65,13 +65,15 @@ class RigModel:
 def rig_model(info: PlantInfo | None, jacobian: np.ndarray) -> RigModel | None:
     """The rig's linear model from its PlantInfo, or None when it states none (or one that
     is not finite, not (6, 6) or not stable)."""
-    if info is None or not (info.model_m and info.model_c and info.model_k):
+    if info is None:
         return None
     try:
-        mats = [np.frombuffer(b, dtype="<f8").reshape(6, 6).copy()
-                for b in (info.model_m, info.model_c, info.model_k)]
+        model = info.model_arrays()
     except ValueError:
         return None
+    if model is None:
+        return None
+    mats = [a.copy() for a in model]
     if not all(np.all(np.isfinite(a)) for a in mats):
         return None
     model = RigModel(*mats, jac=np.asarray(jacobian, float))

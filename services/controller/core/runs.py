@@ -10,7 +10,7 @@ from microvib.controller.core.drive import Bands, LineEval, evaluate, worst_stat
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.settings import PlcSettings
 from microvib.proto import estimation as est
-from microvib.proto.messages import SCHEMA_VERSION, ChannelInfo, ResultsMsg, RunDoc
+from microvib.proto.messages import ChannelInfo, ResultsMsg, RunDoc
 from microvib.proto.testspec import MG_M_S2, MRAD, TestSpec
 
 
@@ -37,12 +37,12 @@ def run_uid(name: str, counter: int, k: int) -> str:
 def start_doc(run: Run, metadata: dict[str, object]) -> RunDoc:
     spec_json = run.spec.model_dump_json() if run.spec is not None else ""
     meta = {"kind": run.kind, "lines_hz": [float(f) for f in run.freqs_hz], **metadata}
-    return RunDoc(schema=SCHEMA_VERSION, kind="start", run_uid=run.uid, k=run.k_start,
+    return RunDoc(kind="start", run_uid=run.uid, k=run.k_start,
                   test_name=run.name, spec_json=spec_json, metadata=meta)
 
 
 def stop_doc(run: Run, k: int, exit_status: str, reason: str, fs: int) -> RunDoc:
-    return RunDoc(schema=SCHEMA_VERSION, kind="stop", run_uid=run.uid, k=k,
+    return RunDoc(kind="stop", run_uid=run.uid, k=k,
                   test_name=run.name, exit_status=exit_status, reason=reason,
                   metadata={"kind": run.kind, "emulated_s": (k - run.k_start) / fs})
 
@@ -92,7 +92,7 @@ def results_msg(run: Run, ev: LineEval, k: int, iteration: int, final: bool,
     if frf is not None:
         ident = {"method": frf.method, "emulated_s": float(frf.emulated_s),
                  "n_lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
-    return ResultsMsg(schema=SCHEMA_VERSION, run_uid=run.uid, test_name=run.name, k=k,
+    return ResultsMsg(run_uid=run.uid, test_name=run.name, k=k,
                       iteration=iteration, lines=ev.results, identification=ident,
                       emulated_s=(k - run.k_start) / fs, final=final,
                       status=worst_status([r.status for r in ev.results]),

@@ -12,35 +12,12 @@ Illegal moves raise IllegalTransition; legal ones return an Event for the outbox
 
 from __future__ import annotations
 
-from enum import Enum, StrEnum
+from enum import Enum
 
-from microvib.proto.messages import SCHEMA_VERSION, Event
+from microvib.proto.messages import Event
+from microvib.proto.states import ACTIVE, Io, Runtime, Seq
 
-
-class Runtime(StrEnum):
-    CONFIG = "CONFIG"
-    STOP = "STOP"
-    RUN = "RUN"
-
-
-class Io(StrEnum):
-    INIT = "INIT"
-    PREOP = "PREOP"
-    SAFEOP = "SAFEOP"
-    OP = "OP"
-
-
-class Seq(StrEnum):
-    IDLE = "IDLE"
-    IDENTIFYING = "IDENTIFYING"
-    READY = "READY"
-    RAMP_UP = "RAMP_UP"
-    RUNNING = "RUNNING"
-    JOGGING = "JOGGING"
-    RAMP_DOWN = "RAMP_DOWN"
-    DONE = "DONE"
-    ABORTED = "ABORTED"
-    FAULT = "FAULT"
+__all__ = ["IllegalTransition", "Io", "Runtime", "Seq", "is_active", "transition"]
 
 
 RUNTIME_TABLE: dict[Runtime, frozenset[Runtime]] = {
@@ -56,8 +33,6 @@ IO_TABLE: dict[Io, frozenset[Io]] = {
     Io.OP: frozenset({Io.SAFEOP, Io.PREOP, Io.INIT}),
 }
 
-_ACTIVE = frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.RUNNING, Seq.RAMP_DOWN, Seq.JOGGING})
-_ENDS = frozenset({Seq.DONE, Seq.ABORTED, Seq.FAULT})
 SEQ_TABLE: dict[Seq, frozenset[Seq]] = {
     Seq.IDLE: frozenset({Seq.IDENTIFYING, Seq.READY, Seq.JOGGING, Seq.FAULT}),
     Seq.READY: frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.IDLE, Seq.READY, Seq.JOGGING,
@@ -77,12 +52,8 @@ SEQ_TABLE: dict[Seq, frozenset[Seq]] = {
 
 
 def is_active(s: Seq) -> bool:
-    """True while something may move (identification or a test)."""
-    return s in _ACTIVE
-
-
-def is_end(s: Seq) -> bool:
-    return s in _ENDS
+    """True while something may move (identification, a test or a jog)."""
+    return s in ACTIVE
 
 
 class IllegalTransition(RuntimeError):
@@ -103,6 +74,6 @@ def transition(current: Enum, target: Enum, k: int, reason: str = "") -> Event:
         raise IllegalTransition(f"{machine}: {current.value} -> {target.value} not allowed")
     msg = f"{machine} {current.value} -> {target.value}" + (f": {reason}" if reason else "")
     severity = "error" if target in (Seq.FAULT, Seq.ABORTED) else "info"
-    return Event(schema=SCHEMA_VERSION, k=k, source="controller", kind=f"{machine}_state",
+    return Event(k=k, source="controller", kind=f"{machine}_state",
                  message=msg, severity=severity,
                  data={"from": current.value, "to": target.value, "reason": reason})

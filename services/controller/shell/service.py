@@ -22,14 +22,14 @@ from pydantic import Field, model_validator
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc, PlcSettings
 from microvib.controller.shell.pacing import TaskStats
-from microvib.controller.shell.task import Inbox, Task, TaskConfig
+from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
+from microvib.proto.states import Presence
 from microvib.proto.transport import Link, fetch_plant_info
 
 log = logging.getLogger("microvib.controller")
-S = m.SCHEMA_VERSION
 DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
 # Fast pacing keeps at most this much emulated time in flight ahead of the feedback: the PLC
 # then always acts on feedback at most 100 ms old, and a lost plant or DAQ is noticed within
@@ -161,7 +161,7 @@ class ControllerService:
         if sample.kind == zenoh.SampleKind.DELETE:
             self._peer_lost(service)
             return
-        self.inbox.put(self.inbox.alerts, f"{service} back")
+        self.inbox.put(self.inbox.alerts, Alert(service, Presence.BACK))
         if service == "plant" and self._plant_lost:
             # A restarted (or reconnected) plant may describe another rig: ask again before
             # driving it (off the zenoh callback thread).
@@ -180,7 +180,7 @@ class ControllerService:
 
     def _peer_lost(self, service: str) -> None:
         self._plant_lost = self._plant_lost or service == "plant"
-        self.inbox.put(self.inbox.alerts, f"{service} lost")
+        self.inbox.put(self.inbox.alerts, Alert(service, Presence.LOST))
 
     def _refetch_plant_info(self) -> None:
         try:
@@ -195,7 +195,7 @@ class ControllerService:
             cmd = self._cmd_codec.decode(payload)
         except ProtoError as exc:
             self.link.count_error(key, exc)
-            self._reply(query, m.CmdReply(schema=S, ok=False, field="payload",
+            self._reply(query, m.CmdReply(ok=False, field="payload",
                                           error=f"malformed command: {exc}"))
             return
         self.inbox.put(self.inbox.commands, (cmd, lambda r: self._reply(query, r)))

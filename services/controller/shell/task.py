@@ -1,7 +1,9 @@
 """The controller's cyclic task: read feedback, update the PLC, write the drive block.
 
-The loop body is `read(); update(); write()` per block of B ticks; what decides *when* a
-block runs is the pacing policy (`pacing.py`). The task talks to the outside only through
+The loop body is `read(); update(); write()` per block of B ticks: read hands the arrived
+feedback to the PLC (its accounting is core.feedback.FeedbackLedger), update lets the PLC
+handle its mail and compute the block, write publishes it. What decides *when* a block
+runs is the pacing policy (`pacing.py`). The task talks to the outside only through
 an `Inbox` (filled by transport callbacks on other threads) and a `TaskOutput` (publishes),
 so it runs the same over Zenoh, in-process in tests, and in the benchmark.
 """
@@ -19,17 +21,20 @@ from typing import Any, Protocol
 import msgspec
 import numpy as np
 
+from microvib.controller.core.feedback import FeedbackLedger, Take
+from microvib.controller.core.plc import PlcSnapshot
 from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
+from microvib.proto.states import ACTIVE, Io, Presence, Seq
 
 log = logging.getLogger("microvib.controller")
-BUSY_STATES = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN", "JOGGING"})
-S = m.SCHEMA_VERSION
 
 
 class PlcCore(Protocol):
     """What the task needs from the PLC core (microvib.controller.core.plc.Plc)."""
+
+    io: Io
+    seq: Seq
 
     def configure(self, info: m.PlantInfo) -> None: ...
     def command(self, cmd: Any, k: int) -> m.CmdReply: ...
@@ -37,7 +42,7 @@ class PlcCore(Protocol):
     def feedback_missing(self, k0: int) -> None: ...
     def fault(self, cause: str, k: int) -> None: ...
     def drive(self, k0: int, out: np.ndarray) -> None: ...
-    def snapshot(self) -> dict[str, Any]: ...
+    def snapshot(self) -> PlcSnapshot: ...
     def take_outbox(self) -> list[Any]: ...
 
 
@@ -49,13 +54,24 @@ class TaskOutput(Protocol):
 Reply = Callable[[m.CmdReply], None]
 
 
+@dataclass(frozen=True)
+class Alert:
+    """A peer service's presence changed (its liveliness token went or came back)."""
+
+    service: str
+    change: Presence
+
+    def __str__(self) -> str:
+        return f"{self.service} {self.change.value}"
+
+
 @dataclass
 class Inbox:
     """Thread-safe mailbox between transport callbacks and the task thread."""
 
     feedback: deque[m.Accel6Block] = field(default_factory=deque)
     commands: deque[tuple[Any, Reply]] = field(default_factory=deque)
-    alerts: deque[str] = field(default_factory=deque)
+    alerts: deque[Alert] = field(default_factory=deque)
     plant_info: deque[m.PlantInfo] = field(default_factory=deque)
     wake: threading.Condition = field(default_factory=threading.Condition)
 
@@ -94,9 +110,7 @@ class Task:
         self.out = out
         self.stats = stats or TaskStats()
         self.n = 0                      # next block to produce
-        self.next_feedback_k = 0        # first tick whose feedback has not been consumed
-        self.counters: dict[str, int] = {"feedback_missing": 0, "feedback_stale": 0,
-                                         "feedback_invalid": 0, "feedback_foreign": 0}
+        self.ledger = FeedbackLedger(cfg.block_ticks)
         self.granted_k = 0              # step pacing: ticks granted so far
         self._step_waiters: list[tuple[int, Reply]] = []
         self.lost: set[str] = set()     # services whose presence token went away
@@ -167,24 +181,21 @@ class Task:
     def _read(self) -> None:
         """Consume feedback; in fast/step pacing wait for the credit of block n - W."""
         if self.cfg.pace != "realtime":
-            # While the I/O comes up, one block at a time: how many blocks the start-up
-            # takes must not depend on timing, or fast runs would not be deterministic.
-            bring_up = self.plc.snapshot()["io_state"] != "OP"
-            window = 1 if bring_up else self.cfg.window_blocks
-            self._await_feedback((self.n - window + 1) * self.cfg.block_ticks)
+            self._await_feedback(self.ledger.credit_k(self.n, self.cfg.window_blocks,
+                                                      io_up=self.plc.io == Io.OP))
         else:
             self._consume_feedback()
 
     def _update(self) -> None:
+        """The PLC handles its mail, then computes this block's drive."""
         self._handle_mail()
+        self.plc.drive(self.k, self._force)
 
     def _write(self) -> None:
         k0 = self.k
-        self.plc.drive(k0, self._force)
-        self.out.drive(m.DriveBlock(schema=S, seq=self.n, epoch=self.epoch, k0=k0,
-                                    n_ticks=self.cfg.block_ticks,
-                                    force_n=pack_array(self._force),
-                                    realtime=self.cfg.pace == "realtime"))
+        self.out.drive(m.DriveBlock.of(seq=self.n, epoch=self.epoch, k0=k0,
+                                       force_n=self._force,
+                                       realtime=self.cfg.pace == "realtime"))
         self.n += 1
         self._flush_outbox()
         self._publish_status()
@@ -194,9 +205,6 @@ class Task:
             self.out.publish(msg)
 
     # --- feedback ------------------------------------------------------------------------
-
-    def _all_feedback_in(self) -> bool:
-        return self.next_feedback_k >= self.k
 
     def _feedback_timeout(self) -> float:
         # While the plant or DAQ is known to be gone, nothing will come back: do not stall
@@ -208,12 +216,12 @@ class Task:
         PLC sees block n - W's feedback, no earlier one, when it makes block n (in fast and
         step pacing the run then does not depend on how quickly feedback happens to come)."""
         deadline = time.monotonic() + self._feedback_timeout()
-        while self.next_feedback_k < need_k and not self._stop.is_set():
+        while self.ledger.next_k < need_k and not self._stop.is_set():
             self._consume_feedback(need_k)
-            if self.next_feedback_k >= need_k:
+            if self.ledger.next_k >= need_k:
                 return
             if time.monotonic() > deadline:
-                self._missing(self.next_feedback_k)
+                self.plc.feedback_missing(self.ledger.missing())
                 deadline = time.monotonic() + self._feedback_timeout()
                 continue
             with self.inbox.wake:  # not inbox.wait(): later feedback already waiting in the
@@ -227,32 +235,16 @@ class Task:
         fb = self.inbox.feedback
         while fb:
             block = fb[0]
-            if block.k0 < self.next_feedback_k:
-                fb.popleft()
-                self.counters["feedback_stale"] += 1
-                continue
-            if block.k0 + block.n_ticks > self.k:
-                # Ticks not driven yet: a free-running plant's own clock, not our feedback
-                # (taken, it would mark every block up to it missing and open the window;
-                # left at the head, it would hold back the feedback behind it).
-                fb.popleft()
-                self.counters["feedback_foreign"] += 1
-                continue
-            if limit_k is not None and block.k0 >= limit_k:
+            take = self.ledger.sort(block.k0, block.n_ticks, self.k, limit_k)
+            if take is Take.LATER:
                 break
             fb.popleft()
-            while block.k0 > self.next_feedback_k:
-                self._missing(self.next_feedback_k)
-            if not block.valid:
-                self.counters["feedback_invalid"] += 1
-            accel = np.frombuffer(block.accel, dtype="<f8").reshape(block.n_ticks, m.N_DOF)
-            self.plc.feedback(block.k0, accel, block.valid)
-            self.next_feedback_k = block.k0 + block.n_ticks
-
-    def _missing(self, k0: int) -> None:
-        self.counters["feedback_missing"] += 1
-        self.plc.feedback_missing(k0)
-        self.next_feedback_k = k0 + self.cfg.block_ticks
+            if take is not Take.USE:
+                continue
+            for k0 in self.ledger.missing_before(block.k0):
+                self.plc.feedback_missing(k0)
+            self.ledger.used(block.k0, block.n_ticks, block.valid)
+            self.plc.feedback(block.k0, block.accel_array(), block.valid)
 
     # --- mail: commands, alerts, plant description ---------------------------------------
 
@@ -274,32 +266,31 @@ class Task:
             self._publish_status(force=True)
 
     def _handle_alerts(self) -> None:
-        """Presence changes: "<service> lost" is a fault; "<service> back" clears it."""
+        """Presence changes: a service lost is a fault; back, it is no longer waited out."""
         while self.inbox.alerts:
             alert = self.inbox.alerts.popleft()
-            service, _, what = alert.partition(" ")
-            if what == "back":
-                self.lost.discard(service)
+            if alert.change is Presence.BACK:
+                self.lost.discard(alert.service)
                 continue
-            self.lost.add(service)
-            self.plc.fault(alert, self.k)
+            self.lost.add(alert.service)
+            self.plc.fault(str(alert), self.k)
 
     def _command(self, cmd: Any, reply: Reply) -> None:
         match cmd:
             case m.StepTicks(n_ticks=n):
                 if self.cfg.pace != "step":
-                    reply(m.CmdReply(schema=S, ok=False, field="cmd",
+                    reply(m.CmdReply(ok=False, field="cmd",
                                      error=f"step needs pace 'step' (running {self.cfg.pace})"))
                 elif n % self.cfg.block_ticks:
-                    reply(m.CmdReply(schema=S, ok=False, field="n_ticks",
+                    reply(m.CmdReply(ok=False, field="n_ticks",
                                      error=f"n_ticks must be a multiple of the block size "
                                            f"{self.cfg.block_ticks}"))
                 else:
                     self.granted_k = max(self.granted_k, self.k) + n
                     self._step_waiters.append((self.granted_k, reply))
             case m.Shutdown():
-                reply(m.CmdReply(schema=S, ok=True, state="SHUTDOWN"))
-                self.plc.command(m.Abort(schema=S, reason="controller shutdown"), self.k)
+                reply(m.CmdReply(ok=True, state="SHUTDOWN"))
+                self.plc.command(m.Abort(reason="controller shutdown"), self.k)
                 self.stop()
             case _:
                 answer = self.plc.command(cmd, self.k)
@@ -314,30 +305,28 @@ class Task:
         done = [w for w in self._step_waiters if w[0] <= self.k]
         self._step_waiters = [w for w in self._step_waiters if w[0] > self.k]
         for _, reply in done:
-            reply(m.CmdReply(schema=S, ok=True, data={"k": self.k}, **self._state()))
+            reply(m.CmdReply(ok=True, data={"k": self.k}, **self._state()))
 
     # --- status --------------------------------------------------------------------------
 
     def _busy(self) -> bool:
-        snap = self.plc.snapshot()
-        if snap["sequencer_state"] in BUSY_STATES:
+        if self.plc.seq in ACTIVE:
             return True
         # Bring the I/O up to OP: that needs blocks to flow once.
-        return snap["io_state"] not in ("OP", "INIT") and snap["sequencer_state"] != "FAULT"
+        return self.plc.io not in (Io.OP, Io.INIT) and self.plc.seq != Seq.FAULT
 
     def _state(self) -> dict[str, str]:
-        return {"state": str(self.plc.snapshot()["sequencer_state"])}
+        return {"state": self.plc.seq.value}
 
     def status(self) -> m.ControllerStatus:
         snap = self.plc.snapshot()
-        counters = {**snap.get("counters", {}), **self.counters, **self.extra_counters()}
+        counters = {**snap.counters, **self.ledger.counters, **self.extra_counters()}
         return m.ControllerStatus(
-            schema=S, k=self.k, pace=self.cfg.pace, block_ticks=self.cfg.block_ticks,
-            runtime_state=snap["runtime_state"], io_state=snap["io_state"],
-            sequencer_state=snap["sequencer_state"], test_name=snap.get("test_name", ""),
-            phase=snap.get("phase", ""), progress=float(snap.get("progress", 0.0)),
-            task=self.stats.info(), fault_cause=snap.get("fault_cause", ""),
-            counters=counters, epoch=self.epoch)
+            k=self.k, pace=self.cfg.pace, block_ticks=self.cfg.block_ticks,
+            runtime_state=snap.runtime_state, io_state=snap.io_state,
+            sequencer_state=snap.sequencer_state, test_name=snap.test_name,
+            phase=snap.phase, progress=snap.progress, task=self.stats.info(),
+            fault_cause=snap.fault_cause, counters=counters, epoch=self.epoch)
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pyuff
 
-from microvib.daq.shell.reader import open_run, read_frf, read_results
 from microvib.proto.messages import AXES
+from microvib.proto.runfile import open_run, read_frf, read_results
 
 MG_M_S2 = 9.80665e-3
 RESPONSE_NODE = 1

@@ -15,9 +15,6 @@ from microvib.daq.core.spectrum import AmplitudeSpectrum
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import estimation as est
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
-
-S = m.SCHEMA_VERSION
 
 
 class Products:
@@ -58,7 +55,7 @@ class Products:
         res = estimate_lines(self.plan, x, k_end, budget)
         if not res:
             return None
-        return m.LinesMsg(schema=S, k_end=k_end, window_ticks=max(r.n_ticks for r in res),
+        return m.LinesMsg(k_end=k_end, window_ticks=max(r.n_ticks for r in res),
                           lines=[m.LineEstimate(freq_hz=r.freq_hz,
                                                 amplitude=r.amplitude.tolist(),
                                                 phase_rad=r.phase_rad.tolist(),
@@ -71,9 +68,8 @@ class Products:
         if x.shape[0] < n:
             return None
         amp = self.spectrum.compute(x[x.shape[0] - n:])
-        return m.SpectrumMsg(schema=S, k_end=k_start + x.shape[0], df_hz=self.spectrum.df_hz,
-                             n_bins=self.spectrum.n_bins, window=self.spectrum.window_name,
-                             amplitude=pack_array(amp))
+        return m.SpectrumMsg.of(k_end=k_start + x.shape[0], df_hz=self.spectrum.df_hz,
+                                window=self.spectrum.window_name, amplitude=amp)
 
     def stream(self, k_start: int, x: np.ndarray) -> m.StreamMsg | None:
         n = min(x.shape[0], self.stream_ticks)
@@ -81,5 +77,4 @@ class Products:
             return None
         k0, y = decimate(x[x.shape[0] - n:], k_start + x.shape[0] - n,
                          self.settings.stream_decimation)
-        return m.StreamMsg(schema=S, k0=k0, decimation=self.settings.stream_decimation,
-                           n=y.shape[0], accel=pack_array(y))
+        return m.StreamMsg.of(k0=k0, decimation=self.settings.stream_decimation, accel=y)

@@ -24,10 +24,9 @@ from typing import Any
 import numpy as np
 
 from microvib.daq.core.channels import ChannelTable
-from microvib.daq.shell.recorder import RunMeta, RunRecorder
+from microvib.daq.shell.runfile_writer import RunFileWriter, RunMeta
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
-from microvib.proto.codec import unpack_array
 
 log = logging.getLogger("microvib.daq.recording")
 GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
@@ -67,7 +66,7 @@ def lines_from(doc: m.RunDoc) -> tuple[float, ...]:
 
 
 class Recording:
-    """Owns the current RunRecorder (if any). Callers hold the service lock."""
+    """Owns the current RunFileWriter (if any). Callers hold the service lock."""
 
     def __init__(self, settings: DaqSettings, info: m.PlantInfo, table: ChannelTable,
                  emit: Callable[..., None]) -> None:
@@ -75,7 +74,7 @@ class Recording:
         self.info = info
         self.table = table
         self.emit = emit  # (kind, message, severity, data[, k]) -> publishes a DAQ event
-        self.rec: RunRecorder | None = None
+        self.rec: RunFileWriter | None = None
         self.last_frf: m.FrfMsg | None = None
         self.applied_seen: bool | None = None
         self.truth_seen: bool | None = None  # the latest sensor block carried accel6_true
@@ -115,7 +114,7 @@ class Recording:
             while path.exists():
                 n += 1
                 path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{n}.h5")
-            self.rec = RunRecorder(path, meta, self.table, matrix_v, cond,
+            self.rec = RunFileWriter(path, meta, self.table, matrix_v, cond,
                                    self.applied_seen is not False, self.settings.recording,
                                    with_truth=self.truth_seen is not False)
             if self.last_frf is not None:
@@ -143,7 +142,7 @@ class Recording:
                   "error", {"path": path})
 
     def guard(self, what: str, fn: Callable[..., None], *args: Any) -> None:
-        """Run one recorder call; on an error abandon the recording (reported once)."""
+        """Run one run-file writer call; on an error abandon the recording (reported once)."""
         if self.rec is None:
             return
         try:
@@ -155,11 +154,9 @@ class Recording:
         self.last_frf = msg
         if self.rec is None:
             return
-        n = len(msg.freqs_hz)
-        shape = (n, 6, 6)
-        coh = unpack_array(msg.coherence, shape, "coherence") if msg.coherence else None
-        self.guard("frf", self.rec.set_frf, msg, unpack_array(msg.h_re, shape, "h_re"),
-                   unpack_array(msg.h_im, shape, "h_im"), unpack_array(msg.cond, (n,)), coh)
+        h = msg.h_array()
+        self.guard("frf", self.rec.set_frf, msg, h.real, h.imag, msg.cond_array(),
+                   msg.coherence_array())
 
     def flush(self, k_now: int | None = None) -> None:
         """Write the buffers; events only once the sensors are HOLD_TICKS past them (an

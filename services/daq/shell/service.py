@@ -1,7 +1,8 @@
-"""The DAQ process: Zenoh wiring around the pipeline, the UI products and the recorder.
+"""The DAQ process: Zenoh wiring around the pipeline, the UI products and the run file
+writer.
 
 Hot path (zenoh callback of plant/sensors): decode -> health scan + reduction -> publish
-accel6 (same k0 and n_ticks, source_seq = the sensor block's seq) -> ring + recorder. The
+accel6 (same k0 and n_ticks, source_seq = the sensor block's seq) -> ring + run file. The
 other callbacks (drive, run documents, FRF, results, events) only record or reconfigure.
 The main thread calls `tick()` a few times per second (lines, spectrum, stream, status,
 flush). One lock serialises everything that touches shared state; computing the UI
@@ -29,12 +30,11 @@ from microvib.daq.shell.products import Products
 from microvib.daq.shell.recording import Recording, lines_from
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, ProtoError, pack_array, unpack_array
+from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.estimation import CalibrationBudget
 from microvib.proto.transport import Link, fetch_plant_info
 
 log = logging.getLogger("microvib.daq")
-S = m.SCHEMA_VERSION
 HISTORY = 64  # blocks kept for a late start document
 
 
@@ -90,8 +90,9 @@ class DaqService:
         self._budget_q: CalibrationBudget | None = None
         # Compile (or load) the kernels on a throwaway pipeline, for read-only volts as
         # messages give them: the first block must not pay for it.
-        Accel6Pipeline(self.table, settings.health, settings.cond_max).process(
-            0, np.frombuffer(bytes(8 * 2 * self.table.n_channels)).reshape(2, -1))
+        read_only = np.zeros((2, self.table.n_channels))
+        read_only.flags.writeable = False
+        Accel6Pipeline(self.table, settings.health, settings.cond_max).process(0, read_only)
         self.ring = TickRing(round(settings.ring_s * m.TICK_RATE_HZ))
         self.products = Products(settings)
         self.lock = threading.Lock()
@@ -172,7 +173,7 @@ class DaqService:
     def _emit(self, kind: str, message: str, severity: str = "info",
               data: dict[str, Any] | None = None, k: int | None = None) -> None:
         k = self.k_now if k is None else k
-        ev = m.Event(schema=S, k=k, source="daq", kind=kind, message=message,
+        ev = m.Event(k=k, source="daq", kind=kind, message=message,
                      severity=severity, data=data or {})  # type: ignore[arg-type]
         log.log({"info": logging.INFO, "warning": logging.WARNING}.get(severity, logging.ERROR),
                 message)
@@ -189,7 +190,7 @@ class DaqService:
             self.link.count_error(key, ProtoError(
                 f"n_channels {blk.n_channels}, the channel table has {self.table.n_channels}"))
             return
-        volts = unpack_array(blk.volts, (blk.n_ticks, blk.n_channels), "volts")
+        volts = blk.volts_array()
         with self.lock:
             if self._refused is not None:
                 self._publish_invalid(blk)
@@ -199,19 +200,18 @@ class DaqService:
                 self._excluded_list = list(rep.excluded)  # a new list: sent ones stay intact
                 self._mask[:] = False
                 self._mask[self._excluded_list] = True
-            out = m.Accel6Block(schema=S, seq=self.accel_seq, k0=blk.k0, n_ticks=blk.n_ticks,
-                                accel=pack_array(accel), valid=rep.valid,
-                                excluded_channels=self._excluded_list, cond=rep.cond,
-                                source_seq=blk.seq)
+            out = m.Accel6Block.of(seq=self.accel_seq, k0=blk.k0, accel=accel, valid=rep.valid,
+                                   excluded_channels=self._excluded_list, cond=rep.cond,
+                                   source_seq=blk.seq)
             self._pub_accel.put(self._codec.encode(out))
             self.accel_seq += 1
             self._after_block(blk, volts, accel, out, rep)
 
     def _publish_invalid(self, blk: m.SensorBlock) -> None:
         """accel6 for a plant whose channels the DAQ refused: zeros, valid = False."""
-        out = m.Accel6Block(schema=S, seq=self.accel_seq, k0=blk.k0, n_ticks=blk.n_ticks,
-                            accel=bytes(8 * m.N_DOF * blk.n_ticks), valid=False,
-                            excluded_channels=[], cond=0.0, source_seq=blk.seq)
+        out = m.Accel6Block.of(seq=self.accel_seq, k0=blk.k0,
+                               accel=np.zeros((blk.n_ticks, m.N_DOF)), valid=False,
+                               source_seq=blk.seq)
         self._pub_accel.put(self._codec.encode(out))
         self.accel_seq += 1
         self.k_now = max(self.k_now, blk.k0 + blk.n_ticks)
@@ -240,8 +240,7 @@ class DaqService:
         rec = self.recording.rec
         if rows is None or rec is None:
             return
-        applied = unpack_array(blk.force_applied_n, (blk.n_ticks, 6)) \
-            if blk.force_applied_n else None
+        applied = blk.force_applied_n_array()
         truth = self._truth_of(blk)
         a, b = rows
         if (a, b) != (0, blk.n_ticks):
@@ -254,10 +253,8 @@ class DaqService:
 
     def _truth_of(self, blk: m.SensorBlock) -> np.ndarray | None:
         """The block's true accel6 (B, 6) SI, or None when absent or mis-sized (counted)."""
-        if not blk.accel6_true:
-            return None
         try:
-            return unpack_array(blk.accel6_true, (blk.n_ticks, m.N_DOF), "accel6_true")
+            return blk.accel6_true_array()
         except ProtoError as exc:
             self.link.count_error(self.link.keys.sensors, exc)
             return None
@@ -301,7 +298,7 @@ class DaqService:
         rows = self.recording.window(blk.k0, blk.n_ticks) if rec is not None else None
         if rec is None or rows is None:
             return
-        force = unpack_array(blk.force_n, (blk.n_ticks, m.N_LEGS), "force_n")
+        force = blk.force_n_array()
         a, b = rows
         if (a, b) != (0, blk.n_ticks):
             blk, force = _cut(blk, a, b), force[a:b]
@@ -315,8 +312,7 @@ class DaqService:
                 red = self.pipe.reduction
                 self.recording.open(doc, red.matrix_v, red.cond)
                 for blk, out in self._history:  # arrived before the start document
-                    self._record(blk, unpack_array(blk.volts, (blk.n_ticks, blk.n_channels)),
-                                 unpack_array(out.accel, (out.n_ticks, m.N_DOF)), out)
+                    self._record(blk, blk.volts_array(), out.accel_array(), out)
                 for drive in self._drive_history:
                     self._record_drive(drive)
             else:
@@ -436,7 +432,7 @@ class DaqService:
 
     def _status(self) -> m.DaqStatus:
         red = self.pipe.reduction
-        return m.DaqStatus(schema=S, k=self.k_now, excluded_channels=list(red.excluded),
+        return m.DaqStatus(k=self.k_now, excluded_channels=list(red.excluded),
                            cond=red.cond, valid=red.spans, recording=self.recording.path,
                            blocks_in=self.tracker.blocks, gaps=self.tracker.gaps,
                            decode_errors=dict(self.link.decode_errors))

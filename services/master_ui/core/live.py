@@ -10,16 +10,16 @@ import numpy as np
 
 from microvib.master_ui.core.units import SCALE_SI
 from microvib.proto.messages import TICK_RATE_HZ
+from microvib.proto.states import AT_REST, ENDED, Seq
 
-BUTTON_STATES: dict[str, frozenset[str]] = {
-    "load": frozenset({"IDLE", "READY", "DONE"}),
-    "identify": frozenset({"IDLE", "READY", "DONE"}),
-    "start": frozenset({"READY", "DONE"}),
-    "stop": frozenset({"RAMP_UP", "RUNNING"}),
-    "abort": frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN"}),
-    "reset": frozenset({"DONE", "ABORTED", "FAULT"}),
-    "estop": frozenset({"IDLE", "IDENTIFYING", "READY", "RAMP_UP", "RUNNING", "RAMP_DOWN",
-                        "DONE", "ABORTED"}),
+BUTTON_STATES: dict[str, frozenset[Seq]] = {
+    "load": AT_REST,
+    "identify": AT_REST,
+    "start": frozenset({Seq.READY, Seq.DONE}),
+    "stop": frozenset({Seq.RAMP_UP, Seq.RUNNING}),
+    "abort": frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.RUNNING, Seq.RAMP_DOWN}),
+    "reset": ENDED,
+    "estop": frozenset(Seq) - {Seq.FAULT, Seq.JOGGING},
 }
 """Sequencer states in which each run-control command applies (the controller's table)."""
 

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from microvib.proto.states import Seq
+
 PHASE_NAMES = {
-    "IDENTIFYING": "identification",
-    "RAMP_UP": "ramp up",
-    "RUNNING": "dwell",
-    "RAMP_DOWN": "ramp down",
+    Seq.IDENTIFYING: "identification",
+    Seq.RAMP_UP: "ramp up",
+    Seq.RUNNING: "dwell",
+    Seq.RAMP_DOWN: "ramp down",
 }
 
 

@@ -122,7 +122,7 @@ def rig_issues(spec: TestSpec, info: m.PlantInfo | None, frf: FrfTable | None,
     if missing:
         notes.append("FRF does not cover line(s) " + ", ".join(f"lines.{i}" for i in missing)
                      + ": their forces are checked after identification")
-    jac = np.frombuffer(info.jacobian, dtype="<f8").reshape(6, 6)
+    jac = info.jacobian_array()
     for iss in check_drive_limits(spec.freqs_hz(), force, spec.targets_si(), jac, info.limits):
         field = iss.field
         parts = field.split(".")
@@ -145,12 +145,9 @@ def validate(data: object, info: m.PlantInfo | None, frf: FrfTable | None,
 
 def frf_table(msg: m.FrfMsg) -> FrfTable:
     """FrfMsg (wire) -> FrfTable, sorted by frequency."""
-    n = len(msg.freqs_hz)
-    re = np.frombuffer(msg.h_re, dtype="<f8").reshape(n, 6, 6)
-    im = np.frombuffer(msg.h_im, dtype="<f8").reshape(n, 6, 6)
     f = np.asarray(msg.freqs_hz, dtype=float)
     order = np.argsort(f)
-    return FrfTable(freqs_hz=f[order], h=(re + 1j * im)[order])
+    return FrfTable(freqs_hz=f[order], h=msg.h_array()[order])
 
 
 def issues_json(issues: Sequence[FieldIssue]) -> list[dict[str, str]]:

@@ -20,11 +20,9 @@ import zenoh
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.keys import Keys
+from microvib.proto.states import Seq
 from microvib.proto.transport import Link
 
-S = m.SCHEMA_VERSION
-TERMINAL = frozenset({"DONE", "ABORTED", "FAULT"})
-BUSY = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN"})
 READ_ONLY = (m.GetStatus, m.GetFrf, m.CheckTest)
 
 
@@ -66,11 +64,11 @@ class ControllerClient:
                                       timeout=timeout):
             if reply.ok is None:
                 err = reply.err.payload.to_bytes() if reply.err is not None else b""
-                return m.CmdReply(schema=S, ok=False, error=f"error reply: {err!r}")
+                return m.CmdReply(ok=False, error=f"error reply: {err!r}")
             try:
                 return self._reply_codec.decode(reply.ok.payload.to_bytes())
             except ProtoError as exc:
-                return m.CmdReply(schema=S, ok=False, error=f"undecodable reply: {exc}")
+                return m.CmdReply(ok=False, error=f"undecodable reply: {exc}")
         raise TimeoutError(f"{self.keys.controller_cmd}: no reply within {timeout} s "
                            "(is the controller running?)")
 
@@ -83,31 +81,31 @@ class ControllerClient:
 
     # convenience wrappers
     def load_test(self, spec_json: str) -> m.CmdReply:
-        return self.send(m.LoadTest(schema=S, spec_json=spec_json))
+        return self.send(m.LoadTest(spec_json=spec_json))
 
     def identify(self, method: str = "stepped") -> m.CmdReply:
-        return self.send(m.Identify(schema=S, method=method))  # type: ignore[arg-type]
+        return self.send(m.Identify(method=method))  # type: ignore[arg-type]
 
     def start(self, iterations: int | None = None) -> m.CmdReply:
-        return self.send(m.Start(schema=S, iterations=iterations))
+        return self.send(m.Start(iterations=iterations))
 
     def stop(self) -> m.CmdReply:
-        return self.send(m.Stop(schema=S))
+        return self.send(m.Stop())
 
     def abort(self, reason: str = "operator abort") -> m.CmdReply:
-        return self.send(m.Abort(schema=S, reason=reason))
+        return self.send(m.Abort(reason=reason))
 
     def estop(self) -> m.CmdReply:
-        return self.send(m.EStop(schema=S))
+        return self.send(m.EStop())
 
     def reset(self) -> m.CmdReply:
-        return self.send(m.Reset(schema=S))
+        return self.send(m.Reset())
 
     def status(self) -> m.CmdReply:
-        return self.send(m.GetStatus(schema=S))
+        return self.send(m.GetStatus())
 
     def get_frf(self) -> m.CmdReply:
-        return self.send(m.GetFrf(schema=S))
+        return self.send(m.GetFrf())
 
 
 class Follower:
@@ -174,7 +172,7 @@ class Follower:
                     raise TimeoutError(f"timed out after {timeout_s:g} s waiting for {what}")
                 self._cond.wait(min(left, 0.5))
 
-    def wait_status(self, states: Iterable[str], after: int, timeout_s: float
+    def wait_status(self, states: Iterable[Seq], after: int, timeout_s: float
                     ) -> m.ControllerStatus:
         """The first status received after mark `after` whose sequencer state is in states."""
         wanted = frozenset(states)

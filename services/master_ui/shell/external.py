@@ -12,7 +12,7 @@ import threading
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
-from microvib import credentials as cr
+from microvib.proto import credentials as cr
 from microvib.proto.transport import Link
 
 if TYPE_CHECKING:

@@ -16,10 +16,10 @@ import numpy as np
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.live import auto_window_s, enabled_buttons, envelope, reduce_spectrum
 from microvib.master_ui.core.units import SCALE_SI
-from microvib.master_ui.shell.client import BUSY
 from microvib.master_ui.shell.hub import LabView
 from microvib.proto import messages as m
 from microvib.proto.messages import to_builtins
+from microvib.proto.states import ACTIVE
 
 SERVICES = ("controller", "plant", "daq", "ui")
 
@@ -71,7 +71,7 @@ def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
     """
     freqs = _active_freqs(view)
     st = view.follower.status
-    moving = st is not None and st.sequencer_state in BUSY
+    moving = st is not None and st.sequencer_state in ACTIVE
     with view.lock:
         dwell = view.dwell
         use_dwell = dwell is not None and (hold == "dwell" or (hold == "auto" and not moving))
@@ -95,8 +95,7 @@ def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
         f, a = reduce_spectrum(dwell.df_hz, dwell.spectrum_si, fmax, max_points)
         frame["spectrum"] = {"f_hz": _r(f, 6), "y": _r(a.T), "window": "flattop"}
     elif spec is not None:
-        amp = np.frombuffer(spec.amplitude, dtype="<f8").reshape(spec.n_bins, 6)
-        f, a = reduce_spectrum(spec.df_hz, amp, fmax, max_points)
+        f, a = reduce_spectrum(spec.df_hz, spec.amplitude_array(), fmax, max_points)
         frame["spectrum"] = {"f_hz": _r(f, 6), "y": _r(a.T), "k_end": spec.k_end,
                              "window": spec.window}
     if lines is not None:
@@ -122,8 +121,7 @@ def frf_json(view: LabView) -> dict[str, Any] | None:
         msg, table = view.frf_msg, view.frf
     if msg is None or table is None:
         return None
-    n = len(msg.freqs_hz)
-    cond = np.frombuffer(msg.cond, dtype="<f8")
+    cond = msg.cond_array()
     order = np.argsort(np.asarray(msg.freqs_hz))
     out: dict[str, Any] = {
         "run_uid": msg.run_uid, "method": msg.method, "emulated_s": msg.emulated_s,
@@ -132,9 +130,9 @@ def frf_json(view: LabView) -> dict[str, Any] | None:
         "phase_deg": _r(np.degrees(np.angle(table.h)).transpose(1, 2, 0), 4),
         "cond": _r(cond[order]),
     }
-    if msg.coherence:
-        coh = np.frombuffer(msg.coherence, dtype="<f8").reshape(n, 6, 6)[order]
-        out["coherence"] = _r(coh.transpose(1, 2, 0), 4)
+    coherence = msg.coherence_array()
+    if coherence is not None:
+        out["coherence"] = _r(coherence[order].transpose(1, 2, 0), 4)
     return out
 
 

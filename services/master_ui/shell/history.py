@@ -6,13 +6,13 @@ from pathlib import Path
 from typing import Any
 
 from microvib.master_ui.core import results as res
-from microvib.master_ui.recording import SUFFIXES, list_recordings
 from microvib.master_ui.shell.hub import LabView
+from microvib.proto.runfile import SUFFIXES, list_runs
 
 
 def history_json(view: LabView, recordings_dir: Path) -> dict[str, Any]:
     """Runs newest first, each with its recording (if found on disk) and a report link."""
-    files = list_recordings(recordings_dir)
+    files = [r.as_dict() for r in reversed(list_runs(recordings_dir))]  # newest first
     by_uid = {f["run_uid"]: f for f in files}
     with view.lock:
         live = [dict(r) for r in view.runs.values()]

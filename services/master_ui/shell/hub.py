@@ -15,16 +15,16 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
-import numpy as np
 import zenoh
 
 from microvib.master_ui.core.live import DwellView, StreamRing
 from microvib.master_ui.core.validation import FrfTable, frf_table
-from microvib.master_ui.recording import load_dwell
+from microvib.master_ui.report_data import load_dwell
 from microvib.master_ui.shell.client import ControllerClient, Follower
 from microvib.master_ui.shell.plant import fetch_plant_info
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError, check_arrays
+from microvib.proto.states import Seq
 from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.ui")
@@ -100,7 +100,7 @@ class LabView:
         return handler
 
     def _on_stream(self, msg: m.StreamMsg) -> None:
-        accel = np.frombuffer(msg.accel, dtype="<f8").reshape(msg.n, 6)
+        accel = msg.accel_array()
         with self.lock:
             self.stream.append(msg.k0, msg.decimation, accel)
             self._count("stream")
@@ -166,7 +166,7 @@ class LabView:
                         self.versions["runs"] += 1
             case m.RunDoc():
                 self._on_run_doc(msg)
-            case m.ControllerStatus(sequencer_state="RAMP_UP") if self.dwell is not None:
+            case m.ControllerStatus(sequencer_state=Seq.RAMP_UP) if self.dwell is not None:
                 with self.lock:  # a new test: forget the previous steady state
                     self.dwell = None
 

@@ -29,8 +29,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from microvib import credentials as cr
-from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings
+from microvib.master_ui.shell.net import check_port_free, endpoint_port
+from microvib.proto import credentials as cr
+from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings, link_settings
 from microvib.proto.transport import Link
 
 SERVICES = ("plant", "daq", "controller", "ui")
@@ -132,7 +133,7 @@ class Lab:
         return self._cli
 
     def _link_settings(self, role: str) -> LinkSettings:
-        return cr.link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds)
+        return link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds)
 
     def check_credentials(self) -> None:
         """Load the credentials file; CredentialsError when it is unusable or, in production
@@ -142,8 +143,6 @@ class Lab:
             cr.check_production(path, self._creds)
 
     def start(self) -> None:
-        from microvib.router import check_port_free
-
         self.check_credentials()
         check_port_free(self.opts.endpoint)
         if ADS_SERVICE in self.opts.services:  # a clear error, not a dying child
@@ -169,8 +168,6 @@ class Lab:
             stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
 
     def _wait_router(self) -> None:
-        from microvib.router import endpoint_port
-
         host, port = endpoint_port(self.opts.endpoint)
         deadline = time.monotonic() + self.opts.start_timeout_s
         import socket

@@ -27,9 +27,7 @@ def fetch_plant_info(link: Link, timeout_s: float = 1.0) -> m.PlantInfo | None:
 
 def jacobian(info: m.PlantInfo):
     """The (6, 6) Jacobian at home (leg rate per pose rate)."""
-    import numpy as np
-
-    return np.frombuffer(info.jacobian, dtype="<f8").reshape(6, 6)
+    return info.jacobian_array()
 
 
 def info_json(info: m.PlantInfo) -> dict[str, object]:

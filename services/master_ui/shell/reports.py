@@ -12,10 +12,11 @@ import numpy as np
 
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.validation import frf_table
-from microvib.master_ui.recording import RecordingError, find_recording, load_recording
 from microvib.master_ui.report import RunData, render_html
+from microvib.master_ui.report_data import load_recording
 from microvib.master_ui.shell.plant import info_json
 from microvib.proto import messages as m
+from microvib.proto.runfile import RunFileError, find_run
 
 log = logging.getLogger("microvib.ui")
 
@@ -29,7 +30,7 @@ def _live_data(test: str, run_uid: str, spec_json: str, results: m.ResultsMsg | 
     if frf is not None and frf.freqs_hz:
         run.frf, run.frf_method = frf_table(frf), frf.method
         order = np.argsort(np.asarray(frf.freqs_hz))
-        run.cond = np.frombuffer(frf.cond, dtype="<f8")[order]
+        run.cond = frf.cond_array()[order]
     _add_rig(run, info)
     return run
 
@@ -46,7 +47,7 @@ def _add_rig(run: RunData, info: m.PlantInfo | None) -> None:
 def _from_recording(path: str, info: m.PlantInfo | None) -> RunData | None:
     try:
         run = load_recording(path)
-    except (RecordingError, OSError, KeyError, ValueError) as exc:
+    except (RunFileError, OSError, KeyError, ValueError) as exc:
         log.warning("recording %s unreadable for the report: %s", path, exc)
         return None
     _add_rig(run, info)
@@ -77,8 +78,8 @@ def report_for_ref(ref: str, recordings_dir: Path, live_runs: dict[str, dict[str
                    info: m.PlantInfo | None, frf: m.FrfMsg | None) -> tuple[str, str]:
     """(html, file name) for a run uid or recording name; LookupError if neither is known."""
     try:
-        path = find_recording(ref, recordings_dir)
-    except RecordingError:
+        path = find_run(ref, recordings_dir)
+    except RunFileError:
         path = None
     if path is not None:
         run = _from_recording(str(path), info)

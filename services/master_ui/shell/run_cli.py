@@ -31,8 +31,6 @@ from pathlib import Path
 
 import zenoh
 
-from microvib.credentials import CredentialsError, link_settings
-from microvib.credentials import load as load_credentials
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.progress import ProgressView, render
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
@@ -42,6 +40,10 @@ from microvib.master_ui.shell.plant import fetch_plant_info
 from microvib.master_ui.shell.runner import Outcome, RunStuck, TestRunner
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
+from microvib.proto.credentials import CredentialsError
+from microvib.proto.credentials import load as load_credentials
+from microvib.proto.settings import link_settings
+from microvib.proto.states import FAILED, Seq
 from microvib.proto.testspec import SpecError, TestSpec, load_tests
 from microvib.proto.transport import Link
 
@@ -120,10 +122,9 @@ def load_frf_json(path: Path) -> m.FrfMsg:
     if f.ndim != 1 or h_re.shape != (len(f), 6, 6) or h_im.shape != h_re.shape:
         raise _Usage(f"microvib run: --frf {path}: need freqs_hz (n) and h_re, h_im "
                      f"(n x 6 x 6); got {f.shape}, {h_re.shape}, {h_im.shape}")
-    cond = np.linalg.cond(h_re + 1j * h_im).astype("<f8")
-    return m.FrfMsg(schema=m.SCHEMA_VERSION, run_uid="", method=str(data.get("method", "model")),
-                    freqs_hz=f.tolist(), h_re=h_re.tobytes(), h_im=h_im.tobytes(),
-                    cond=cond.tobytes())
+    h = h_re + 1j * h_im
+    return m.FrfMsg.of(run_uid="", method=str(data.get("method", "model")), freqs_hz=f,
+                       h=h, cond=np.linalg.cond(h))
 
 
 class Progress:
@@ -210,11 +211,11 @@ def _run_connected(args: argparse.Namespace, specs: list[TestSpec]) -> int:
     creds = load_credentials(args.credentials)[1]
     with Link(link_settings("cli", args.rig_key, [args.connect], creds), "cli") as link:
         client = ControllerClient(link.session, link.keys)
-        st = client.send(m.GetStatus(schema=m.SCHEMA_VERSION))
-        if st.state in ("ABORTED", "FAULT"):  # latched by an earlier run (e.g. "plant lost")
+        st = client.send(m.GetStatus())
+        if st.state in FAILED:  # latched by an earlier run (e.g. "plant lost")
             print(f"microvib run: the lab's controller was {st.state} "
                   f"({st.data.get('fault_cause', '')}): reset", file=sys.stderr)
-            client.must(m.Reset(schema=m.SCHEMA_VERSION))
+            client.must(m.Reset())
         return _run_on(link, args, specs, None, ready_s=args.stall_timeout)
 
 
@@ -238,7 +239,7 @@ def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
             progress.begin(i, spec, follower.status.k if follower.status else 0)
             outcomes.append(runner.run(spec))
             _warn_fill(outcomes[-1])
-            if outcomes[-1].state == "FAULT":
+            if outcomes[-1].state == Seq.FAULT:
                 break  # latched: the lab needs attention; an abort ends only its row
     except (RunStuck, ChildDied) as exc:
         progress.end()
@@ -247,7 +248,7 @@ def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
     except KeyboardInterrupt:
         progress.end()
         with contextlib.suppress(Exception):  # ramp down before the lab goes away
-            client.send(m.Abort(schema=m.SCHEMA_VERSION, reason="microvib run "
+            client.send(m.Abort(reason="microvib run "
                                 "interrupted"), timeout_s=2.0)
         print("microvib run: interrupted", file=sys.stderr)
         return EXIT_ABORTED

@@ -18,10 +18,10 @@ from typing import Any
 
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.proto import messages as m
+from microvib.proto.states import FAILED, Io, Runtime, Seq
 from microvib.proto.testspec import TestSpec
 
-S = m.SCHEMA_VERSION
-END_STATE = {"success": "DONE", "abort": "ABORTED", "fault": "FAULT"}
+END_STATE = {"success": Seq.DONE, "abort": Seq.ABORTED, "fault": Seq.FAULT}
 
 
 class RunStuck(TimeoutError):
@@ -48,7 +48,7 @@ class Outcome:
 
     @property
     def completed(self) -> bool:
-        return self.state == "DONE" and self.results is not None
+        return self.state == Seq.DONE and self.results is not None
 
 
 ProgressFn = Callable[[m.ControllerStatus], None]
@@ -76,7 +76,7 @@ class TestRunner:
         it has the plant's description and valid feedback flows."""
         def ready() -> m.ControllerStatus | None:
             st = self.follower.status
-            ok = st is not None and st.runtime_state == "RUN" and st.io_state == "OP"
+            ok = st is not None and st.runtime_state == Runtime.RUN and st.io_state == Io.OP
             return st if ok else None
 
         return self.follower.wait_for(ready, timeout_s, "the controller to be ready "
@@ -86,7 +86,7 @@ class TestRunner:
         """CheckTest before anything moves: None when the controller accepts the spec,
         else an Outcome in state "REFUSED" with the reason and every violation (the
         controller predicts the drive and the identification from the rig's model)."""
-        reply = self.client.send(m.CheckTest(schema=S, spec_json=spec.model_dump_json()))
+        reply = self.client.send(m.CheckTest(spec_json=spec.model_dump_json()))
         if reply.ok:
             return None
         found = reply.data.get("violations", [])
@@ -96,18 +96,18 @@ class TestRunner:
     def run(self, spec: TestSpec) -> Outcome:
         out = Outcome(spec=spec, ident_method=self.identify or spec.identification.method)
         status = self.wait_ready()
-        if status.sequencer_state in ("ABORTED", "FAULT"):
-            self.client.must(m.Reset(schema=S))
+        if status.sequencer_state in FAILED:
+            self.client.must(m.Reset())
         k_start = status.k
         mark = self.follower.mark()
-        self.client.must(m.LoadTest(schema=S, spec_json=spec.model_dump_json()))
+        self.client.must(m.LoadTest(spec_json=spec.model_dump_json()))
         if self.frf is not None:  # a given (e.g. model) FRF: no identification
-            self.client.must(m.LoadFrf(schema=S, frf=self.frf))
+            self.client.must(m.LoadFrf(frf=self.frf))
             out.frf, out.ident_method = self.frf, self.frf.method
-            doc = m.RunDoc(schema=S, kind="stop", run_uid="", k=k_start, test_name=spec.name,
+            doc = m.RunDoc(kind="stop", run_uid="", k=k_start, test_name=spec.name,
                            exit_status="success")
         else:
-            reply = self._move(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
+            reply = self._move(m.Identify(method=out.ident_method))  # type: ignore[arg-type]
             ident_uid = str(reply.data.get("run_uid", ""))
             doc = self._wait_end(ident_uid, mark, "identification")
             out.frf = self._frf_of(ident_uid, 5.0 if doc.exit_status == "success" else 0.0)
@@ -115,7 +115,7 @@ class TestRunner:
                 else max(0.0, (doc.k - k_start) * m.TICK_S)
             out.run_uid = ident_uid
         if doc.exit_status == "success":
-            reply = self._move(m.Start(schema=S, iterations=self.iterations))
+            reply = self._move(m.Start(iterations=self.iterations))
             out.run_uid = str(reply.data.get("run_uid", ""))
             fill = reply.data.get("frf_fill", [])
             out.frf_fill = list(fill) if isinstance(fill, list) else []
@@ -183,9 +183,9 @@ class TestRunner:
                 return doc
         st = self.follower.status
         if st is not None and self.follower.status_seq > mark and \
-                st.sequencer_state == "FAULT":
+                st.sequencer_state == Seq.FAULT:
             # a fault outside any run ends it too (the run may have no stop document)
-            return m.RunDoc(schema=S, kind="stop", run_uid=run_uid, k=st.k, test_name="",
+            return m.RunDoc(kind="stop", run_uid=run_uid, k=st.k, test_name="",
                             exit_status="fault", reason=st.fault_cause)
         return None
 

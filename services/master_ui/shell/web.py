@@ -37,7 +37,6 @@ from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.ui")
 STATIC = Path(__file__).resolve().parent.parent / "static"
-S = m.SCHEMA_VERSION
 SIMPLE = {"stop": m.Stop, "estop": m.EStop, "reset": m.Reset}
 
 
@@ -213,7 +212,7 @@ class UiApp:
             case "abort":
                 reply = self._send(client.abort, str(body.get("reason") or "operator abort"))
             case _:
-                reply = self._send(lambda: client.send(SIMPLE[name](schema=S)))
+                reply = self._send(lambda: client.send(SIMPLE[name]()))
         steps.append({"cmd": name, **reply})
         status = 200 if reply["ok"] else 409
         return _json({"ok": reply["ok"], "steps": steps, **_refusal(reply)}, status)

@@ -11,8 +11,6 @@ tilts perpendicular to the axis has that standard deviation).
 
 from __future__ import annotations
 
-import numpy as np
-
 from microvib import __version__ as _version
 from microvib.plant_sim.core.kinematics import jacobian
 from microvib.plant_sim.core.modes import modes
@@ -39,11 +37,11 @@ def plant_info(rig: Rig, kind: str, key_rig: str | None = None) -> m.PlantInfo:
     a = rig.actuator
     top, base = rig.joints()
     return m.PlantInfo(
-        schema=m.SCHEMA_VERSION, rig=key_rig or rig.name, kind=kind,
+        rig=key_rig or rig.name, kind=kind,
         tick_rate_hz=m.TICK_RATE_HZ, channels=channel_infos(rig),
         limits=m.LegLimits(peak_force_n=a.peak_force_n, continuous_force_n=a.continuous_force_n,
                            stroke_m=a.stroke_m, max_speed_m_s=a.max_speed_m_s),
-        jacobian=np.ascontiguousarray(jacobian(top, base), dtype="<f8").tobytes(),
+        jacobian=m.pack_matrix(jacobian(top, base)),
         band_hz=[float(rig.band_hz[0]), float(rig.band_hz[1])], watchdog_s=a.watchdog_s,
         seed=rig.seed, rig_toml=rig_to_toml(rig),
         software_version=f"microvib-plant_sim {_version}", modes=mode_infos(rig),
@@ -58,8 +56,8 @@ def model_fields(rig: Rig) -> dict[str, bytes]:
 
     nominal = rig.model_copy(update={"spread": rig.spread.model_copy(update={"enabled": False})})
     m_, c_, k_, _jac = mck(plant_params(nominal))
-    return {name: np.ascontiguousarray(a, dtype="<f8").tobytes()
-            for name, a in (("model_m", m_), ("model_c", c_), ("model_k", k_))}
+    return {"model_m": m.pack_matrix(m_), "model_c": m.pack_matrix(c_),
+            "model_k": m.pack_matrix(k_)}
 
 
 def mode_infos(rig: Rig) -> list[m.ModeInfo]:

@@ -5,8 +5,8 @@ Public interface (others rely on these names):
   actuators, sensors, per-leg spread, seed, test band). Frozen, unknown keys refused, every
   field constrained; a bad rig raises `RigError` whose lines name the field
   (`body.mass_kg: Input should be greater than 0 (got -1.0)`).
-- `load_rig(path)`: a rig from a TOML file, or the bundled paper rig for `None`; a bare
-  name that is not a file (`light-payload`) names a bundled rig in `rigs/`.
+- `rig_from_dict(data)`: a checked Rig from parsed TOML (`plant_sim.rig_file.load_rig`
+  reads the file: a path, `None` for the bundled paper rig, or a bundled rig's name).
 - `Rig.ideal()`: the same rig with sensor noise, quantisation, misalignment and per-leg
   spread switched off (what `frf_model` is compared against).
 - `rig_to_toml(rig)`: the rig as TOML text (round-trips through `load_rig`).
@@ -20,15 +20,12 @@ layout) or given as explicit joint coordinates (`top_joints_m`, `base_joints_m`,
 Frame: O is the centre of the top plate's top surface, z up; all positions relative to O, m.
 
 Checks that need the whole rig (singular Jacobian, sensors that cannot span six DOF) live in
-`validate_rig`. Pure numpy; `load_rig` is this core's one file read (the rig is loaded once,
-at start-up, by the shell or the CLI).
+`validate_rig`. Pure numpy, no files (rig_file.py reads them).
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
-from pathlib import Path
 from typing import Annotated
 
 import numpy as np
@@ -42,9 +39,6 @@ from pydantic import (
 )
 
 from microvib.plant_sim.core import toml_out
-
-BUNDLED_DIR = Path(__file__).resolve().parent.parent / "rigs"
-PAPER_RIG = BUNDLED_DIR / "paper.toml"
 
 Vec3 = tuple[float, float, float]
 Mat3 = tuple[Vec3, Vec3, Vec3]
@@ -403,25 +397,7 @@ def rig_from_dict(data: dict, where: str = "rig") -> Rig:
     return check_rig(rig, where)
 
 
-def load_rig(path: str | Path | None = None) -> Rig:
-    """Load and check a rig from TOML; `None` gives the bundled paper rig, a bare name
-    (no suffix, not a file) the bundled rig `rigs/<name>.toml`.
-
-    Raises RigError (a ValueError) naming the file and every bad field.
-    """
-    p = Path(path) if path is not None else PAPER_RIG
-    bundled = BUNDLED_DIR / f"{p.name}.toml"
-    if not p.exists() and p.suffix == "" and p.name == str(path) and bundled.exists():
-        p = bundled
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise RigError(f"{p}: no such rig file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RigError(f"{p}: not valid TOML: {exc}") from None
-    return rig_from_dict(data, str(p))
-
-
 def rig_to_toml(rig: Rig) -> str:
-    """The rig as TOML text (defaults included); `load_rig` reads it back to an equal Rig."""
+    """The rig as TOML text (defaults included); `rig_file.load_rig` reads it back to an
+    equal Rig."""
     return toml_out.dumps(rig.model_dump(mode="json", exclude_none=True))

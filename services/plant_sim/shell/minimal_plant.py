@@ -48,10 +48,10 @@ class FreeBody:
                                sensitivity_v_per_m_s2=SENS, range_v=10.0, bits=24)
                  for c in range(12)]
         return m.PlantInfo(
-            schema=m.SCHEMA_VERSION, rig="", kind="minimal", tick_rate_hz=m.TICK_RATE_HZ,
+            rig="", kind="minimal", tick_rate_hz=m.TICK_RATE_HZ,
             channels=chans, limits=m.LegLimits(peak_force_n=PEAK_N, continuous_force_n=15.0,
                                                stroke_m=0.002, max_speed_m_s=0.05),
-            jacobian=self.jac.tobytes(), band_hz=[5.0, 300.0], watchdog_s=WATCHDOG_S)
+            jacobian=m.pack_matrix(self.jac), band_hz=[5.0, 300.0], watchdog_s=WATCHDOG_S)
 
     def step(self, force_n: np.ndarray) -> Step:
         seen = np.vstack([self.prev, force_n[:-1]])  # sample k sees the force of tick k - 1

@@ -39,7 +39,6 @@ from microvib.proto.settings import Frozen, LinkSettings
 from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.plant")
-S = m.SCHEMA_VERSION
 
 
 class PlantSettings(Frozen):
@@ -172,7 +171,7 @@ class PlantService:
                         {"k0": block.k0, "ticks": d.fill_ticks})
             self._free_run(d.fill_ticks)
         self.free_running = False
-        self._cmd[:n] = np.frombuffer(block.force_n, dtype="<f8").reshape(n, 6)
+        self._cmd[:n] = block.force_n_array()
         self._step(n, fresh=True)
 
     def _free_run(self, n_ticks: int) -> None:
@@ -188,13 +187,11 @@ class PlantService:
         flags = self.plant.step_block(k0, self._cmd[:n], self._volts[:n], self._fapp[:n],
                                       fresh)
         self.keeper.advanced(n, fresh)
-        msg = m.SensorBlock(
-            schema=S, seq=self.seq, k0=k0, n_ticks=n, n_channels=self.plant.n_channels,
-            volts=self._volts[:n].tobytes(), force_applied_n=self._fapp[:n].tobytes(),
+        msg = m.SensorBlock.of(
+            seq=self.seq, k0=k0, volts=self._volts[:n], force_applied_n=self._fapp[:n],
             saturated_legs=flags.saturated_legs, endstop_legs=flags.endstop_legs,
             watchdog_tripped=flags.watchdog_tripped, free_running=not fresh,
-            drive_epoch=self.keeper.epoch or 0,
-            accel6_true=self.plant.accel_platform[:n].tobytes())
+            drive_epoch=self.keeper.epoch or 0, accel6_true=self.plant.accel_platform[:n])
         self._pub_sensors.put(self._out.encode(msg))
         self.seq += 1
         self._flag_events(flags, k0)
@@ -218,7 +215,7 @@ class PlantService:
         e.sat, e.endstop = flags.saturated_legs, flags.endstop_legs
 
     def _event(self, kind: str, message: str, severity: str, data: dict[str, object]) -> None:
-        ev = m.Event(schema=S, k=self.keeper.k_next, source="plant", kind=kind,
+        ev = m.Event(k=self.keeper.k_next, source="plant", kind=kind,
                      message=message, severity=severity, data=data)  # type: ignore[arg-type]
         self._pub_events.put(self._out.encode(ev))
         if severity != "info":
@@ -261,7 +258,7 @@ class PlantService:
 
     def _publish_status(self) -> None:
         e = self._edges
-        st = m.PlantStatus(schema=S, k=self.keeper.k_next, free_running=self.free_running,
+        st = m.PlantStatus(k=self.keeper.k_next, free_running=self.free_running,
                            watchdog_tripped=e.tripped, blocks_in=self.blocks_in,
                            stale_dropped=self.keeper.stale,
                            decode_errors=dict(self.link.decode_errors),

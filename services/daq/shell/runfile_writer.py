@@ -1,4 +1,4 @@
-"""One HDF5 file per run, written incrementally in SWMR mode (layout: `layout.py`).
+"""One HDF5 file per run, written incrementally in SWMR mode (the format: `proto/runfile.py`).
 
 Why SWMR: a file written without it and killed mid-write is marked "open for write" and
 may hold half-written metadata; h5py then refuses to open it. In SWMR mode (libver
@@ -29,11 +29,11 @@ import numpy as np
 
 from microvib.daq.core.channels import ChannelTable
 from microvib.daq.core.ticks import TickTracker
-from microvib.daq.shell import layout as L
 from microvib.daq.shell.settings import RecordingSettings
 from microvib.proto import messages as m
+from microvib.proto import runfile as rf
 
-log = logging.getLogger("microvib.daq.recorder")
+log = logging.getLogger("microvib.daq.runfile_writer")
 TABLE_BUFFER = 256
 
 
@@ -142,7 +142,7 @@ def _json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, default=str)
 
 
-class RunRecorder:
+class RunFileWriter:
     """Writes one run. Not thread-safe: the service serialises calls with its lock."""
 
     def __init__(self, path: Path, meta: RunMeta, table: ChannelTable, matrix_v: np.ndarray,
@@ -157,28 +157,28 @@ class RunRecorder:
         s = settings
         c = table.n_channels
         self.sensors = _Rows(self.f.create_group("sensors"), "volts", c, "V",
-                             ",".join(table.names), L.SENSOR_BLOCK, s)
+                             ",".join(table.names), rf.SENSOR_BLOCK, s)
         self._applied_buf: _Rows | None = None
         if with_applied:
             self._applied_buf = _Rows(self.f.create_group("applied"), "force_n", 6,
-                                      "N", L.LEG_COLUMNS, L.SENSOR_BLOCK, s)
-        self.accel6 = _Rows(self.f.create_group("accel6"), "accel", 6, L.ACCEL_UNITS,
-                            L.ACCEL_COLUMNS, L.ACCEL_BLOCK, s)
+                                      "N", rf.LEG_COLUMNS, rf.SENSOR_BLOCK, s)
+        self.accel6 = _Rows(self.f.create_group("accel6"), "accel", 6, rf.ACCEL_UNITS,
+                            rf.ACCEL_COLUMNS, rf.ACCEL_BLOCK, s)
         self._truth: _Rows | None = None
         self.truth_rows = 0  # rows that carried truth (not NaN)
         if with_truth:
-            g = self.f.create_group(L.TRUTH_GROUP)
-            g.attrs["description"] = L.TRUTH_DESCRIPTION
-            self._truth = _Rows(g, L.TRUTH_NAME, 6, L.ACCEL_UNITS, L.ACCEL_COLUMNS,
-                                L.SENSOR_BLOCK, s)
-            self._truth.data.attrs["description"] = L.TRUTH_DESCRIPTION
+            g = self.f.create_group(rf.TRUTH_GROUP)
+            g.attrs["description"] = rf.TRUTH_DESCRIPTION
+            self._truth = _Rows(g, rf.TRUTH_NAME, 6, rf.ACCEL_UNITS, rf.ACCEL_COLUMNS,
+                                rf.SENSOR_BLOCK, s)
+            self._truth.data.attrs["description"] = rf.TRUTH_DESCRIPTION
         self._excluded = _Table(self.f["accel6"], "excluded",
                                 np.dtype([("excluded", np.bool_, (c,))]), "1")
-        self.drive = _Rows(self.f.create_group("drive"), "force_n", 6, "N", L.LEG_COLUMNS,
-                           L.DRIVE_BLOCK, s)
-        self.gaps = _Table(self.f, "gaps", L.GAP, "tick")
-        self.events = _Table(self.f, "events", L.EVENT, "1")
-        self.results = _Table(self.f, "results", L.RESULT, "SI (m/s^2, rad/s^2), %, rad")
+        self.drive = _Rows(self.f.create_group("drive"), "force_n", 6, "N", rf.LEG_COLUMNS,
+                           rf.DRIVE_BLOCK, s)
+        self.gaps = _Table(self.f, "gaps", rf.GAP, "tick")
+        self.events = _Table(self.f, "events", rf.EVENT, "1")
+        self.results = _Table(self.f, "results", rf.RESULT, "SI (m/s^2, rad/s^2), %, rad")
         self._create_frf()
         self.f.swmr_mode = True
         self.f.flush()
@@ -187,7 +187,7 @@ class RunRecorder:
 
     def _write_meta(self, meta: RunMeta) -> None:
         a = self.f.attrs
-        a.update({"format": L.FORMAT, "format_version": L.FORMAT_VERSION,
+        a.update({"format": rf.FORMAT, "format_version": rf.FORMAT_VERSION,
                   "run_uid": meta.run_uid, "test_name": meta.test_name, "rig": meta.rig,
                   "start_k": meta.start_k, "start_wall_time": meta.start_wall_time,
                   "tick_rate_hz": m.TICK_RATE_HZ, "software_version": meta.software_version,
@@ -196,7 +196,7 @@ class RunRecorder:
                   "plant_software_version": meta.plant_software_version,
                   "metadata_json": _json(meta.metadata), "seeds_json": _json(meta.seeds),
                   "lines_hz": np.asarray(meta.lines_hz, dtype=np.float64)})
-        st = self.f.create_group("run").create_dataset("status", shape=(1,), dtype=L.STATUS)
+        st = self.f.create_group("run").create_dataset("status", shape=(1,), dtype=rf.STATUS)
         st.attrs["units"] = "1"
         st[0] = (b"running", b"", -1, b"")
 
@@ -214,7 +214,7 @@ class RunRecorder:
         red = self.f.create_group("reduction")
         ds = red.create_dataset("matrix_v", data=matrix_v)
         ds.attrs.update({"units": "(m/s^2 or rad/s^2)/V", "cond": cond,
-                         "rows": L.ACCEL_COLUMNS})
+                         "rows": rf.ACCEL_COLUMNS})
 
     def _create_frf(self) -> None:
         g = self.f.create_group("frf")
@@ -226,7 +226,7 @@ class RunRecorder:
             "cond": _resizable(g, "cond", (), "<f8", 64, "1"),
             "coherence": _resizable(g, "coherence", (6, 6), "<f8", 64, "1"),
         }
-        info = g.create_dataset("info", shape=(1,), dtype=L.FRF_INFO)
+        info = g.create_dataset("info", shape=(1,), dtype=rf.FRF_INFO)
         info.attrs["units"] = "1"
         info[0] = (b"", b"", 0.0, 0)
         self._frf_info = info
@@ -283,9 +283,9 @@ class RunRecorder:
                                blk.n_ticks - skip, blk.realtime))
 
     def add_event(self, ev: m.Event) -> None:
-        self.events.add((ev.k, L.fixed(ev.source, 32), L.fixed(ev.kind, 64),
-                         L.fixed(ev.severity, 8), L.fixed(ev.message, 512),
-                         L.fixed(_json(ev.data), 2048)))
+        self.events.add((ev.k, rf.fixed(ev.source, 32), rf.fixed(ev.kind, 64),
+                         rf.fixed(ev.severity, 8), rf.fixed(ev.message, 512),
+                         rf.fixed(_json(ev.data), 2048)))
 
     def set_frf(self, msg: m.FrfMsg, h_re: np.ndarray, h_im: np.ndarray, cond: np.ndarray,
                 coherence: np.ndarray | None) -> None:
@@ -298,15 +298,15 @@ class RunRecorder:
             ds.resize(n, axis=0)
             ds[:] = values[name]
         count = int(self._frf_info[0]["count"]) + 1
-        self._frf_info[0] = (L.fixed(msg.run_uid, 64), L.fixed(msg.method, 32),
+        self._frf_info[0] = (rf.fixed(msg.run_uid, 64), rf.fixed(msg.method, 32),
                              msg.emulated_s, count)
 
     def add_results(self, msg: m.ResultsMsg) -> None:
         for r in msg.lines:
-            self.results.add((msg.iteration, msg.final, msg.k, L.fixed(r.axis, 4), r.freq_hz,
+            self.results.add((msg.iteration, msg.final, msg.k, rf.fixed(r.axis, 4), r.freq_hz,
                               r.target, r.actual, r.phase_rad, r.error_pct, r.offaxis_pct,
-                              L.fixed(r.status, 12), r.uncertainty, r.window_s, r.window_k0,
-                              L.fixed(r.window_taper, 8)))
+                              rf.fixed(r.status, 12), r.uncertainty, r.window_s, r.window_k0,
+                              rf.fixed(r.window_taper, 8)))
 
     # --- lifecycle -----------------------------------------------------------------------
 
@@ -335,12 +335,12 @@ class RunRecorder:
         self.closed = True
         try:
             self.flush()
-            self.f["run/status"][0] = (L.fixed(status, 16), L.fixed(reason, 256), stop_k,
-                                       L.fixed(wall_time, 32))
+            self.f["run/status"][0] = (rf.fixed(status, 16), rf.fixed(reason, 256), stop_k,
+                                       rf.fixed(wall_time, 32))
         finally:
             self.f.close()
         with h5py.File(self.path, "a") as f:  # SWMR is off now: attributes may be added
             if self._truth is not None and self.truth_rows == 0:
-                del f[L.TRUTH_GROUP]  # the plant never sent truth (hardware)
+                del f[rf.TRUTH_GROUP]  # the plant never sent truth (hardware)
             f.attrs.update({"status": status, "reason": reason, "stop_k": stop_k,
                             "stop_wall_time": wall_time, **self.counters()})
