@@ -7,6 +7,7 @@ import logging
 import os
 import sys
 
+from microvib.proto.arguments import add_rig_key
 from microvib.proto.settings import SettingsError, load_settings
 
 
@@ -18,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--net-id", help="this device's AMS Net ID (default 127.0.0.1.1.1)")
     p.add_argument("--allow-net-id", action="append", metavar="NETID",
                    help="an AMS Net ID clients may use (repeat; default 127.0.0.1.1.1)")
-    p.add_argument("--rig", help="rig key name (the <rig> in microvib/<rig>/...)")
+    add_rig_key(p)
     p.add_argument("--connect", help="router endpoint(s), comma separated")
     p.add_argument("--log-level", default="INFO")
     args = p.parse_args(argv)
@@ -27,7 +28,7 @@ def main(argv: list[str] | None = None) -> int:
     from microvib.ads.shell.service import serve
     from microvib.ads.shell.settings import AdsSettings
 
-    link = {k: v for k, v in {"rig": args.rig,
+    link = {k: v for k, v in {"rig": args.rig_key,
                               "connect": args.connect.split(",") if args.connect else None
                               }.items() if v is not None}
     try:

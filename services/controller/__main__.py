@@ -6,6 +6,7 @@ import argparse
 import logging
 import sys
 
+from microvib.proto.arguments import add_rig_key
 from microvib.proto.settings import SettingsError, load_settings
 
 
@@ -14,7 +15,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", help="settings TOML (env MICROVIB_CONTROLLER_CONFIG)")
     parser.add_argument("--pace", choices=["fast", "realtime", "step"])
     parser.add_argument("--block-ticks", type=int)
-    parser.add_argument("--rig", help="rig key name (the <rig> in microvib/<rig>/...)")
+    add_rig_key(parser)
     parser.add_argument("--connect", help="router endpoint(s), comma separated")
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
@@ -22,7 +23,7 @@ def main(argv: list[str] | None = None) -> int:
                         "%(message)s")
     from microvib.controller.shell.service import ControllerSettings, serve
 
-    link = {k: v for k, v in {"rig": args.rig,
+    link = {k: v for k, v in {"rig": args.rig_key,
                               "connect": args.connect.split(",") if args.connect else None
                               }.items() if v is not None}
     import os

@@ -8,6 +8,7 @@ import os
 import socket
 import sys
 
+from microvib.proto.arguments import add_rig_key
 from microvib.proto.settings import SettingsError, load_settings
 
 
@@ -16,12 +17,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--port", type=int, help="HTTP port (default 8080)")
     parser.add_argument("--host", help="listen address (default 127.0.0.1)")
     parser.add_argument("--config", help="settings TOML (env MICROVIB_UI_CONFIG)")
-    parser.add_argument("--rig", help="rig key name (the <rig> in microvib/<rig>/...)")
+    add_rig_key(parser)
     parser.add_argument("--connect", help="router endpoint(s), comma separated")
     args = parser.parse_args(argv)
     from microvib.master_ui.shell.settings import UiSettings
 
-    link = {k: v for k, v in {"rig": args.rig,
+    link = {k: v for k, v in {"rig": args.rig_key,
                               "connect": args.connect.split(",") if args.connect else None
                               }.items() if v is not None}
     rec = os.environ.get("MICROVIB_DAQ_RECORDINGS_DIR")  # the lab sets it for the DAQ

@@ -15,6 +15,7 @@ import signal
 import sys
 
 from microvib.plant_sim.shell import numba_cache
+from microvib.proto.arguments import add_rig_file, add_rig_key
 
 numba_cache.check()  # before any kernel of the core loads its on-disk cache
 
@@ -23,9 +24,9 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib-plant", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", help="settings TOML (env MICROVIB_PLANT_CONFIG)")
-    p.add_argument("--rig", help="rig description TOML (default: the bundled paper rig)")
+    add_rig_file(p)
     p.add_argument("--model", choices=["nonlinear", "linear", "passthrough"])
-    p.add_argument("--rig-key", help="rig key name (the <rig> in microvib/<rig>/...)")
+    add_rig_key(p)
     p.add_argument("--connect", help="router endpoint(s), comma separated")
     p.add_argument("--warmup", action="store_true",
                    help="compile the numba kernels into the cache and exit")
@@ -64,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         settings = load_settings(
             PlantSettings, args.config or os.environ.get("MICROVIB_PLANT_CONFIG"),
-            "MICROVIB_PLANT_", overrides={"rig_file": args.rig, "model": args.model,
+            "MICROVIB_PLANT_", overrides={"rig_file": args.rig_file, "model": args.model,
                                           "link": link})
         rig = load_rig(settings.rig_file or None)
     except (SettingsError, RigError) as exc:

@@ -53,7 +53,7 @@ def _drive(n_ticks: int) -> np.ndarray:
 
 def _ode(plant: Plant):
     p = plant.params
-    mech = plant._mech
+    mech = plant._mechanics
     w = dyn.Work()
     xdot = np.zeros(12)
     f_act = np.zeros(6)

@@ -22,6 +22,7 @@ import numpy as np
 
 from microvib.plant_sim.core.rig import Rig, RigError, rig_to_toml
 from microvib.plant_sim.rig_file import load_rig
+from microvib.proto.arguments import add_rig_file
 from microvib.proto.messages import AXES
 
 DEFAULT_FREQS_HZ = (5.0, 10.0, 20.0, 50.0, 100.0, 150.0, 200.0, 300.0)
@@ -39,12 +40,12 @@ def _rig_cmd(argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog="microvib rig")
     sub = p.add_subparsers(dest="action", required=True)
     show = sub.add_parser("show", help="print a rig as TOML")
-    show.add_argument("--rig", help="rig TOML (default: bundled paper rig)")
+    add_rig_file(show)
     check = sub.add_parser("check", help="validate a rig file")
     check.add_argument("file")
     args = p.parse_args(argv)
     if args.action == "show":
-        print(rig_to_toml(load_rig(args.rig)), end="")
+        print(rig_to_toml(load_rig(args.rig_file)), end="")
         return 0
     rig = load_rig(args.file)
     print(f"{args.file}: ok (rig {rig.name!r}, {len(rig.channels())} channels)")
@@ -55,11 +56,11 @@ def _modes_cmd(argv: list[str]) -> int:
     from microvib.plant_sim.core.modes import modes
 
     p = argparse.ArgumentParser(prog="microvib modes")
-    p.add_argument("--rig", help="rig TOML (default: bundled paper rig)")
+    add_rig_file(p)
     p.add_argument("--as-built", action="store_true", help="include the per-leg spread")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
-    rig = _rig(args.rig, args.as_built)
+    rig = _rig(args.rig_file, args.as_built)
     ms = modes(rig)
     if args.json:
         print(json.dumps({"rig": rig.name, "as_built": args.as_built,
@@ -89,7 +90,7 @@ def _frf_cmd(argv: list[str]) -> int:
     from microvib.plant_sim.core.linear import frf_model
 
     p = argparse.ArgumentParser(prog="microvib frf-model")
-    p.add_argument("--rig", help="rig TOML (default: bundled paper rig)")
+    add_rig_file(p)
     p.add_argument("--freqs", help="comma-separated frequencies, Hz")
     p.add_argument("--continuous", action="store_true",
                    help="continuous-time H(j w) instead of the sampled (ZOH) rig")
@@ -101,7 +102,7 @@ def _frf_cmd(argv: list[str]) -> int:
     except SystemExit as exc:
         print(exc, file=sys.stderr)
         return 2
-    rig = _rig(args.rig, args.as_built)
+    rig = _rig(args.rig_file, args.as_built)
     h = frf_model(rig, freqs, continuous=args.continuous)
     cond = [float(np.linalg.cond(hf)) for hf in h]
     if args.json:

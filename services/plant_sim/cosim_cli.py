@@ -17,6 +17,7 @@ import sys
 from microvib.plant_sim.core.cosim import CosimLine, CosimSettings, run_table2
 from microvib.plant_sim.core.rig import RigError
 from microvib.plant_sim.rig_file import load_rig
+from microvib.proto.arguments import add_rig_file
 from microvib.proto.messages import AXES
 
 ENGINES = ("plant", "mujoco")
@@ -65,7 +66,7 @@ def lines_table(doc: dict) -> str:
 
 def command(name: str, argv: list[str]) -> int:
     p = argparse.ArgumentParser(prog=f"microvib {name}", description=__doc__.split("\n\n")[0])
-    p.add_argument("--rig", default=None, help="rig TOML file (default: the paper rig)")
+    add_rig_file(p)
     p.add_argument("--json", action="store_true", help="print one JSON document")
     p.add_argument("--no-amplifier-compensation", action="store_true",
                    help="drive the bare eq. (9) forces, as the paper does (the amplifier's "
@@ -75,7 +76,7 @@ def command(name: str, argv: list[str]) -> int:
     except SystemExit as exc:
         return 0 if exc.code == 0 else 2
     try:
-        rig = load_rig(args.rig)
+        rig = load_rig(args.rig_file)
     except RigError as exc:
         print(f"microvib {name}: {exc}", file=sys.stderr)
         return 2

@@ -130,7 +130,7 @@ def test_the_probe_keeps_every_leg_inside_its_limits(identified):
     assert loop.endstop_legs == 0 and loop.saturated_legs == 0
     assert rec.stroke_m < 0.5 * lim.stroke_m and rec.speed_m_s < 0.5 * lim.max_speed_m_s
     assert loop.max_force <= 0.2 * lim.peak_force_n + 1e-9
-    assert frf.info["max_leg_disp_m"] < loop.plc.s.ident_stroke_fraction * lim.stroke_m
+    assert frf.info["max_leg_disp_m"] < loop.plc.settings.ident_stroke_fraction * lim.stroke_m
     amps = np.array(frf.info["amplitude_n"])
     assert amps.min() < 0.1 * amps.max()  # the lines at the modes were turned down
     model = rig_model(loop.info, loop.plc.jacobian)
@@ -139,7 +139,7 @@ def test_the_probe_keeps_every_leg_inside_its_limits(identified):
     w = 2 * np.pi * frf.freqs_hz
     stroke = (amps.max() * r).sum(axis=1).max()  # every line at the uncapped amplitude
     speed = (amps.max() * r * w[None, :, None]).sum(axis=1).max()
-    assert stroke > 3 * loop.plc.s.ident_stroke_fraction * lim.stroke_m
+    assert stroke > 3 * loop.plc.settings.ident_stroke_fraction * lim.stroke_m
     assert speed > lim.max_speed_m_s
     print(f"\nprobe: recorded leg stroke {rec.stroke_m * 1e3:.3f} mm, speed "
           f"{rec.speed_m_s * 1e3:.2f} mm/s (limits {lim.stroke_m * 1e3:g} mm, "

@@ -144,3 +144,17 @@ def test_table3_row_through_the_sequencer_with_multisine():
     out = run_spec(plc, loop, spec, method="multisine")
     assert out.state == "DONE" and out.frf.method == "multisine"
     assert out.errors().max() < 0.5 and out.offaxis().max() < 0.5
+
+
+def test_events_with_numpy_values_encode() -> None:
+    """A light payload's test extended its settle with numpy floats in the event data, and
+    the controller died encoding it (paper-table3 on rigs/light-payload.toml)."""
+    from microvib.proto.codec import encode
+
+    plc = Plc(PlcSettings(), 250)
+    plc.take_outbox()
+    plc._event(0, "settle_extended", "settle extended", settle_s=np.float64(2.5),
+               n=np.int64(3))
+    (ev,) = plc.take_outbox()
+    assert ev.data == {"settle_s": 2.5, "n": 3} and type(ev.data["n"]) is int
+    assert encode(ev)

@@ -101,7 +101,7 @@ def start_daq(procs: Processes, router: str, rig: str, tmp_path: Path, lab: Fake
     cfg = tmp_path / "daq.toml"
     cfg.write_text("ui_rate_hz = 10.0\n[recording]\nflush_interval_s = 0.1\n")
     proc = procs.start([sys.executable, "-m", "microvib.daq", "--config", str(cfg),
-                        "--connect", router, "--rig", rig,
+                        "--connect", router, "--rig-key", rig,
                         "--recordings-dir", str(tmp_path / "runs")], "daq",
                        env=role_env("daq"))
     wait_for(lambda: lab.n_status() > 0 or proc.poll() is not None, 60.0, "DAQ status")

@@ -25,14 +25,14 @@ from microvib.controller.core.ident import (
 from microvib.controller.core.jog import jog_plan
 from microvib.controller.core.kernels import window_ticks
 from microvib.controller.core.laws import Eq15
+from microvib.controller.core.line_test import RunConfig, line_test_plan
 from microvib.controller.core.premotion import (
     drive_prediction,
     ident_prediction,
     rig_model,
     rig_modes,
 )
-from microvib.controller.core.run import RunConfig, test_plan
-from microvib.controller.core.runs import peak_limits
+from microvib.controller.core.run_records import peak_limits
 from microvib.controller.core.states import Io, Runtime, Seq, is_active
 from microvib.proto import estimation as est
 from microvib.proto.messages import (
@@ -108,7 +108,7 @@ class CommandsMixin:
                 self._abort(reason or "operator abort", Seq.ABORTED, "abort", k)
                 return None
             case EStop():
-                self._abort("emergency stop", Seq.FAULT, "fault", k, self.s.estop_ramp_s)
+                self._abort("emergency stop", Seq.FAULT, "fault", k, self.settings.estop_ramp_s)
                 return None
             case Reset():
                 return self._cmd_reset(k)
@@ -133,7 +133,7 @@ class CommandsMixin:
         issues, pred = [], {}
         if self.info is None:
             return issues, pred
-        issues += check_for_rig(spec, self.info.band_hz, self.s.max_test_lines)
+        issues += check_for_rig(spec, self.info.band_hz, self.settings.max_test_lines)
         freqs = spec.freqs_hz()
         model = rig_model(self.info, self.jacobian)
         if self.frf is not None and not self.frf.covers(freqs):
@@ -143,8 +143,8 @@ class CommandsMixin:
         else:
             return issues, pred
         more, pred = drive_prediction(freqs, h, spec.targets_si(), self.jacobian,
-                                      self.info.limits, self.s.force_margin,
-                                      self.s.reg_cond_max, source)
+                                      self.info.limits, self.settings.force_margin,
+                                      self.settings.reg_cond_max, source)
         return issues + more, pred
 
     def _frf_fill(self: Any, freqs: np.ndarray) -> list[dict]:
@@ -152,9 +152,9 @@ class CommandsMixin:
         if self.frf is None:
             return []
         modes, _ = rig_modes(self.info, rig_model(self.info, self.jacobian),
-                             self.s.mode_zeta_default)
+                             self.settings.mode_zeta_default)
         return [n.to_dict() for n in self.frf.fill_notes(freqs, modes,
-                                                         self.s.frf_fill_jump_ratio)]
+                                                         self.settings.frf_fill_jump_ratio)]
 
     def _refuse(self: Any, issues: list, pred: dict) -> None:
         """Refuse naming every issue; the reply's data carries them ("violations", each a
@@ -207,7 +207,7 @@ class CommandsMixin:
             self._refuse(issues + more, {"identification": pred, "test": spec_pred})
         plan = stepped_plan(cfg) if method == "stepped" else multisine_plan(cfg)
         self.engine.start(plan, self.k_next)
-        self.peak_limit = peak_limits(None, self.s)
+        self.peak_limit = peak_limits(None, self.settings)
         name = self.spec.name if self.spec is not None else "identify"
         run = self._begin_run("identification", name, cfg.freqs_hz, k, {
             "method": method, "window_s": (cfg.window_ticks or cfg.base_period_ticks) / self.fs
@@ -227,8 +227,8 @@ class CommandsMixin:
             raise Refused(f"freq_hz {cmd.freq_hz:g} outside {0.5 * lo:g}..{hi:g} Hz", "freq_hz")
         duration = round(cmd.duration_s * self.fs)
         self.engine.start(jog_plan(cmd.leg, cmd.freq_hz, cmd.amplitude_n, duration,
-                                   round(self.s.ident_ramp_s * self.fs)), self.k_next)
-        self.peak_limit = peak_limits(None, self.s)
+                                   round(self.settings.ident_ramp_s * self.fs)), self.k_next)
+        self.peak_limit = peak_limits(None, self.settings)
         run = self._begin_run("jog", f"jog-leg{cmd.leg}", np.array([cmd.freq_hz]), k,
                               {"leg": cmd.leg, "amplitude_n": cmd.amplitude_n})
         self._seq_to(Seq.JOGGING, k, f"jog leg {cmd.leg} at {cmd.freq_hz:g} Hz")
@@ -245,14 +245,15 @@ class CommandsMixin:
             h, source = self.frf.at(cfg.freqs_hz), f"identified FRF ({self.frf.method})"
         else:
             return [], {}
-        return ident_prediction(cfg, method, h, self.info.limits, self.s.force_margin, source)
+        return ident_prediction(cfg, method, h, self.info.limits, self.settings.force_margin,
+                                source)
 
     def _ident_config(self: Any, method: str, spec: TestSpec | None = None) -> IdentConfig:
         """The plan's configuration for `spec` (default: the loaded test; none: the band)."""
         spec = spec if spec is not None else self.spec
         ident = spec.identification if spec is not None else IdentSpec()
         lines = spec.freqs_hz() if spec is not None else None
-        s, fs = self.s, self.fs
+        s, fs = self.settings, self.fs
         band = (float(self.info.band_hz[0]), float(self.info.band_hz[1]))  # the plant's
         if s.multisine_band_hz is not None:  # narrowed by the operator's setting
             band = (max(s.multisine_band_hz[0], band[0]), min(s.multisine_band_hz[1], band[1]))
@@ -296,16 +297,16 @@ class CommandsMixin:
                         ) -> np.ndarray:
         """The test lines within multisine_refine_zetas half-power widths (zeta f) of an
         in-band mode: the multisine measures them again by the stepped method."""
-        if lines is None or not len(lines) or self.s.multisine_refine_zetas <= 0:
+        if lines is None or not len(lines) or self.settings.multisine_refine_zetas <= 0:
             return np.zeros(0)
         near = [f for f in lines for fm, z in self._modes_in(band)
-                if abs(f - fm) <= self.s.multisine_refine_zetas * max(z, 1e-3) * fm]
+                if abs(f - fm) <= self.settings.multisine_refine_zetas * max(z, 1e-3) * fm]
         return np.unique(np.asarray(near, float))
 
     def _modes_in(self: Any, band: tuple[float, float]) -> list[tuple[float, float]]:
         """The rig's modes inside `band`: (frequency Hz, damping ratio) each."""
         modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
-                                 self.s.mode_zeta_default)
+                                 self.settings.mode_zeta_default)
         return [(f, z) for f, z in zip(modes, zetas, strict=True) if band[0] <= f <= band[1]]
 
     def _mode_tau_s(self: Any, band: tuple[float, float]) -> float:
@@ -319,11 +320,11 @@ class CommandsMixin:
         ringing beside a line reads as that line's error."""
         freqs = spec.freqs_hz()
         tau = self._mode_tau_s((0.8 * float(np.min(freqs)), 1.2 * float(np.max(freqs))))
-        settle_s = max(spec.settle_s, self.s.test_mode_settle_tau * tau)
+        settle_s = max(spec.settle_s, self.settings.test_mode_settle_tau * tau)
         if settle_s > spec.settle_s:
             self._event(k, "settle_extended", f"settle {spec.settle_s:g} s extended to "
                         f"{settle_s:.1f} s: a mode of the rig inside the test's lines rings "
-                        f"for {tau:.2f} s (decay time)", settle_s=settle_s, tau_s=tau)
+                        f"for {tau:.2f} s (decay time)", settle_s=float(settle_s), tau_s=float(tau))
         return round(settle_s * self.fs)
 
     def _multisine_lines(self: Any, band: tuple[float, float], lines: np.ndarray | None
@@ -333,7 +334,7 @@ class CommandsMixin:
         lines around the in-band modes (mode_lines) on the fine grid of a window of
         multisine_window_periods base periods; an in-band mode rings at the lines beside
         it, so the settle lasts until it has died away."""
-        s = self.s
+        s = self.settings
         fine_df = 1.0 / (s.multisine_window_periods * s.multisine_period_s)
         inband = self._modes_in(band) if s.multisine_refine_modes else []
         extra = mode_lines(band, np.array([f for f, _ in inband]),
@@ -376,20 +377,20 @@ class CommandsMixin:
         if issues:
             self._refuse(issues, {"test": pred})
         fill = self._frf_fill(freqs)
-        inv = regularised_inverse(self.frf.at(freqs), self.s.reg_cond_max)
+        inv = regularised_inverse(self.frf.at(freqs), self.settings.reg_cond_max)
         targets = spec.targets_si()
         n_iter = spec.iteration.count if iterations is None else iterations
         cfg = RunConfig(freqs, targets, forces_for(inv.h_inv, targets), inv.h_inv,
                         self._law(spec.iteration.gain), n_iter, spec.iteration.tolerance_pct,
-                        self._law(self.s.online_gain) if spec.iteration.online else None,
+                        self._law(self.settings.online_gain) if spec.iteration.online else None,
                         round(spec.ramp_s * self.fs), self._test_settle_ticks(spec, k),
                         round(spec.dwell_s * self.fs), self._window(freqs),
-                        self.s.offaxis_ref_radius_m, self.cal_budget, self.fs,
-                        self.s.test_taper,
-                        est.harmonics(freqs, self.s.fit_harmonics, 0.5 * self.fs))
-        self.engine.start(test_plan(cfg, self._report, self._force_check(freqs, targets)),
+                        self.settings.offaxis_ref_radius_m, self.cal_budget, self.fs,
+                        self.settings.test_taper,
+                        est.harmonics(freqs, self.settings.fit_harmonics, 0.5 * self.fs))
+        self.engine.start(line_test_plan(cfg, self._report, self._force_check(freqs, targets)),
                           self.k_next)
-        self.peak_limit = peak_limits(spec, self.s)
+        self.peak_limit = peak_limits(spec, self.settings)
         run = self._begin_run("test", spec.name, freqs, k, {
             "iterations": n_iter, "frf_method": self.frf.method, "cond": inv.cond.tolist(),
             "regularised": inv.regularised.tolist(), "frf_fill": fill})
@@ -398,10 +399,10 @@ class CommandsMixin:
                 "frf_fill": fill}
 
     def _law(self: Any, gain: float) -> Eq15:
-        return Eq15(gain, self.s.iteration_noise_k, self.s.iteration_cond_soft)
+        return Eq15(gain, self.settings.iteration_noise_k, self.settings.iteration_cond_soft)
 
     def _window(self: Any, freqs: np.ndarray) -> int:
-        s = self.s
+        s = self.settings
         return window_ticks(freqs, self.fs, max(s.window_min_s, s.window_min_periods
                                                 / float(np.min(freqs))), s.max_window_s)
 

@@ -21,8 +21,8 @@ from microvib.controller.core import kernels as K
 from microvib.controller.core.commands import CommandsMixin
 from microvib.controller.core.engine import Engine
 from microvib.controller.core.frf import Frf
-from microvib.controller.core.run import DriveRefused
-from microvib.controller.core.runs import (
+from microvib.controller.core.line_test import DriveRefused
+from microvib.controller.core.run_records import (
     Run,
     channel_budget,
     evaluate_run,
@@ -66,8 +66,8 @@ class Plc(CommandsMixin):
 
     def __init__(self, settings: PlcSettings, block_ticks: int, tick_rate_hz: int = 5000
                  ) -> None:
-        self.s = settings
-        self.B = int(block_ticks)
+        self.settings = settings
+        self.block_ticks = int(block_ticks)
         self.fs = int(tick_rate_hz)
         self.runtime, self.io, self.seq = Runtime.CONFIG, Io.INIT, Seq.IDLE
         self.engine = Engine(self.fs)
@@ -100,8 +100,10 @@ class Plc(CommandsMixin):
 
     def _event(self, k: int, kind: str, message: str, severity: str = "info",
                **data: object) -> None:
+        # numpy scalars do not encode: an event's data is plain JSON-like values
+        plain = {key: v.item() if isinstance(v, np.generic) else v for key, v in data.items()}
         self._emit(Event(k=k, source="controller", kind=kind,
-                         message=message, severity=severity, data=data))
+                         message=message, severity=severity, data=plain))
 
     def _seq_to(self, target: Seq, k: int, reason: str = "") -> None:
         if target != self.seq:
@@ -217,7 +219,8 @@ class Plc(CommandsMixin):
         # No feedback for watchdog_s, or for the credit window when that is longer (fast
         # pacing with large blocks, where W blocks are in flight by design): the sum of the
         # two let a realtime run (W * B = 4 ms) go 104 ms without feedback.
-        allow = max(self.s.credit_window_blocks * self.B, round(self.s.watchdog_s * self.fs))
+        allow = max(self.settings.credit_window_blocks * self.block_ticks,
+                    round(self.settings.watchdog_s * self.fs))
         lag = k0 - (self.fb_end if self.fb_end is not None else k0)
         if lag < allow:
             return
@@ -259,7 +262,7 @@ class Plc(CommandsMixin):
     def feedback_missing(self, k0: int) -> None:
         """The shell saw that feedback block k0 never came."""
         self.counters["feedback_missing"] += 1
-        self._complete(self.engine.missing(k0, self.B), k0)
+        self._complete(self.engine.missing(k0, self.block_ticks), k0)
 
     def _complete(self, windows: list, k: int) -> None:
         self.counters["windows"] += len(windows)
@@ -270,7 +273,7 @@ class Plc(CommandsMixin):
             if w.tag != "monitor" or w.n == 0:
                 continue
             u = total_uncertainty(w.u_noise, w.phasors, self.cal_budget)
-            ev = evaluate_run(run, w.phasors, u, self.s, (w.ka, w.kb), self.fs, w.taper)
+            ev = evaluate_run(run, w.phasors, u, self.settings, (w.ka, w.kb), self.fs, w.taper)
             if ev.worst == "abort":
                 self._abort(f"abort band: {ev.worst_text}", Seq.ABORTED, "abort", k)
                 return
@@ -290,7 +293,7 @@ class Plc(CommandsMixin):
         """Ramp down from the next tick and end the run in `end` (ABORTED or FAULT)."""
         if self.pending is not None and _SEVERITY[end] <= _SEVERITY[self.pending[0]]:
             return  # already ramping down to an end at least this severe
-        ramp = round((self.s.abort_ramp_s if ramp_s is None else ramp_s) * self.fs)
+        ramp = round((self.settings.abort_ramp_s if ramp_s is None else ramp_s) * self.fs)
         if end == Seq.ABORTED:
             self.counters["aborts"] += 1
         self._event(k, "abort" if end == Seq.ABORTED else "fault", cause, "error",
@@ -311,15 +314,16 @@ class Plc(CommandsMixin):
             return
         if run.kind == "identification" and isinstance(result, Frf):
             disp = float(result.info.get("max_leg_disp_m", np.nan))
-            lim = self.s.ident_stroke_check_fraction * self.info.limits.stroke_m \
+            lim = self.settings.ident_stroke_check_fraction * self.info.limits.stroke_m \
                 if self.info is not None else np.inf
             if disp > lim:
                 # steady state beyond this leaves the transients no room before the end
                 # stops, whose contact makes the response non-linear: not the rig's FRF
                 self._abort(f"identification excitation moved a leg {1e3 * disp:.3g} mm "
-                            f"(limit {1e3 * lim:.3g} mm, {self.s.ident_stroke_check_fraction:g}"
-                            " of the stroke): end-stop contact would corrupt the FRF; lower "
-                            "identification.level", Seq.ABORTED, "abort", k)
+                            f"(limit {1e3 * lim:.3g} mm, "
+                            f"{self.settings.ident_stroke_check_fraction:g} of the stroke): "
+                            "end-stop contact would corrupt the FRF; lower identification.level",
+                            Seq.ABORTED, "abort", k)
                 return
             self.frf = dataclasses.replace(result, plant_id=self.plant_id)
             self.frf_invalidated = ""
@@ -357,7 +361,7 @@ class Plc(CommandsMixin):
         self.fault_cause = ""
         if self.fb_end is None:
             self.fb_end = self.k_next
-        meta = {"block_ticks": self.B, "tick_rate_hz": self.fs, **metadata}
+        meta = {"block_ticks": self.block_ticks, "tick_rate_hz": self.fs, **metadata}
         if self.info is not None:
             meta.update(rig=self.info.rig, plant_kind=self.info.kind, seed=self.info.seed)
         self._emit(start_doc(run, meta))
@@ -369,9 +373,10 @@ class Plc(CommandsMixin):
         if run is None:
             return
         window_s = (span[1] - span[0]) / self.fs
-        ev = evaluate_run(run, measured, uncertainty, self.s, span, self.fs, self.s.test_taper)
+        ev = evaluate_run(run, measured, uncertainty, self.settings, span, self.fs,
+                          self.settings.test_taper)
         run.iterations = iteration
-        estimator = (f"joint least squares (lines, DC, drift), {self.s.test_taper} window "
+        estimator = (f"joint least squares (lines, DC, drift), {self.settings.test_taper} window "
                      f"{window_s:g} s")
         self._emit(results_msg(run, ev, self.k_next, iteration, final, self.frf, self.fs,
                                estimator))

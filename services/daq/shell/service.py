@@ -22,6 +22,7 @@ import numpy as np
 import zenoh
 
 from microvib.daq.core.channels import ChannelTable, ChannelTableError
+from microvib.daq.core.events import HealthEvents
 from microvib.daq.core.pipeline import Accel6Pipeline, BlockReport
 from microvib.daq.core.reduction import SpanError, calibration_budget
 from microvib.daq.core.ring import TickRing
@@ -102,7 +103,7 @@ class DaqService:
         self.k_now = 0
         self._excluded_list: list[int] = []
         self._mask = np.zeros(self.table.n_channels, dtype=bool)
-        self._last_valid = True
+        self.health_events = HealthEvents(list(self.table.names))
         self._codec: Codec[Any] = Codec(object)
         keys = link.keys
         self._pub_accel = link.publisher(keys.accel6, express=True)
@@ -260,30 +261,8 @@ class DaqService:
             return None
 
     def _health_events(self, rep: BlockReport) -> None:
-        was_valid = self._last_valid
-        for ch in rep.changes:
-            name = self.table.names[ch.channel]
-            if ch.kind == "fault":
-                self._emit("channel_excluded", f"channel {ch.channel} ({name}) {ch.cause} at "
-                           f"tick {ch.k}: excluded", "warning",
-                           {"channel": ch.channel, "name": name, "cause": ch.cause, "k": ch.k})
-            else:
-                self._emit("channel_restored", f"channel {ch.channel} ({name}) healthy again "
-                           f"at tick {ch.k}: included", "info",
-                           {"channel": ch.channel, "name": name, "k": ch.k})
-        if rep.switched:
-            red = self.pipe.reduction
-            if not red.spans and was_valid:
-                self._emit("measurement_invalid", f"measurement invalid: {red.reason}",
-                           "error", {"excluded": list(rep.excluded), "reason": red.reason})
-            elif red.spans and not was_valid:
-                self._emit("measurement_valid", "measurement valid again", "info",
-                           {"excluded": list(rep.excluded)})
-            elif red.spans:
-                self._emit("reduction", f"reduction recomputed without channels "
-                           f"{list(rep.excluded)}: cond {red.cond:.3g}", "info",
-                           {"excluded": list(rep.excluded), "cond": red.cond})
-        self._last_valid = self.pipe.reduction.spans
+        for ev in self.health_events.of_block(rep, self.pipe.reduction):
+            self._emit(ev.kind, ev.message, ev.severity, ev.data)
 
     # --- other subscriptions -------------------------------------------------------------
 
@@ -392,7 +371,8 @@ class DaqService:
             self.recording.info, self.recording.table = info, table
             self._mask = np.zeros(table.n_channels, dtype=bool)
             self._excluded_list = []
-            self._last_valid, self._refused = True, None
+            self.health_events.reset(list(table.names))
+            self._refused = None
         self._emit("reduction", f"plant {info.rig} re-described: {table.n_channels} channels, "
                    f"reduction condition number {pipe.reduction.cond:.3g}", "info",
                    {"cond": pipe.reduction.cond, "rig": info.rig})

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from microvib.master_ui.shell.net import check_port_free, endpoint_port
 from microvib.proto import credentials as cr
+from microvib.proto.arguments import add_rig_file, add_rig_key
 from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings, link_settings
 from microvib.proto.transport import Link
 
@@ -270,10 +271,10 @@ def _terminate(proc: subprocess.Popen[bytes], grace_s: float) -> None:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib lab", description=__doc__.split("\n\n")[0])
     p.add_argument("--pace", choices=["fast", "realtime"], default="realtime")
-    p.add_argument("--rig", dest="rig_file", help="rig description TOML (default: paper rig)")
+    add_rig_file(p)
     p.add_argument("--port", type=int, default=DEFAULT_ROUTER_PORT, help="router TCP port")
     p.add_argument("--ui-port", type=int, default=8080)
-    p.add_argument("--rig-key", default="paper", help="the <rig> in microvib/<rig>/...")
+    add_rig_key(p, default="paper")
     p.add_argument("--plant", choices=["sim", "external"], default="sim",
                    help="external: start no plant; print what a driver needs and wait for "
                         "one (microvib.master_ui.shell.external)")

@@ -39,6 +39,7 @@ from microvib.master_ui.shell.net import free_port, unique_rig_key
 from microvib.master_ui.shell.plant import fetch_plant_info
 from microvib.master_ui.shell.runner import Outcome, RunStuck, TestRunner
 from microvib.proto import messages as m
+from microvib.proto.arguments import add_rig_file, add_rig_key
 from microvib.proto.codec import Codec
 from microvib.proto.credentials import CredentialsError
 from microvib.proto.credentials import load as load_credentials
@@ -64,7 +65,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                 epilog=__doc__.split("\n\n", 2)[2],
                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", help="test spec TOML file or preset name (e.g. paper-table5)")
-    p.add_argument("--rig", dest="rig_file", help="rig description TOML (default: paper rig)")
+    add_rig_file(p)
     p.add_argument("--pace", choices=["fast", "realtime"], default="fast")
     p.add_argument("--iterate", type=int, metavar="N", help="eq. (15) iterations (0-20)")
     p.add_argument("--identify", choices=["stepped", "multisine"],
@@ -84,7 +85,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                    "running (e.g. `microvib lab --plant external`), its plant whatever it "
                    "is, instead of a private one (its controller's pace applies, --pace "
                    "does not); needs --rig-key")
-    p.add_argument("--rig-key", help="with --connect: the lab's rig key")
+    add_rig_key(p, extra="with --connect: the lab's rig key")
     p.add_argument("--credentials", metavar="FILE", help="with --connect: the lab's "
                    "credentials file (default: $MICROVIB_LAB_CREDENTIALS, else the "
                    "development file)")
@@ -96,7 +97,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                      "the lab's own plant is used")
     if args.iterate is not None and not 0 <= args.iterate <= 20:
         raise _Usage("microvib run: --iterate: 0 to 20")
-    if args.rig_file and not Path(args.rig_file).is_file():
+    rig = Path(args.rig_file) if args.rig_file else None
+    if rig is not None and not rig.is_file() and (rig.suffix or len(rig.parts) > 1):
+        # a bare name is a bundled rig's, which the plant resolves (and refuses if unknown)
         raise _Usage(f"microvib run: --rig {args.rig_file}: no such file")
     if args.frf_file is not None:
         if args.identify:

@@ -16,6 +16,8 @@ See `stage_gains`. Linear: z[k+1] = Ad z[k] + Bd u[k] (linear.py), exact.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -31,25 +33,101 @@ def _endstops(dl, stroke, mask):
     return mask
 
 
+class Mechanics(NamedTuple):
+    """The nonlinear plant's parameter arrays, as dynamics.deriv takes them."""
+
+    top: np.ndarray
+    base: np.ndarray
+    legp: np.ndarray
+    body: np.ndarray
+    com: np.ndarray
+    inertia_o: np.ndarray
+    springs: np.ndarray
+    cmodal: np.ndarray
+    mover: np.ndarray
+    ainv: np.ndarray
+
+
+class Amplifiers(NamedTuple):
+    """The actuator stage: kf (6,) N/A, kf_nominal (1,) N/A, the RK4 stage gains g_half,
+    g_full (6,) (`stage_gains`) and e_full = exp(-w_amp dt) (6,)."""
+
+    kf: np.ndarray
+    kf_nominal: np.ndarray
+    g_half: np.ndarray
+    g_full: np.ndarray
+    e_full: np.ndarray
+
+
+class Readout(NamedTuple):
+    """The accelerometers: smat (C, 6) linear readout, dirs (C, 3) true sensing axes, quad
+    (the quadratic readout terms), sens_v (C,) true V/(m/s^2), scal as in
+    sensors.digitise, seed of the noise."""
+
+    smat: np.ndarray
+    dirs: np.ndarray
+    quad: np.ndarray
+    sens_v: np.ndarray
+    scal: np.ndarray
+    seed: int
+
+
+class Work(NamedTuple):
+    """Scratch of the nonlinear kernel (separate 1-D arrays: no views per tick): rot, jac,
+    dl, q, s3 for dynamics.deriv; k1-k4, the trial state xt (12,); the stage forces at
+    tau = 0, dt/2, dt (6,)."""
+
+    rot: np.ndarray
+    jac: np.ndarray
+    dl: np.ndarray
+    q: np.ndarray
+    s3: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    xt: np.ndarray
+    f0: np.ndarray
+    fh: np.ndarray
+    f1: np.ndarray
+
+
+class Outputs(NamedTuple):
+    """Per-tick outputs (>= n rows): accel (6,) [a_O, alpha] in base axes, accel_platform
+    (6,) the same in platform axes (R^T a_O, R^T alpha: what the sensors see), force_applied
+    (6,) N, volts (C,) V."""
+
+    accel: np.ndarray
+    accel_platform: np.ndarray
+    force_applied: np.ndarray
+    volts: np.ndarray
+
+
+class LinearArrays(NamedTuple):
+    """The linear plant: z' = ad z + bd u (18 states), acc = cacc z; kf (6,) N/A; jac (6, 6)
+    at home (leg extension = jac q); stroke_m; gmat (C, 3) the gravity readout."""
+
+    ad: np.ndarray
+    bd: np.ndarray
+    cacc: np.ndarray
+    kf: np.ndarray
+    jac: np.ndarray
+    stroke_m: float
+    gmat: np.ndarray
+
+
 @njit(cache=True, error_model="numpy")
-def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, sc,
-                    acc_out, accp_out, fapp_out, volts_out):
+def nonlinear_block(x, cur, dem, n, k0, mech, amps, readout, work, out):
     """Advance n ticks of the nonlinear plant; returns the end-stop leg bitmask.
 
     x (12,) state and cur (6,) coil currents A, updated in place; dem (>= n, 6) force
-    demand N; mech = (top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv) (see
-    dynamics.deriv); act = (kf (6,), kf_nominal (1,), g_half (6,), g_full (6,), e_full (6,)):
-    stage_gains and exp(-w_amp dt); sens = (pos, dirs, sens_v); scal as in sensors.digitise;
-    w = (rot, jac, dl, q, s3); sc = scratch(C) (separate 1-D arrays: no views per tick).
-    Outputs (>= n rows): acc_out (6,) [a_O, alpha] in base axes, accp_out (6,) the same in
-    platform axes (R^T a_O, R^T alpha: what the platform's sensors see), fapp_out (6,) N,
-    volts_out (C,) V.
+    demand N; mech Mechanics, amps Amplifiers, readout Readout, work Work, out Outputs.
     """
     top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv = mech
-    kf, kf_nom, g_half, g_full, e_full = act
-    rot, jac, dl, q, s3 = w
-    k1, k2, k3, k4, xt, f0, fh, f1 = sc
-    smat, dirs, dr = sens
+    kf, kf_nom, g_half, g_full, e_full = amps
+    smat, dirs, dr, sens_v, scal, seed = readout
+    rot, jac, dl, q, s3, k1, k2, k3, k4, xt, f0, fh, f1 = work
+    acc_out, accp_out, fapp_out, volts_out = out
     h = 1.0 / 5000.0
     mask = 0
     for t in range(n):
@@ -89,14 +167,16 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, 
 
 
 @njit(cache=True, error_model="numpy")
-def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, scal, seed, k0,
-                 zt, acc_out, fapp_out, volts_out):
+def linear_block(z, dem, n, k0, lin, readout, zt, out):
     """Advance n ticks of the linear plant; returns the end-stop leg bitmask.
 
-    z (18,) state, updated in place; dem (>= n, 6) force demand N; ad (18, 18), bd (18, 6),
-    cacc (6, 18); kf (6,) N/A; jac (6, 6) at home (leg extension = jac q); smat (C, 6),
-    gmat (C, 3) the linear readout; sens (C,) V/(m/s^2); zt (18,) scratch.
+    z (18,) state, updated in place; dem (>= n, 6) force demand N; lin LinearArrays;
+    readout Readout (its linear readout smat); zt (18,) scratch; out Outputs (the
+    platform's accel is not written: the frames coincide).
     """
+    ad, bd, cacc, kf, jac, stroke, gmat = lin
+    smat, _dirs, _quad, sens, scal, seed = readout
+    acc_out, _accp, fapp_out, volts_out = out
     nc = smat.shape[0]
     mask = 0
     for t in range(n):
@@ -130,9 +210,10 @@ def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, sca
 
 
 @njit(cache=True, error_model="numpy")
-def passthrough_block(dem, n, gain, smat, sens, scal, seed, k0, acc_out, fapp_out,
-                      volts_out):
+def passthrough_block(dem, n, k0, gain, readout, out):
     """Trivial physics for pipeline benchmarks: acc = gain (6, 6) @ demand, no state."""
+    smat, _dirs, _quad, sens, scal, seed = readout
+    acc_out, _accp, fapp_out, volts_out = out
     nc = smat.shape[0]
     for t in range(n):
         for j in range(6):
@@ -163,7 +244,8 @@ def stage_gains(w_amp_rad_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.nd
     return (6.0 * i1 - 1.0) / 2.0, 6.0 * i0 + 1.0 - 12.0 * i1
 
 
-def scratch() -> tuple[np.ndarray, ...]:
-    """The scratch arrays nonlinear_block needs: k1-k4, x_trial (12,), forces at tau = 0,
-    dt/2, dt (6,)."""
-    return (*(np.zeros(12) for _ in range(5)), *(np.zeros(6) for _ in range(3)))
+def work(rot: np.ndarray, jac: np.ndarray, dl: np.ndarray, q: np.ndarray,
+         s3: np.ndarray) -> Work:
+    """The nonlinear kernel's scratch around dynamics' own (rot, jac, dl, q, s3)."""
+    return Work(rot, jac, dl, q, s3, *(np.zeros(12) for _ in range(5)),
+                *(np.zeros(6) for _ in range(3)))

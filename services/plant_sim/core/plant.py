@@ -60,21 +60,25 @@ class Plant:
         self.n_channels = p.n_channels
         dt = p.dt_s
         a = rig.actuator
-        self._wd = (round(a.watchdog_s / dt), max(1, round(a.ramp_down_s / dt)))
-        self._mech = (*dyn.kernel_args(p), dyn.mover_mass(p), dyn.translational_inverse(p))
-        self._act = (p.kf_n_a, np.array([p.kf_nominal_n_a]),
-                     *kernels.stage_gains(p.amp_w_rad_s, dt), np.exp(-p.amp_w_rad_s * dt))
+        self._watchdog_ticks = (round(a.watchdog_s / dt), max(1, round(a.ramp_down_s / dt)))
+        self._mechanics = kernels.Mechanics(*dyn.kernel_args(p), dyn.mover_mass(p),
+                                            dyn.translational_inverse(p))
+        self._amplifiers = kernels.Amplifiers(
+            p.kf_n_a, np.array([p.kf_nominal_n_a]), *kernels.stage_gains(p.amp_w_rad_s, dt),
+            np.exp(-p.amp_w_rad_s * dt))
         g = p.body[1] if p.measure_gravity else 0.0
-        self._scal = np.array([p.noise_sigma_m_s2, p.adc_lsb_v, p.adc_range_v, g])
-        self._smat, self._gmat = linear_readout(p.pos_m, p.dir_true, g)
-        self._sens = (self._smat, p.dir_true, quadratic_readout(p.pos_m, p.dir_true))
+        scal = np.array([p.noise_sigma_m_s2, p.adc_lsb_v, p.adc_range_v, g])
+        smat, gmat = linear_readout(p.pos_m, p.dir_true, g)
+        self._readout = kernels.Readout(smat, p.dir_true, quadratic_readout(p.pos_m, p.dir_true),
+                                        p.sens_true_v_per_m_s2, scal, p.seed)
         lm = self.model
+        self._linear = kernels.LinearArrays(lm.ad, lm.bd, lm.c_acc, p.kf_n_a, lm.jac,
+                                            float(p.body[3]), gmat)
         self._pass_gain = np.linalg.solve(lm.m, lm.jac.T * p.kf_n_a / p.kf_nominal_n_a)
-        self._work = dyn.Work()
-        self._w = (self._work.rot, self._work.jac, self._work.dl, self._work.q,
-                   self._work.mass)
-        self._scr = kernels.scratch()
-        self._zt = np.zeros(18)
+        dyn_work = dyn.Work()
+        self._work = kernels.work(dyn_work.rot, dyn_work.jac, dyn_work.dl, dyn_work.q,
+                                  dyn_work.mass)
+        self._z_next = np.zeros(18)
         self._alloc(max_block)
         self.reset()
 
@@ -116,29 +120,23 @@ class Plant:
             self._alloc(n)  # grows once; the steady state allocates nothing
         cmd = force_cmd_n if fresh and force_cmd_n is not None else self._dem
         sat, tripped = actuator.condition_block(cmd, n, fresh, self.wd,
-                                                self.params.peak_force_n, self._wd[0],
-                                                self._wd[1], self._dem)
+                                                self.params.peak_force_n,
+                                                *self._watchdog_ticks, self._dem)
         endstop = self._physics(k0, n, volts_out, force_applied_out)
         self.k_next = k0 + n
         return BlockFlags(int(sat), int(endstop), bool(tripped))
 
     def _physics(self, k0: int, n: int, volts: np.ndarray, fapp: np.ndarray) -> int:
-        p = self.params
+        out = kernels.Outputs(self.accel_true, self.accel_platform, fapp, volts)
         if self.kind == "nonlinear":
-            return kernels.nonlinear_block(self.x, self.cur, self._dem, n, self._mech,
-                                           self._act, self._sens, p.sens_true_v_per_m_s2,
-                                           self._scal, p.seed, k0, self._w, self._scr,
-                                           self.accel_true, self.accel_platform, fapp, volts)
+            return kernels.nonlinear_block(self.x, self.cur, self._dem, n, k0, self._mechanics,
+                                           self._amplifiers, self._readout, self._work, out)
         if self.kind == "linear":
-            lm = self.model
-            mask = kernels.linear_block(self.z, self._dem, n, lm.ad, lm.bd, lm.c_acc,
-                                        p.kf_n_a, lm.jac, p.body[3], self._smat, self._gmat,
-                                        p.sens_true_v_per_m_s2, self._scal, p.seed, k0,
-                                        self._zt, self.accel_true, fapp, volts)
+            mask = kernels.linear_block(self.z, self._dem, n, k0, self._linear, self._readout,
+                                        self._z_next, out)
         else:
-            mask = kernels.passthrough_block(self._dem, n, self._pass_gain, self._smat,
-                                             p.sens_true_v_per_m_s2, self._scal, p.seed, k0,
-                                             self.accel_true, fapp, volts)
+            mask = kernels.passthrough_block(self._dem, n, k0, self._pass_gain, self._readout,
+                                             out)
         self.accel_platform[:n] = self.accel_true[:n]  # linearised: the frames coincide
         return mask
 

@@ -21,7 +21,7 @@ import numpy as np
 from microvib.controller.core.drive import COVERAGE_K, error_excess, references
 from microvib.controller.core.engine import Measurement, Plan, Segment, Wait, Window
 from microvib.controller.core.laws import ControlLaw, secant_update
-from microvib.controller.core.runs import total_uncertainty
+from microvib.controller.core.run_records import total_uncertainty
 from microvib.controller.core.states import Seq
 from microvib.proto.estimation import CalibrationBudget
 
@@ -91,8 +91,8 @@ def _raw_error(cfg: RunConfig, measured: np.ndarray) -> np.ndarray:
                         cfg.ref_radius_m, 0.0).max(axis=1)
 
 
-def test_plan(cfg: RunConfig, report: Report, check: Callable[[np.ndarray], str | None]
-              ) -> Plan:
+def line_test_plan(cfg: RunConfig, report: Report,
+                   check: Callable[[np.ndarray], str | None]) -> Plan:
     """Returns (final measured phasors (L, 6) complex, iterations done)."""
     f = cfg.forces
     yield _seg(cfg, f, cfg.ramp_ticks, cfg.ramp_ticks, "ramp up", state=Seq.RAMP_UP,
