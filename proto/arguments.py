@@ -24,3 +24,15 @@ def add_rig_key(parser: argparse.ArgumentParser, default: str | None = None,
     parser.add_argument("--rig-key", dest="rig_key", metavar="KEY", default=default,
                         help=f"the rig key, the <rig> in microvib/<rig>/... ({where})"
                              + (f"; {extra}" if extra else ""))
+
+
+def add_link_args(parser: argparse.ArgumentParser) -> None:
+    """--rig-key KEY and --connect ENDPOINTS: where a service's session goes."""
+    add_rig_key(parser)
+    parser.add_argument("--connect", help="router endpoint(s), comma separated")
+
+
+def link_overrides(args: argparse.Namespace) -> dict[str, object]:
+    """The LinkSettings fields given on the command line (by add_link_args)."""
+    given = {"rig": args.rig_key, "connect": args.connect.split(",") if args.connect else None}
+    return {k: v for k, v in given.items() if v is not None}

@@ -7,7 +7,7 @@ import logging
 import os
 import sys
 
-from microvib.proto.arguments import add_rig_key
+from microvib.proto.arguments import add_link_args, link_overrides
 from microvib.proto.settings import SettingsError, load_settings
 
 
@@ -19,8 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--net-id", help="this device's AMS Net ID (default 127.0.0.1.1.1)")
     p.add_argument("--allow-net-id", action="append", metavar="NETID",
                    help="an AMS Net ID clients may use (repeat; default 127.0.0.1.1.1)")
-    add_rig_key(p)
-    p.add_argument("--connect", help="router endpoint(s), comma separated")
+    add_link_args(p)
     p.add_argument("--log-level", default="INFO")
     args = p.parse_args(argv)
     logging.basicConfig(level=args.log_level,
@@ -28,9 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     from microvib.ads.shell.service import serve
     from microvib.ads.shell.settings import AdsSettings
 
-    link = {k: v for k, v in {"rig": args.rig_key,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link = link_overrides(args)
     try:
         settings = load_settings(
             AdsSettings, args.config or os.environ.get("MICROVIB_ADS_CONFIG"), "MICROVIB_ADS_",

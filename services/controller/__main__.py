@@ -6,7 +6,7 @@ import argparse
 import logging
 import sys
 
-from microvib.proto.arguments import add_rig_key
+from microvib.proto.arguments import add_link_args, link_overrides
 from microvib.proto.settings import SettingsError, load_settings
 
 
@@ -15,17 +15,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", help="settings TOML (env MICROVIB_CONTROLLER_CONFIG)")
     parser.add_argument("--pace", choices=["fast", "realtime", "step"])
     parser.add_argument("--block-ticks", type=int)
-    add_rig_key(parser)
-    parser.add_argument("--connect", help="router endpoint(s), comma separated")
+    add_link_args(parser)
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s controller %(levelname)s "
                         "%(message)s")
     from microvib.controller.shell.service import ControllerSettings, serve
 
-    link = {k: v for k, v in {"rig": args.rig_key,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link = link_overrides(args)
     import os
     try:
         settings = load_settings(

@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 
-from microvib.proto.arguments import add_rig_key
+from microvib.proto.arguments import add_link_args, link_overrides
 from microvib.proto.settings import SettingsError, load_settings
 
 log = logging.getLogger("microvib.daq")
@@ -26,8 +26,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib-daq", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", help="settings TOML (env MICROVIB_DAQ_CONFIG)")
-    add_rig_key(p)
-    p.add_argument("--connect", help="router endpoint(s), comma separated")
+    add_link_args(p)
     p.add_argument("--recordings-dir", help="where run files go (default ./runs)")
     p.add_argument("--log-level", default="INFO")
     return p.parse_args(argv)
@@ -39,9 +38,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s daq %(levelname)s %(message)s")
     from microvib.daq.shell.settings import DaqSettings
 
-    link = {k: v for k, v in {"rig": args.rig_key,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link = link_overrides(args)
     try:
         settings = load_settings(DaqSettings, args.config or os.environ.get("MICROVIB_DAQ_CONFIG"),
                                  "MICROVIB_DAQ_",

@@ -8,7 +8,7 @@ import os
 import socket
 import sys
 
-from microvib.proto.arguments import add_rig_key
+from microvib.proto.arguments import add_link_args, link_overrides
 from microvib.proto.settings import SettingsError, load_settings
 
 
@@ -17,14 +17,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--port", type=int, help="HTTP port (default 8080)")
     parser.add_argument("--host", help="listen address (default 127.0.0.1)")
     parser.add_argument("--config", help="settings TOML (env MICROVIB_UI_CONFIG)")
-    add_rig_key(parser)
-    parser.add_argument("--connect", help="router endpoint(s), comma separated")
+    add_link_args(parser)
     args = parser.parse_args(argv)
     from microvib.master_ui.shell.settings import UiSettings
 
-    link = {k: v for k, v in {"rig": args.rig_key,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link = link_overrides(args)
     rec = os.environ.get("MICROVIB_DAQ_RECORDINGS_DIR")  # the lab sets it for the DAQ
     try:
         settings = load_settings(

@@ -15,7 +15,7 @@ import signal
 import sys
 
 from microvib.plant_sim.shell import numba_cache
-from microvib.proto.arguments import add_rig_file, add_rig_key
+from microvib.proto.arguments import add_link_args, add_rig_file, link_overrides
 
 numba_cache.check()  # before any kernel of the core loads its on-disk cache
 
@@ -26,8 +26,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--config", help="settings TOML (env MICROVIB_PLANT_CONFIG)")
     add_rig_file(p)
     p.add_argument("--model", choices=["nonlinear", "linear", "passthrough"])
-    add_rig_key(p)
-    p.add_argument("--connect", help="router endpoint(s), comma separated")
+    add_link_args(p)
     p.add_argument("--warmup", action="store_true",
                    help="compile the numba kernels into the cache and exit")
     p.add_argument("--log-level", default="INFO")
@@ -59,9 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     from microvib.plant_sim.shell.service import PlantService, PlantSettings
     from microvib.proto.settings import SettingsError, load_settings
 
-    link = {k: v for k, v in {"rig": args.rig_key,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link = link_overrides(args)
     try:
         settings = load_settings(
             PlantSettings, args.config or os.environ.get("MICROVIB_PLANT_CONFIG"),

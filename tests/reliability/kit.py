@@ -265,3 +265,17 @@ class LinkCutter:
 def _port_open(port: int) -> bool:
     with socket.socket() as s:
         return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def run_paper_table5(work: Path) -> tuple[dict[str, Any], list[Path]]:
+    """`microvib run paper-table5 --pace fast --json` in `work` (made if missing): the
+    results JSON and the run files, sorted."""
+    import json
+
+    work.mkdir(parents=True, exist_ok=True)
+    env = {k: v for k, v in os.environ.items() if k != "MICROVIB_DAQ_RECORDINGS_DIR"}
+    p = subprocess.run([sys.executable, "-m", "microvib", "run", "paper-table5", "--pace",
+                        "fast", "--json", "results.json", "--quiet"], cwd=work, env=env,
+                       capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr
+    return json.loads((work / "results.json").read_text()), sorted((work / "runs").glob("*.h5"))

@@ -15,14 +15,13 @@ wall-clock times or identities of one process by design:
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
+
+from tests.reliability.kit import run_paper_table5
 
 pytestmark = pytest.mark.integration
 WALL_ATTRS = {"start_wall_time", "stop_wall_time", "rig"}
@@ -32,14 +31,7 @@ PROCESS_FIELDS = {("drive/blocks", "epoch"), ("sensors/blocks", "drive_epoch"),
 
 
 def _run(tmp_path: Path, name: str) -> tuple[dict, list[Path]]:
-    work = tmp_path / name
-    work.mkdir()
-    env = {k: v for k, v in os.environ.items() if k != "MICROVIB_DAQ_RECORDINGS_DIR"}
-    p = subprocess.run([sys.executable, "-m", "microvib", "run", "paper-table5", "--pace",
-                        "fast", "--json", "results.json", "--quiet"], cwd=work, env=env,
-                       capture_output=True, text=True, timeout=240)
-    assert p.returncode == 0, p.stderr
-    return json.loads((work / "results.json").read_text()), sorted((work / "runs").glob("*.h5"))
+    return run_paper_table5(tmp_path / name)
 
 
 def _events(ds: h5py.Dataset) -> list[tuple]:

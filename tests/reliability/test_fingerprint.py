@@ -17,14 +17,14 @@ import hashlib
 import json
 import os
 import platform
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 import pytest
+
+from tests.reliability.kit import run_paper_table5
 
 pytestmark = pytest.mark.integration
 STORED = Path(__file__).with_name("paper_table5_fingerprint.json")
@@ -83,15 +83,6 @@ def fingerprint(results: dict[str, Any], files: list[Path]) -> dict[str, Any]:
     return out
 
 
-def _run(work: Path) -> tuple[dict[str, Any], list[Path]]:
-    env = {k: v for k, v in os.environ.items() if k != "MICROVIB_DAQ_RECORDINGS_DIR"}
-    p = subprocess.run([sys.executable, "-m", "microvib", "run", "paper-table5", "--pace",
-                        "fast", "--json", "results.json", "--quiet"], cwd=work, env=env,
-                       capture_output=True, text=True, timeout=240)
-    assert p.returncode == 0, p.stderr
-    return json.loads((work / "results.json").read_text()), sorted((work / "runs").glob("*.h5"))
-
-
 def _differences(now: dict[str, Any], stored: dict[str, Any], exact: bool) -> list[str]:
     diffs = [] if now["status"] == stored["status"] else ["status"]
     pairs = [("lines", now["lines"], stored["lines"])]
@@ -110,7 +101,7 @@ def _differences(now: dict[str, Any], stored: dict[str, Any], exact: bool) -> li
 
 
 def test_paper_table5_matches_its_stored_fingerprint(tmp_path: Path) -> None:
-    now = fingerprint(*_run(tmp_path))
+    now = fingerprint(*run_paper_table5(tmp_path))
     if os.environ.get("MICROVIB_UPDATE_FINGERPRINT"):
         STORED.write_text(json.dumps(now, indent=1) + "\n")
         pytest.skip(f"fingerprint written to {STORED}")
