@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import tempfile
 import threading
 import time
@@ -80,23 +81,35 @@ def pipeline_rtf(block_ticks: int, duration_s: float) -> float:
     return rtf
 
 
-def realtime_lateness(duration_s: float) -> dict[str, float]:
-    with tempfile.TemporaryDirectory() as tmp:
-        opts = LabOptions(port=_free_port(), rig_key="benchrt", pace="realtime",
-                          ui_port=_free_port(), log_dir=Path(tmp) / "logs",
-                          recordings_dir=str(Path(tmp) / "runs"),
-                          extra_env={"MICROVIB_CONTROLLER_STATS_WINDOW_BLOCKS": "200000"})
-        with Lab(opts) as lab:
-            _, st = _jog_and_time(lab, duration_s, timeout_s=duration_s * 3 + 30)
+def realtime_lateness(duration_s: float, suffix: str = "", hogs: int = 0,
+                      realtime_scheduling: bool = True) -> dict[str, float]:
+    """A realtime jog of duration_s: the PLC task's lateness and overruns, and whether it
+    completed. hogs: that many CPU hogs (`while :; do :; done`) beside it;
+    realtime_scheduling False: the lab under normal scheduling (MICROVIB_REALTIME=0)."""
+    env = {"MICROVIB_CONTROLLER_STATS_WINDOW_BLOCKS": "200000",
+           "MICROVIB_REALTIME": "1" if realtime_scheduling else "0"}
+    hog_procs = [subprocess.Popen(["bash", "-c", "while :; do :; done"]) for _ in range(hogs)]
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            opts = LabOptions(port=_free_port(), rig_key=f"benchrt{suffix}", pace="realtime",
+                              ui_port=_free_port(), log_dir=Path(tmp) / "logs",
+                              recordings_dir=str(Path(tmp) / "runs"), extra_env=env)
+            with Lab(opts) as lab:
+                _, st = _jog_and_time(lab, duration_s, timeout_s=duration_s * 3 + 30)
+    finally:
+        for proc in hog_procs:  # ended by pid, whatever happened
+            proc.kill()
+            proc.wait(5)
     task = st.task
     return {
-        "realtime_lateness_p50_us": task.lateness_p50_us,
-        "realtime_lateness_p99_us": task.lateness_p99_us,
-        "realtime_lateness_max_us": task.lateness_max_us,
-        "realtime_overrun_fraction": task.exceed_count / max(task.cycle_count, 1),
-        "realtime_slip_count": float(task.slip_count),
-        "realtime_slipped_s": task.slipped_ms / 1e3,
-        "realtime_completed": float(st.sequencer_state == Seq.IDLE),  # 0: the jog aborted
+        f"realtime_lateness_p50_us{suffix}": task.lateness_p50_us,
+        f"realtime_lateness_p99_us{suffix}": task.lateness_p99_us,
+        f"realtime_lateness_max_us{suffix}": task.lateness_max_us,
+        f"realtime_overrun_fraction{suffix}": task.exceed_count / max(task.cycle_count, 1),
+        f"realtime_slip_count{suffix}": float(task.slip_count),
+        f"realtime_slipped_s{suffix}": task.slipped_ms / 1e3,
+        # 0: the jog aborted
+        f"realtime_completed{suffix}": float(st.sequencer_state == Seq.IDLE),
     }
 
 
@@ -125,6 +138,9 @@ def run_bench(quick: bool = False) -> dict[str, float]:
         "pipeline_rtf_b50": pipeline_rtf(50, 5.0 if quick else 20.0),
         "pipeline_rtf_b250": pipeline_rtf(250, 10.0 if quick else 60.0),
     }
-    out.update(realtime_lateness(10.0 if quick else 60.0))
+    jog_s = 10.0 if quick else 60.0
+    out.update(realtime_lateness(jog_s))
+    out.update(realtime_lateness(jog_s, "_hogs", hogs=2))
+    out.update(realtime_lateness(jog_s, "_normal", realtime_scheduling=False))
     out.update(host_stalls(2.0 if quick else 10.0))
     return out

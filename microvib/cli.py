@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("microvib.master_ui.report_cli", "Write a self-contained HTML report of a run"),
     "bench": ("microvib.bench", "Benchmarks: prints numbers (--json for one object)"),
     "verify": ("microvib.verify", "Seeded random tests on two rigs, checked against the truth"),
+    "doctor": ("microvib.doctor", "Can this host run a realtime test? (scheduling, stall probe)"),
     "rig": ("microvib.plant_sim.cli", "Show or check a rig description"),
     "modes": ("microvib.plant_sim.cli", "Natural frequencies and mode descriptions of a rig"),
     "frf-model": ("microvib.plant_sim.cli", "The model FRF H (6x6) from the linearisation"),

@@ -24,6 +24,7 @@ import zenoh
 
 from microvib.master_ui.shell.net import check_port_free
 from microvib.proto import credentials as cr
+from microvib.proto import realtime as rt
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "router.json5"
 log = logging.getLogger("microvib.router")
@@ -83,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if rt.wanted(rt.RealtimeSettings(), realtime_run=False):  # before zenoh's threads start
+        log.info("%s", rt.apply(rt.RealtimeSettings(), "router").summary())
     with zenoh.open(conf) as session:
         log.info("listening on %s (zid %s); %s", listen, session.info.zid(), _security(conf))
         print(f"router ready {listen}", flush=True)

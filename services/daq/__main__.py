@@ -54,8 +54,12 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
     from microvib.daq.core.channels import ChannelTableError
     from microvib.daq.core.reduction import SpanError
     from microvib.daq.shell.service import DaqService, SensorHandoff
+    from microvib.proto import realtime as rt
     from microvib.proto.transport import Link, fetch_plant_info
 
+    realtime = rt.wanted(settings.realtime, realtime_run=False)
+    if realtime:  # before the session's threads
+        log.info("%s", rt.apply(settings.realtime, "daq").summary())
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -81,6 +85,9 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
         service.start(handoff)
         gc.collect()
         gc.freeze()  # start-up objects leave the collector's view: shorter GC pauses
+        if realtime:
+            gc.disable()  # collected between recordings instead (below): no pass mid-run
+        recording_was = False
         log.info("daq ready: %d channels, cond %.3g, recordings in %s",
                  service.table.n_channels, service.pipe.reduction.cond,
                  settings.recordings_dir)
@@ -92,6 +99,10 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
                     service.tick()
                 except Exception:  # a failed UI update must not end the acquisition
                     log.exception("periodic update failed")
+                recording = service.recording.rec is not None
+                if realtime and recording_was and not recording:
+                    gc.collect()
+                recording_was = recording
                 next_t = max(next_t + period, time.monotonic())
                 stop.wait(max(0.0, next_t - time.monotonic()))
         finally:

@@ -68,6 +68,11 @@ def main(argv: list[str] | None = None) -> int:
     except (SettingsError, RigError) as exc:
         print(f"microvib-plant: {exc}", file=sys.stderr)
         return 2
+    from microvib.proto import realtime as rt
+
+    if rt.wanted(settings.realtime, realtime_run=False):  # before the session's threads
+        logging.getLogger("microvib.plant").info("%s", rt.apply(settings.realtime, "plant")
+                                                 .summary())
     service = PlantService(settings, rig)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: service.stop())

@@ -24,6 +24,7 @@ from microvib.controller.core.plc import Plc, PlcSettings
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
+from microvib.proto import realtime as rt
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
 from microvib.proto.states import Presence
@@ -60,6 +61,8 @@ class ControllerSettings(Frozen):
     # an outside plant (`microvib lab --plant external`) may come much later: up to a day
     plant_info_timeout_s: Annotated[float, Field(gt=0, le=86_400)] = 60.0
     stats_window_blocks: Annotated[int, Field(ge=16, le=10_000_000)] = 8192
+    # SCHED_FIFO, locked memory, 1 ns timer slack: in realtime pacing (proto/realtime.py)
+    realtime: rt.RealtimeSettings = rt.RealtimeSettings()
     plc: PlcSettings = PlcSettings()
 
     @model_validator(mode="after")
@@ -120,7 +123,8 @@ class ControllerService:
                          epoch=time.time_ns() // 1_000_000,  # start, ms: later is higher
                          feedback_timeout_s=settings.feedback_timeout_s,
                          status_period_s=settings.status_period_s,
-                         slip_s=settings.realtime_slip_ms / 1e3)
+                         slip_s=settings.realtime_slip_ms / 1e3,
+                         collect_between_runs=settings.pace == "realtime")
         # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.
         plc_settings = settings.plc.model_copy(update={"credit_window_blocks": cfg.window_blocks})
         plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
@@ -227,6 +231,8 @@ class ControllerService:
         info_thread.start()
         gc.collect()
         gc.freeze()  # start-up objects never become GC work in the hot loop
+        if self.task.cfg.collect_between_runs:
+            gc.disable()  # the task collects between runs instead
         self.task.run()
 
     def _fetch_guarded(self) -> None:
@@ -241,6 +247,9 @@ class ControllerService:
 
 
 def serve(settings: ControllerSettings) -> int:
+    if rt.wanted(settings.realtime, settings.pace == "realtime"):
+        # before the session opens: its threads (the feedback callbacks) inherit it
+        log.info("%s", rt.apply(settings.realtime, "controller").summary())
     service = ControllerService(settings)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: service.task.stop())

@@ -10,6 +10,7 @@ so it runs the same over Zenoh, in-process in tests, and in the benchmark.
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -95,6 +96,9 @@ class TaskConfig:
     feedback_timeout_s: float = 5.0
     status_period_s: float = 0.2
     slip_s: float = 0.02  # realtime: a stall longer than this moves the deadlines on
+    # realtime: no garbage collection while something moves (a full pass can stall the
+    # task 36 ms); one pass each time the sequencer comes to rest, between runs
+    collect_between_runs: bool = False
 
 
 class Task:
@@ -120,6 +124,7 @@ class Task:
         self._configured = False
         self.epoch = cfg.epoch          # drive blocks' epoch: new with each I/O bring-up
         self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats, cfg.slip_s)
+        self._was_active = False
 
     @property
     def k(self) -> int:
@@ -192,6 +197,8 @@ class Task:
         self.plc.drive(self.k, self._force)
 
     def _write(self) -> None:
+        if self.cfg.collect_between_runs:
+            self._collect_at_rest()
         k0 = self.k
         self.out.drive(m.DriveBlock.of(seq=self.n, epoch=self.epoch, k0=k0,
                                        force_n=self._force,
@@ -199,6 +206,12 @@ class Task:
         self.n += 1
         self._flush_outbox()
         self._publish_status()
+
+    def _collect_at_rest(self) -> None:
+        active = self.plc.seq in ACTIVE
+        if self._was_active and not active:
+            gc.collect()  # what the run left in reference cycles, before the next one
+        self._was_active = active
 
     def _flush_outbox(self) -> None:
         for msg in self.plc.take_outbox():

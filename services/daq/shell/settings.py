@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from microvib.daq.core.health import HealthSettings
+from microvib.proto import realtime as rt
 from microvib.proto.messages import TICK_RATE_HZ
 from microvib.proto.settings import Frozen, LinkSettings
 
@@ -50,6 +51,8 @@ class DaqSettings(Frozen):
     stream_window_s: Annotated[float, Field(gt=0, le=60)] = 1.0
     ring_s: Annotated[float, Field(gt=0, le=600)] = 20.0
     recording: RecordingSettings = RecordingSettings()
+    # SCHED_FIFO, locked memory, 1 ns timer slack in realtime runs (proto/realtime.py)
+    realtime: rt.RealtimeSettings = rt.RealtimeSettings()
 
     @model_validator(mode="after")
     def _ring_holds_windows(self) -> DaqSettings:

@@ -31,6 +31,7 @@ from pathlib import Path
 
 from microvib.master_ui.shell.net import check_port_free, endpoint_port
 from microvib.proto import credentials as cr
+from microvib.proto import realtime as rt
 from microvib.proto.arguments import add_rig_file, add_rig_key
 from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings, link_settings
 from microvib.proto.transport import Link
@@ -110,6 +111,9 @@ def service_env(name: str, opts: LabOptions, creds: dict[str, str] | None = None
            "MICROVIB_RIG": opts.rig_key, **role, **opts.extra_env}
     if opts.recordings_dir:
         env["MICROVIB_DAQ_RECORDINGS_DIR"] = opts.recordings_dir
+    if opts.pace == "realtime" and name in rt.ROLE_PRIORITY:
+        # the block processes schedule themselves real-time (unless MICROVIB_REALTIME=0)
+        env.setdefault(rt.ENV_SWITCH, "1")
     if name == "controller" and ADS_SERVICE in opts.services:
         env.setdefault("MICROVIB_CONTROLLER_STATUS_PERIOD_S", ADS_STATUS_PERIOD_S)
     return env
@@ -293,8 +297,21 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def realtime_precheck(prog: str, seconds: float = 0.5) -> bool:
+    """Before a realtime lab: a short probe of this host (`microvib doctor`'s). Warns on
+    stderr with the reasons when realtime is not expected to hold; True when it is."""
+    report = rt.examine(seconds)
+    if not report["realtime_ready"]:
+        print(f"{prog}: warning: realtime is not expected to hold on this host: "
+              + "; ".join(report["reasons"]) + " (`microvib doctor` for the figures and "
+              "what to change)", file=sys.stderr)
+    return bool(report["realtime_ready"])
+
+
 def command(name: str, argv: list[str]) -> int:
     args = parse_args(argv)
+    if args.pace == "realtime":
+        realtime_precheck("microvib lab")
     opts = LabOptions(port=args.port, rig_key=args.rig_key, pace=args.pace,
                       rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
                       restart=tuple(s for s in args.restart.split(",") if s),

@@ -34,7 +34,7 @@ import zenoh
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.progress import ProgressView, render
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
-from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions
+from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions, realtime_precheck
 from microvib.master_ui.shell.net import free_port, unique_rig_key
 from microvib.master_ui.shell.plant import fetch_plant_info
 from microvib.master_ui.shell.runner import Outcome, RunStuck, TestRunner
@@ -178,6 +178,8 @@ def command(name: str, argv: list[str]) -> int:
         except (OSError, TimeoutError, CommandError, CredentialsError, zenoh.ZError) as exc:
             print(f"\nmicrovib run: {args.connect} ({args.rig_key}): {exc}", file=sys.stderr)
         return EXIT_ABORTED
+    if args.pace == "realtime":
+        realtime_precheck("microvib run")
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="microvib-run-"))
     opts = LabOptions(port=free_port(), rig_key=unique_rig_key("run"), pace=args.pace,
                       rig_file=args.rig_file, log_dir=log_dir,

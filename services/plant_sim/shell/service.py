@@ -34,6 +34,7 @@ from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import Rig
 from microvib.plant_sim.core.ticks import TickKeeper
 from microvib.proto import messages as m
+from microvib.proto import realtime as rt
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
 from microvib.proto.transport import Link
@@ -50,6 +51,8 @@ class PlantSettings(Frozen):
     grace_s: Annotated[float, Field(gt=0, le=10)] = 0.05
     free_run_block_ticks: Annotated[int, Field(ge=1, le=5000)] = 50
     status_period_s: Annotated[float, Field(gt=0, le=60)] = 0.2
+    # SCHED_FIFO, locked memory, 1 ns timer slack in realtime runs (proto/realtime.py)
+    realtime: rt.RealtimeSettings = rt.RealtimeSettings()
     max_gap_ticks: Annotated[int, Field(ge=0, le=10_000_000)] = 50_000
     max_block_ticks: Annotated[int, Field(ge=1, le=50_000)] = 50_000
 
