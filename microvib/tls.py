@@ -28,7 +28,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from microvib.credentials import ROLES
+from microvib.proto.credentials import ROLES
 
 ROUTER = "router"
 DAYS = 825  # the longest validity clients accept for a server certificate

@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 
+from microvib.proto.arguments import add_link_args, link_overrides
 from microvib.proto.settings import SettingsError, load_settings
 
 log = logging.getLogger("microvib.daq")
@@ -25,8 +26,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib-daq", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", help="settings TOML (env MICROVIB_DAQ_CONFIG)")
-    p.add_argument("--rig", help="rig key name (the <rig> in microvib/<rig>/...)")
-    p.add_argument("--connect", help="router endpoint(s), comma separated")
+    add_link_args(p)
     p.add_argument("--recordings-dir", help="where run files go (default ./runs)")
     p.add_argument("--log-level", default="INFO")
     return p.parse_args(argv)
@@ -38,9 +38,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s daq %(levelname)s %(message)s")
     from microvib.daq.shell.settings import DaqSettings
 
-    link = {k: v for k, v in {"rig": args.rig,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link = link_overrides(args)
     try:
         settings = load_settings(DaqSettings, args.config or os.environ.get("MICROVIB_DAQ_CONFIG"),
                                  "MICROVIB_DAQ_",
@@ -56,8 +54,12 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
     from microvib.daq.core.channels import ChannelTableError
     from microvib.daq.core.reduction import SpanError
     from microvib.daq.shell.service import DaqService, SensorHandoff
+    from microvib.proto import realtime as rt
     from microvib.proto.transport import Link, fetch_plant_info
 
+    realtime = rt.wanted(settings.realtime, realtime_run=False)
+    if realtime:  # before the session's threads
+        log.info("%s", rt.apply(settings.realtime, "daq").summary())
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
@@ -83,6 +85,9 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
         service.start(handoff)
         gc.collect()
         gc.freeze()  # start-up objects leave the collector's view: shorter GC pauses
+        if realtime:
+            gc.disable()  # collected between recordings instead (below): no pass mid-run
+        recording_was = False
         log.info("daq ready: %d channels, cond %.3g, recordings in %s",
                  service.table.n_channels, service.pipe.reduction.cond,
                  settings.recordings_dir)
@@ -94,6 +99,10 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
                     service.tick()
                 except Exception:  # a failed UI update must not end the acquisition
                     log.exception("periodic update failed")
+                recording = service.recording.rec is not None
+                if realtime and recording_was and not recording:
+                    gc.collect()
+                recording_was = recording
                 next_t = max(next_t + period, time.monotonic())
                 stop.wait(max(0.0, next_t - time.monotonic()))
         finally:

@@ -14,15 +14,19 @@ import os
 import signal
 import sys
 
+from microvib.plant_sim.shell import numba_cache
+from microvib.proto.arguments import add_link_args, add_rig_file, link_overrides
+
+numba_cache.check()  # before any kernel of the core loads its on-disk cache
+
 
 def _parse(argv: list[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib-plant", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", help="settings TOML (env MICROVIB_PLANT_CONFIG)")
-    p.add_argument("--rig", help="rig description TOML (default: the bundled paper rig)")
+    add_rig_file(p)
     p.add_argument("--model", choices=["nonlinear", "linear", "passthrough"])
-    p.add_argument("--rig-key", help="rig key name (the <rig> in microvib/<rig>/...)")
-    p.add_argument("--connect", help="router endpoint(s), comma separated")
+    add_link_args(p)
     p.add_argument("--warmup", action="store_true",
                    help="compile the numba kernels into the cache and exit")
     p.add_argument("--log-level", default="INFO")
@@ -33,7 +37,7 @@ def _warmup() -> int:
     import numpy as np
 
     from microvib.plant_sim.core.plant import KINDS, Plant
-    from microvib.plant_sim.core.rig import load_rig
+    from microvib.plant_sim.rig_file import load_rig
 
     rig = load_rig(None)
     for kind in KINDS:
@@ -49,22 +53,26 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s plant %(levelname)s %(message)s")
     if args.warmup:
         return _warmup()
-    from microvib.plant_sim.core.rig import RigError, load_rig
+    from microvib.plant_sim.core.rig import RigError
+    from microvib.plant_sim.rig_file import load_rig
     from microvib.plant_sim.shell.service import PlantService, PlantSettings
     from microvib.proto.settings import SettingsError, load_settings
 
-    link = {k: v for k, v in {"rig": args.rig_key,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link = link_overrides(args)
     try:
         settings = load_settings(
             PlantSettings, args.config or os.environ.get("MICROVIB_PLANT_CONFIG"),
-            "MICROVIB_PLANT_", overrides={"rig_file": args.rig, "model": args.model,
+            "MICROVIB_PLANT_", overrides={"rig_file": args.rig_file, "model": args.model,
                                           "link": link})
         rig = load_rig(settings.rig_file or None)
     except (SettingsError, RigError) as exc:
         print(f"microvib-plant: {exc}", file=sys.stderr)
         return 2
+    from microvib.proto import realtime as rt
+
+    if rt.wanted(settings.realtime, realtime_run=False):  # before the session's threads
+        logging.getLogger("microvib.plant").info("%s", rt.apply(settings.realtime, "plant")
+                                                 .summary())
     service = PlantService(settings, rig)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: service.stop())

@@ -44,11 +44,11 @@ import numpy as np
 
 from microvib.daq.shell import reader
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec
 from tests.conftest import wait_for
 from tests.reliability.kit import (
     BUSY,
-    S,
     applied,
     command,
     jog,
@@ -153,14 +153,14 @@ class Chaos:
             plant = stack.enter_context(raw_session(self.lab, "plant"))
             keys = self.lab.link.keys
             enc = Codec(object)
-            ctl.put(keys.drive, enc.encode({"type": "drive", "schema": S, "seq": 0,
+            ctl.put(keys.drive, enc.encode({"type": "drive", "schema": m.SCHEMA_VERSION, "seq": 0,
                                             "epoch": 2**62, "k0": 2**63 - 10, "n_ticks": 50,
                                             "force_n": bytes(8 * 6 * 50)}))
             ctl.put(keys.drive, enc.encode(m.DriveBlock(
-                schema=S, seq=0, epoch=2**62, k0=10**6 * m.TICK_RATE_HZ, n_ticks=50,
-                force_n=pack_array(np.full((50, 6), 5.0)))))
+                seq=0, epoch=2**62, k0=10**6 * m.TICK_RATE_HZ, n_ticks=50,
+                force_n=pack(np.full((50, 6), 5.0)))))
             plant.put(keys.sensors, enc.encode(m.SensorBlock(
-                schema=S, seq=0, k0=10**6 * m.TICK_RATE_HZ, n_ticks=50, n_channels=12,
+                seq=0, k0=10**6 * m.TICK_RATE_HZ, n_ticks=50, n_channels=12,
                 volts=bytes(8 * 12 * 50))))
             time.sleep(0.5)
         return ""
@@ -198,7 +198,7 @@ class Chaos:
             obs_st = obs.status()
             if obs_st is not None and obs_st.sequencer_state not in BUSY:
                 raise AssertionError(f"the run stopped on forged blocks: {obs_st.fault_cause}")
-            command(self.lab, m.Stop(schema=S))
+            command(self.lab, m.Stop())
             wait_for(lambda: (st := obs.status()) is not None and
                      st.sequencer_state not in BUSY, 60, "the run stopped")
             return True
@@ -217,7 +217,7 @@ class Chaos:
             # pacing (emulated time waits too): then the run goes on and is stopped here.
             st = obs.status()
             if st is not None and st.sequencer_state in BUSY:
-                command(self.lab, m.Stop(schema=S))
+                command(self.lab, m.Stop())
                 wait_for(lambda: (s := obs.status()) is not None and
                          s.sequencer_state not in BUSY, 60, "the run stopped")
                 return True
@@ -256,7 +256,7 @@ class Chaos:
                 return None
             if st.sequencer_state in ("FAULT", "ABORTED") or st.io_state != "OP":
                 with suppress(ConnectionError, TimeoutError):  # busy: asked again
-                    command(self.lab, m.Reset(schema=S))
+                    command(self.lab, m.Reset())
                 return None
             return st
         wait_for(settled, 60, "the controller ready (Reset, OP)")

@@ -18,7 +18,7 @@ import pytest
 from microvib.daq.shell import reader
 from microvib.proto import messages as m
 from tests.conftest import wait_for
-from tests.reliability.kit import S, command, jog, lab_options, running_lab
+from tests.reliability.kit import command, jog, lab_options, running_lab
 
 pytestmark = pytest.mark.integration
 SMALL = {"chunk_ticks": 500, "buffer_ticks": 2500, "min_free_mb": 0.25, "reserve_mb": 0.25}
@@ -58,7 +58,7 @@ def test_a_full_disk_stops_the_run_and_the_daq_lives_on(tmp_path: Path, tiny_dis
         for p in tiny_disk.iterdir():  # the operator frees the disk
             p.unlink()
         obs.wait_state({"ABORTED"}, 30)
-        assert command(lab, m.Reset(schema=S)).ok
+        assert command(lab, m.Reset()).ok
         obs.wait_op()
         n_ev = obs.count("daq_events")
         uid2 = str(jog(lab, 1.0, leg=3).data["run_uid"])

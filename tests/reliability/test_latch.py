@@ -18,7 +18,7 @@ import pytest
 from microvib.driver.rules import SafeLatch
 from microvib.proto import messages as m
 from tests.conftest import wait_for
-from tests.reliability.kit import BUSY, S, applied, command, jog, lab_options, running_lab
+from tests.reliability.kit import BUSY, applied, command, jog, lab_options, running_lab
 
 A, B = 11, 22  # two controller sessions
 
@@ -38,7 +38,7 @@ def test_the_latch_holds_until_a_newer_motion():
 
 def _reset_until_ok(lab, timeout_s: float = 30.0) -> None:
     def ok() -> bool:
-        return command(lab, m.Reset(schema=S)).ok
+        return command(lab, m.Reset()).ok
     wait_for(ok, timeout_s, "a Reset to be accepted")
 
 

@@ -22,7 +22,6 @@ import pytest
 from microvib.proto import messages as m
 from tests.conftest import wait_for
 from tests.reliability.kit import (
-    S,
     applied,
     command,
     jog,
@@ -58,7 +57,7 @@ def test_after_a_lost_daq_and_reset_the_next_motion_runs(tmp_path: Path) -> None
         respawn(lab, "daq")
         lab.wait_alive(("daq",), 30)
         time.sleep(1.0)  # the operator takes a moment: emulated time stands still (fast)
-        assert command(lab, m.Reset(schema=S)).ok
+        assert command(lab, m.Reset()).ok
         obs.wait_op()
         n_ev, n_sens = obs.count("events"), obs.count("sensors")
         reply = jog(lab, 1.0, leg=5)

@@ -21,7 +21,8 @@ import pytest
 from microvib.daq.shell import reader
 from microvib.driver.rules import TickKeeper
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, ProtoError, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec, ProtoError
 from tests.daq.fakes import make_service, run_doc
 from tests.daq.helpers import sensor_block
 from tests.daq.test_service_inproc import volts_for
@@ -39,8 +40,8 @@ def _blocks(svc, link, session: int, k_from: int, n: int, seq0: int = 0) -> None
         link.deliver(link.keys.sensors, ENC.encode(msgspec.structs.replace(
             blk, drive_session=session)))
         link.deliver(link.keys.drive, ENC.encode(m.DriveBlock(
-            schema=S, seq=seq0 + i, epoch=1, k0=k0, n_ticks=B, session=session,
-            force_n=pack_array(np.zeros((B, 6))))))
+            seq=seq0 + i, epoch=1, k0=k0, n_ticks=B, session=session,
+            force_n=pack(np.zeros((B, 6))))))
 
 
 def test_a_restarted_controllers_first_recording_holds_its_own_ticks(tmp_path: Path):
@@ -75,8 +76,8 @@ def test_a_forged_k0_near_2_63_is_refused_at_decode_and_the_next_run_records(tmp
     link.deliver(link.keys.controller_run, run_doc("start", 0, session=NEW))
     _blocks(svc, link, NEW, 0, 4)
     link.deliver(link.keys.drive, ENC.encode(m.DriveBlock(
-        schema=S, seq=9, epoch=1, k0=3600 * m.TICK_RATE_HZ, n_ticks=B, session=NEW,
-        force_n=pack_array(np.zeros((B, 6))))))
+        seq=9, epoch=1, k0=3600 * m.TICK_RATE_HZ, n_ticks=B, session=NEW,
+        force_n=pack(np.zeros((B, 6))))))
     _blocks(svc, link, NEW, 4 * B, 4, seq0=4)
     link.deliver(link.keys.controller_run, run_doc("stop", 8 * B, exit_status="success",
                                                    session=NEW))

@@ -22,14 +22,15 @@ from pydantic import Field, model_validator
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc, PlcSettings
 from microvib.controller.shell.pacing import TaskStats
-from microvib.controller.shell.task import Inbox, Task, TaskConfig
+from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
+from microvib.proto import realtime as rt
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
+from microvib.proto.states import Presence
 from microvib.proto.transport import Link, fetch_plant_info
 
 log = logging.getLogger("microvib.controller")
-S = m.SCHEMA_VERSION
 DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
 # Fast pacing keeps at most this much emulated time in flight ahead of the feedback: the PLC
 # then always acts on feedback at most 100 ms old, and a lost plant or DAQ is noticed within
@@ -63,6 +64,8 @@ class ControllerSettings(Frozen):
     # The first drive epoch, ms (0: the start time). Epochs are compared within a session
     # only, so a host clock that is behind is harmless; the chaos suite sets it to prove so.
     epoch_start_ms: Annotated[int, Field(ge=0, le=2**62)] = 0
+    # SCHED_FIFO, locked memory, 1 ns timer slack: in realtime pacing (proto/realtime.py)
+    realtime: rt.RealtimeSettings = rt.RealtimeSettings()
     plc: PlcSettings = PlcSettings()
 
     @model_validator(mode="after")
@@ -123,7 +126,8 @@ class ControllerService:
                          epoch=settings.epoch_start_ms or time.time_ns() // 1_000_000,
                          feedback_timeout_s=settings.feedback_timeout_s,
                          status_period_s=settings.status_period_s,
-                         slip_s=settings.realtime_slip_ms / 1e3)
+                         slip_s=settings.realtime_slip_ms / 1e3,
+                         collect_between_runs=settings.pace == "realtime")
         # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.
         plc_settings = settings.plc.model_copy(update={"credit_window_blocks": cfg.window_blocks})
         plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
@@ -155,7 +159,7 @@ class ControllerService:
 
     def _on_daq_event(self, ev: m.Event) -> None:
         if ev.kind == "recording_failed":
-            self.inbox.put(self.inbox.alerts, ev.message)  # "recording failed: <cause>"
+            self.inbox.put(self.inbox.aborts, ev.message)  # "recording failed: <cause>"
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         service = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -170,7 +174,7 @@ class ControllerService:
         if sample.kind == zenoh.SampleKind.DELETE:
             self._peer_lost(service)
             return
-        self.inbox.put(self.inbox.alerts, f"{service} back")
+        self.inbox.put(self.inbox.alerts, Alert(service, Presence.BACK))
         if service == "plant" and self._plant_lost:
             # A restarted (or reconnected) plant may describe another rig: ask again before
             # driving it (off the zenoh callback thread).
@@ -189,7 +193,7 @@ class ControllerService:
 
     def _peer_lost(self, service: str) -> None:
         self._plant_lost = self._plant_lost or service == "plant"
-        self.inbox.put(self.inbox.alerts, f"{service} lost")
+        self.inbox.put(self.inbox.alerts, Alert(service, Presence.LOST))
 
     def _refetch_plant_info(self) -> None:
         try:
@@ -204,7 +208,7 @@ class ControllerService:
             cmd = self._cmd_codec.decode(payload)
         except ProtoError as exc:
             self.link.count_error(key, exc)
-            self._reply(query, m.CmdReply(schema=S, ok=False, field="payload",
+            self._reply(query, m.CmdReply(ok=False, field="payload",
                                           error=f"malformed command: {exc}"))
             return
         self.inbox.put(self.inbox.commands, (cmd, lambda r: self._reply(query, r)))
@@ -236,6 +240,8 @@ class ControllerService:
         info_thread.start()
         gc.collect()
         gc.freeze()  # start-up objects never become GC work in the hot loop
+        if self.task.cfg.collect_between_runs:
+            gc.disable()  # the task collects between runs instead
         self.task.run()
 
     def _fetch_guarded(self) -> None:
@@ -250,6 +256,9 @@ class ControllerService:
 
 
 def serve(settings: ControllerSettings) -> int:
+    if rt.wanted(settings.realtime, settings.pace == "realtime"):
+        # before the session opens: its threads (the feedback callbacks) inherit it
+        log.info("%s", rt.apply(settings.realtime, "controller").summary())
     service = ControllerService(settings)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: service.task.stop())

@@ -1,13 +1,16 @@
 """The controller's cyclic task: read feedback, update the PLC, write the drive block.
 
-The loop body is `read(); update(); write()` per block of B ticks; what decides *when* a
-block runs is the pacing policy (`pacing.py`). The task talks to the outside only through
+The loop body is `read(); update(); write()` per block of B ticks: read hands the arrived
+feedback to the PLC (its accounting is core.feedback.FeedbackLedger), update lets the PLC
+handle its mail and compute the block, write publishes it. What decides *when* a block
+runs is the pacing policy (`pacing.py`). The task talks to the outside only through
 an `Inbox` (filled by transport callbacks on other threads) and a `TaskOutput` (publishes),
 so it runs the same over Zenoh, in-process in tests, and in the benchmark.
 """
 
 from __future__ import annotations
 
+import gc
 import logging
 import secrets
 import threading
@@ -20,15 +23,14 @@ from typing import Any, Protocol
 import msgspec
 import numpy as np
 
+from microvib.controller.core.feedback import FeedbackLedger, Take
+from microvib.controller.core.plc import PlcSnapshot
 from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
+from microvib.proto.states import ACTIVE, Io, Presence, Seq
 
 log = logging.getLogger("microvib.controller")
-BUSY_STATES = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN", "JOGGING"})
-S = m.SCHEMA_VERSION
 MOTIONS = (m.Start, m.Identify, m.Jog)  # commands that begin a motion (DriveBlock.motion)
-RECORDING_FAILED = "recording failed"  # the DAQ's recording_failed event message
 PLANT_TRIPPED = ("plant watchdog tripped: legs held at zero force until Reset and a new "
                  "start")
 
@@ -41,13 +43,16 @@ def new_session_id() -> int:
 class PlcCore(Protocol):
     """What the task needs from the PLC core (microvib.controller.core.plc.Plc)."""
 
+    io: Io
+    seq: Seq
+
     def configure(self, info: m.PlantInfo) -> None: ...
     def command(self, cmd: Any, k: int) -> m.CmdReply: ...
     def feedback(self, k0: int, accel: np.ndarray, valid: bool) -> None: ...
     def feedback_missing(self, k0: int) -> None: ...
     def fault(self, cause: str, k: int) -> None: ...
     def drive(self, k0: int, out: np.ndarray) -> None: ...
-    def snapshot(self) -> dict[str, Any]: ...
+    def snapshot(self) -> PlcSnapshot: ...
     def take_outbox(self) -> list[Any]: ...
 
 
@@ -59,13 +64,26 @@ class TaskOutput(Protocol):
 Reply = Callable[[m.CmdReply], None]
 
 
+@dataclass(frozen=True)
+class Alert:
+    """A peer service's presence changed (its liveliness token went or came back)."""
+
+    service: str
+    change: Presence
+
+    def __str__(self) -> str:
+        return f"{self.service} {self.change.value}"
+
+
 @dataclass
 class Inbox:
     """Thread-safe mailbox between transport callbacks and the task thread."""
 
     feedback: deque[m.Accel6Block] = field(default_factory=deque)
     commands: deque[tuple[Any, Reply]] = field(default_factory=deque)
-    alerts: deque[str] = field(default_factory=deque)
+    alerts: deque[Alert] = field(default_factory=deque)
+    # why the running motion must stop (the DAQ's "recording failed: <cause>")
+    aborts: deque[str] = field(default_factory=deque)
     plant_info: deque[m.PlantInfo] = field(default_factory=deque)
     wake: threading.Condition = field(default_factory=threading.Condition)
 
@@ -76,7 +94,8 @@ class Inbox:
 
     def wait(self, timeout_s: float) -> None:
         with self.wake:
-            if not (self.feedback or self.commands or self.alerts or self.plant_info):
+            if not (self.feedback or self.commands or self.alerts or self.plant_info
+                    or self.aborts):
                 self.wake.wait(timeout_s)
 
 
@@ -89,6 +108,9 @@ class TaskConfig:
     feedback_timeout_s: float = 5.0
     status_period_s: float = 0.2
     slip_s: float = 0.02  # realtime: a stall longer than this moves the deadlines on
+    # realtime: no garbage collection while something moves (a full pass can stall the
+    # task 36 ms); one pass each time the sequencer comes to rest, between runs
+    collect_between_runs: bool = False
     session: int = 0  # 0: draw a random one (new_session_id)
 
 
@@ -105,10 +127,8 @@ class Task:
         self.out = out
         self.stats = stats or TaskStats()
         self.n = 0                      # next block to produce
-        self.next_feedback_k = 0        # first tick whose feedback has not been consumed
-        self.counters: dict[str, int] = {"feedback_missing": 0, "feedback_stale": 0,
-                                         "feedback_invalid": 0, "feedback_foreign": 0,
-                                         "feedback_other_session": 0}
+        self.ledger = FeedbackLedger(cfg.block_ticks)
+        self.other_session = 0          # feedback blocks of another controller session
         # Session identity (proto/README.md): ticks are this session's; `motion` counts the
         # motions begun, from tick `motion_k` on (a tripped plant waits for a newer one).
         self.session = cfg.session or new_session_id()
@@ -123,6 +143,7 @@ class Task:
         self._configured = False
         self.epoch = cfg.epoch          # drive blocks' epoch: new with each I/O bring-up
         self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats, cfg.slip_s)
+        self._was_active = False
 
     @property
     def k(self) -> int:
@@ -184,28 +205,33 @@ class Task:
     def _read(self) -> None:
         """Consume feedback; in fast/step pacing wait for the credit of block n - W."""
         if self.cfg.pace != "realtime":
-            # While the I/O comes up, one block at a time: how many blocks the start-up
-            # takes must not depend on timing, or fast runs would not be deterministic.
-            bring_up = self.plc.snapshot()["io_state"] != "OP"
-            window = 1 if bring_up else self.cfg.window_blocks
-            self._await_feedback((self.n - window + 1) * self.cfg.block_ticks)
+            self._await_feedback(self.ledger.credit_k(self.n, self.cfg.window_blocks,
+                                                      io_up=self.plc.io == Io.OP))
         else:
             self._consume_feedback()
 
     def _update(self) -> None:
+        """The PLC handles its mail, then computes this block's drive."""
         self._handle_mail()
+        self.plc.drive(self.k, self._force)
 
     def _write(self) -> None:
+        if self.cfg.collect_between_runs:
+            self._collect_at_rest()
         k0 = self.k
-        self.plc.drive(k0, self._force)
-        self.out.drive(m.DriveBlock(schema=S, seq=self.n, epoch=self.epoch, k0=k0,
-                                    n_ticks=self.cfg.block_ticks,
-                                    force_n=pack_array(self._force),
-                                    realtime=self.cfg.pace == "realtime",
-                                    session=self.session, motion=self.motion))
+        self.out.drive(m.DriveBlock.of(seq=self.n, epoch=self.epoch, k0=k0,
+                                       force_n=self._force,
+                                       realtime=self.cfg.pace == "realtime",
+                                       session=self.session, motion=self.motion))
         self.n += 1
         self._flush_outbox()
         self._publish_status()
+
+    def _collect_at_rest(self) -> None:
+        active = self.plc.seq in ACTIVE
+        if self._was_active and not active:
+            gc.collect()  # what the run left in reference cycles, before the next one
+        self._was_active = active
 
     def _flush_outbox(self) -> None:
         for msg in self.plc.take_outbox():
@@ -214,9 +240,6 @@ class Task:
             self.out.publish(msg)
 
     # --- feedback ------------------------------------------------------------------------
-
-    def _all_feedback_in(self) -> bool:
-        return self.next_feedback_k >= self.k
 
     def _feedback_timeout(self) -> float:
         # While the plant or DAQ is known to be gone, nothing will come back: do not stall
@@ -228,12 +251,12 @@ class Task:
         PLC sees block n - W's feedback, no earlier one, when it makes block n (in fast and
         step pacing the run then does not depend on how quickly feedback happens to come)."""
         deadline = time.monotonic() + self._feedback_timeout()
-        while self.next_feedback_k < need_k and not self._stop.is_set():
+        while self.ledger.next_k < need_k and not self._stop.is_set():
             self._consume_feedback(need_k)
-            if self.next_feedback_k >= need_k:
+            if self.ledger.next_k >= need_k:
                 return
             if time.monotonic() > deadline:
-                self._missing(self.next_feedback_k)
+                self.plc.feedback_missing(self.ledger.missing())
                 deadline = time.monotonic() + self._feedback_timeout()
                 continue
             with self.inbox.wake:  # not inbox.wait(): later feedback already waiting in the
@@ -251,49 +274,32 @@ class Task:
                 # Another controller session's feedback (a predecessor's blocks still on
                 # the way): its ticks are not ours.
                 fb.popleft()
-                self.counters["feedback_other_session"] += 1
+                self.other_session += 1
                 continue
-            if block.k0 < self.next_feedback_k:
-                fb.popleft()
-                self.counters["feedback_stale"] += 1
-                continue
-            if block.k0 + block.n_ticks > self.k:
-                # Ticks not driven yet: a free-running plant's own clock, not our feedback
-                # (taken, it would mark every block up to it missing and open the window;
-                # left at the head, it would hold back the feedback behind it).
-                fb.popleft()
-                self.counters["feedback_foreign"] += 1
-                continue
-            if limit_k is not None and block.k0 >= limit_k:
+            take = self.ledger.sort(block.k0, block.n_ticks, self.k, limit_k)
+            if take is Take.LATER:
                 break
             fb.popleft()
-            while block.k0 > self.next_feedback_k:
-                self._missing(self.next_feedback_k)
+            if take is not Take.USE:
+                continue
+            for k0 in self.ledger.missing_before(block.k0):
+                self.plc.feedback_missing(k0)
             if block.plant_tripped:
                 self._plant_tripped(block.k0)
-            if not block.valid:
-                self.counters["feedback_invalid"] += 1
-            accel = np.frombuffer(block.accel, dtype="<f8").reshape(block.n_ticks, m.N_DOF)
-            self.plc.feedback(block.k0, accel, block.valid)
-            self.next_feedback_k = block.k0 + block.n_ticks
+            self.ledger.used(block.k0, block.n_ticks, block.valid)
+            self.plc.feedback(block.k0, block.accel_array(), block.valid)
 
     def _plant_tripped(self, k0: int) -> None:
         """Feedback of the current motion says the plant's watchdog tripped: its legs are
         held at zero force (driver.rules.SafeLatch), so the motion cannot go on; FAULT, so
         that only an operator's Reset and a new motion drive them again."""
-        if k0 >= self.motion_k and self.plc.snapshot()["sequencer_state"] in BUSY_STATES:
-            self.counters["plant_tripped"] = self.counters.get("plant_tripped", 0) + 1
+        if k0 >= self.motion_k and self.plc.seq in ACTIVE:
             self.plc.fault(PLANT_TRIPPED, self.k)
-
-    def _missing(self, k0: int) -> None:
-        self.counters["feedback_missing"] += 1
-        self.plc.feedback_missing(k0)
-        self.next_feedback_k = k0 + self.cfg.block_ticks
 
     # --- mail: commands, alerts, plant description ---------------------------------------
 
     def _handle_mail(self) -> None:
-        news = bool(self.inbox.plant_info or self.inbox.alerts)
+        news = bool(self.inbox.plant_info or self.inbox.alerts or self.inbox.aborts)
         while self.inbox.plant_info:
             if self._configured:
                 # A plant that came back: a new session of the I/O. Blocks of the old one
@@ -310,38 +316,37 @@ class Task:
             self._publish_status(force=True)
 
     def _handle_alerts(self) -> None:
-        """Presence changes: "<service> lost" is a fault; "<service> back" clears it."""
+        """Presence changes: a service lost is a fault; back, it is no longer waited out."""
+        while self.inbox.aborts:
+            # The run's data cannot be kept (a full disk): stop it, ramped, exit "abort"
+            # with the cause as its reason; nothing is lost, so no FAULT.
+            reason = self.inbox.aborts.popleft()
+            if self.plc.seq in ACTIVE:
+                self.plc.command(m.Abort(reason=reason), self.k)
         while self.inbox.alerts:
             alert = self.inbox.alerts.popleft()
-            if alert.startswith(RECORDING_FAILED):
-                # The run's data cannot be kept: stop it (ramped, exit "abort", the cause
-                # as its reason); nothing is lost, so no FAULT.
-                if self.plc.snapshot()["sequencer_state"] in BUSY_STATES:
-                    self.plc.command(m.Abort(schema=S, reason=alert), self.k)
+            if alert.change is Presence.BACK:
+                self.lost.discard(alert.service)
                 continue
-            service, _, what = alert.partition(" ")
-            if what == "back":
-                self.lost.discard(service)
-                continue
-            self.lost.add(service)
-            self.plc.fault(alert, self.k)
+            self.lost.add(alert.service)
+            self.plc.fault(str(alert), self.k)
 
     def _command(self, cmd: Any, reply: Reply) -> None:
         match cmd:
             case m.StepTicks(n_ticks=n):
                 if self.cfg.pace != "step":
-                    reply(m.CmdReply(schema=S, ok=False, field="cmd",
+                    reply(m.CmdReply(ok=False, field="cmd",
                                      error=f"step needs pace 'step' (running {self.cfg.pace})"))
                 elif n % self.cfg.block_ticks:
-                    reply(m.CmdReply(schema=S, ok=False, field="n_ticks",
+                    reply(m.CmdReply(ok=False, field="n_ticks",
                                      error=f"n_ticks must be a multiple of the block size "
                                            f"{self.cfg.block_ticks}"))
                 else:
                     self.granted_k = max(self.granted_k, self.k) + n
                     self._step_waiters.append((self.granted_k, reply))
             case m.Shutdown():
-                reply(m.CmdReply(schema=S, ok=True, state="SHUTDOWN"))
-                self.plc.command(m.Abort(schema=S, reason="controller shutdown"), self.k)
+                reply(m.CmdReply(ok=True, state="SHUTDOWN"))
+                self.plc.command(m.Abort(reason="controller shutdown"), self.k)
                 self.stop()
             case _:
                 answer = self.plc.command(cmd, self.k)
@@ -359,30 +364,30 @@ class Task:
         done = [w for w in self._step_waiters if w[0] <= self.k]
         self._step_waiters = [w for w in self._step_waiters if w[0] > self.k]
         for _, reply in done:
-            reply(m.CmdReply(schema=S, ok=True, data={"k": self.k}, **self._state()))
+            reply(m.CmdReply(ok=True, data={"k": self.k}, **self._state()))
 
     # --- status --------------------------------------------------------------------------
 
     def _busy(self) -> bool:
-        snap = self.plc.snapshot()
-        if snap["sequencer_state"] in BUSY_STATES:
+        if self.plc.seq in ACTIVE:
             return True
         # Bring the I/O up to OP: that needs blocks to flow once.
-        return snap["io_state"] not in ("OP", "INIT") and snap["sequencer_state"] != "FAULT"
+        return self.plc.io not in (Io.OP, Io.INIT) and self.plc.seq != Seq.FAULT
 
     def _state(self) -> dict[str, str]:
-        return {"state": str(self.plc.snapshot()["sequencer_state"])}
+        return {"state": self.plc.seq.value}
 
     def status(self) -> m.ControllerStatus:
         snap = self.plc.snapshot()
-        counters = {**snap.get("counters", {}), **self.counters, **self.extra_counters()}
+        counters = {**snap.counters, **self.ledger.counters, **self.extra_counters(),
+                    "feedback_other_session": self.other_session}
         return m.ControllerStatus(
-            schema=S, k=self.k, pace=self.cfg.pace, block_ticks=self.cfg.block_ticks,
-            runtime_state=snap["runtime_state"], io_state=snap["io_state"],
-            sequencer_state=snap["sequencer_state"], test_name=snap.get("test_name", ""),
-            phase=snap.get("phase", ""), progress=float(snap.get("progress", 0.0)),
-            task=self.stats.info(), fault_cause=snap.get("fault_cause", ""),
-            counters=counters, epoch=self.epoch, session=self.session)
+            k=self.k, pace=self.cfg.pace, block_ticks=self.cfg.block_ticks,
+            runtime_state=snap.runtime_state, io_state=snap.io_state,
+            sequencer_state=snap.sequencer_state, test_name=snap.test_name,
+            phase=snap.phase, progress=snap.progress, task=self.stats.info(),
+            fault_cause=snap.fault_cause, counters=counters, epoch=self.epoch,
+            session=self.session)
 
     def _publish_status(self, force: bool = False) -> None:
         now = time.monotonic()

@@ -36,10 +36,9 @@ from typing import Any
 import numpy as np
 
 from microvib.daq.core.channels import ChannelTable
-from microvib.daq.shell.recorder import RunMeta, RunRecorder
+from microvib.daq.shell.runfile_writer import RunFileWriter, RunMeta
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
-from microvib.proto.codec import unpack_array
 
 log = logging.getLogger("microvib.daq.recording")
 GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
@@ -83,7 +82,7 @@ def lines_from(doc: m.RunDoc) -> tuple[float, ...]:
 
 
 class Recording:
-    """Owns the current RunRecorder (if any). Callers hold the service lock."""
+    """Owns the current RunFileWriter (if any). Callers hold the service lock."""
 
     def __init__(self, settings: DaqSettings, info: m.PlantInfo, table: ChannelTable,
                  emit: Callable[..., None]) -> None:
@@ -91,7 +90,7 @@ class Recording:
         self.info = info
         self.table = table
         self.emit = emit  # (kind, message, severity, data[, k]) -> publishes a DAQ event
-        self.rec: RunRecorder | None = None
+        self.rec: RunFileWriter | None = None
         self.last_frf: m.FrfMsg | None = None
         self.applied_seen: bool | None = None
         self.truth_seen: bool | None = None  # the latest sensor block carried accel6_true
@@ -142,7 +141,7 @@ class Recording:
                 n += 1
                 path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{n}.h5")
             self._reserve = self._make_reserve(path)
-            self.rec = RunRecorder(path, meta, self.table, matrix_v, cond,
+            self.rec = RunFileWriter(path, meta, self.table, matrix_v, cond,
                                    self.applied_seen is not False, self.settings.recording,
                                    with_truth=self.truth_seen is not False)
             if self.last_frf is not None:
@@ -224,8 +223,8 @@ class Recording:
         self._stop(NO_SPACE if no_space else f"{what} failed", str(exc))
 
     def guard(self, what: str, fn: Callable[..., None], *args: Any) -> None:
-        """Run one recorder call; stop the recording before a write that would leave less
-        than min_free_mb, and at the first error (reported once)."""
+        """Run one run-file writer call; stop the recording before a write that would leave
+        less than min_free_mb, and at the first error (reported once)."""
         rec = self.rec
         if rec is None:
             return
@@ -249,11 +248,9 @@ class Recording:
         self.last_frf = msg
         if self.rec is None:
             return
-        n = len(msg.freqs_hz)
-        shape = (n, 6, 6)
-        coh = unpack_array(msg.coherence, shape, "coherence") if msg.coherence else None
-        self.guard("frf", self.rec.set_frf, msg, unpack_array(msg.h_re, shape, "h_re"),
-                   unpack_array(msg.h_im, shape, "h_im"), unpack_array(msg.cond, (n,)), coh)
+        h = msg.h_array()
+        self.guard("frf", self.rec.set_frf, msg, h.real, h.imag, msg.cond_array(),
+                   msg.coherence_array())
 
     def flush(self, k_now: int | None = None) -> None:
         """Write the buffers; events only once the sensors are HOLD_TICKS past them (an

@@ -29,8 +29,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from microvib import credentials as cr
-from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings
+from microvib.master_ui.shell.net import check_port_free, endpoint_port
+from microvib.proto import credentials as cr
+from microvib.proto import realtime as rt
+from microvib.proto.arguments import add_rig_file, add_rig_key
+from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings, link_settings
 from microvib.proto.transport import Link
 
 SERVICES = ("plant", "daq", "controller", "ui")
@@ -119,6 +122,9 @@ def service_env(name: str, opts: LabOptions, creds: dict[str, str] | None = None
            "MICROVIB_RIG": opts.rig_key, **role, **opts.tls_env(name), **opts.extra_env}
     if opts.recordings_dir:
         env["MICROVIB_DAQ_RECORDINGS_DIR"] = opts.recordings_dir
+    if opts.pace == "realtime" and name in rt.ROLE_PRIORITY:
+        # the block processes schedule themselves real-time (unless MICROVIB_REALTIME=0)
+        env.setdefault(rt.ENV_SWITCH, "1")
     if name == "controller" and ADS_SERVICE in opts.services:
         env.setdefault("MICROVIB_CONTROLLER_STATUS_PERIOD_S", ADS_STATUS_PERIOD_S)
     return env
@@ -145,8 +151,8 @@ class Lab:
     def _link_settings(self, role: str) -> LinkSettings:
         tls = {k.removeprefix("MICROVIB_").lower(): v
                for k, v in self.opts.tls_env(role).items()}
-        return cr.link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds,
-                                **tls)
+        return link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds,
+                             **tls)
 
     def check_credentials(self) -> None:
         """Load the credentials file; CredentialsError when it is unusable or, in production
@@ -156,8 +162,6 @@ class Lab:
             cr.check_production(path, self._creds)
 
     def start(self) -> None:
-        from microvib.router import check_port_free
-
         self.check_credentials()
         check_port_free(self.opts.endpoint)
         if ADS_SERVICE in self.opts.services:  # a clear error, not a dying child
@@ -183,8 +187,6 @@ class Lab:
             stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
 
     def _wait_router(self) -> None:
-        from microvib.router import endpoint_port
-
         host, port = endpoint_port(self.opts.endpoint)
         deadline = time.monotonic() + self.opts.start_timeout_s
         import socket
@@ -287,10 +289,10 @@ def _terminate(proc: subprocess.Popen[bytes], grace_s: float) -> None:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib lab", description=__doc__.split("\n\n")[0])
     p.add_argument("--pace", choices=["fast", "realtime"], default="realtime")
-    p.add_argument("--rig", dest="rig_file", help="rig description TOML (default: paper rig)")
+    add_rig_file(p)
     p.add_argument("--port", type=int, default=DEFAULT_ROUTER_PORT, help="router TCP port")
     p.add_argument("--ui-port", type=int, default=8080)
-    p.add_argument("--rig-key", default="paper", help="the <rig> in microvib/<rig>/...")
+    add_rig_key(p, default="paper")
     p.add_argument("--plant", choices=["sim", "external"], default="sim",
                    help="external: start no plant; print what a driver needs and wait for "
                         "one (microvib.master_ui.shell.external)")
@@ -312,8 +314,21 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def realtime_precheck(prog: str, seconds: float = 0.5) -> bool:
+    """Before a realtime lab: a short probe of this host (`microvib doctor`'s). Warns on
+    stderr with the reasons when realtime is not expected to hold; True when it is."""
+    report = rt.examine(seconds)
+    if not report["realtime_ready"]:
+        print(f"{prog}: warning: realtime is not expected to hold on this host: "
+              + "; ".join(report["reasons"]) + " (`microvib doctor` for the figures and "
+              "what to change)", file=sys.stderr)
+    return bool(report["realtime_ready"])
+
+
 def command(name: str, argv: list[str]) -> int:
     args = parse_args(argv)
+    if args.pace == "realtime":
+        realtime_precheck("microvib lab")
     opts = LabOptions(port=args.port, rig_key=args.rig_key, pace=args.pace,
                       rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
                       restart=tuple(s for s in args.restart.split(",") if s),

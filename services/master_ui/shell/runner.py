@@ -18,10 +18,10 @@ from typing import Any
 
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.proto import messages as m
+from microvib.proto.states import FAILED, Io, Runtime, Seq
 from microvib.proto.testspec import TestSpec
 
-S = m.SCHEMA_VERSION
-END_STATE = {"success": "DONE", "abort": "ABORTED", "fault": "FAULT"}
+END_STATE = {"success": Seq.DONE, "abort": Seq.ABORTED, "fault": Seq.FAULT}
 
 
 class RunStuck(TimeoutError):
@@ -52,7 +52,7 @@ class Outcome:
 
     @property
     def completed(self) -> bool:
-        return self.state == "DONE" and self.results is not None
+        return self.state == Seq.DONE and self.results is not None
 
 
 ProgressFn = Callable[[m.ControllerStatus], None]
@@ -85,18 +85,18 @@ class TestRunner:
         reset_faults it is Reset first, else this fails at once saying so. ABORTED (an
         earlier test's end) is Reset. While it waits, `say` tells what for."""
         st = self._current()
-        if st.sequencer_state in ("FAULT", "ABORTED"):
-            if st.sequencer_state == "FAULT" and not self.reset_faults:
+        if st.sequencer_state in FAILED:
+            if st.sequencer_state == Seq.FAULT and not self.reset_faults:
                 cause = st.fault_cause or "no cause given"
                 raise FaultLatched(f"the controller is in FAULT ({cause}): Reset it, or run "
                                    "with --reset-faults")
-            self._say(f"the controller is {st.sequencer_state}"
-                      f"{f' ({st.fault_cause})' if st.fault_cause else ''}: Reset")
-            self.client.must(m.Reset(schema=S))
+            cause = f" ({st.fault_cause})" if st.fault_cause else ""
+            self._say(f"the controller is {Seq(st.sequencer_state).value}{cause}: Reset")
+            self.client.must(m.Reset())
 
         def ready() -> m.ControllerStatus | None:
             st = self.follower.status
-            ok = st is not None and st.runtime_state == "RUN" and st.io_state == "OP"
+            ok = st is not None and st.runtime_state == Runtime.RUN and st.io_state == Io.OP
             return st if ok else None
 
         try:
@@ -124,8 +124,8 @@ class TestRunner:
         if st is None:
             return "no status from the controller yet"
         cause = f", cause {st.fault_cause}" if st.fault_cause else ""
-        return (f"runtime {st.runtime_state}, I/O {st.io_state}, sequencer "
-                f"{st.sequencer_state}{cause}")
+        return (f"runtime {Runtime(st.runtime_state).value}, I/O {Io(st.io_state).value}, "
+                f"sequencer {Seq(st.sequencer_state).value}{cause}")
 
     def _say(self, text: str) -> None:
         if self.say is not None:
@@ -135,7 +135,7 @@ class TestRunner:
         """CheckTest before anything moves: None when the controller accepts the spec,
         else an Outcome in state "REFUSED" with the reason and every violation (the
         controller predicts the drive and the identification from the rig's model)."""
-        reply = self.client.send(m.CheckTest(schema=S, spec_json=spec.model_dump_json()))
+        reply = self.client.send(m.CheckTest(spec_json=spec.model_dump_json()))
         if reply.ok:
             return None
         found = reply.data.get("violations", [])
@@ -147,14 +147,14 @@ class TestRunner:
         status = self.wait_ready()
         k_start = status.k
         mark = self.follower.mark()
-        self.client.must(m.LoadTest(schema=S, spec_json=spec.model_dump_json()))
+        self.client.must(m.LoadTest(spec_json=spec.model_dump_json()))
         if self.frf is not None:  # a given (e.g. model) FRF: no identification
-            self.client.must(m.LoadFrf(schema=S, frf=self.frf))
+            self.client.must(m.LoadFrf(frf=self.frf))
             out.frf, out.ident_method = self.frf, self.frf.method
-            doc = m.RunDoc(schema=S, kind="stop", run_uid="", k=k_start, test_name=spec.name,
+            doc = m.RunDoc(kind="stop", run_uid="", k=k_start, test_name=spec.name,
                            exit_status="success")
         else:
-            reply = self._move(m.Identify(schema=S, method=out.ident_method))  # type: ignore[arg-type]
+            reply = self._move(m.Identify(method=out.ident_method))  # type: ignore[arg-type]
             ident_uid = str(reply.data.get("run_uid", ""))
             doc = self._wait_end(ident_uid, mark, "identification")
             out.frf = self._frf_of(ident_uid, 5.0 if doc.exit_status == "success" else 0.0)
@@ -162,7 +162,7 @@ class TestRunner:
                 else max(0.0, (doc.k - k_start) * m.TICK_S)
             out.run_uid = ident_uid
         if doc.exit_status == "success":
-            reply = self._move(m.Start(schema=S, iterations=self.iterations))
+            reply = self._move(m.Start(iterations=self.iterations))
             out.run_uid = str(reply.data.get("run_uid", ""))
             fill = reply.data.get("frf_fill", [])
             out.frf_fill = list(fill) if isinstance(fill, list) else []
@@ -230,9 +230,9 @@ class TestRunner:
                 return doc
         st = self.follower.status
         if st is not None and self.follower.status_seq > mark and \
-                st.sequencer_state == "FAULT":
+                st.sequencer_state == Seq.FAULT:
             # a fault outside any run ends it too (the run may have no stop document)
-            return m.RunDoc(schema=S, kind="stop", run_uid=run_uid, k=st.k, test_name="",
+            return m.RunDoc(kind="stop", run_uid=run_uid, k=st.k, test_name="",
                             exit_status="fault", reason=st.fault_cause)
         return None
 

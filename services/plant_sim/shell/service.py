@@ -34,12 +34,12 @@ from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import Rig
 from microvib.plant_sim.core.ticks import SafeLatch, TickKeeper
 from microvib.proto import messages as m
+from microvib.proto import realtime as rt
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
 from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.plant")
-S = m.SCHEMA_VERSION
 
 
 class PlantSettings(Frozen):
@@ -51,6 +51,8 @@ class PlantSettings(Frozen):
     grace_s: Annotated[float, Field(gt=0, le=10)] = 0.05
     free_run_block_ticks: Annotated[int, Field(ge=1, le=5000)] = 50
     status_period_s: Annotated[float, Field(gt=0, le=60)] = 0.2
+    # SCHED_FIFO, locked memory, 1 ns timer slack in realtime runs (proto/realtime.py)
+    realtime: rt.RealtimeSettings = rt.RealtimeSettings()
     max_gap_ticks: Annotated[int, Field(ge=0, le=10_000_000)] = 50_000
     max_block_ticks: Annotated[int, Field(ge=1, le=50_000)] = 50_000
 
@@ -174,7 +176,7 @@ class PlantService:
             self._free_run(d.fill_ticks)
         self.free_running = False
         if self._admit(block):
-            self._cmd[:n] = np.frombuffer(block.force_n, dtype="<f8").reshape(n, 6)
+            self._cmd[:n] = block.force_n_array()
         else:
             self._cmd[:n] = 0.0  # latched safe state: answered, never energised
         self._step(n, fresh=True)
@@ -202,13 +204,12 @@ class PlantService:
         flags = self.plant.step_block(k0, self._cmd[:n], self._volts[:n], self._fapp[:n],
                                       fresh)
         self.keeper.advanced(n, fresh)
-        msg = m.SensorBlock(
-            schema=S, seq=self.seq, k0=k0, n_ticks=n, n_channels=self.plant.n_channels,
-            volts=self._volts[:n].tobytes(), force_applied_n=self._fapp[:n].tobytes(),
+        msg = m.SensorBlock.of(
+            seq=self.seq, k0=k0, volts=self._volts[:n], force_applied_n=self._fapp[:n],
             saturated_legs=flags.saturated_legs, endstop_legs=flags.endstop_legs,
             watchdog_tripped=flags.watchdog_tripped or self.latch.latched,
             free_running=not fresh, drive_epoch=self.keeper.epoch or 0,
-            accel6_true=self.plant.accel_platform[:n].tobytes(),
+            accel6_true=self.plant.accel_platform[:n],
             drive_session=self.keeper.session or 0)
         self._pub_sensors.put(self._out.encode(msg))
         self.seq += 1
@@ -238,7 +239,7 @@ class PlantService:
         e.sat, e.endstop = flags.saturated_legs, flags.endstop_legs
 
     def _event(self, kind: str, message: str, severity: str, data: dict[str, object]) -> None:
-        ev = m.Event(schema=S, k=self.keeper.k_next, source="plant", kind=kind,
+        ev = m.Event(k=self.keeper.k_next, source="plant", kind=kind,
                      message=message, severity=severity, data=data)  # type: ignore[arg-type]
         self._pub_events.put(self._out.encode(ev))
         if severity != "info":
@@ -281,7 +282,7 @@ class PlantService:
 
     def _publish_status(self) -> None:
         e = self._edges
-        st = m.PlantStatus(schema=S, k=self.keeper.k_next, free_running=self.free_running,
+        st = m.PlantStatus(k=self.keeper.k_next, free_running=self.free_running,
                            watchdog_tripped=e.tripped, blocks_in=self.blocks_in,
                            stale_dropped=self.keeper.stale,
                            decode_errors=dict(self.link.decode_errors),
