@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from microvib.daq.shell import reader
 from microvib.proto import messages as m
+from microvib.proto import runfile as reader
 from microvib.proto.codec import Codec
 from tests.daq.fakes import make_service
 from tests.daq.test_service_inproc import feed, volts_for

@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from microvib.daq.shell import reader
 from microvib.proto import messages as m
+from microvib.proto import runfile as reader
 from microvib.proto.arrays import pack
 from microvib.proto.codec import Codec
 from tests.conftest import wait_for

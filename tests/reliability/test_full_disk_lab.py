@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from microvib.daq.shell import reader
 from microvib.proto import messages as m
+from microvib.proto import runfile as reader
 from tests.conftest import wait_for
 from tests.reliability.kit import command, jog, lab_options, running_lab
 

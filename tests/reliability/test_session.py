@@ -18,9 +18,9 @@ import msgspec
 import numpy as np
 import pytest
 
-from microvib.daq.shell import reader
 from microvib.driver.rules import TickKeeper
 from microvib.proto import messages as m
+from microvib.proto import runfile as reader
 from microvib.proto.arrays import pack
 from microvib.proto.codec import Codec, ProtoError
 from tests.daq.fakes import make_service, run_doc

@@ -8,7 +8,8 @@ import tomllib
 
 import pytest
 
-from microvib.plant_sim.core.rig import PAPER_RIG, RigError, rig_from_dict
+from microvib.plant_sim.core.rig import RigError, rig_from_dict
+from microvib.plant_sim.rig_file import PAPER_RIG
 from microvib.proto import credentials as cr
 from microvib.proto.settings import LinkSettings
 from microvib.router import check_port_free
