@@ -140,6 +140,9 @@ class Driver:
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         self.controller_alive = sample.kind == zenoh.SampleKind.PUT
+        if not self.controller_alive:
+            with self.lock:
+                self.keeper.master_gone()  # a restarted controller's session may come
 
     def _on_drive(self, sample: zenoh.Sample) -> None:
         key = self.link.keys.drive

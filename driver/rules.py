@@ -20,7 +20,10 @@ suite (tests/conformance/) checks them over the wire. Tick accounting, block by 
 Session identity: ticks and epochs are compared within one controller `session` only (the
 random id in every drive block). A block of a session the plant has not followed yet starts
 over as a resync whatever its epoch (a restarted controller whose wall clock is behind its
-predecessor's is followed at once); a block of a session it has left behind is stale.
+predecessor's is followed at once), but only once the master of the current session is gone
+(`master_gone()`: its liveliness token went away); while it is present, another session's
+block is stale (a forged or stray block cannot take the plant over). A block of a session
+the plant has left behind is stale.
 
 The latched safe state (`SafeLatch`): once the watchdog has tripped, no block of any epoch
 or session drives the legs until one of a newer motion comes (the controller counts the
@@ -72,6 +75,7 @@ class TickKeeper:
         self.max_gap_ticks = max_gap_ticks
         self.session: int | None = None
         self.retired: list[int] = []  # sessions followed before (newest last)
+        self.open_to_new = True  # no session yet, or its master gone: a new one may come
         self.epoch: int | None = None
         self.k_next = 0   # the plant's next tick label
         self.k_drive = 0  # the tick after the last applied drive block
@@ -84,12 +88,12 @@ class TickKeeper:
         tripped: the watchdog tripped since the last applied block; realtime: the block is
         paced in real time; session: the controller's session id (module docstring)."""
         if session != self.session:
-            if session in self.retired:
+            if session in self.retired or not self.open_to_new:
                 self.stale += 1
                 return Decision("stale")
             if self.session is not None:
                 self.retired = [*self.retired, self.session][-RETIRED_SESSIONS:]
-            self.session, self.epoch = session, None
+            self.session, self.epoch, self.open_to_new = session, None, False
         if self.epoch is not None and epoch < self.epoch:
             self.stale += 1
             return Decision("stale")
@@ -111,6 +115,10 @@ class TickKeeper:
                 return Decision("jump")
             return Decision("gap", k0 - self.k_next)
         return Decision("apply")
+
+    def master_gone(self) -> None:
+        """The controller's liveliness token went away: a new session may be followed."""
+        self.open_to_new = True
 
     def advanced(self, n_ticks: int, fresh: bool) -> None:
         """n_ticks were stepped from k_next on: a drive block (fresh) or free-running."""

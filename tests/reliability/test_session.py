@@ -94,6 +94,9 @@ def test_a_restarted_controller_with_its_clock_behind_is_followed():
     keeper = TickKeeper()
     assert keeper.on_drive(1_700_000_000_000, 0, session=OLD).action == "resync"
     keeper.advanced(B, True)
+    # while its master is present, another session's block is refused (forged or stray)
+    assert keeper.on_drive(2**62, 10**9, session=0).action == "stale"
+    keeper.master_gone()  # the controller's liveliness token went away: it was restarted
     # the successor's wall clock is 5 s behind: a lower epoch, but another session
     assert keeper.on_drive(1_699_999_995_000, 0, session=NEW).action == "resync"
     keeper.advanced(B, True)

@@ -125,6 +125,9 @@ class PlantService:
 
     def _on_presence(self, sample: zenoh.Sample) -> None:
         self._controller_alive = sample.kind == zenoh.SampleKind.PUT
+        if not self._controller_alive:
+            with self._lock:
+                self.keeper.master_gone()  # a restarted controller's session may come
 
     def _on_drive_sample(self, sample: zenoh.Sample) -> None:
         key = self.link.keys.drive
