@@ -84,14 +84,16 @@ class TestRunner:
         A latched FAULT (a plant or DAQ lost before) keeps the I/O from coming up: with
         reset_faults it is Reset first, else this fails at once saying so. ABORTED (an
         earlier test's end) is Reset. While it waits, `say` tells what for."""
-        st = self._current()
-        if st.sequencer_state in FAILED:
-            if st.sequencer_state == Seq.FAULT and not self.reset_faults:
-                cause = st.fault_cause or "no cause given"
+        # Asked, not taken from the latest status frame: a Reset just sent may not show yet.
+        now = self.client.send(m.GetStatus())
+        state, fault_cause = now.state, str(now.data.get("fault_cause", ""))
+        if state in FAILED:
+            if state == Seq.FAULT and not self.reset_faults:
+                cause = fault_cause or "no cause given"
                 raise FaultLatched(f"the controller is in FAULT ({cause}): Reset it, or run "
                                    "with --reset-faults")
-            cause = f" ({st.fault_cause})" if st.fault_cause else ""
-            self._say(f"the controller is {Seq(st.sequencer_state).value}{cause}: Reset")
+            cause = f" ({fault_cause})" if fault_cause else ""
+            self._say(f"the controller is {Seq(state).value}{cause}: Reset")
             self.client.must(m.Reset())
 
         def ready() -> m.ControllerStatus | None:
@@ -111,13 +113,6 @@ class TestRunner:
             raise TimeoutError(f"timed out after {timeout_s:g} s waiting for the controller "
                                f"to be ready (runtime RUN, I/O OP): {self._state_text()}"
                                ) from None
-
-    def _current(self) -> m.ControllerStatus:
-        st = self.follower.status
-        if st is None:
-            st = self.follower.wait_for(lambda: self.follower.status, self.stall_s,
-                                        "a controller status")
-        return st
 
     def _state_text(self) -> str:
         st = self.follower.status
