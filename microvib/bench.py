@@ -17,6 +17,7 @@ SUITES: dict[str, str] = {
     "plant": "microvib.plant_sim.bench",
     "daq": "microvib.daq.bench",
     "controller": "microvib.controller.bench",
+    "task": "microvib.bench_task",
     "ident": "microvib.bench_ident",
     "ui": "microvib.master_ui.bench",
     "transport": "microvib.bench_transport",

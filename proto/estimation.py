@@ -36,7 +36,6 @@ is itself of the order of the error (an off-axis residual).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from fractions import Fraction
 from functools import lru_cache
 
 import numpy as np
@@ -51,9 +50,12 @@ def quantised_hz(freqs_hz: np.ndarray | list[float] | tuple[float, ...]) -> np.n
 
 
 def phase_at(freq_hz: float, k: int, fs: int) -> float:
-    """2 pi f k / fs reduced modulo 2 pi, exactly for f on the micro-hertz grid, rad."""
-    cycles = Fraction(round(freq_hz * UHZ), UHZ) * k / fs
-    return 2.0 * np.pi * float(cycles - (cycles.numerator // cycles.denominator))
+    """2 pi f k / fs reduced modulo 2 pi, exactly for f on the micro-hertz grid, rad.
+
+    The fractional cycles (f_uHz k mod uHz fs) / (uHz fs) in integers (Python's int
+    division rounds correctly: the same float as the exact rational's)."""
+    period = UHZ * fs
+    return 2.0 * np.pi * ((round(freq_hz * UHZ) * int(k)) % period / period)
 
 
 def anchors(freqs_hz: np.ndarray, k: int, fs: int) -> np.ndarray:
@@ -80,16 +82,41 @@ def taper_weights(n_ticks: int, taper: str) -> np.ndarray:
     raise ValueError(f"taper {taper!r}: expected one of {', '.join(TAPERS)}")
 
 
-def design(freqs_hz: np.ndarray, n_ticks: int, fs: int) -> np.ndarray:
-    """(N, 2L + 2) columns cos(w_l n), -sin(w_l n) per line, then 1 and u_n."""
-    n = np.arange(n_ticks)
+def design(freqs_hz: np.ndarray, n_ticks: int, fs: int, rows: slice | None = None
+           ) -> np.ndarray:
+    """(N, 2L + 2) columns cos(w_l n), -sin(w_l n) per line, then 1 and u_n; `rows` the
+    part [start, stop) of them only."""
+    n = np.arange(n_ticks)[rows] if rows is not None else np.arange(n_ticks)
     theta = np.outer(n, 2.0 * np.pi * np.asarray(freqs_hz, float) / fs)  # (N, L)
-    a = np.empty((n_ticks, 2 * theta.shape[1] + 2))
+    a = np.empty((len(n), 2 * theta.shape[1] + 2))
     a[:, 0:-2:2] = np.cos(theta)
     a[:, 1:-2:2] = -np.sin(theta)
     a[:, -2] = 1.0
     a[:, -1] = (n - (n_ticks - 1) / 2.0) / n_ticks
     return a
+
+
+GRAM_CHUNK_TICKS = 65_536  # longer windows: their Gram matrices summed in parts
+
+
+def _grams(freqs_hz: np.ndarray, n_ticks: int, fs: int, w: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """(G, G2) = (A^T W A, A^T W^2 A) for weights w (N,). A long window's (a 3000 s dwell
+    is 15 M ticks: its design matrix alone would take 8 GB at 32 lines) is summed in
+    parts of GRAM_CHUNK_TICKS rows, in bounded memory."""
+    if n_ticks <= GRAM_CHUNK_TICKS:
+        a = design(freqs_hz, n_ticks, fs)
+        aw = a * w[:, None]
+        return a.T @ aw, aw.T @ aw
+    p = 2 * len(freqs_hz) + 2
+    g, g2 = np.zeros((p, p)), np.zeros((p, p))
+    for start in range(0, n_ticks, GRAM_CHUNK_TICKS):
+        rows = slice(start, min(start + GRAM_CHUNK_TICKS, n_ticks))
+        a = design(freqs_hz, n_ticks, fs, rows)
+        aw = a * w[rows, None]
+        g += a.T @ aw
+        g2 += aw.T @ aw
+    return g, g2
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,13 +138,10 @@ class FitBasis:
 
 def _basis(freqs_hz: np.ndarray, n_ticks: int, fs: int, taper: str,
            present: np.ndarray | None) -> FitBasis:
-    a = design(freqs_hz, n_ticks, fs)
     w = taper_weights(n_ticks, taper)
     if present is not None:
         w = w * present
-    aw = a * w[:, None]
-    g = a.T @ aw
-    g2 = aw.T @ aw
+    g, g2 = _grams(freqs_hz, n_ticks, fs, w)
     # pinv: a window too short to separate two lines gives a singular G; the affected
     # lines then come out with a huge stated uncertainty instead of an exception
     g_inv = np.linalg.pinv(g, rcond=1e-12, hermitian=True)

@@ -144,3 +144,33 @@ def test_secant_update_learns_the_rig_along_a_step():
     assert np.abs(a2 - target).max() < 0.5 * np.abs(a1 - target).max()
     same = secant_update(wrong, inv_wrong, f1 - f0, a1 - a0, np.full(1, 1e9))
     np.testing.assert_array_equal(same[0], wrong)  # a step lost in the noise teaches nothing
+
+
+def test_the_monitors_verdict_is_evaluates_worst_status_and_text() -> None:
+    """drive.verdict (vectorised, for monitor windows) says what drive.evaluate says:
+    the same worst status and text, on random lines with errors, residuals, NaNs and
+    uncertainties across the bands."""
+    from microvib.controller.core.drive import Bands, evaluate, verdict
+
+    rng = np.random.default_rng(7)
+    seen = set()
+    for case in range(400):
+        n = int(rng.integers(1, 9))
+        freqs = np.round(rng.uniform(5, 300, n), 3)
+        targets = np.where(rng.random((n, 6)) < 0.5, 0.0, rng.uniform(0.01, 1, (n, 6))) \
+            * np.exp(1j * rng.uniform(0, 6.3, (n, 6)))
+        if case % 7 == 0:
+            targets[:] = 0.0
+            targets[0, int(rng.integers(6))] = 0.3
+        measured = targets * (1 + rng.normal(0, 10 ** rng.uniform(-3, 0), (n, 6))) \
+            + rng.normal(0, 10 ** rng.uniform(-4, -1), (n, 6))
+        u = np.abs(rng.normal(0, 10 ** rng.uniform(-4, -1), (n, 6)))
+        if case % 11 == 0:
+            measured[int(rng.integers(n)), int(rng.integers(6))] = np.nan
+        if case % 13 == 0:
+            u[int(rng.integers(n)), int(rng.integers(6))] = np.inf
+        bands = Bands(float(rng.uniform(1, 10)), float(rng.uniform(10, 40)), 0.15)
+        ev = evaluate(freqs, targets, measured, u, bands)
+        assert verdict(freqs, targets, measured, u, bands) == (ev.worst, ev.worst_text)
+        seen.add(ev.worst)
+    assert seen == {"pass", "uncertain", "alarm", "abort"}

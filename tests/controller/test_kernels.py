@@ -134,3 +134,18 @@ def test_harmonics_fitted_beside_the_lines_keep_them_out():
     both = est.fit_lines(sig, k0, np.concatenate([freqs, nuisance]), FS, "hann")
     assert abs(plain.phasors[1, 2]) > 1e-4  # the harmonic read as an off-axis residual
     assert abs(both.phasors[1, 2]) < 1e-9
+
+
+def test_a_long_windows_gram_is_summed_in_parts_to_the_same_matrix() -> None:
+    """A 3000 s dwell's result window is 15 M ticks: its Gram matrix is summed in parts
+    (bounded memory), and agrees with the one-piece product to rounding."""
+    from microvib.proto import estimation as est
+
+    freqs = np.array([7.4535, 33.0, 120.1234])
+    n = est.GRAM_CHUNK_TICKS * 3 + 1234
+    w = est.taper_weights(n, "hann")
+    g, g2 = est._grams(freqs, n, 5000, w)
+    a = est.design(freqs, n, 5000)
+    aw = a * w[:, None]
+    np.testing.assert_allclose(g, a.T @ aw, rtol=0, atol=1e-12 * np.abs(g).max())
+    np.testing.assert_allclose(g2, aw.T @ aw, rtol=0, atol=1e-12 * np.abs(g2).max())

@@ -65,6 +65,9 @@ class CountingPlc:
     def take_outbox(self) -> list[Any]:
         return []
 
+    def take_basis_requests(self) -> list[Any]:
+        return []
+
 
 class EchoPlant:
     """TaskOutput that turns each drive block straight into an accel6 block (optionally

@@ -134,6 +134,37 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
     return LineEval(results, worst, max_err, max_off, worst_text)
 
 
+def verdict(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
+            uncertainty: np.ndarray, bands: Bands) -> tuple[str, str]:
+    """`evaluate`'s worst status and its text, without the LineResults: what a monitor
+    window needs, vectorised (at 32 lines `evaluate` takes ~1.4 ms, too long for a 1 ms
+    task's block)."""
+    amp_t = np.abs(targets_si)
+    refs = references(targets_si, bands.ref_radius_m)
+    targeted = amp_t > 0
+    actual = np.abs(measured)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        err = np.where(targeted, 100.0 * (actual - amp_t) / np.where(targeted, amp_t, 1.0),
+                       0.0)
+        off = np.where(~targeted & (refs > 0), 100.0 * actual / np.where(refs > 0, refs, 1.0),
+                       0.0)
+        dev = np.where(targeted, np.abs(err), off)
+        u_pct = np.where(refs > 0, 100.0 * uncertainty / np.where(refs > 0, refs, 1.0), 0.0)
+    u = np.where(np.isfinite(u_pct), u_pct, np.inf)
+    lo, hi = dev - COVERAGE_FAIL * u, dev + COVERAGE_K * u
+    rank = np.where(lo > bands.abort_pct, 3, np.where(lo > bands.alarm_pct, 2,
+                                                      np.where(hi <= bands.alarm_pct, 0, 1)))
+    rank = np.where(np.isfinite(dev), rank, 3)
+    first = int(np.argmax(rank))  # row-major: the first line and axis at the worst
+    i, a = divmod(first, 6)
+    if rank[i, a] == 0:
+        return "pass", ""
+    kind = "error" if targeted[i, a] else "off-axis residual"
+    text = (f"line {float(freqs_hz[i]):g} Hz axis {AXES[a]}: {kind} {float(dev[i, a]):.2f} % "
+            f"(u {float(u_pct[i, a]):.2g} %)")
+    return STATUSES[int(rank[i, a])], text
+
+
 def references(targets_si: np.ndarray, ref_radius_m: float) -> np.ndarray:
     """(L, 6) each axis's reference amplitude: its target, or for a zero-target axis the
     off-axis reference of its line (SI)."""

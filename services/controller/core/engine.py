@@ -15,6 +15,7 @@ carries a label and an optional sequencer state that the PLC applies when it beg
 
 from __future__ import annotations
 
+import heapq
 from collections import deque
 from collections.abc import Generator
 from dataclasses import dataclass, field
@@ -161,7 +162,15 @@ class Engine:
         self._waiting: Wait | None = None
         self.schedule: deque[tuple[int, Segment]] = deque()
         self.schedule_end = 0
-        self.windows: list[Measurement] = []
+        # Windows not begun yet, by first tick (a heap), and the open ones: a feedback
+        # block looks at the open windows only, so its cost does not grow with the dwell.
+        self._pending: list[tuple[int, int, Measurement]] = []
+        self._open: list[tuple[int, Measurement]] = []
+        self._n_windows = 0  # windows scheduled so far: their order of completion
+        # Fit bases (proto.estimation.fit_basis) the scheduled windows will need, for the
+        # shell to compute ahead, off the task's blocks: (freqs Hz, ticks, taper) each.
+        self.basis_requests: list[tuple[np.ndarray, int, str]] = []
+        self._requested: set[tuple[tuple[int, ...], int, str]] = set()
         self.finished = False
         self.result: Any = None
         self.current: Segment | None = None
@@ -179,7 +188,8 @@ class Engine:
             self.plan.close()
         self.plan, self._waiting = None, None
         self.schedule.clear()
-        self.windows.clear()
+        self._pending.clear()
+        self._open.clear()
         c_now = self.synth.coeffs_at(k_now)
         self.synth = _Synth(self.synth.f_uhz, self.synth.freqs_hz, c_now,
                             np.zeros_like(c_now), k_now, ramp_ticks)
@@ -213,8 +223,29 @@ class Engine:
         self.schedule_end = k_start + max(seg.hold, seg.blend)
         handles = [Measurement(k_start + w.offset, k_start + w.offset + w.ticks, w.freqs_hz,
                                w.tag, w.taper, w.nuisance_hz) for w in seg.windows]
-        self.windows.extend(handles)
+        for h in handles:
+            heapq.heappush(self._pending, (h.ka, self._n_windows, h))
+            self._n_windows += 1
+            key = (tuple(int(v) for v in h.f_uhz), h.kb - h.ka, h.taper)
+            if key not in self._requested:
+                if len(self._requested) > 512:  # the fits' cache holds fewer anyway
+                    self._requested.clear()
+                self._requested.add(key)
+                self.basis_requests.append((h.f_uhz / K.UHZ, h.kb - h.ka, h.taper))
         return handles
+
+    @property
+    def windows(self) -> list[Measurement]:
+        """Every window scheduled and not complete, in the order scheduled."""
+        return [w for _, w in sorted([*self._open, *((n, w) for _, n, w in self._pending)],
+                                     key=lambda e: e[0])]
+
+    def _opening(self, end: int) -> list[tuple[int, Measurement]]:
+        """The open windows once those starting before tick `end` are opened."""
+        while self._pending and self._pending[0][0] < end:
+            _, n, w = heapq.heappop(self._pending)
+            self._open.append((n, w))
+        return self._open
 
     # --- synthesis -----------------------------------------------------------------------
     def _begin(self, k_start: int, seg: Segment) -> None:
@@ -256,8 +287,8 @@ class Engine:
     def feed(self, k0: int, accel: np.ndarray) -> list[Measurement]:
         """Accumulate a feedback block into the open windows; the ones it completed."""
         end = k0 + accel.shape[0]
-        for w in self.windows:
-            if w.ka < end and w.kb > k0:
+        for _, w in self._opening(end):
+            if w.kb > k0:
                 w.n += K.lsq_block(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz,
                                    w.taper == "hann", w.proj, w.moments, self._z, self._rot)
         return self._complete(end)
@@ -265,15 +296,17 @@ class Engine:
     def missing(self, k0: int, n_ticks: int) -> list[Measurement]:
         """A feedback block that never came: windows over it lose those ticks."""
         end = k0 + n_ticks
-        for w in self.windows:
-            if w.ka < end and w.kb > k0:
+        for _, w in self._opening(end):
+            if w.kb > k0:
                 w.missing.append((k0, n_ticks))
         return self._complete(end)
 
     def _complete(self, end: int) -> list[Measurement]:
-        done = [w for w in self.windows if w.kb <= end]
-        if done:
-            self.windows = [w for w in self.windows if w.kb > end]
-            for w in done:
-                w.finish(self.fs)
-        return done
+        done = [(n, w) for n, w in self._open if w.kb <= end]
+        if not done:
+            return []
+        self._open = [(n, w) for n, w in self._open if w.kb > end]
+        done.sort(key=lambda e: e[0])
+        for _, w in done:
+            w.finish(self.fs)
+        return [w for _, w in done]

@@ -194,14 +194,26 @@ def _result_ticks(cfg: RunConfig) -> int:
     return max(1, round(cfg.dwell_ticks / cfg.window_ticks)) * cfg.window_ticks
 
 
+DWELL_CHUNK_WINDOWS = 16  # monitor windows per dwell segment
+
+
 def _dwell(cfg: RunConfig, f: np.ndarray) -> Plan:
-    """Monitor windows over the dwell and one joint fit over all of it (the result)."""
+    """Monitor windows over the dwell and one joint fit over all of it (the result).
+
+    The dwell goes out in segments of DWELL_CHUNK_WINDOWS monitor windows with the same
+    forces (the synthesis runs on unbroken), which the engine pulls one by one as the
+    timeline reaches them: a long dwell's windows are not all made in one block."""
     w = cfg.window_ticks
     n_win = _result_ticks(cfg) // w
-    seg = _seg(cfg, f, 0, n_win * w, "dwell", n_win=n_win, progress=0.5)
-    seg.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result", cfg.taper,
-                              cfg.nuisance_hz))
-    hs = yield seg
+    chunks = [min(DWELL_CHUNK_WINDOWS, n_win - i) for i in range(0, n_win, DWELL_CHUNK_WINDOWS)]
+    first = _seg(cfg, f, 0, chunks[0] * w, "dwell", n_win=chunks[0], progress=0.5)
+    first.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result", cfg.taper,
+                                cfg.nuisance_hz))
+    hs = yield first
+    done = chunks[0]
+    for n in chunks[1:]:
+        yield _seg(cfg, f, 0, n * w, "dwell", n_win=n, progress=0.5 + 0.4 * done / n_win)
+        done += n
     yield _seg(cfg, np.zeros_like(f), cfg.ramp_ticks, cfg.ramp_ticks, "ramp down",
                state=Seq.RAMP_DOWN, progress=0.9)
     (h,) = yield Wait(hs[-1:])

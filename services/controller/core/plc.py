@@ -14,12 +14,13 @@ Shell faults and the emergency stop do the same and latch FAULT until Reset.
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 
 import numpy as np
 
 from microvib.controller.core import kernels as K
 from microvib.controller.core.commands import CommandsMixin
-from microvib.controller.core.engine import Engine
+from microvib.controller.core.engine import Engine, Measurement
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.line_test import DriveRefused
 from microvib.controller.core.run_records import (
@@ -28,6 +29,7 @@ from microvib.controller.core.run_records import (
     evaluate_run,
     results_msg,
     run_uid,
+    run_verdict,
     start_doc,
     stop_doc,
     total_uncertainty,
@@ -71,6 +73,7 @@ class Plc(CommandsMixin):
         self.fs = int(tick_rate_hz)
         self.runtime, self.io, self.seq = Runtime.CONFIG, Io.INIT, Seq.IDLE
         self.engine = Engine(self.fs)
+        self._to_judge: deque[tuple[Run, Measurement]] = deque()  # monitor windows
         self.info: PlantInfo | None = None
         self.jacobian = np.eye(6)
         self.cal_budget: CalibrationBudget | None = None
@@ -186,6 +189,7 @@ class Plc(CommandsMixin):
         """Leg forces (B, 6) N for ticks [k0, k0 + B) into out; zeros unless IO is OP."""
         self.counters["blocks_out"] += 1
         self.k_next = k0
+        self._judge_one(k0)
         if self.io == Io.PREOP:
             self._io_to(Io.SAFEOP, k0, "process data running")
         self._watchdog(k0)
@@ -269,18 +273,27 @@ class Plc(CommandsMixin):
         run = self.run
         if run is None or run.kind != "test" or self.pending is not None:
             return
-        for w in windows:
-            if w.tag != "monitor" or w.n == 0:
-                continue
-            u = total_uncertainty(w.u_noise, w.phasors, self.cal_budget)
-            ev = evaluate_run(run, w.phasors, u, self.settings, (w.ka, w.kb), self.fs, w.taper)
-            if ev.worst == "abort":
-                self._abort(f"abort band: {ev.worst_text}", Seq.ABORTED, "abort", k)
-                return
-            if ev.worst == "alarm" and ev.worst_text not in run.alarmed:
-                run.alarmed.add(ev.worst_text)
-                self.counters["alarms"] += 1
-                self._event(k, "alarm", f"alarm band: {ev.worst_text}", "warning")
+        # Judged against the bands in the next blocks, one window each: the fit above and
+        # the judgement of a 32-line window together would overrun a 1 ms block.
+        self._to_judge.extend((run, w) for w in windows if w.tag == "monitor" and w.n)
+
+    def _judge_one(self, k: int) -> None:
+        """One completed monitor window against the alarm and abort bands."""
+        if not self._to_judge:
+            return
+        run, w = self._to_judge.popleft()
+        if run is not self.run or self.pending is not None:
+            self._to_judge.clear()  # that run has ended, or is ending
+            return
+        u = total_uncertainty(w.u_noise, w.phasors, self.cal_budget)
+        worst, text = run_verdict(run, w.phasors, u, self.settings)
+        if worst == "abort":
+            self._abort(f"abort band: {text}", Seq.ABORTED, "abort", k)
+            self._to_judge.clear()
+        elif worst == "alarm" and text not in run.alarmed:
+            run.alarmed.add(text)
+            self.counters["alarms"] += 1
+            self._event(k, "alarm", f"alarm band: {text}", "warning")
 
     def fault(self, cause: str, k: int) -> None:
         """A shell-detected fault (plant or DAQ lost, ...): ramp down, FAULT latched."""
@@ -391,4 +404,10 @@ class Plc(CommandsMixin):
 
     def take_outbox(self) -> list:
         out, self.outbox = self.outbox, []
+        return out
+
+    def take_basis_requests(self) -> list[tuple[np.ndarray, int, str]]:
+        """Fit bases the scheduled windows will need (freqs Hz, ticks, taper): the shell
+        computes them ahead, off the task's blocks (a 32-line basis takes ~50 ms)."""
+        out, self.engine.basis_requests = self.engine.basis_requests, []
         return out

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from microvib.controller.core.drive import Bands, LineEval, evaluate, worst_status
+from microvib.controller.core.drive import Bands, LineEval, evaluate, verdict, worst_status
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.settings import PlcSettings
 from microvib.proto import estimation as est
@@ -84,6 +84,15 @@ def evaluate_run(run: Run, measured: np.ndarray, uncertainty: np.ndarray,
     bands = Bands(spec.alarm_pct, spec.abort_pct, settings.offaxis_ref_radius_m)
     return evaluate(run.freqs_hz, run.targets, measured, uncertainty, bands,
                     (span[1] - span[0]) / fs, span[0], taper)
+
+
+def run_verdict(run: Run, measured: np.ndarray, uncertainty: np.ndarray,
+                settings: PlcSettings) -> tuple[str, str]:
+    """The worst line status of one estimate and its text (`evaluate_run`'s, cheaply)."""
+    spec = run.spec
+    assert spec is not None and run.targets is not None
+    bands = Bands(spec.alarm_pct, spec.abort_pct, settings.offaxis_ref_radius_m)
+    return verdict(run.freqs_hz, run.targets, measured, uncertainty, bands)
 
 
 def results_msg(run: Run, ev: LineEval, k: int, iteration: int, final: bool,

@@ -25,6 +25,7 @@ import numpy as np
 from microvib.controller.core.feedback import FeedbackLedger, Take
 from microvib.controller.core.plc import PlcSnapshot
 from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
+from microvib.controller.shell.prefetch import BasisPrefetcher
 from microvib.proto import messages as m
 from microvib.proto.states import ACTIVE, Io, Presence, Seq
 
@@ -45,6 +46,7 @@ class PlcCore(Protocol):
     def drive(self, k0: int, out: np.ndarray) -> None: ...
     def snapshot(self) -> PlcSnapshot: ...
     def take_outbox(self) -> list[Any]: ...
+    def take_basis_requests(self) -> list[tuple[np.ndarray, int, str]]: ...
 
 
 class TaskOutput(Protocol):
@@ -125,6 +127,7 @@ class Task:
         self.epoch = cfg.epoch          # drive blocks' epoch: new with each I/O bring-up
         self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats, cfg.slip_s)
         self._was_active = False
+        self._bases = BasisPrefetcher()
 
     @property
     def k(self) -> int:
@@ -132,6 +135,7 @@ class Task:
 
     def stop(self) -> None:
         self._stop.set()
+        self._bases.stop()
         with self.inbox.wake:
             self.inbox.wake.notify()
 
@@ -199,6 +203,7 @@ class Task:
     def _write(self) -> None:
         if self.cfg.collect_between_runs:
             self._collect_at_rest()
+        self._bases.put(self.plc.take_basis_requests())
         k0 = self.k
         self.out.drive(m.DriveBlock.of(seq=self.n, epoch=self.epoch, k0=k0,
                                        force_n=self._force,
