@@ -22,6 +22,7 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -53,6 +54,9 @@ class RealtimeSettings(BaseModel):
     timer_slack_ns: Annotated[int, Field(ge=1, le=50_000_000)] = 1
     # CPUs the process may run on (empty: all)
     cpus: list[Annotated[int, Field(ge=0, le=4095)]] = []
+    # how long a Python thread may hold the interpreter before another that waits gets it,
+    # s (CPython's default 5 ms is five of the controller's 1 ms blocks)
+    gil_switch_s: Annotated[float, Field(ge=1e-5, le=0.1)] = 5e-4
 
 
 @dataclass
@@ -65,6 +69,7 @@ class RealtimeReport:
     memory_locked: bool = False
     timer_slack_ns: int = 0
     cpus: list[int] = field(default_factory=list)
+    gil_switch_s: float = 0.0
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -77,7 +82,8 @@ class RealtimeReport:
             return f"{self.role}: normal scheduling ({why})"
         return (f"{self.role}: SCHED_{self.policy.upper()} priority {self.priority}, memory "
                 f"{'locked' if self.memory_locked else 'not locked'}, timer slack "
-                f"{self.timer_slack_ns} ns" + (f", CPUs {self.cpus}" if self.cpus else "")
+                f"{self.timer_slack_ns} ns, GIL switch {1e6 * self.gil_switch_s:.0f} us"
+                + (f", CPUs {self.cpus}" if self.cpus else "")
                 + (f" ({'; '.join(self.warnings)})" if self.warnings else ""))
 
 
@@ -150,6 +156,8 @@ def apply(settings: RealtimeSettings, role: str) -> RealtimeReport:
         report.timer_slack_ns = settings.timer_slack_ns
     else:
         report.warnings.append("timer slack unchanged (prctl refused)")
+    sys.setswitchinterval(settings.gil_switch_s)
+    report.gil_switch_s = settings.gil_switch_s
     if settings.lock_memory:
         why = lock_memory()
         report.memory_locked = not why

@@ -44,9 +44,12 @@ def test_apply_sets_fifo_on_the_calling_thread_only() -> None:
         seen["report"] = report
         rt.set_normal()
 
+    interval = sys.getswitchinterval()
     t = threading.Thread(target=body)
     t.start()
     t.join(5)
+    assert sys.getswitchinterval() == pytest.approx(5e-4)  # the GIL handed over sooner
+    sys.setswitchinterval(interval)
     assert seen["policy"] == os.SCHED_FIFO and seen["priority"] == rt.ROLE_PRIORITY["daq"]
     assert seen["report"].timer_slack_ns == 1  # type: ignore[attr-defined]
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the test's own thread untouched

@@ -10,6 +10,7 @@ correct, only late.
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
 
@@ -17,6 +18,7 @@ import numpy as np
 
 from microvib.proto import estimation as est
 from microvib.proto import messages as m
+from microvib.proto import realtime as rt
 
 Request = tuple[np.ndarray, int, str]  # fitted freqs Hz, window ticks, taper
 
@@ -37,6 +39,10 @@ class BasisPrefetcher:
         self._queue.put(None)
 
     def _run(self) -> None:
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            # below every block process (a long window's basis takes seconds of CPU), above
+            # the host's ordinary work (or the basis would not be ready beside CPU hogs)
+            rt.set_fifo(1)
         while (request := self._queue.get()) is not None:
             freqs_hz, n_ticks, taper = request
             est.fit_basis(freqs_hz, n_ticks, self.fs, taper)
