@@ -41,7 +41,7 @@ TOPICS = {
     "controller/status": (m.ControllerStatus, "controller", ("ui",)),
     "controller/events": (m.Event, "controller", ("daq*", "ui")),
     "plant/events": (m.Event, "plant", ("daq*", "ui")),
-    "daq/events": (m.Event, "daq", ("daq*", "ui")),
+    "daq/events": (m.Event, "daq", ("daq*", "ui", "controller")),
     "plant/status": (m.PlantStatus, "plant", ("ui",)),
     "daq/status": (m.DaqStatus, "daq", ("ui",)),
     "daq/lines": (m.LinesMsg, "daq", ("ui",)),
