@@ -195,7 +195,8 @@ def _radial_variance(cov: np.ndarray, rel: np.ndarray) -> np.ndarray:
         ca, sa = rel.real / mag, rel.imag / mag
     radial = caa[:, None] * ca**2 + cbb[:, None] * sa**2 + 2 * cab[:, None] * ca * sa
     mean = 0.5 * (caa + cbb)[:, None] * np.ones_like(mag)
-    return np.where(mag > 0, radial, mean)
+    result: np.ndarray = np.where(mag > 0, radial, mean)
+    return result
 
 
 @lru_cache(maxsize=32)
@@ -281,7 +282,8 @@ class CalibrationBudget:
         radial = np.einsum("lik,ik->li", proj**2, w2)
         with np.errstate(invalid="ignore", divide="ignore"):
             blend = np.where(mag > 0, np.minimum(1.0, full / mag**2), 1.0)
-        return np.sqrt(np.maximum(radial + blend * (full - radial), 0.0))
+        result: np.ndarray = np.sqrt(np.maximum(radial + blend * (full - radial), 0.0))
+        return result
 
 
 def _perpendiculars(direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -316,7 +318,8 @@ def noise_weights(noise_density_m_s2_rthz: np.ndarray) -> np.ndarray:
     nd = np.asarray(noise_density_m_s2_rthz, float)
     if len(nd) and np.all(nd > 0):
         w = 1.0 / nd**2
-        return w / w.mean()
+        result: np.ndarray = w / w.mean()
+        return result
     return np.ones(len(nd))
 
 
@@ -327,4 +330,5 @@ def reduction_matrix(position_m: np.ndarray, direction: np.ndarray,
     sw = np.sqrt(weights)
     u, s, vt = np.linalg.svd(geometry_matrix(position_m, direction) * sw[:, None],
                              full_matrices=False)
-    return (vt.T / s) @ u.T * sw[None, :]
+    result: np.ndarray = (vt.T / s) @ u.T * sw[None, :]
+    return result

@@ -183,7 +183,8 @@ class TestSpec(_Frozen):
         """Target phasors, SI (m/s^2, rad/s^2), complex (L, 6): amp * exp(j phase)."""
         amp = np.array([ln.targets_operator() for ln in self.lines]) * AXIS_SCALE
         ph = np.array([ln.phases_rad() for ln in self.lines])
-        return amp * np.exp(1j * ph)
+        result: np.ndarray = amp * np.exp(1j * ph)
+        return result
 
 
 def _error_from_validation(exc: ValidationError) -> SpecError:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 AMS_TCP_PORT = 48898
 PLC_PORT = 851  # the TwinCAT 3 PLC runtime's first ADS port
@@ -194,7 +195,7 @@ class AddNoteReq:
     cycle_100ns: int
 
 
-def _fixed(st: struct.Struct, data: bytes, what: str) -> tuple:
+def _fixed(st: struct.Struct, data: bytes, what: str) -> tuple[Any, ...]:
     if len(data) < st.size:
         raise PayloadError(f"{what}: {len(data)} bytes, needs {st.size}")
     return st.unpack_from(data)

@@ -69,7 +69,7 @@ class Device:
             return int(ams.AdsState.CONFIG)
         if not self.alive(now_s):
             return int(ams.AdsState.STOP)
-        return int(self.table.get("GVL_State.nAdsState"))  # type: ignore[call-overload]
+        return self.table.get_int("GVL_State.nAdsState")
 
 
 @dataclass
@@ -126,6 +126,7 @@ class Session:
     def complete(self, p: Pending, reply: m.CmdReply | None, error: str = "") -> bytes:
         """The answer to a Pending edge once the controller replied (None: it did not)."""
         table = self.device.table
+        code: int
         if reply is None:
             code = Err.TIMEOUT if not error else Err.NOT_READY
             why = error or "the controller did not answer"
@@ -317,6 +318,7 @@ class Session:
             return Err.INVALID_SIZE, b""
         results, values, pos = [], [], 16 * n
         for group, offset, rlen, wlen in heads:
+            err: int
             if group in (SUM_READ, SUM_WRITE, SUM_READWRITE):
                 err, value = Err.INVALID_GRP, b""
             else:

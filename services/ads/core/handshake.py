@@ -34,19 +34,19 @@ class InputError(ValueError):
 def spec_from_fields(table: SymbolTable) -> TestSpec:
     """The test written as GVL_Cmd fields; InputError naming the bad one."""
     g = table.get
-    n = int(g("GVL_Cmd.nLines"))  # type: ignore[call-overload]
+    n = table.get_int("GVL_Cmd.nLines")
     if not 1 <= n <= MAX_LINES:
         raise InputError(f"GVL_Cmd.nLines: {n}, allowed 1..{MAX_LINES}")
-    freqs = g("GVL_Cmd.aFreq_Hz")
-    targets = g("GVL_Cmd.aTarget")
-    lines = [{"freq_hz": freqs[i],  # type: ignore[index]
-              **{f: targets[i * 6 + j] for j, f in enumerate(TARGET_FIELDS)}}  # type: ignore[index]
+    freqs = table.get_numbers("GVL_Cmd.aFreq_Hz")
+    targets = table.get_numbers("GVL_Cmd.aTarget")
+    lines = [{"freq_hz": freqs[i],
+              **{f: targets[i * 6 + j] for j, f in enumerate(TARGET_FIELDS)}}
              for i in range(n)]
     data: dict[str, Any] = {"name": g("GVL_Cmd.sName") or "ads-test", "lines": lines}
     for sym, key in (("fRamp_s", "ramp_s"), ("fSettle_s", "settle_s"),
                      ("fDwell_s", "dwell_s"), ("fAlarm_pct", "alarm_pct"),
                      ("fAbort_pct", "abort_pct")):
-        value = float(g(f"GVL_Cmd.{sym}"))  # type: ignore[arg-type]
+        value = table.get_float(f"GVL_Cmd.{sym}")
         if value != 0.0:
             data[key] = value
     try:
@@ -64,7 +64,7 @@ def spec_for_load(table: SymbolTable, presets: PresetLoader) -> TestSpec:
         rows = presets(name)
     except (SpecError, OSError) as exc:
         raise InputError(f"GVL_Cmd.sPreset {name!r}: {exc}") from None
-    row = max(1, int(table.get("GVL_Cmd.nPresetRow")))  # type: ignore[call-overload]
+    row = max(1, table.get_int("GVL_Cmd.nPresetRow"))
     if row > len(rows):
         raise InputError(f"GVL_Cmd.nPresetRow {row}: {name} has {len(rows)} row(s)")
     return rows[row - 1]
@@ -84,7 +84,7 @@ def command_for(bit: str, table: SymbolTable, loaded: TestSpec | None,
                 raise InputError(f"GVL_Cmd.sIdentMethod {method!r}: stepped or multisine")
             return m.Identify(schema=S, method=method), None  # type: ignore[arg-type]
         case "bStart":
-            n = int(table.get("GVL_Cmd.nIterations"))  # type: ignore[call-overload]
+            n = table.get_int("GVL_Cmd.nIterations")
             if n > 20:
                 raise InputError(f"GVL_Cmd.nIterations {n}: -1 (the test's) or 0..20")
             return m.Start(schema=S, iterations=None if n < 0 else n), None
@@ -108,7 +108,7 @@ def record(table: SymbolTable, bit: str, code: int, error: str, reply: m.CmdRepl
     table.set("GVL_Cmd.sLastCmd", bit)
     table.set("GVL_Cmd.nLastCmdResult", int(code))
     table.set("GVL_Cmd.sLastCmdError", error)
-    table.set("GVL_Cmd.nCmdCount", (int(table.get("GVL_Cmd.nCmdCount")) + 1) % 2**32)  # type: ignore[call-overload]
+    table.set("GVL_Cmd.nCmdCount", (table.get_int("GVL_Cmd.nCmdCount") + 1) % 2**32)
     uid = reply.data.get("run_uid") if reply is not None and reply.ok else None
     if isinstance(uid, str) and uid:
         table.set("GVL_Cmd.sRunUid", uid)

@@ -33,7 +33,7 @@ def apply_status(table: SymbolTable, st: m.ControllerStatus) -> None:
     s("GVL_State.bFault", seq == "FAULT")
     s("GVL_State.sFaultCause", st.fault_cause)
     s("GVL_State.bControllerAlive", True)
-    s("GVL_State.nStatusCount", (int(table.get("GVL_State.nStatusCount")) + 1) % 2**32)
+    s("GVL_State.nStatusCount", (table.get_int("GVL_State.nStatusCount") + 1) % 2**32)
     s("GVL_Task.nCycleCount", st.task.cycle_count % 2**32)
     s("GVL_Task.fLastExecTime_us", float(st.task.last_exec_us))
     s("GVL_Task.fMaxExecTime_us", float(st.task.max_exec_us))
@@ -50,7 +50,7 @@ def controller_lost(table: SymbolTable) -> None:
 def apply_event(table: SymbolTable, ev: m.Event) -> None:
     if ev.severity in ("warning", "error"):
         table.set("GVL_State.sAlarm", f"{ev.kind}: {ev.message}")
-        table.set("GVL_State.nAlarmCount", (int(table.get("GVL_State.nAlarmCount")) + 1) % 2**32)
+        table.set("GVL_State.nAlarmCount", (table.get_int("GVL_State.nAlarmCount") + 1) % 2**32)
 
 
 def apply_test(table: SymbolTable, spec: TestSpec) -> None:
@@ -96,7 +96,7 @@ def apply_results(table: SymbolTable, res: m.ResultsMsg) -> None:
         s(f"GVL_Result.{sym}", _grid(res.lines, freqs, field))
     s("GVL_Result.aStatus", [int(v) for v in _grid(res.lines, freqs, "status", -1)])
     # last: a client that waits for nCount to grow then reads a complete result
-    s("GVL_Result.nCount", (int(table.get("GVL_Result.nCount")) + 1) % 2**32)
+    s("GVL_Result.nCount", (table.get_int("GVL_Result.nCount") + 1) % 2**32)
 
 
 def apply_frf(table: SymbolTable, frf: m.FrfMsg) -> None:
@@ -110,11 +110,11 @@ def apply_frf(table: SymbolTable, frf: m.FrfMsg) -> None:
     table.set("GVL_Frf.aRe", re.tolist())
     table.set("GVL_Frf.aIm", im.tolist())
     table.set("GVL_Frf.aCond", cond.tolist())
-    table.set("GVL_Frf.nCount", (int(table.get("GVL_Frf.nCount")) + 1) % 2**32)
+    table.set("GVL_Frf.nCount", (table.get_int("GVL_Frf.nCount") + 1) % 2**32)
 
 
 def apply_drive(table: SymbolTable, block: m.DriveBlock) -> None:
     force = np.frombuffer(block.force_n, "<f8")
     if force.size >= 6:
         table.set("GVL_Io.aLegForce_N", force[-6:].tolist())
-    table.set("GVL_Io.nDriveBlocks", (int(table.get("GVL_Io.nDriveBlocks")) + 1) % 2**32)
+    table.set("GVL_Io.nDriveBlocks", (table.get_int("GVL_Io.nDriveBlocks") + 1) % 2**32)

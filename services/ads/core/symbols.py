@@ -78,7 +78,9 @@ class PlcType:
         code = SCALARS[self.scalar][0]
         if not self.dims:
             return struct.pack("<" + code, value)
-        items = list(value)[: self.count]  # type: ignore[call-overload]
+        if not isinstance(value, Iterable):
+            raise TypeError(f"{self.name}: {type(value).__name__} for an array")
+        items = list(value)[: self.count]
         items += [0] * (self.count - len(items))
         return struct.pack(f"<{self.count}{code}", *items)
 
@@ -167,6 +169,26 @@ class SymbolTable:
     def get(self, name: str) -> object:
         sym = self._by_name[name.lower()]
         return sym.type.decode(self.raw(sym))
+
+    def get_int(self, name: str) -> int:
+        """A numeric symbol's value as an int (BOOL, integer types; an LREAL truncated)."""
+        value = self.get(name)
+        if not isinstance(value, int | float):
+            raise TypeError(f"{name} is not a scalar number")
+        return int(value)
+
+    def get_float(self, name: str) -> float:
+        value = self.get(name)
+        if not isinstance(value, int | float):
+            raise TypeError(f"{name} is not a scalar number")
+        return float(value)
+
+    def get_numbers(self, name: str) -> list[float]:
+        """An array symbol's values (flattened)."""
+        value = self.get(name)
+        if not isinstance(value, list):
+            raise TypeError(f"{name} is not an array")
+        return value
 
     def set(self, name: str, value: object) -> None:
         sym = self._by_name[name.lower()]

@@ -71,7 +71,7 @@ class AdsServer:
         me = asyncio.current_task()
         notifier = asyncio.create_task(self._notify(session, writer))
         if me is not None:
-            self._tasks.add(me)  # type: ignore[arg-type]
+            self._tasks.add(me)
         self._writers.add(writer)
         try:
             await self._requests(session, reader, writer, peer)
@@ -82,7 +82,7 @@ class AdsServer:
             log.exception("connection from %s: internal error; closing it", peer[0])
         finally:
             notifier.cancel()
-            self._tasks.discard(me)  # type: ignore[arg-type]
+            self._tasks.discard(me)
             self._writers.discard(writer)
             writer.close()
             with contextlib.suppress(Exception):

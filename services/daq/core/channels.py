@@ -81,4 +81,5 @@ class ChannelTable:
 def volts_to_m_s2(volts: np.ndarray, table: ChannelTable,
                   out: np.ndarray | None = None) -> np.ndarray:
     """Calibrate raw channels: (B, C) V -> (B, C) m/s^2 along each sensing axis."""
-    return np.divide(volts, table.sensitivity_v_per_m_s2, out=out)
+    result: np.ndarray = np.divide(volts, table.sensitivity_v_per_m_s2, out=out)
+    return result

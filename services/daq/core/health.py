@@ -31,6 +31,7 @@ from microvib.daq.core.channels import ChannelTable
 FAULT_OK, FAULT_FLAT, FAULT_CLIPPED, FAULT_NONFINITE = 0, 1, 2, 3
 CAUSES = ("ok", "flat", "clipped", "non-finite")
 _RESTORED = -1
+Arr = np.ndarray  # the compiled kernels' arrays (numba types them from the call)
 
 
 class HealthSettings(BaseModel):
@@ -129,8 +130,9 @@ class ChannelHealth:
 
 
 @njit(cache=True)
-def _update_tick(volts, t, tol, clip_v, limits, ref, lo, hi, flat_run, clip_run,
-                 nonfinite, fault) -> tuple[int, int]:
+def _update_tick(volts: Arr, t: int, tol: Arr, clip_v: Arr, limits: Arr, ref: Arr, lo: Arr,
+                 hi: Arr, flat_run: Arr, clip_run: Arr, nonfinite: Arr, fault: Arr
+                 ) -> tuple[int, int]:
     """Advance every channel's runs by tick t; (live channels, channels needing a decision)."""
     flat_ticks, clip_ticks = limits[0], limits[1]
     n_live = 0
@@ -158,7 +160,8 @@ def _update_tick(volts, t, tol, clip_v, limits, ref, lo, hi, flat_run, clip_run,
 
 
 @njit(cache=True)
-def _predict_tick(volts, t, active, h, lo, hi, flat_run, nonfinite):
+def _predict_tick(volts: Arr, t: int, active: Arr, h: Arr, lo: Arr, hi: Arr, flat_run: Arr,
+                  nonfinite: Arr) -> None:
     """Track the range of the peer prediction of every channel that is not moving."""
     for c in range(volts.shape[1]):
         if flat_run[c] == 0 or nonfinite[c]:
@@ -171,7 +174,7 @@ def _predict_tick(volts, t, active, h, lo, hi, flat_run, nonfinite):
 
 
 @njit(cache=True)
-def _flat_score(c, n_live, critical, lo, hi, expect) -> float:
+def _flat_score(c: int, n_live: int, critical: Arr, lo: Arr, hi: Arr, expect: Arr) -> float:
     """> 0 when channel c, flat for long enough, should have moved (larger = surer)."""
     if critical[c]:
         return 0.5 if n_live > 0 else 0.0
@@ -180,8 +183,10 @@ def _flat_score(c, n_live, critical, lo, hi, expect) -> float:
 
 
 @njit(cache=True)
-def _scan(volts, k0, limits, tol, expect, clip_v, active, h, critical,
-          state_f, state_i, nonfinite, ev_tick, ev_code) -> int:
+def _scan(volts: Arr, k0: int, limits: Arr, tol: Arr, expect: Arr, clip_v: Arr, active: Arr,
+          h: Arr, critical: Arr, state_f: tuple[Arr, Arr, Arr],
+          state_i: tuple[Arr, Arr, Arr, Arr], nonfinite: Arr, ev_tick: Arr, ev_code: Arr
+          ) -> int:
     flat_ticks, clip_ticks, recover_ticks = limits[0], limits[1], limits[2]
     ref, lo, hi = state_f
     flat_run, clip_run, alive_run, fault = state_i

@@ -77,4 +77,5 @@ def line_sigma(matrix_m_s2: np.ndarray, noise_density_m_s2_rthz: np.ndarray,
     independent per channel. The axis noise density is sqrt(sum_j P_ij^2 n_j^2).
     """
     axis_density = np.sqrt((matrix_m_s2**2) @ (noise_density_m_s2_rthz**2))
-    return axis_density / np.sqrt(window_s)
+    result: np.ndarray = axis_density / np.sqrt(window_s)
+    return result

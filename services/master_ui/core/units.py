@@ -36,14 +36,17 @@ def unit_of(axis: str) -> str:
 
 def to_operator(axis: str, value_si: float) -> float:
     """An SI acceleration (m/s^2 or rad/s^2) in the axis's operator unit."""
-    return float(value_si) / SCALE_SI[axis_index(axis)]
+    result: float = float(value_si) / SCALE_SI[axis_index(axis)]
+    return result
 
 
 def from_operator(axis: str, value: float) -> float:
     """An operator-unit value (mg or mrad/s^2) in SI."""
-    return float(value) * SCALE_SI[axis_index(axis)]
+    result: float = float(value) * SCALE_SI[axis_index(axis)]
+    return result
 
 
 def accel6_to_operator(accel_si: np.ndarray) -> np.ndarray:
     """accel (n, 6) SI -> (n, 6) in mg (columns 0-2) and mrad/s^2 (columns 3-5)."""
-    return np.asarray(accel_si, dtype=float) / SCALE_SI
+    result: np.ndarray = np.asarray(accel_si, dtype=float) / SCALE_SI
+    return result

@@ -73,13 +73,15 @@ def frf_at(frf: FrfTable, freq_hz: float) -> np.ndarray | None:
         return None
     i = int(np.argmin(np.abs(f - freq_hz)))
     if abs(f[i] - freq_hz) <= REL_MATCH * max(freq_hz, 1.0):
-        return frf.h[i]
+        line: np.ndarray = frf.h[i]
+        return line
     if freq_hz < f.min() or freq_hz > f.max():
         return None
     hi = int(np.searchsorted(f, freq_hz))
     lo = hi - 1
     t = (freq_hz - f[lo]) / (f[hi] - f[lo])
-    return (1 - t) * frf.h[lo] + t * frf.h[hi]
+    between: np.ndarray = (1 - t) * frf.h[lo] + t * frf.h[hi]
+    return between
 
 
 def predicted_force(spec: TestSpec, frf: FrfTable) -> tuple[np.ndarray, list[int]]:

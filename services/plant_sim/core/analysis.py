@@ -59,7 +59,8 @@ def demodulate(signal: np.ndarray, freq_hz: float, start_tick: int,
     n = round(np.floor(n_avail / period) * period)
     k = np.arange(start_tick, start_tick + n)
     ref = np.exp(-2j * np.pi * freq_hz * k / TICK_RATE_HZ)
-    return 2.0 * (signal[start_tick:start_tick + n] * ref[:, None]).mean(axis=0)
+    result: np.ndarray = 2.0 * (signal[start_tick:start_tick + n] * ref[:, None]).mean(axis=0)
+    return result
 
 
 def harmonics(signal: np.ndarray, freq_hz: float, start_tick: int, orders: int = 4

@@ -109,7 +109,8 @@ def demodulate(x: np.ndarray, freq_hz: float, k0: int, tick_hz: float) -> np.nda
     k = np.arange(k0, k0 + n)
     window = 0.5 * (1.0 - np.cos(2.0 * np.pi * np.arange(n) / n))
     ref = window * np.exp(-1j * 2.0 * np.pi * freq_hz * k / tick_hz)
-    return 2.0 * (ref @ x) / window.sum()
+    result: np.ndarray = 2.0 * (ref @ x) / window.sum()
+    return result
 
 
 def run_line(
@@ -141,7 +142,8 @@ def judged_errors(target: np.ndarray, measured: np.ndarray) -> np.ndarray:
     for sl in (slice(0, 3), slice(3, 6)):
         largest = np.max(target[..., sl], axis=-1, keepdims=True)
         ref[..., sl] = np.where(target[..., sl] < 0.1 * largest, largest, target[..., sl])
-    return err / ref
+    result: np.ndarray = err / ref
+    return result
 
 
 @dataclass(frozen=True)

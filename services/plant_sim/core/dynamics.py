@@ -297,7 +297,8 @@ def mover_mass(p: PlantParams) -> np.ndarray:
     top, base = p.top_m, p.base_m
     u = (top - base) / np.linalg.norm(top - base, axis=1)[:, None]
     jac = np.hstack([u, np.cross(top, u)])
-    return jac.T @ (p.legp[:, 3:4] * jac)
+    result: np.ndarray = jac.T @ (p.legp[:, 3:4] * jac)
+    return result
 
 
 def translational_inverse(p: PlantParams) -> np.ndarray:

@@ -71,7 +71,8 @@ class PlantParams:
 
     @property
     def n_channels(self) -> int:
-        return self.pos_m.shape[0]
+        result: int = self.pos_m.shape[0]
+        return result
 
 
 def _spread(rng: np.random.Generator, rel: float, n: int, on: bool) -> np.ndarray:
@@ -125,7 +126,8 @@ def modal_damping_matrix(m: np.ndarray, k: np.ndarray, zeta: np.ndarray) -> np.n
     phi = np.column_stack([x.shape for x in found])
     omega = 2 * np.pi * np.array([x.freq_hz for x in found])
     c = m @ phi @ np.diag(2.0 * zeta * omega) @ phi.T @ m
-    return 0.5 * (c + c.T)
+    result: np.ndarray = 0.5 * (c + c.T)
+    return result
 
 
 def _with_modal_damping(rig: Rig, p: PlantParams) -> PlantParams:

@@ -139,8 +139,9 @@ class Body(_Frozen):
     def inertia_o_kg_m2(self) -> np.ndarray:
         """Inertia about O (parallel-axis theorem), (3, 3), kg m^2."""
         r = np.array(self.com_m)
-        return np.array(self.inertia_com_kg_m2) + self.mass_kg * (r @ r * np.eye(3)
-                                                                  - np.outer(r, r))
+        result: np.ndarray = np.array(self.inertia_com_kg_m2) + self.mass_kg * (r @ r * np.eye(3)
+                                                                                - np.outer(r, r))
+        return result
 
 
 class Legs(_Frozen):
