@@ -40,6 +40,12 @@ S, FS = m.SCHEMA_VERSION, m.TICK_RATE_HZ
 Pacing = Literal["any", "realtime"]
 
 
+class _Declared(Protocol):
+    """A zenoh declaration (queryable, subscriber) to undeclare at close."""
+
+    def undeclare(self) -> object: ...
+
+
 @dataclass
 class Step:
     """What a device's step returns when it knows more than the voltages.
@@ -122,7 +128,7 @@ class Driver:
         self._pub = link.publisher(keys.sensors)
         self._pub_status = link.publisher(keys.plant_status)
         self._pub_events = link.publisher(keys.events("plant"))
-        self._ents = [
+        self._ents: list[_Declared] = [
             s.declare_queryable(keys.plant_info, self._on_info),
             s.liveliness().declare_subscriber(keys.alive("controller"), self._on_presence,
                                               history=True),

@@ -7,7 +7,7 @@ which the receiver counts (per key) and logs, and then goes on.
 
 from __future__ import annotations
 
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, TypeVar, overload
 
 import msgspec
 import numpy as np
@@ -42,10 +42,17 @@ def unpack_array(data: bytes, shape: tuple[int, ...], what: str = "array") -> np
 class Codec(Generic[T]):
     """Encoder/decoder for one topic's message type (or closed union of types)."""
 
-    def __init__(self, type_: Any) -> None:
-        self._decoder = msgspec.msgpack.Decoder(type_)
+    # A Struct class gives Codec[ThatStruct]; a union (a topic's closed set, m.Command)
+    # is no type[...] in Python's typing, so it gives Codec[Any].
+    @overload
+    def __init__(self, type_: type[T]) -> None: ...
+
+    @overload
+    def __init__(self: Codec[Any], type_: object) -> None: ...
+
+    def __init__(self, type_: object) -> None:
+        self._decoder: msgspec.msgpack.Decoder[T] = msgspec.msgpack.Decoder(type_)
         self._encoder = msgspec.msgpack.Encoder()
-        self._buffer = bytearray()
 
     def encode(self, msg: Any) -> bytes:
         return self._encoder.encode(msg)

@@ -1,10 +1,11 @@
 """Zenoh sessions and typed endpoints, configured in one place.
 
-Every process opens its session with `open_session(link, service)`: explicit endpoints,
-multicast and gossip scouting off (other Zenoh processes on the machine must never be
-discovered), connect retry, a ~1 s lease, credentials when given, and a liveliness token
-`microvib/<rig>/alive/<service>`. Receivers decode through `DecodedSubscriber`, which counts
-and logs every payload that is not a valid message and never lets one escape as a crash.
+Every process opens its session as a `Link(link_settings, service)` (`client_config`):
+explicit endpoints, multicast and gossip scouting off (other Zenoh processes on the machine
+must never be discovered), connect retry, a ~1 s lease, credentials when given, and a
+liveliness token `microvib/<rig>/alive/<service>`. Receivers decode through
+`Link.subscribe`, which counts and logs every payload that is not a valid message and never
+lets one escape as a crash.
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ class Link:
             key, congestion_control=zenoh.CongestionControl.BLOCK, express=express)
 
     def subscribe(self, key: str, codec: Codec[Any], handler: Callable[[Any], None], *,
-                  in_order: bool = False) -> zenoh.Subscriber:
+                  in_order: bool = False) -> zenoh.Subscriber[None]:
         """Subscribe with decoding; invalid payloads are counted under `key` and logged.
 
         in_order: run `handler` on Zenoh's receiving thread instead of a Python thread of
@@ -153,7 +154,9 @@ def query(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 5
     for reply in session.get(key, payload=payload, timeout=timeout_s):
         if reply.ok is not None:
             return reply.ok.payload.to_bytes()
-        raise ConnectionError(f"{key}: error reply: {reply.err.payload.to_bytes()!r}")
+        err = reply.err
+        raise ConnectionError(
+            f"{key}: error reply: {err.payload.to_bytes() if err is not None else b''!r}")
     raise TimeoutError(f"{key}: no reply within {timeout_s} s (is the service running?)")
 
 
