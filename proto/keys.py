@@ -68,10 +68,6 @@ class Keys:
         return self._k("daq/status")
 
     @property
-    def daq_recordings(self) -> str:
-        return self._k("daq/recordings")
-
-    @property
     def controller_status(self) -> str:
         return self._k("controller/status")
 

@@ -67,7 +67,6 @@ class Plc(CommandsMixin):
              "aborts", "faults", "alarms", "commands", "refused", "runs"), 0)
         self.k_next = 0
         self.fb_end: int | None = None
-        self.fb_valid = False
         self.fault_cause = ""
         self.phase, self.progress = "", 0.0
         self.pending: tuple[Seq, str, str] | None = None
@@ -213,14 +212,12 @@ class Plc(CommandsMixin):
         finite = K.block_peaks(accel, self._peaks)
         if not valid or not finite:
             self.counters["feedback_invalid"] += 1
-            self.fb_valid = False
             if is_active(self.seq):
                 self._abort("measurement invalid", Seq.ABORTED, "abort", k0)
             self._complete(self.engine.missing(k0, accel.shape[0]), k0)
             if self.io == Io.OP and self.engine.idle(self.k_next):
                 self._io_to(Io.SAFEOP, k0, "measurement invalid")
             return
-        self.fb_valid = True
         self.fb_end = k0 + accel.shape[0]
         if self.io == Io.SAFEOP and self.seq != Seq.FAULT and self.runtime == Runtime.RUN:
             self._io_to(Io.OP, k0, "valid feedback")

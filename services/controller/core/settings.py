@@ -90,7 +90,6 @@ class PlcSettings(BaseModel):
     ident_peak_abort_mg: Annotated[float, Field(gt=0.0)] = 2000.0
     ident_peak_abort_mrad_s2: Annotated[float, Field(gt=0.0)] = 200_000.0
     offaxis_ref_radius_m: Annotated[float, Field(gt=0.0)] = 0.15
-    default_ident_method: Literal["stepped", "multisine"] = "stepped"
     stepped_blend_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5
     stepped_min_measure_s: Annotated[float, Field(gt=0.0, le=60.0)] = 0.1
     stepped_taper: Literal["rect", "hann"] = "hann"

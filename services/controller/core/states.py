@@ -57,7 +57,6 @@ IO_TABLE: dict[Io, frozenset[Io]] = {
 }
 
 _ACTIVE = frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.RUNNING, Seq.RAMP_DOWN, Seq.JOGGING})
-_ENDS = frozenset({Seq.DONE, Seq.ABORTED, Seq.FAULT})
 SEQ_TABLE: dict[Seq, frozenset[Seq]] = {
     Seq.IDLE: frozenset({Seq.IDENTIFYING, Seq.READY, Seq.JOGGING, Seq.FAULT}),
     Seq.READY: frozenset({Seq.IDENTIFYING, Seq.RAMP_UP, Seq.IDLE, Seq.READY, Seq.JOGGING,
@@ -79,10 +78,6 @@ SEQ_TABLE: dict[Seq, frozenset[Seq]] = {
 def is_active(s: Seq) -> bool:
     """True while something may move (identification or a test)."""
     return s in _ACTIVE
-
-
-def is_end(s: Seq) -> bool:
-    return s in _ENDS
 
 
 class IllegalTransition(RuntimeError):

@@ -46,7 +46,7 @@ class TaskStats:
     the last `window` blocks and computed only when asked (off the per-block path).
     """
 
-    def __init__(self, window: int = 8192, keep_all: bool = False) -> None:
+    def __init__(self, window: int = 8192) -> None:
         self.cycle_count = 0
         self.exceed_count = 0
         self.last_exec_us = 0.0
@@ -56,7 +56,6 @@ class TaskStats:
         self.slipped_s = 0.0
         self._late = np.zeros(window)
         self._n = 0
-        self._all: list[float] | None = [] if keep_all else None
 
     def record(self, lateness_us: float, exec_us: float, overrun: bool) -> None:
         self.cycle_count += 1
@@ -67,8 +66,6 @@ class TaskStats:
         self._n += 1
         if overrun:
             self.exceed_count += 1
-        if self._all is not None:
-            self._all.append(lateness_us)
 
     def lateness_percentiles(self) -> tuple[float, float]:
         n = min(self._n, self._late.size)
@@ -76,9 +73,6 @@ class TaskStats:
             return 0.0, 0.0
         p50, p99 = np.percentile(self._late[:n], [50, 99])
         return float(p50), float(p99)
-
-    def all_lateness_us(self) -> np.ndarray:
-        return np.asarray(self._all if self._all is not None else self._late[: self._n])
 
     def info(self) -> m.TaskInfo:
         p50, p99 = self.lateness_percentiles()

@@ -51,7 +51,6 @@ class Accel6Pipeline:
         self._pred: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self.reduction = require_span(self._reduction(()), table)
         self._set_health_peers(())
-        self.initial_cond = self.reduction.cond
         self._out = np.zeros((max_block_ticks, 6))
         self._steady = BlockReport(True, self.reduction.cond, ())
 

@@ -97,9 +97,6 @@ class ControllerClient:
     def abort(self, reason: str = "operator abort") -> m.CmdReply:
         return self.send(m.Abort(schema=S, reason=reason))
 
-    def estop(self) -> m.CmdReply:
-        return self.send(m.EStop(schema=S))
-
     def reset(self) -> m.CmdReply:
         return self.send(m.Reset(schema=S))
 
@@ -127,8 +124,6 @@ class Follower:
         self.events: deque[tuple[int, m.Event]] = deque(maxlen=keep_events)
         # bounded: a UI follows a controller for days
         self.run_docs: deque[tuple[int, m.RunDoc]] = deque(maxlen=1000)
-        self.results: deque[tuple[int, m.ResultsMsg]] = deque(maxlen=1000)
-        self.frfs: deque[tuple[int, m.FrfMsg]] = deque(maxlen=20)
         self.listeners: list[Callable[[Any], None]] = []
         keys = link.keys
         self._subs = [
@@ -149,10 +144,6 @@ class Follower:
                     self.events.append((self.seq, msg))
                 case m.RunDoc():
                     self.run_docs.append((self.seq, msg))
-                case m.FrfMsg():
-                    self.frfs.append((self.seq, msg))
-                case m.ResultsMsg():
-                    self.results.append((self.seq, msg))
             self._cond.notify_all()
         for fn in self.listeners:
             fn(msg)
@@ -186,21 +177,6 @@ class Follower:
             return None
 
         return self.wait_for(ok, timeout_s, f"controller state in {sorted(wanted)}")
-
-    def latest_frf(self, after: int = 0) -> m.FrfMsg | None:
-        with self._cond:
-            for seq, msg in reversed(self.frfs):
-                if seq > after:
-                    return msg
-        return None
-
-    def final_results(self, after: int) -> m.ResultsMsg | None:
-        """The last final ResultsMsg received after mark `after`."""
-        with self._cond:
-            for seq, msg in reversed(self.results):
-                if seq > after and msg.final:
-                    return msg
-        return None
 
     def events_after(self, after: int) -> list[m.Event]:
         with self._cond:

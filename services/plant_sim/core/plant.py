@@ -103,11 +103,6 @@ class Plant:
         self.x[:] = x
         self.z[:12] = x
 
-    @property
-    def currents_a(self) -> np.ndarray:
-        """Coil currents (6,) A."""
-        return (self.z[12:18] if self.kind == "linear" else self.cur).copy()
-
     def step_block(self, k0: int, force_cmd_n: np.ndarray | None, volts_out: np.ndarray,
                    force_applied_out: np.ndarray, fresh: bool = True) -> BlockFlags:
         """Advance the block [k0, k0 + B); B = len(volts_out). See the module docstring."""
