@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from microvib.plant_sim.core.cosim import CosimLine, CosimSettings, run_table2
 from microvib.plant_sim.core.rig import RigError, load_rig
@@ -25,10 +26,10 @@ def _unit(axis: int) -> str:
     return "m/s^2" if axis < 3 else "rad/s^2"
 
 
-def lines_json(lines: list[CosimLine], tol: float) -> dict:
+def lines_json(lines: list[CosimLine], tol: float) -> dict[str, Any]:
     """The JSON document: 18 axis-lines, each with target and both engines' amplitudes (SI)
     and their judged relative errors; `pass` is the acceptance verdict."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for line in lines:
         for a, axis in enumerate(AXES):
             row = {"freq_hz": line.freq_hz, "axis": axis, "target": float(line.target[a])}

@@ -28,7 +28,8 @@ def new_state() -> np.ndarray:
 
 
 @njit(cache=True)
-def condition_block(cmd, n, fresh, st, peak_n, wd_ticks, ramp_ticks, out):
+def condition_block(cmd: np.ndarray, n: int, fresh: bool, st: np.ndarray, peak_n: float,
+                    wd_ticks: int, ramp_ticks: int, out: np.ndarray) -> tuple[int, int]:
     """out[:n] (N) <- the force demand actually applied per tick; returns (saturated leg
     bitmask, watchdog tripped in this block as 0/1).
 

@@ -30,7 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from microvib.plant_sim.core.inverse_dynamics import amplifier_command_n, rig_line_forces_n
 from microvib.plant_sim.core.mujoco_model import MujocoHexapod, spec_from_rig
-from microvib.plant_sim.core.plant import Plant
+from microvib.plant_sim.core.plant import Plant, PlantKind
 from microvib.plant_sim.core.rig import Rig
 
 MM_S2 = 1e-3  # m/s^2 per mm/s^2
@@ -93,7 +93,7 @@ def synthesise(
     """Leg forces (n, 6) at ticks k0..k0+n-1: Re(F e^{jwt}) times a cosine ramp-in."""
     k = np.arange(k0, k0 + n)
     phase = np.exp(1j * 2.0 * np.pi * freq_hz * k / tick_hz)
-    out = np.real(phase[:, None] * np.asarray(force_n, dtype=complex)[None, :])
+    out: np.ndarray = np.real(phase[:, None] * np.asarray(force_n, dtype=complex)[None, :])
     if ramp_ticks > 0:
         ramp = 0.5 * (1.0 - np.cos(np.pi * np.clip(k / ramp_ticks, 0.0, 1.0)))
         out *= ramp[:, None]
@@ -181,7 +181,7 @@ def cosim_lines(
 class PlantEngine:
     """Our `Plant` as a BlockEngine: the true acceleration at O, ticks counted from reset."""
 
-    def __init__(self, rig: Rig, kind: str = "nonlinear", max_block: int = 1000) -> None:
+    def __init__(self, rig: Rig, kind: PlantKind = "nonlinear", max_block: int = 1000) -> None:
         self.plant = Plant(rig, kind=kind, max_block=max_block)
         self._volts = np.zeros((max_block, self.plant.n_channels))
         self._force = np.zeros((max_block, 6))

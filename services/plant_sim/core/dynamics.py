@@ -29,6 +29,8 @@ from numba import njit
 
 from microvib.plant_sim.core.params import PlantParams
 
+Arr = np.ndarray  # the kernels' arrays (numba types them from the call, not from these hints)
+
 
 class Work:
     """Scratch arrays for the kernels (one per caller; never shared between threads)."""
@@ -83,8 +85,9 @@ def rotation_of(ax: float, ay: float, az: float, rot: np.ndarray
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, rot, jac, dl,
-              q):
+def forces_at(x: Arr, f_act: Arr, top: Arr, base: Arr, legp: Arr, body: Arr, com: Arr,
+              inertia_o: Arr, springs: Arr, cmodal: Arr, rot: Arr, jac: Arr, dl: Arr, q: Arr
+              ) -> None:
     """q (6,) <- all generalized forces minus velocity-product terms, at state x (12,) whose
     rotation rot (3, 3) is already filled. Fills jac (6, 6) and dl (6,); see
     generalized_force."""
@@ -168,8 +171,9 @@ def forces_at(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, 
 
 
 @njit(cache=True, error_model="numpy")
-def generalized_force(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal,
-                      rot, jac, dl, q):
+def generalized_force(x: Arr, f_act: Arr, top: Arr, base: Arr, legp: Arr, body: Arr,
+                      com: Arr, inertia_o: Arr, springs: Arr, cmodal: Arr, rot: Arr, jac: Arr,
+                      dl: Arr, q: Arr) -> None:
     """q (6,) <- all generalized forces minus velocity-product terms, at state x (12,).
 
     f_act (6,): actuator forces N; cmodal (6, 6) modal damping about O (may be zeros).
@@ -182,7 +186,7 @@ def generalized_force(x, f_act, top, base, legp, body, com, inertia_o, springs, 
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def mass_matrix(rot, mover, body, com, inertia_o, mass):
+def mass_matrix(rot: Arr, mover: Arr, body: Arr, com: Arr, inertia_o: Arr, mass: Arr) -> None:
     """mass (6, 6) <- M(x) (lower triangle and diagonal only)
     for the rotation rot at state x; mover (6, 6) is M_a."""
     m = body[0]
@@ -212,7 +216,8 @@ def mass_matrix(rot, mover, body, com, inertia_o, mass):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def solve_mass(rot, mover, ainv, body, com, inertia_o, q, s3, out):
+def solve_mass(rot: Arr, mover: Arr, ainv: Arr, body: Arr, com: Arr, inertia_o: Arr, q: Arr,
+               s3: Arr, out: Arr) -> None:
     """out[6:12] <- M(x)^-1 q by block elimination, M = [A, B; B^T, D]: A = m E + M_a,tt is
     constant (ainv (3, 3) = A^-1, precomputed), B = -m [r_c]x + M_a,tr, D = R I_O R^T +
     M_a,rr; Schur complement S = D - B^T A^-1 B solved by cofactors. s3 (6, 6) scratch.
@@ -268,8 +273,9 @@ def solve_mass(rot, mover, ainv, body, com, inertia_o, q, s3, out):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def deriv(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, mover, ainv,
-          rot, jac, dl, q, s3, xdot):
+def deriv(x: Arr, f_act: Arr, top: Arr, base: Arr, legp: Arr, body: Arr, com: Arr,
+          inertia_o: Arr, springs: Arr, cmodal: Arr, mover: Arr, ainv: Arr, rot: Arr, jac: Arr,
+          dl: Arr, q: Arr, s3: Arr, xdot: Arr) -> None:
     """xdot (12,) <- dx/dt at state x with actuator forces f_act (6,) N.
 
     xdot[6:12] is [a_O, alpha] (m/s^2, rad/s^2); rot, jac, dl are left filled at x.
@@ -287,7 +293,7 @@ def deriv(x, f_act, top, base, legp, body, com, inertia_o, springs, cmodal, move
     xdot[5] = w2 + sy * rxd
 
 
-def kernel_args(p: PlantParams) -> tuple[np.ndarray, ...]:
+def kernel_args(p: PlantParams) -> tuple[Arr, Arr, Arr, Arr, Arr, Arr, Arr, Arr]:
     """The parameter arrays in the order `generalized_force` takes them after (x, f_act)."""
     return (p.top_m, p.base_m, p.legp, p.body, p.com_m, p.inertia_o, p.springs, p.c_modal)
 

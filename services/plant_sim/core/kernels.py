@@ -22,9 +22,11 @@ from numba import njit
 from microvib.plant_sim.core import dynamics as dyn
 from microvib.plant_sim.core import sensors as sn
 
+Arr = np.ndarray  # the kernels' arrays (numba types them from the call, not from these hints)
+
 
 @njit(cache=True, inline="always")
-def _endstops(dl, stroke, mask):
+def _endstops(dl: Arr, stroke: float, mask: int) -> int:
     for i in range(6):
         if dl[i] > stroke or dl[i] < -stroke:
             mask |= 1 << i
@@ -32,8 +34,10 @@ def _endstops(dl, stroke, mask):
 
 
 @njit(cache=True, error_model="numpy")
-def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, sc,
-                    acc_out, accp_out, fapp_out, volts_out):
+def nonlinear_block(x: Arr, cur: Arr, dem: Arr, n: int, mech: tuple[Arr, ...],
+                    act: tuple[Arr, ...], sens: tuple[Arr, ...], sens_v: Arr, scal: Arr,
+                    seed: int, k0: int, w: tuple[Arr, ...], sc: tuple[Arr, ...],
+                    acc_out: Arr, accp_out: Arr, fapp_out: Arr, volts_out: Arr) -> int:
     """Advance n ticks of the nonlinear plant; returns the end-stop leg bitmask.
 
     x (12,) state and cur (6,) coil currents A, updated in place; dem (>= n, 6) force
@@ -89,8 +93,9 @@ def nonlinear_block(x, cur, dem, n, mech, act, sens, sens_v, scal, seed, k0, w, 
 
 
 @njit(cache=True, error_model="numpy")
-def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, scal, seed, k0,
-                 zt, acc_out, fapp_out, volts_out):
+def linear_block(z: Arr, dem: Arr, n: int, ad: Arr, bd: Arr, cacc: Arr, kf: Arr, jac: Arr,
+                 stroke: float, smat: Arr, gmat: Arr, sens: Arr, scal: Arr, seed: int, k0: int,
+                 zt: Arr, acc_out: Arr, fapp_out: Arr, volts_out: Arr) -> int:
     """Advance n ticks of the linear plant; returns the end-stop leg bitmask.
 
     z (18,) state, updated in place; dem (>= n, 6) force demand N; ad (18, 18), bd (18, 6),
@@ -130,8 +135,8 @@ def linear_block(z, dem, n, ad, bd, cacc, kf, jac, stroke, smat, gmat, sens, sca
 
 
 @njit(cache=True, error_model="numpy")
-def passthrough_block(dem, n, gain, smat, sens, scal, seed, k0, acc_out, fapp_out,
-                      volts_out):
+def passthrough_block(dem: Arr, n: int, gain: Arr, smat: Arr, sens: Arr, scal: Arr, seed: int,
+                      k0: int, acc_out: Arr, fapp_out: Arr, volts_out: Arr) -> int:
     """Trivial physics for pipeline benchmarks: acc = gain (6, 6) @ demand, no state."""
     nc = smat.shape[0]
     for t in range(n):

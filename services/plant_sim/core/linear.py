@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg
 
 from microvib.plant_sim.core import dynamics as dyn
@@ -121,7 +122,7 @@ def linear_model(rig: Rig) -> LinearModel:
     return linear_model_from_params(plant_params(rig))
 
 
-def frf_of(model: LinearModel, freqs_hz: np.ndarray, continuous: bool = False
+def frf_of(model: LinearModel, freqs_hz: npt.ArrayLike, continuous: bool = False
            ) -> np.ndarray:
     """H (n_freq, 6, 6) complex of a LinearModel; see frf_model."""
     f = np.atleast_1d(np.asarray(freqs_hz, float))
@@ -137,7 +138,7 @@ def frf_of(model: LinearModel, freqs_hz: np.ndarray, continuous: bool = False
     return out
 
 
-def frf_model(rig: Rig, freqs_hz: np.ndarray, continuous: bool = False) -> np.ndarray:
+def frf_model(rig: Rig, freqs_hz: npt.ArrayLike, continuous: bool = False) -> np.ndarray:
     """The model FRF of `rig`, (n_freq, 6, 6) complex, DOF i at O per N on leg j.
 
     Discrete-time (what the emulated rig shows at the sample instants) unless `continuous`.

@@ -46,9 +46,13 @@ axes), angular from a frameangacc sensor at O (world frame = base frame).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
+
+if TYPE_CHECKING:
+    from microvib.plant_sim.core.rig import Rig
 
 SPRING_ANCHOR_M = 1000.0  # height of the unloading springs' anchors above their sites, m
 
@@ -322,7 +326,7 @@ def static_preloads_n(points_m: np.ndarray, top_m: np.ndarray, base_m: np.ndarra
     return springs, np.linalg.solve(jac.T, wrench)
 
 
-def spec_from_rig(rig, tick_s: float = 2e-4, amplifier: bool = True) -> MjRigSpec:
+def spec_from_rig(rig: Rig, tick_s: float = 2e-4, amplifier: bool = True) -> MjRigSpec:
     """The MuJoCo spec of a `microvib.plant_sim.core.rig.Rig` (nominal legs, no spread).
 
     amplifier False: ideal force motors (no first-order current loop).

@@ -36,7 +36,7 @@ from microvib.plant_sim.core.rig import Rig
 from microvib.plant_sim.core.sensors import linear_readout, quadratic_readout
 
 PlantKind = Literal["nonlinear", "linear", "passthrough"]
-KINDS: tuple[str, ...] = ("nonlinear", "linear", "passthrough")
+KINDS: tuple[PlantKind, ...] = ("nonlinear", "linear", "passthrough")
 
 
 class BlockFlags(NamedTuple):

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import (
@@ -393,7 +393,7 @@ def check_rig(rig: Rig, where: str = "rig") -> Rig:
     return rig
 
 
-def rig_from_dict(data: dict, where: str = "rig") -> Rig:
+def rig_from_dict(data: dict[str, Any], where: str = "rig") -> Rig:
     """Validate a dict (parsed TOML) into a checked Rig, or raise RigError."""
     from microvib.proto.settings import format_validation_error
 

@@ -24,21 +24,22 @@ _GOLDEN = uint64(0x9E3779B97F4A7C15)
 _M1 = uint64(0xBF58476D1CE4E5B9)
 _M2 = uint64(0x94D049BB133111EB)
 _TWO53 = 1.0 / 9007199254740992.0
+Arr = np.ndarray  # the kernels' arrays (numba types them from the call, not from these hints)
 
 
 @njit(cache=True, inline="always")
-def _mix(z):
+def _mix(z: np.uint64) -> np.uint64:
     z = (z ^ (z >> uint64(30))) * _M1
     z = (z ^ (z >> uint64(27))) * _M2
     return z ^ (z >> uint64(31))
 
 
 _LANE = uint64(0xFFFF)
-_IH_SCALE = np.sqrt(12.0 / 8.0) / 65536.0  # 8 uniforms of 16 bits -> unit variance
+_IH_SCALE: float = np.sqrt(12.0 / 8.0) / 65536.0  # 8 uniforms of 16 bits -> unit variance
 
 
 @njit(cache=True, inline="always")
-def _normal(key, channel):
+def _normal(key: np.uint64, channel: int) -> float:
     """Unit-variance deviate for (key, channel): Irwin-Hall sum of eight 16-bit uniforms
     drawn from two hashes. Gaussian to within a kurtosis of -0.15; tails cut at 4.9 sigma.
     No transcendental functions, so the loop over channels vectorises."""
@@ -51,18 +52,18 @@ def _normal(key, channel):
 
 
 @njit(cache=True, inline="always")
-def _tick_key(seed, tick):
+def _tick_key(seed: int, tick: int) -> np.uint64:
     return _mix(uint64(seed) + _GOLDEN * uint64(tick + 1))
 
 
 @njit(cache=True)
-def normal(seed, tick, channel):
+def normal(seed: int, tick: int, channel: int) -> float:
     """The noise deviate (unit variance) of (seed, tick, channel) (ints), as digitise_block uses."""
     return _normal(_tick_key(seed, tick), channel)
 
 
 @njit(cache=True, error_model="numpy")
-def digitise_block(volts, n, sens, scal, seed, k0):
+def digitise_block(volts: Arr, n: int, sens: Arr, scal: Arr, seed: int, k0: int) -> None:
     """volts[:n] (n, C): readings in m/s^2 in, volts out (in place): the acquisition chain.
 
     sens (C,) V/(m/s^2); scal = [noise sigma m/s^2 per sample, ADC LSB V (0: off),
@@ -87,7 +88,8 @@ def digitise_block(volts, n, sens, scal, seed, k0):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def reading_nonlinear(xdot, x, rot, smat, dirs, dr, g, out, row):
+def reading_nonlinear(xdot: Arr, x: Arr, rot: Arr, smat: Arr, dirs: Arr, dr: Arr, g: float,
+                      out: Arr, row: int) -> None:
     """out[row, :] <- each channel's kinematic acceleration (m/s^2) along its axis.
 
     xdot (12,) the state derivative (xdot[6:12] = [a_O, alpha], base axes); x (12,) the
