@@ -60,7 +60,9 @@ def _worker(role: str, endpoint: str, rig: str, n: int) -> None:
         return
     pub = link.publisher(link.keys.drive)
     deadline = time.monotonic() + 10
-    while not pub.matching_status.matching and time.monotonic() < deadline:
+    # zenoh's stub types matching_status as bool; it is a MatchingStatus (.matching)
+    while (not pub.matching_status.matching  # type: ignore[attr-defined]
+           and time.monotonic() < deadline):
         time.sleep(0.01)
     print("ready", flush=True)
     sys.stdin.readline()

@@ -21,14 +21,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from microvib.master_ui.shell.settings import UiSettings
 
-    link = {k: v for k, v in {"rig": args.rig,
-                              "connect": args.connect.split(",") if args.connect else None
-                              }.items() if v is not None}
+    link_overrides = {k: v for k, v in {"rig": args.rig,
+                                        "connect": args.connect.split(",") if args.connect
+                                        else None}.items() if v is not None}
     rec = os.environ.get("MICROVIB_DAQ_RECORDINGS_DIR")  # the lab sets it for the DAQ
     try:
         settings = load_settings(
             UiSettings, args.config or os.environ.get("MICROVIB_UI_CONFIG"), "MICROVIB_UI_",
-            overrides={"port": args.port, "host": args.host, "link": link,
+            overrides={"port": args.port, "host": args.host, "link": link_overrides,
                        "recordings_dir": rec if rec and
                        "MICROVIB_UI_RECORDINGS_DIR" not in os.environ else None})
     except SettingsError as exc:

@@ -28,6 +28,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 from microvib import credentials as cr
 from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings
@@ -119,7 +120,7 @@ class Lab:
     def __init__(self, opts: LabOptions) -> None:
         self.opts = opts
         self.children: dict[str, subprocess.Popen[bytes]] = {}
-        self._logs: list[object] = []
+        self._logs: list[BinaryIO] = []
         self._supervisor: Link | None = None
         self._cli: Link | None = None
         self._creds: dict[str, str] = {}
@@ -158,7 +159,7 @@ class Lab:
         self.wait_alive(self.opts.services, self.opts.start_timeout_s)
 
     def _spawn(self, name: str) -> None:
-        out: int | object = subprocess.DEVNULL
+        out: int | BinaryIO = subprocess.DEVNULL
         if self.opts.log_dir:
             self.opts.log_dir.mkdir(parents=True, exist_ok=True)
             out = open(self.opts.log_dir / f"{name}.log", "ab")  # noqa: SIM115
@@ -223,7 +224,7 @@ class Lab:
         for name in order:
             _terminate(self.children[name], grace_s)
         for f in self._logs:
-            f.close()  # type: ignore[attr-defined]
+            f.close()
         self._logs.clear()
 
     def pids(self) -> dict[str, int]:
