@@ -32,7 +32,8 @@ def regularised_inverse(h: np.ndarray, cond_max: float) -> Inverse:
 
 def forces_for(h_inv: np.ndarray, targets_si: np.ndarray) -> np.ndarray:
     """Eq. (14) with errata 10: F0(w_i) = H^-1(w_i) A(w_i); (L, 6) complex, N."""
-    return np.einsum("lij,lj->li", h_inv, targets_si)
+    result: np.ndarray = np.einsum("lij,lj->li", h_inv, targets_si)
+    return result
 
 
 @dataclass(frozen=True)
@@ -149,4 +150,5 @@ def error_excess(targets_si: np.ndarray, measured: np.ndarray, uncertainty: np.n
     """(L, 6): the error |A_meas - A| beyond k standard uncertainties (0 inside them), in %
     of the axis's target (or, for a zero-target axis, of its off-axis reference)."""
     excess = np.maximum(np.abs(measured - targets_si) - k * uncertainty, 0.0)
-    return 100.0 * excess / references(targets_si, ref_radius_m)
+    result: np.ndarray = 100.0 * excess / references(targets_si, ref_radius_m)
+    return result

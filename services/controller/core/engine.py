@@ -62,7 +62,8 @@ class Measurement:
     """A window on the absolute timeline and, once complete, its joint line fit.
 
     phasors (L, 6) complex and u_noise (L, 6) SI: the fit's line estimates and their
-    standard uncertainty from the residual (proto.estimation); fit: the whole LineFit.
+    standard uncertainty from the residual (proto.estimation), empty (0, 6) until `done`;
+    fit: the whole LineFit.
     Ticks of a feedback block that never came are left out of the fit (`missing`)."""
 
     ka: int
@@ -77,8 +78,8 @@ class Measurement:
     n: int = 0
     missing: list[tuple[int, int]] = field(default_factory=list)  # (k0, n_ticks) lost
     done: bool = False
-    phasors: np.ndarray | None = None
-    u_noise: np.ndarray | None = None
+    phasors: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), complex))
+    u_noise: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     fit: LineFit | None = None
 
     def __post_init__(self) -> None:
@@ -139,7 +140,8 @@ class _Synth:
             s = 1.0
         else:
             s = 0.5 - 0.5 * np.cos(np.pi * (k - self.kb) / self.nb)
-        return self.c_from + s * (self.c_to - self.c_from)
+        result: np.ndarray = self.c_from + s * (self.c_to - self.c_from)
+        return result
 
 
 def _zero_synth() -> _Synth:

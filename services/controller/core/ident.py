@@ -156,7 +156,8 @@ def leg_motion_per_n(freqs_hz: np.ndarray, accel: np.ndarray, jacobian: np.ndarr
     """Largest leg displacement amplitude (m) per phasor: accel (n, 6, ...) SI -> (n, ...)."""
     w2 = (2 * np.pi * np.asarray(freqs_hz, float)) ** 2
     disp = -accel / w2.reshape((-1,) + (1,) * (accel.ndim - 1))
-    return np.abs(np.einsum("ij,nj...->ni...", jacobian, disp)).max(axis=1)
+    result: np.ndarray = np.abs(np.einsum("ij,nj...->ni...", jacobian, disp)).max(axis=1)
+    return result
 
 
 def peak_leg_disp_m(freqs_hz: np.ndarray, accel: np.ndarray, jacobian: np.ndarray | None
@@ -251,14 +252,16 @@ def _schroeder(n: int) -> np.ndarray:
 
 def _code() -> np.ndarray:
     p = np.arange(6)
-    return np.exp(-2j * np.pi * np.outer(p, p) / 6)  # T[p, j]
+    result: np.ndarray = np.exp(-2j * np.pi * np.outer(p, p) / 6)  # T[p, j]
+    return result
 
 
 def multisine_unit(freqs_hz: np.ndarray) -> np.ndarray:
     """Unit leg phasors per sub-block, (6 sub-blocks, n, 6 legs) complex: Schroeder phase
     of the line times the orthogonal code T[p, j]."""
     base = np.exp(1j * _schroeder(len(freqs_hz)))  # (n,)
-    return base[None, :, None] * _code()[:, None, :]  # (p, n, j)
+    result: np.ndarray = base[None, :, None] * _code()[:, None, :]  # (p, n, j)
+    return result
 
 
 def multisine_peak_n(freqs_hz: np.ndarray, x: np.ndarray, fs: int, horizon_ticks: int
@@ -290,7 +293,8 @@ def water_fill_cap(s: np.ndarray, budget: float) -> float:
     for k in range(1, len(s) + 1):
         c = (budget - s[k:].sum()) / k
         if c >= (s[k] if k < len(s) else 0.0):
-            return max(c, 0.0)
+            result: float = max(c, 0.0)
+            return result
     return 0.0
 
 
@@ -356,7 +360,7 @@ def multisine_plan(cfg: IdentConfig) -> Plan:
             coh[at] = 1.0  # measured again, one leg at a time (no multisine spread)
         t_s += step.emulated_s
         info.update(refined_hz=step.freqs_hz.tolist(), max_leg_disp_m=max(
-            disp, float(step.info["max_leg_disp_m"])))  # type: ignore[arg-type]
+            disp, float(step.info["max_leg_disp_m"])))
     return Frf(f, h_frf, "multisine", emulated_s=t_s, coherence=coh, info=info)
 
 
@@ -365,6 +369,7 @@ def _probed_excitation(cfg: IdentConfig, h_probe: np.ndarray, unit: np.ndarray,
     """The main pass's phasors (6, n, 6) N from the probe's H (n, 6, 6), and each line's
     largest leg displacement per N (n,) m: scale_to_limits, then <= level * peak."""
     f = cfg.freqs_hz
+    assert cfg.jacobian is not None  # multisine_plan probes only with a Jacobian
     r = leg_disp_per_n(f, h_probe, unit, cfg.jacobian).max(axis=(0, 2))
     lost = ~np.isfinite(r)  # a window lost to gaps: assume the worst measured line
     r[lost] = np.nanmax(r, initial=0.0) if not lost.all() else 0.0
@@ -382,7 +387,8 @@ def leg_disp_per_n(freqs_hz: np.ndarray, h: np.ndarray, unit: np.ndarray,
     multisine phasors unit (6, n, 6) through H (n, 6, 6): |J (-H x) / w^2|."""
     w2 = (2 * np.pi * np.asarray(freqs_hz, float)) ** 2
     acc = np.einsum("nij,pnj->pni", h, unit)  # (p, n, dof)
-    return np.abs(np.einsum("li,pni->pnl", jacobian, -acc / w2[None, :, None]))
+    result: np.ndarray = np.abs(np.einsum("li,pni->pnl", jacobian, -acc / w2[None, :, None]))
+    return result
 
 
 def _multisine_pass(cfg: IdentConfig, x: np.ndarray, n_per: int, nw: int, what: str,

@@ -30,7 +30,8 @@ def significant_error(measured: np.ndarray, target: np.ndarray, uncertainty: np.
     mag = np.abs(err)
     with np.errstate(divide="ignore", invalid="ignore"):
         shrink = np.where(mag > 0, np.maximum(0.0, 1.0 - k * uncertainty / mag), 0.0)
-    return err * np.nan_to_num(shrink)
+    result: np.ndarray = err * np.nan_to_num(shrink)
+    return result
 
 
 def conditioned_gain(gain: float, h_inv: np.ndarray, cond_soft: float) -> np.ndarray:
@@ -38,7 +39,8 @@ def conditioned_gain(gain: float, h_inv: np.ndarray, cond_soft: float) -> np.nda
     gain * cond_soft / cond(H) above cond_soft (an ill-conditioned inverse amplifies the
     FRF's own errors; a smaller step keeps the iteration contracting)."""
     cond = np.linalg.cond(h_inv)
-    return gain * np.minimum(1.0, cond_soft / np.maximum(cond, 1.0))
+    result: np.ndarray = gain * np.minimum(1.0, cond_soft / np.maximum(cond, 1.0))
+    return result
 
 
 @dataclass(frozen=True)
@@ -55,7 +57,8 @@ class Eq15:
                uncertainty: np.ndarray, h_inv: np.ndarray) -> np.ndarray:
         err = significant_error(measured, target, uncertainty, self.noise_k)
         k = conditioned_gain(self.gain, h_inv, self.cond_soft)
-        return force - k[:, None] * np.einsum("lij,lj->li", h_inv, err)
+        result: np.ndarray = force - k[:, None] * np.einsum("lij,lj->li", h_inv, err)
+        return result
 
 
 def secant_update(h: np.ndarray, h_inv: np.ndarray, step: np.ndarray, response: np.ndarray,

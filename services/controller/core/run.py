@@ -67,7 +67,6 @@ def _seg(cfg: RunConfig, forces: np.ndarray, blend: int, hold: int, label: str,
 
 def _u(cfg: RunConfig, h: Measurement) -> np.ndarray:
     """The reported uncertainty: noise and calibration parts."""
-    assert h.phasors is not None and h.u_noise is not None
     return total_uncertainty(h.u_noise, h.phasors, cfg.cal_budget)
 
 
@@ -75,20 +74,23 @@ def _u_random(h: Measurement) -> np.ndarray:
     """What a correction must not chase: the estimate's random (noise) part. The
     calibration part is a fixed bias of the measurement: correcting within it moves the
     true motion no further from the target than leaving it would."""
-    assert h.u_noise is not None
-    return np.nan_to_num(h.u_noise, nan=np.inf)
+    result: np.ndarray = np.nan_to_num(h.u_noise, nan=np.inf)
+    return result
 
 
 def _excess(cfg: RunConfig, measured: np.ndarray, u: np.ndarray) -> np.ndarray:
     """(L,) each line's largest error beyond its uncertainty, % of the reference (0:
     inside the noise)."""
-    return error_excess(cfg.targets, measured, u, cfg.ref_radius_m, COVERAGE_K).max(axis=1)
+    excess: np.ndarray = error_excess(cfg.targets, measured, u, cfg.ref_radius_m,
+                                      COVERAGE_K).max(axis=1)
+    return excess
 
 
 def _raw_error(cfg: RunConfig, measured: np.ndarray) -> np.ndarray:
     """(L,) each line's largest error, % of the reference."""
-    return error_excess(cfg.targets, measured, np.zeros_like(cfg.targets.real),
-                        cfg.ref_radius_m, 0.0).max(axis=1)
+    result: np.ndarray = error_excess(cfg.targets, measured, np.zeros_like(cfg.targets.real),
+                                      cfg.ref_radius_m, 0.0).max(axis=1)
+    return result
 
 
 def test_plan(cfg: RunConfig, report: Report, check: Callable[[np.ndarray], str | None]
@@ -113,10 +115,10 @@ class _State:
     and error beyond it, and how many corrections in a row did not help."""
 
     f: np.ndarray
+    fails: np.ndarray
     a: np.ndarray | None = None
     u: np.ndarray | None = None
     excess: np.ndarray | None = None
-    fails: np.ndarray | None = None
 
 
 def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
@@ -176,10 +178,10 @@ def _keep_best(best: _State, f: np.ndarray, a: np.ndarray, u: np.ndarray,
     if best.a is None:
         best.f, best.a, best.u, best.excess = f.copy(), a.copy(), u.copy(), excess.copy()
         return np.zeros(len(excess), bool)
-    assert best.u is not None and best.excess is not None and best.fails is not None
+    assert best.u is not None and best.excess is not None
     grown = np.abs(a - targets) - np.abs(best.a - targets) > np.maximum(
         3.0 * np.hypot(u, best.u), tolerance)
-    worse = (excess >= best.excess) | grown.any(axis=1)
+    worse: np.ndarray = (excess >= best.excess) | grown.any(axis=1)
     better = ~worse
     best.f = np.where(better[:, None], f, best.f)
     best.a = np.where(better[:, None], a, best.a)
