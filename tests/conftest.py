@@ -13,10 +13,57 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 
+from microvib.bench_ident import SimLoop
 from microvib.polling import wait_for  # tests import it from here too
 
 REPO = Path(__file__).resolve().parent.parent
+
+# The fast subset is `pytest -m "not integration and not browser"`. A test is integration
+# when it starts processes, opens Zenoh sessions or runs the services' cores together on
+# the emulated rig (bench_ident.SimLoop: seconds of CPU each): marked by hand or, for the
+# shared fixtures below, by using them. The guard in pytest_runtest_protocol makes a test
+# that does any of these without the mark fail, so the subset stays what it says.
+PROCESS_FIXTURES = frozenset({"procs", "router"})
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.integration)
+
+
+class UnmarkedIntegration(AssertionError):
+    """A test outside the integration mark started a process or a Zenoh session."""
+
+
+@contextlib.contextmanager
+def _no_processes_or_sessions(nodeid: str) -> Iterator[None]:
+    def refuse(what: str) -> object:
+        def guard(*args: object, **kwargs: object) -> object:
+            raise UnmarkedIntegration(
+                f"{nodeid} {what}: mark it @pytest.mark.integration (tests/conftest.py)")
+        return guard
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(subprocess.Popen, "__init__", refuse("starts a process"))
+    mp.setattr(zenoh, "open", refuse("opens a Zenoh session"))
+    mp.setattr(SimLoop, "__init__", refuse("runs the emulated rig (SimLoop)"))
+    try:
+        yield
+    finally:
+        mp.undo()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None
+                            ) -> Iterator[None]:
+    if item.get_closest_marker("integration") or item.get_closest_marker("browser"):
+        yield
+        return
+    with _no_processes_or_sessions(item.nodeid):
+        yield
 
 
 def free_port() -> int:

@@ -82,6 +82,7 @@ def identified():
     return rig, loop, rec, loop.plc.frf
 
 
+@pytest.mark.integration
 def test_the_rig_has_its_modes_in_band():
     info = SimLoop(light_rig()).info
     freqs = [x.freq_hz for x in info.modes]
@@ -89,6 +90,7 @@ def test_the_rig_has_its_modes_in_band():
     assert info.model_m and info.model_c and info.model_k
 
 
+@pytest.mark.integration
 def test_every_test_line_is_a_multisine_line_and_measured(identified):
     _rig, loop, _rec, frf = identified
     for f in TEST_LINES:
@@ -100,6 +102,7 @@ def test_every_test_line_is_a_multisine_line_and_measured(identified):
     assert r.data["predicted"]["source"].startswith("identified FRF")
 
 
+@pytest.mark.integration
 def test_lines_at_and_next_to_the_modes_within_one_percent(identified):
     """Within +/-4 zeta f of every mode there are at least three lines, and every line
     there (and every test line) is within 1 % (element error / column norm) of the
@@ -120,6 +123,7 @@ def test_lines_at_and_next_to_the_modes_within_one_percent(identified):
           f"{frf.emulated_s:.0f} s emulated")
 
 
+@pytest.mark.integration
 def test_the_probe_keeps_every_leg_inside_its_limits(identified):
     """The recorded legs stay within half the stroke and speed, no end stop, no force
     saturation, and the force within level * peak; at the spec's level without the probe
@@ -147,6 +151,7 @@ def test_the_probe_keeps_every_leg_inside_its_limits(identified):
           f"{speed * 1e3:.0f} mm/s")
 
 
+@pytest.mark.integration
 def test_start_reply_and_run_metadata_carry_the_fill_note(identified):
     _rig, loop, _rec, _frf = identified
     loop.plc.take_outbox()

@@ -45,6 +45,7 @@ def test_model_frf_is_the_textbook_one():
     np.testing.assert_allclose(zetas, 0.03, rtol=1e-9)
 
 
+@pytest.mark.integration
 def test_plant_info_carries_the_linear_model():
     loop = SimLoop(RIG)
     lm = linear_model(RIG.ideal())
@@ -83,6 +84,7 @@ def test_check_drive_limits_lists_every_violation():
     assert data[0]["leg"] == 1 and data[0]["unit"] == "N" and data[0]["source"] == "model FRF"
 
 
+@pytest.mark.integration
 def test_spec_beyond_the_actuators_refused_before_identification():
     """CheckTest and LoadTest refuse from the model FRF, naming every violation (all six
     legs over the peak force, legs 1, 2, 3, 6 over the stroke and speed at 5 Hz, the RMS
@@ -108,6 +110,7 @@ def test_spec_beyond_the_actuators_refused_before_identification():
     assert not _runs(loop.plc.take_outbox())
 
 
+@pytest.mark.integration
 def test_load_reply_predicts_drive_and_identification_from_the_model():
     loop = SimLoop(RIG)
     spec = {"name": "ok", "lines": [{"freq_hz": 10.0, "y_mg": 50.0}]}
@@ -122,6 +125,7 @@ def test_load_reply_predicts_drive_and_identification_from_the_model():
     assert r.data["frf_fill"] == []  # no FRF yet
 
 
+@pytest.mark.integration
 def test_identify_refused_when_its_own_excitation_is_beyond_the_stroke():
     """On a rig with 20 um of stroke even the probe at 0.1 of the level would hit the end
     stops: Identify is refused naming the probe, and nothing moves."""
@@ -149,6 +153,7 @@ class _Client:
         return self.reply
 
 
+@pytest.mark.integration
 def test_microvib_run_prints_every_violation_before_identification(capsys):
     loop = SimLoop(RIG)
     reply = loop.command(m.CheckTest(schema=S, spec_json=json.dumps(BIG)))

@@ -15,6 +15,8 @@ from microvib.proto import messages as m
 from microvib.proto.testspec import load_tests, parse_spec
 from tests.controller.closedloop import S, identify, run_spec
 
+pytestmark = pytest.mark.integration  # the whole emulated loop, seconds of CPU a test
+
 RIG = load_rig(None)
 NOMINAL = RIG.model_copy(update={"spread": RIG.spread.model_copy(update={"enabled": False})})
 STIFF = RIG.model_copy(update={"legs": RIG.legs.model_copy(

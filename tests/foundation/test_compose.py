@@ -139,6 +139,7 @@ def test_each_service_authenticates_as_its_role(name: str) -> None:
     assert "MICROVIB_CREDENTIALS_FILE" not in env  # it would win over user/password
 
 
+@pytest.mark.integration
 def test_the_compose_router_config_admits_the_compose_services() -> None:
     """zenohd's config as compose builds it (host paths, a loopback port): each service's
     credentials open a session; a wrong password does not."""

@@ -238,6 +238,7 @@ def test_rig_check_refuses_a_bad_rig_naming_the_field(
     assert f"{path}: {field}: " in err, err
 
 
+@pytest.mark.integration
 def test_real_cli_processes_refuse_a_bad_spec_and_a_bad_rig(tmp_path: Path) -> None:
     spec, rig = tmp_path / "spec.toml", tmp_path / "rig.toml"
     spec.write_text(toml_out.dumps(_spec(_set("lines.0.x_mg", NAN))))

@@ -103,6 +103,7 @@ def test_lab_in_production_mode_refuses_before_starting_anything() -> None:
     assert lab.children == {} and lab.link is None
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("how", ["flag", "env"])
 def test_microvib_lab_production_exits_2_with_a_clear_message(how: str) -> None:
     port = free_port()
@@ -115,12 +116,14 @@ def test_microvib_lab_production_exits_2_with_a_clear_message(how: str) -> None:
     assert _port_free(port)  # no router was started
 
 
+@pytest.mark.integration
 def test_microvib_run_in_production_mode_refuses_too() -> None:
     out = _run(["microvib", "run", "paper-table5", "--quiet"], env={cr.PRODUCTION_ENV: "1"})
     assert out.returncode == 3, out.stderr
     assert "production mode refuses" in out.stderr
 
 
+@pytest.mark.integration
 def test_the_embedded_router_refuses_dev_credentials_in_production(tmp_path: Path) -> None:
     port = free_port()
     out = _run(["microvib.router", "--listen", f"tcp/127.0.0.1:{port}"],
@@ -133,6 +136,7 @@ def test_the_embedded_router_refuses_dev_credentials_in_production(tmp_path: Pat
     assert out.returncode == 2 and "line 2" in out.stderr, out.stderr
 
 
+@pytest.mark.integration
 def test_the_generator_writes_a_new_file_and_never_overwrites(tmp_path: Path) -> None:
     f = tmp_path / "prod"
     out = _run(["microvib.credentials", "new", str(f)])
@@ -145,6 +149,7 @@ def test_the_generator_writes_a_new_file_and_never_overwrites(tmp_path: Path) ->
     assert _run(["microvib.credentials", "check", "--production"]).returncode == 2
 
 
+@pytest.mark.integration
 def test_every_service_refuses_a_development_password_in_production_mode() -> None:
     """In containers no lab checks the credentials: each process does (exit 2, settings)."""
     dev = cr.read_file(cr.DEV_FILE)
