@@ -15,8 +15,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from microvib.bench_ident import SimLoop
+from microvib.plant_sim.shell import numba_cache
 from microvib.polling import wait_for  # tests import it from here too
+
+numba_cache.check()  # as the plant's entry point does, before tests load its kernels
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -45,6 +47,8 @@ def _no_processes_or_sessions(nodeid: str) -> Iterator[None]:
             raise UnmarkedIntegration(
                 f"{nodeid} {what}: mark it @pytest.mark.integration (tests/conftest.py)")
         return guard
+
+    from microvib.bench_ident import SimLoop  # here: after numba_cache.check()
 
     mp = pytest.MonkeyPatch()
     mp.setattr(subprocess.Popen, "__init__", refuse("starts a process"))
