@@ -38,6 +38,8 @@ BlockTicks = Annotated[int, Meta(ge=1, le=50_000)]
 Vec3 = Annotated[list[float], Meta(min_length=3, max_length=3)]
 
 
+# Subclasses repeat frozen=True: msgspec inherits it, but dataclass_transform (PEP 681),
+# which type checkers follow, does not (msgspec/msgspec#657).
 class _Msg(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type", kw_only=True):
     """Base of every wire message: the tag names the type, `schema` the contract version."""
 
@@ -47,7 +49,7 @@ class _Msg(Struct, frozen=True, forbid_unknown_fields=True, tag_field="type", kw
 # --- the control loop: controller -> plant -> daq -> controller -----------------------------
 
 
-class DriveBlock(_Msg, tag="drive"):
+class DriveBlock(_Msg, frozen=True, tag="drive"):
     """Leg force commands for ticks [k0, k0 + n_ticks). Published by the controller only.
 
     force_n: float64 (n_ticks, 6), N, positive extends the leg. `seq` counts blocks from 0
@@ -78,7 +80,7 @@ class DriveBlock(_Msg, tag="drive"):
         return view(self.force_n, (self.n_ticks, N_LEGS), "force_n")
 
 
-class SensorBlock(_Msg, tag="sensors"):
+class SensorBlock(_Msg, frozen=True, tag="sensors"):
     """Raw sensor channels for ticks [k0, k0 + n_ticks). Published by the plant (or driver).
 
     volts: float64 (n_ticks, n_channels), V, channel order as in PlantInfo.channels.
@@ -137,7 +139,7 @@ class SensorBlock(_Msg, tag="sensors"):
         return view(self.accel6_true, (self.n_ticks, N_DOF), "accel6_true")
 
 
-class Accel6Block(_Msg, tag="accel6"):
+class Accel6Block(_Msg, frozen=True, tag="accel6"):
     """6-DOF acceleration at O for ticks [k0, k0 + n_ticks). Published by the DAQ.
 
     accel: float64 (n_ticks, 6): [ax, ay, az] m/s^2, [alpha_x, alpha_y, alpha_z] rad/s^2.
@@ -213,7 +215,7 @@ class ModeInfo(Struct, frozen=True, forbid_unknown_fields=True):
     description: str
 
 
-class PlantInfo(_Msg, tag="plant_info"):
+class PlantInfo(_Msg, frozen=True, tag="plant_info"):
     """The reply of plant/info: enough for the DAQ and controller to work with any plant.
 
     jacobian: float64 (6, 6), row i = [u_i, a_i x u_i] at home (leg rate per pose rate).
@@ -261,7 +263,7 @@ def pack_matrix(a: np.ndarray) -> bytes:
     return pack(a, (N_DOF, N_DOF), "matrix")
 
 
-class PlantStatus(_Msg, tag="plant_status"):
+class PlantStatus(_Msg, frozen=True, tag="plant_status"):
     """Plant health, ~5 Hz wall: its tick, watchdog, counters (blocks in, stale drive blocks
     dropped, decode errors per key)."""
 
@@ -288,7 +290,7 @@ class LineEstimate(Struct, frozen=True, forbid_unknown_fields=True):
     uncertainty: list[float] = []  # standard uncertainty per axis, SI (proto.estimation)
 
 
-class LinesMsg(_Msg, tag="lines"):
+class LinesMsg(_Msg, frozen=True, tag="lines"):
     """Line estimates over an integer number of periods ending at tick k_end."""
 
     k_end: int
@@ -296,7 +298,7 @@ class LinesMsg(_Msg, tag="lines"):
     lines: list[LineEstimate]
 
 
-class SpectrumMsg(_Msg, tag="spectrum"):
+class SpectrumMsg(_Msg, frozen=True, tag="spectrum"):
     """Amplitude-correct (peak) windowed spectrum of accel6 ending at tick k_end.
 
     amplitude: float64 (n_bins, 6), SI units; bin b is at b * df_hz.
@@ -318,7 +320,7 @@ class SpectrumMsg(_Msg, tag="spectrum"):
         return view(self.amplitude, (self.n_bins, N_DOF), "amplitude")
 
 
-class StreamMsg(_Msg, tag="stream"):
+class StreamMsg(_Msg, frozen=True, tag="stream"):
     """Decimated accel6 time stream for live plots: float64 (n, 6) at tick_rate/decimation."""
 
     k0: int
@@ -336,7 +338,7 @@ class StreamMsg(_Msg, tag="stream"):
         return view(self.accel, (self.n, N_DOF), "accel")
 
 
-class DaqStatus(_Msg, tag="daq_status"):
+class DaqStatus(_Msg, frozen=True, tag="daq_status"):
     """DAQ health: channels, reduction condition number, recording, decode errors per key."""
 
     k: int
@@ -366,7 +368,7 @@ class TaskInfo(Struct, frozen=True, forbid_unknown_fields=True):
     slipped_ms: float = 0.0  # how far emulated time fell behind the wall clock by them
 
 
-class ControllerStatus(_Msg, tag="controller_status"):
+class ControllerStatus(_Msg, frozen=True, tag="controller_status"):
     """Published by the controller a few times per second (and on every state change)."""
 
     k: int
@@ -384,7 +386,7 @@ class ControllerStatus(_Msg, tag="controller_status"):
     epoch: int = 0
 
 
-class Event(_Msg, tag="event"):
+class Event(_Msg, frozen=True, tag="event"):
     """Something that happened, stamped with the emulated tick. `data` is JSON-like."""
 
     k: int
@@ -395,7 +397,7 @@ class Event(_Msg, tag="event"):
     data: dict[str, object] = {}
 
 
-class RunDoc(_Msg, tag="run_doc"):
+class RunDoc(_Msg, frozen=True, tag="run_doc"):
     """A run's start or stop document (bluesky style), published by the controller.
 
     On "start": spec_json, plant_info (encoded bytes), seeds. On "stop": exit_status
@@ -412,7 +414,7 @@ class RunDoc(_Msg, tag="run_doc"):
     metadata: dict[str, object] = {}
 
 
-class FrfMsg(_Msg, tag="frf"):
+class FrfMsg(_Msg, frozen=True, tag="frf"):
     """An FRF set: H[f, i, j] = DOF i per unit force on leg j, (SI per N).
 
     h_re, h_im: float64 (n_freq, 6, 6); coherence: float64 (n_freq, 6, 6) or empty;
@@ -492,7 +494,7 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     window_taper: str = ""
 
 
-class ResultsMsg(_Msg, tag="results"):
+class ResultsMsg(_Msg, frozen=True, tag="results"):
     """A test's results, published by the controller on controller/results at the end of
     the dwell (and per iteration, with `iteration` counting from 0)."""
 
@@ -518,57 +520,57 @@ class _Cmd(Struct, frozen=True, forbid_unknown_fields=True, tag_field="cmd", kw_
     schema: int = SCHEMA_VERSION
 
 
-class LoadTest(_Cmd, tag="load_test"):
+class LoadTest(_Cmd, frozen=True, tag="load_test"):
     """Load a test spec (the TestSpec model as JSON) into the sequencer; nothing moves."""
 
     spec_json: str
 
 
-class CheckTest(_Cmd, tag="check_test"):
+class CheckTest(_Cmd, frozen=True, tag="check_test"):
     """Validate a spec against the rig and the current FRF without loading it."""
 
     spec_json: str
 
 
-class Identify(_Cmd, tag="identify"):
+class Identify(_Cmd, frozen=True, tag="identify"):
     method: Literal["stepped", "multisine"] = "stepped"
 
 
-class LoadFrf(_Cmd, tag="load_frf"):
+class LoadFrf(_Cmd, frozen=True, tag="load_frf"):
     """Use this FRF (for instance a model FRF) instead of identifying one."""
 
     frf: FrfMsg
 
 
-class Start(_Cmd, tag="start"):
+class Start(_Cmd, frozen=True, tag="start"):
     iterations: Annotated[int, Meta(ge=0, le=20)] | None = None
 
 
-class Stop(_Cmd, tag="stop"):
+class Stop(_Cmd, frozen=True, tag="stop"):
     """Ramp down normally and end the run as DONE."""
 
 
-class Abort(_Cmd, tag="abort"):
+class Abort(_Cmd, frozen=True, tag="abort"):
     reason: str = "operator abort"
 
 
-class EStop(_Cmd, tag="estop"):
+class EStop(_Cmd, frozen=True, tag="estop"):
     """Emergency stop: fastest ramp down, FAULT latched."""
 
 
-class Reset(_Cmd, tag="reset"):
+class Reset(_Cmd, frozen=True, tag="reset"):
     """Clear a latched FAULT or ABORTED/DONE state back to IDLE (test spec kept)."""
 
 
-class GetStatus(_Cmd, tag="status"):
+class GetStatus(_Cmd, frozen=True, tag="status"):
     pass
 
 
-class GetFrf(_Cmd, tag="get_frf"):
+class GetFrf(_Cmd, frozen=True, tag="get_frf"):
     pass
 
 
-class Jog(_Cmd, tag="jog"):
+class Jog(_Cmd, frozen=True, tag="jog"):
     """Maintenance drive: a sine of amplitude_n (N, peak) at freq_hz on one leg (1-6) for
     duration_s of emulated time, with cosine ramps; allowed only when no test is running.
     Checks one leg's chain end to end, and feeds the pipeline in benchmarks."""
@@ -579,13 +581,13 @@ class Jog(_Cmd, tag="jog"):
     duration_s: Annotated[float, Meta(gt=0, le=86_400)]
 
 
-class StepTicks(_Cmd, tag="step"):
+class StepTicks(_Cmd, frozen=True, tag="step"):
     """In `step` pacing: advance n_ticks (a multiple of the block size) and reply when done."""
 
     n_ticks: Annotated[int, Meta(ge=1, le=10_000_000)]
 
 
-class Shutdown(_Cmd, tag="shutdown"):
+class Shutdown(_Cmd, frozen=True, tag="shutdown"):
     """Ramp down and end the controller process cleanly."""
 
 
