@@ -386,6 +386,9 @@ class ControllerStatus(_Msg, frozen=True, tag="controller_status"):
     epoch: int = 0
 
 
+Severity = Literal["info", "warning", "error"]
+
+
 class Event(_Msg, frozen=True, tag="event"):
     """Something that happened, stamped with the emulated tick. `data` is JSON-like."""
 
@@ -393,7 +396,7 @@ class Event(_Msg, frozen=True, tag="event"):
     source: str
     kind: str
     message: str
-    severity: Literal["info", "warning", "error"] = "info"
+    severity: Severity = "info"
     data: dict[str, object] = {}
 
 

@@ -7,7 +7,8 @@ offending field (dotted path into the command, e.g. "spec.lines.2.freq_hz").
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +41,7 @@ from microvib.proto.messages import (
     CheckTest,
     CmdReply,
     EStop,
+    FrfMsg,
     GetFrf,
     GetStatus,
     Identify,
@@ -53,6 +55,7 @@ from microvib.proto.messages import (
 from microvib.proto.testspec import (
     IdentSpec,
     SpecError,
+    SpecIssue,
     TestSpec,
     check_drive_limits,
     check_for_rig,
@@ -61,19 +64,77 @@ from microvib.proto.testspec import (
     parse_spec,
 )
 
+if TYPE_CHECKING:
+    from microvib.controller.core.engine import Engine
+    from microvib.controller.core.frf import Frf
+    from microvib.controller.core.plc import PlcSnapshot
+    from microvib.controller.core.runs import Run
+    from microvib.controller.core.settings import PlcSettings
+    from microvib.proto.estimation import CalibrationBudget
+    from microvib.proto.messages import PlantInfo, Severity
+
+
+Data = dict[str, Any]  # a reply's data (JSON-like)
+
 
 class Refused(Exception):
     """A refusal: why, the field to blame, and data for the reply (e.g. every violation)."""
 
-    def __init__(self, error: str, field: str = "", data: dict | None = None) -> None:
+    def __init__(self, error: str, field: str = "", data: Data | None = None) -> None:
         super().__init__(error)
         self.error, self.field, self.data = error, field, data or {}
 
 
-class CommandsMixin:
-    """Needs the attributes and helpers of Plc."""
+class PlcState:
+    """What the command handlers use of the PLC: its state, declared for the type checker.
 
-    def command(self: Any, cmd: object, k: int) -> CmdReply:
+    Plc (plc.py) assigns every attribute in its __init__ and defines the helpers; nothing
+    here exists at run time (annotations without values, stubs under TYPE_CHECKING)."""
+
+    s: PlcSettings
+    fs: int
+    runtime: Runtime
+    io: Io
+    seq: Seq
+    engine: Engine
+    info: PlantInfo | None
+    jacobian: np.ndarray
+    cal_budget: CalibrationBudget | None
+    spec: TestSpec | None
+    frf: Frf | None
+    plant_id: str
+    frf_invalidated: str
+    run: Run | None
+    counters: dict[str, int]
+    k_next: int
+    fault_cause: str
+    pending: tuple[Seq, str, str] | None
+    peak_limit: np.ndarray
+
+    if TYPE_CHECKING:
+        def _event(self, k: int, kind: str, message: str, severity: Severity = "info",
+                   **data: object) -> None: ...
+
+        def _seq_to(self, target: Seq, k: int, reason: str = "") -> None: ...
+
+        def _idle_state(self) -> Seq: ...
+
+        def _abort(self, cause: str, end: Seq, exit_status: str, k: int,
+                   ramp_s: float | None = None) -> None: ...
+
+        def _begin_run(self, kind: str, name: str, freqs: np.ndarray, k: int,
+                       metadata: dict[str, object]) -> Run: ...
+
+        def _report(self, iteration: int, measured: np.ndarray, uncertainty: np.ndarray,
+                    final: bool, span: tuple[int, int]) -> None: ...
+
+        def snapshot(self) -> PlcSnapshot: ...
+
+
+class CommandsMixin(PlcState):
+    """The handlers of controller/cmd, mixed into Plc."""
+
+    def command(self, cmd: object, k: int) -> CmdReply:
         """Handle one command from controller/cmd; the reply, never an exception."""
         self.counters["commands"] += 1
         try:
@@ -88,7 +149,7 @@ class CommandsMixin:
             return CmdReply(ok=False, state=self.seq.value,
                             error=f"internal error: {type(exc).__name__}: {exc}")
 
-    def _dispatch(self: Any, cmd: object, k: int) -> dict | None:
+    def _dispatch(self, cmd: object, k: int) -> Data | None:
         match cmd:
             case LoadTest(spec_json=text):
                 return self._cmd_load(text, k, load=True)
@@ -111,7 +172,8 @@ class CommandsMixin:
                 self._abort("emergency stop", Seq.FAULT, "fault", k, self.s.estop_ramp_s)
                 return None
             case Reset():
-                return self._cmd_reset(k)
+                self._cmd_reset(k)
+                return None
             case Jog():
                 return self._cmd_jog(cmd, k)
             case GetStatus():
@@ -126,11 +188,12 @@ class CommandsMixin:
                               "cmd")
 
     # --- tests ---------------------------------------------------------------------------
-    def _issues(self: Any, spec: TestSpec) -> tuple[list, dict]:
+    def _issues(self, spec: TestSpec) -> tuple[list[SpecIssue], Data]:
         """Band and budget problems, and every limit the drive is predicted to break: from
         the identified FRF when it covers the lines, else from the rig's model (before
         anything moves), else (no model) not yet. pred: premotion.drive_prediction's."""
-        issues, pred = [], {}
+        issues: list[SpecIssue] = []
+        pred: Data = {}
         if self.info is None:
             return issues, pred
         issues += check_for_rig(spec, self.info.band_hz, self.s.max_test_lines)
@@ -147,7 +210,7 @@ class CommandsMixin:
                                       self.s.reg_cond_max, source)
         return issues + more, pred
 
-    def _frf_fill(self: Any, freqs: np.ndarray) -> list[dict]:
+    def _frf_fill(self, freqs: np.ndarray) -> list[Data]:
         """How the FRF gives each test line (Frf.fill_notes as dicts); [] without an FRF."""
         if self.frf is None:
             return []
@@ -156,19 +219,19 @@ class CommandsMixin:
         return [n.to_dict() for n in self.frf.fill_notes(freqs, modes,
                                                          self.s.frf_fill_jump_ratio)]
 
-    def _refuse(self: Any, issues: list, pred: dict) -> None:
+    def _refuse(self, issues: list[SpecIssue], pred: Data) -> None:
         """Refuse naming every issue; the reply's data carries them ("violations", each a
         SpecIssue as a dict) and the predictions they came from ("predicted")."""
         raise Refused(issues_text(issues), f"spec.{issues[0].field}",
                       {"violations": issues_data(issues), "predicted": pred})
 
-    def _cmd_load(self: Any, text: str, k: int, load: bool) -> dict:
+    def _cmd_load(self, text: str, k: int, load: bool) -> Data:
         try:
             spec = parse_spec(text)
         except SpecError as exc:
             raise Refused(exc.message, f"spec.{exc.field}" if exc.field else "spec") from None
         issues, pred = self._issues(spec)
-        ident_pred: dict = {}
+        ident_pred: Data = {}
         if self.info is not None:  # the spec's own identification moves the rig first
             method = spec.identification.method
             more, ident_pred = self._ident_issues(self._ident_config(method, spec), method)
@@ -187,7 +250,13 @@ class CommandsMixin:
                 "predicted_identification": ident_pred,
                 "frf_fill": self._frf_fill(spec.freqs_hz())}
 
-    def _movable(self: Any, allowed: tuple[Seq, ...]) -> None:
+    def _plant_info(self) -> PlantInfo:
+        """The plant's description; the handlers that need it run only in runtime RUN."""
+        if self.info is None:
+            raise Refused(f"runtime {self.runtime.value}: no plant description yet")
+        return self.info
+
+    def _movable(self, allowed: tuple[Seq, ...]) -> None:
         if self.runtime != Runtime.RUN:
             raise Refused(f"runtime {self.runtime.value}: no plant description yet")
         if self.io != Io.OP:
@@ -197,7 +266,7 @@ class CommandsMixin:
             raise Refused(f"sequencer {self.seq.value}: allowed only in "
                           + ", ".join(s.value for s in allowed))
 
-    def _cmd_identify(self: Any, method: str, k: int) -> dict:
+    def _cmd_identify(self, method: str, k: int) -> Data:
         self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
         cfg = self._ident_config(method)
         # before anything moves: the excitation itself, and the loaded test's drive
@@ -216,13 +285,14 @@ class CommandsMixin:
         return {"run_uid": run.uid, "lines_hz": cfg.freqs_hz.tolist(), "method": method,
                 "predicted": pred}
 
-    def _cmd_jog(self: Any, cmd: Jog, k: int) -> dict:
+    def _cmd_jog(self, cmd: Jog, k: int) -> Data:
         self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
-        limits = self.info.limits
+        info = self._plant_info()
+        limits = info.limits
         if cmd.amplitude_n > limits.peak_force_n:
             raise Refused(f"amplitude_n {cmd.amplitude_n:g} N exceeds the leg's peak force "
                           f"{limits.peak_force_n:g} N", "amplitude_n")
-        lo, hi = self.info.band_hz
+        lo, hi = info.band_hz
         if not 0.5 * lo <= cmd.freq_hz <= hi:
             raise Refused(f"freq_hz {cmd.freq_hz:g} outside {0.5 * lo:g}..{hi:g} Hz", "freq_hz")
         duration = round(cmd.duration_s * self.fs)
@@ -234,7 +304,7 @@ class CommandsMixin:
         self._seq_to(Seq.JOGGING, k, f"jog leg {cmd.leg} at {cmd.freq_hz:g} Hz")
         return {"run_uid": run.uid, "duration_ticks": duration}
 
-    def _ident_issues(self: Any, cfg: IdentConfig, method: str) -> tuple[list, dict]:
+    def _ident_issues(self, cfg: IdentConfig, method: str) -> tuple[list[SpecIssue], Data]:
         """The identification excitation's predicted limit violations and prediction
         (premotion.ident_prediction), from the rig's model, else from an FRF identified
         over these lines; nothing to predict from: ([], {})."""
@@ -245,21 +315,22 @@ class CommandsMixin:
             h, source = self.frf.at(cfg.freqs_hz), f"identified FRF ({self.frf.method})"
         else:
             return [], {}
-        return ident_prediction(cfg, method, h, self.info.limits, self.s.force_margin, source)
+        return ident_prediction(cfg, method, h, self._plant_info().limits, self.s.force_margin,
+                                source)
 
-    def _ident_config(self: Any, method: str, spec: TestSpec | None = None) -> IdentConfig:
+    def _ident_config(self, method: str, spec: TestSpec | None = None) -> IdentConfig:
         """The plan's configuration for `spec` (default: the loaded test; none: the band)."""
         spec = spec if spec is not None else self.spec
         ident = spec.identification if spec is not None else IdentSpec()
         lines = spec.freqs_hz() if spec is not None else None
-        s, fs = self.s, self.fs
-        band = (float(self.info.band_hz[0]), float(self.info.band_hz[1]))  # the plant's
+        s, fs, info = self.s, self.fs, self._plant_info()
+        band = (float(info.band_hz[0]), float(info.band_hz[1]))  # the plant's
         if s.multisine_band_hz is not None:  # narrowed by the operator's setting
             band = (max(s.multisine_band_hz[0], band[0]), min(s.multisine_band_hz[1], band[1]))
         if lines is not None and len(lines):  # the test's own lines, always
             band = (min(band[0], float(np.min(lines))), max(band[1], float(np.max(lines))))
-        lim = self.info.limits
-        common = dict(fs=fs, peak_force_n=lim.peak_force_n, level=ident.level,
+        lim = info.limits
+        common: Data = dict(fs=fs, peak_force_n=lim.peak_force_n, level=ident.level,
                       max_window_ticks=round(s.max_window_s * fs),
                       ramp_ticks=round(s.ident_ramp_s * fs),
                       # rest after the excitation until the in-band modes have rung down:
@@ -292,7 +363,7 @@ class CommandsMixin:
                            window_ticks=0 if coarse else s.multisine_window_periods * n0,
                            **common)
 
-    def _lines_at_modes(self: Any, band: tuple[float, float], lines: np.ndarray | None
+    def _lines_at_modes(self, band: tuple[float, float], lines: np.ndarray | None
                         ) -> np.ndarray:
         """The test lines within multisine_refine_zetas half-power widths (zeta f) of an
         in-band mode: the multisine measures them again by the stepped method."""
@@ -302,18 +373,18 @@ class CommandsMixin:
                 if abs(f - fm) <= self.s.multisine_refine_zetas * max(z, 1e-3) * fm]
         return np.unique(np.asarray(near, float))
 
-    def _modes_in(self: Any, band: tuple[float, float]) -> list[tuple[float, float]]:
+    def _modes_in(self, band: tuple[float, float]) -> list[tuple[float, float]]:
         """The rig's modes inside `band`: (frequency Hz, damping ratio) each."""
         modes, zetas = rig_modes(self.info, rig_model(self.info, self.jacobian),
                                  self.s.mode_zeta_default)
         return [(f, z) for f, z in zip(modes, zetas, strict=True) if band[0] <= f <= band[1]]
 
-    def _mode_tau_s(self: Any, band: tuple[float, float]) -> float:
+    def _mode_tau_s(self, band: tuple[float, float]) -> float:
         """The longest decay time 1 / (zeta w) of the rig's modes inside `band`, s (0: none
         or the plant states none)."""
         return _decay_time_s(self._modes_in(band))
 
-    def _test_settle_ticks(self: Any, spec: TestSpec, k: int) -> int:
+    def _test_settle_ticks(self, spec: TestSpec, k: int) -> int:
         """The spec's settle, extended (with an event saying so) to test_mode_settle_tau
         decay times of the slowest mode inside the test's span of lines: a mode still
         ringing beside a line reads as that line's error."""
@@ -326,7 +397,7 @@ class CommandsMixin:
                         f"for {tau:.2f} s (decay time)", settle_s=settle_s, tau_s=tau)
         return round(settle_s * self.fs)
 
-    def _multisine_lines(self: Any, band: tuple[float, float], lines: np.ndarray | None
+    def _multisine_lines(self, band: tuple[float, float], lines: np.ndarray | None
                          ) -> tuple[np.ndarray, float, bool]:
         """The multisine's lines (Hz), settle (s) and whether modes lie in the band: the
         band grid, every test line, and
@@ -343,7 +414,7 @@ class CommandsMixin:
         settle_s = max(s.multisine_settle_s, s.multisine_mode_settle_tau * _decay_time_s(inband))
         return freqs, settle_s, bool(inband)
 
-    def _cmd_load_frf(self: Any, msg: object, k: int) -> dict:
+    def _cmd_load_frf(self, msg: FrfMsg, k: int) -> Data:
         if is_active(self.seq):
             raise Refused(f"sequencer {self.seq.value}: cannot replace the FRF now")
         try:
@@ -362,7 +433,7 @@ class CommandsMixin:
         self._event(k, "frf_loaded", f"FRF loaded ({frf.method}, {len(frf.freqs_hz)} lines)")
         return {"lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
 
-    def _cmd_start(self: Any, iterations: int | None, k: int) -> dict:
+    def _cmd_start(self, iterations: int | None, k: int) -> Data:
         spec: TestSpec | None = self.spec
         if spec is None:
             raise Refused("no test loaded", "spec")
@@ -397,23 +468,26 @@ class CommandsMixin:
         return {"run_uid": run.uid, "iterations": n_iter, "cond": inv.cond.tolist(),
                 "frf_fill": fill}
 
-    def _law(self: Any, gain: float) -> Eq15:
+    def _law(self, gain: float) -> Eq15:
         return Eq15(gain, self.s.iteration_noise_k, self.s.iteration_cond_soft)
 
-    def _window(self: Any, freqs: np.ndarray) -> int:
+    def _window(self, freqs: np.ndarray) -> int:
         s = self.s
         return window_ticks(freqs, self.fs, max(s.window_min_s, s.window_min_periods
                                                 / float(np.min(freqs))), s.max_window_s)
 
-    def _force_check(self: Any, freqs: np.ndarray, targets: np.ndarray):
+    def _force_check(self, freqs: np.ndarray, targets: np.ndarray
+                     ) -> Callable[[np.ndarray], str | None]:
+        limits = self._plant_info().limits
+
         def check(forces: np.ndarray) -> str | None:
-            issues = check_drive_limits(freqs, forces, targets, self.jacobian,
-                                        self.info.limits, 1.0)
+            issues = check_drive_limits(freqs, forces, targets, self.jacobian, limits, 1.0)
             return issues[0].message if issues else None
         return check
 
-    def _cmd_stop(self: Any, k: int) -> dict | None:
+    def _cmd_stop(self, k: int) -> Data | None:
         if self.seq in (Seq.RAMP_UP, Seq.RUNNING):
+            assert self.spec is not None  # a test runs only with its spec loaded
             self.engine.cancel(self.k_next, round(self.spec.ramp_s * self.fs))
             self._seq_to(Seq.RAMP_DOWN, k, "operator stop")
             self.pending = (Seq.DONE, "success", "operator stop")
@@ -423,7 +497,7 @@ class CommandsMixin:
             return None
         raise Refused(f"nothing to stop (sequencer {self.seq.value})")
 
-    def _cmd_reset(self: Any, k: int) -> None:
+    def _cmd_reset(self, k: int) -> None:
         if not self.engine.idle(self.k_next) or self.pending is not None:
             raise Refused("ramp down in progress: reset when the outputs are zero")
         if self.seq in (Seq.FAULT, Seq.ABORTED, Seq.DONE):

@@ -7,6 +7,7 @@ H[f, i, j] = output DOF i at O (m/s^2 or rad/s^2) per N on leg j (eq. 13, errata
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +63,7 @@ class Frf:
     emulated_s: float = 0.0
     coherence: np.ndarray | None = None
     cond: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    info: dict[str, object] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
     plant_id: str = ""  # the plant it was identified on (FrfMsg.plant_id)
 
     def __post_init__(self) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 
 from microvib.controller.core import kernels as K
 from microvib.controller.core.commands import CommandsMixin
-from microvib.controller.core.engine import Engine
+from microvib.controller.core.engine import Engine, Measurement
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.run import DriveRefused
 from microvib.controller.core.runs import (
@@ -36,7 +36,7 @@ from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
 from microvib.proto.codec import content_hash
 from microvib.proto.estimation import CalibrationBudget
-from microvib.proto.messages import AXES, Event, PlantInfo
+from microvib.proto.messages import AXES, Event, PlantInfo, Severity
 from microvib.proto.testspec import TestSpec
 
 _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
@@ -97,7 +97,7 @@ class Plc(CommandsMixin):
     def _emit(self, msg: object) -> None:
         self.outbox.append(msg)
 
-    def _event(self, k: int, kind: str, message: str, severity: str = "info",
+    def _event(self, k: int, kind: str, message: str, severity: Severity = "info",
                **data: object) -> None:
         self._emit(Event(k=k, source="controller", kind=kind,
                          message=message, severity=severity, data=data))
@@ -258,7 +258,7 @@ class Plc(CommandsMixin):
         self.counters["feedback_missing"] += 1
         self._complete(self.engine.missing(k0, self.B), k0)
 
-    def _complete(self, windows: list, k: int) -> None:
+    def _complete(self, windows: list[Measurement], k: int) -> None:
         self.counters["windows"] += len(windows)
         run = self.run
         if run is None or run.kind != "test" or self.pending is not None:
@@ -381,6 +381,6 @@ class Plc(CommandsMixin):
                            phase=self.phase, progress=float(self.progress),
                            fault_cause=self.fault_cause, counters=dict(self.counters))
 
-    def take_outbox(self) -> list:
+    def take_outbox(self) -> list[object]:
         out, self.outbox = self.outbox, []
         return out
