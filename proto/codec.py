@@ -12,7 +12,7 @@ from typing import Any, Generic, TypeVar, overload
 import msgspec
 
 from microvib.proto import messages as m
-from microvib.proto.arrays import ProtoError
+from microvib.proto.arrays import ProtoError as ProtoError  # re-exported: receivers catch it here
 
 T = TypeVar("T")
 

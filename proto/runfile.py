@@ -279,8 +279,10 @@ def final_results(f: h5py.File) -> np.ndarray:
         return np.zeros(0, RESULT)
     rows = f["results"][:]
     if rows["final"].any():
-        return rows[rows["final"]]
-    return rows[rows["iteration"] == rows["iteration"].max()]
+        result: np.ndarray = rows[rows["final"]]
+        return result
+    result: np.ndarray = rows[rows["iteration"] == rows["iteration"].max()]
+    return result
 
 
 def read_events(f: h5py.File) -> list[dict[str, Any]]:

@@ -165,5 +165,4 @@ def link_settings(role: str, rig: str, connect: list[str],
                   creds: Mapping[str, str] | None = None, **kw: object) -> LinkSettings:
     """LinkSettings authenticated as `role` (default: the lab's credentials file)."""
     creds = load()[1] if creds is None else creds
-    return LinkSettings(rig=rig, connect=connect, user=role, password=creds[role],
-                        **kw)  # type: ignore[arg-type]
+    return LinkSettings(rig=rig, connect=connect, user=role, password=creds[role], **kw)

@@ -243,7 +243,7 @@ def tests_from_toml(text: str, where: str = "spec") -> list[TestSpec]:
     return specs
 
 
-tests_from_toml.__test__ = False  # type: ignore[attr-defined]  (not a pytest test)
+tests_from_toml.__test__ = False  # type: ignore[attr-defined]  # not a pytest test
 
 
 def preset_names() -> list[str]:

@@ -122,7 +122,8 @@ class Frf:
                 notes.append(FillNote(float(f), "outside", flagged=True))
             else:
                 f0, f1 = float(self.freqs_hz[i - 1]), float(self.freqs_hz[i])
-                n0, n1 = np.linalg.norm(self.h[i - 1], 2), np.linalg.norm(self.h[i], 2)
+                n0 = float(np.linalg.norm(self.h[i - 1], 2))
+                n1 = float(np.linalg.norm(self.h[i], 2))
                 ratio = float(max(n0, n1) / max(min(n0, n1), 1e-300))
                 # a degenerate pair (x/y, rx/ry) is one mode to the reader
                 between = sorted({round(float(x), 6) for x in modes if f0 < x < f1})
@@ -150,6 +151,7 @@ def frf_from_msg(msg: FrfMsg) -> Frf:
     h = msg.h_array()
     if not np.all(np.isfinite(h)):
         raise ValueError("frf.h_re/h_im: not finite")
-    coh = msg.coherence_array().copy() if len(msg.coherence) == n * 36 * 8 else None
+    coh_view = msg.coherence_array() if len(msg.coherence) == n * 36 * 8 else None
+    coh = None if coh_view is None else coh_view.copy()
     return Frf(freqs_hz=f, h=h, method=msg.method or "loaded", emulated_s=msg.emulated_s,
                coherence=coh, plant_id=msg.plant_id)

@@ -81,7 +81,7 @@ def lsq_block(k0: int, accel: np.ndarray, f_uhz: np.ndarray, ka: int, kb: int,
     / 2) / N; w = 1, or the Hann taper 0.5 - 0.5 cos(2 pi (k - ka) / N). Returns the
     ticks accumulated. proj (L, C) complex, moments (3, C) float."""
     lo = max(k0, ka)
-    hi = min(k0 + accel.shape[0], kb)
+    hi: int = min(k0 + accel.shape[0], kb)
     if hi <= lo:
         return 0
     anchor(f_uhz, lo, fs_uhz, z, rot)

@@ -19,6 +19,7 @@ and source; nothing here refuses by itself, the PLC does.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -73,15 +74,15 @@ def rig_model(info: PlantInfo | None, jacobian: np.ndarray) -> RigModel | None:
         return None
     if model is None:
         return None
-    mats = [a.copy() for a in model]
-    if not all(np.all(np.isfinite(a)) for a in mats):
+    m_, c_, k_ = (a.copy() for a in model)
+    if not all(np.all(np.isfinite(a)) for a in (m_, c_, k_)):
         return None
-    model = RigModel(*mats, jac=np.asarray(jacobian, float))
+    rig = RigModel(m_, c_, k_, jac=np.asarray(jacobian, float))
     try:
-        freqs, _ = model.modes()
+        freqs, _ = rig.modes()
     except (np.linalg.LinAlgError, ValueError):
         return None
-    return model if np.all(np.isfinite(freqs)) else None
+    return rig if np.all(np.isfinite(freqs)) else None
 
 
 def rig_modes(info: PlantInfo | None, model: RigModel | None, zeta_default: float
@@ -102,7 +103,7 @@ def rig_modes(info: PlantInfo | None, model: RigModel | None, zeta_default: floa
 
 def drive_prediction(freqs_hz: np.ndarray, h: np.ndarray, targets_si: np.ndarray,
                      jacobian: np.ndarray, limits: LegLimits, margin: float,
-                     reg_cond_max: float, source: str) -> tuple[list[SpecIssue], dict]:
+                     reg_cond_max: float, source: str) -> tuple[list[SpecIssue], dict[str, Any]]:
     """The test's drive from H (L, 6, 6): every limit violation and the prediction
     {"source", "cond" (L,), "regularised" (L,), "peak_force_n" (6,), "rms_force_n" (6,),
     "stroke_m" (6,), "speed_m_s" (6,)} (worst-phase sums over lines, per leg)."""
@@ -132,10 +133,11 @@ def _worst(issues: list[SpecIssue], by_line: bool) -> list[SpecIssue]:
 
 
 def _stepped(cfg: IdentConfig, h: np.ndarray, limits: LegLimits, margin: float,
-             source: str) -> tuple[list[SpecIssue], dict]:
+             source: str) -> tuple[list[SpecIssue], dict[str, Any]]:
     """The stepped method's probe and main pass, each line on its own (one sine at a
     time): leg 1 at probe_fraction, then every leg at the probe rule's amplitude."""
     f, jac = cfg.freqs_hz, cfg.jacobian
+    assert jac is not None  # ident_prediction predicts only with a Jacobian
     w = 2 * np.pi * f
     amp_max = cfg.level * cfg.peak_force_n
     d_per_n = leg_motion_per_n(f, h[:, :, 0], jac)  # (n,) m per N, leg 1 as the probe
@@ -168,10 +170,11 @@ def _stepped(cfg: IdentConfig, h: np.ndarray, limits: LegLimits, margin: float,
 
 
 def _multisine(cfg: IdentConfig, h: np.ndarray, limits: LegLimits, margin: float,
-               source: str) -> tuple[list[SpecIssue], dict]:
+               source: str) -> tuple[list[SpecIssue], dict[str, Any]]:
     """The multisine's probe and main pass, each sub-block all lines at once: peaks are
     the worst-case sum over lines (stroke, speed) and the synthesised peak (force)."""
     f, jac = cfg.freqs_hz, cfg.jacobian
+    assert jac is not None  # ident_prediction predicts only with a Jacobian
     w2 = (2 * np.pi * f) ** 2
     nw = cfg.base_period_ticks  # peaks over one base period: close enough, and quick
     unit = multisine_unit(f)
@@ -207,7 +210,7 @@ def _multisine(cfg: IdentConfig, h: np.ndarray, limits: LegLimits, margin: float
 
 
 def ident_prediction(cfg: IdentConfig, method: str, h: np.ndarray, limits: LegLimits,
-                     margin: float, source: str) -> tuple[list[SpecIssue], dict]:
+                     margin: float, source: str) -> tuple[list[SpecIssue], dict[str, Any]]:
     """The identification excitation of cfg (its lines' H (n, 6, 6) from `source`):
     every limit violation of its probe and main pass, and the prediction {"source",
     "method", "probe_max_stroke_m", "max_stroke_m", "max_speed_m_s" (worst leg, worst

@@ -69,10 +69,11 @@ def total_uncertainty(u_noise: np.ndarray, phasors: np.ndarray,
                       cal_budget: est.CalibrationBudget | None) -> np.ndarray:
     """(L, 6) standard uncertainty of each amplitude: the fit's noise part and the
     channels' calibration part (proto.estimation.calibration_budget), root sum of squares."""
-    u = np.nan_to_num(np.asarray(u_noise, float), nan=np.inf)
+    u: np.ndarray = np.nan_to_num(np.asarray(u_noise, float), nan=np.inf)
     if cal_budget is None:
         return u
-    return np.hypot(u, cal_budget.uncertainty(np.nan_to_num(phasors)))
+    result: np.ndarray = np.hypot(u, cal_budget.uncertainty(np.nan_to_num(phasors)))
+    return result
 
 
 def evaluate_run(run: Run, measured: np.ndarray, uncertainty: np.ndarray,

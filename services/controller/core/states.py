@@ -12,9 +12,11 @@ Illegal moves raise IllegalTransition; legal ones return an Event for the outbox
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import Enum
+from typing import Any
 
-from microvib.proto.messages import Event
+from microvib.proto.messages import Event, Severity
 from microvib.proto.states import ACTIVE, Io, Runtime, Seq
 
 __all__ = ["IllegalTransition", "Io", "Runtime", "Seq", "is_active", "transition"]
@@ -60,8 +62,8 @@ class IllegalTransition(RuntimeError):
     """A move the state table does not allow (a bug in the caller, or a refused command)."""
 
 
-_TABLES = {Runtime: ("runtime", RUNTIME_TABLE), Io: ("io", IO_TABLE), Seq: ("sequencer",
-                                                                            SEQ_TABLE)}
+_TABLES: dict[type[Enum], tuple[str, Mapping[Any, frozenset[Any]]]] = {
+    Runtime: ("runtime", RUNTIME_TABLE), Io: ("io", IO_TABLE), Seq: ("sequencer", SEQ_TABLE)}
 
 
 def transition(current: Enum, target: Enum, k: int, reason: str = "") -> Event:
@@ -70,10 +72,10 @@ def transition(current: Enum, target: Enum, k: int, reason: str = "") -> Event:
     Raises IllegalTransition when the table has no such edge.
     """
     machine, table = _TABLES[type(current)]
-    if target not in table[current]:  # type: ignore[index]
+    if target not in table[current]:
         raise IllegalTransition(f"{machine}: {current.value} -> {target.value} not allowed")
     msg = f"{machine} {current.value} -> {target.value}" + (f": {reason}" if reason else "")
-    severity = "error" if target in (Seq.FAULT, Seq.ABORTED) else "info"
+    severity: Severity = "error" if target in (Seq.FAULT, Seq.ABORTED) else "info"
     return Event(k=k, source="controller", kind=f"{machine}_state",
                  message=msg, severity=severity,
                  data={"from": current.value, "to": target.value, "reason": reason})

@@ -20,7 +20,8 @@ import zenoh
 from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
-from microvib.controller.core.plc import Plc, PlcSettings
+from microvib.controller.core.plc import Plc
+from microvib.controller.core.settings import PlcSettings
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m

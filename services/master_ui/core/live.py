@@ -101,7 +101,8 @@ class DwellView:
 
     @property
     def size(self) -> int:
-        return self.y.shape[0]
+        n: int = self.y.shape[0]
+        return n
 
     @property
     def rate_hz(self) -> float:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from microvib.proto.states import Seq
 
-PHASE_NAMES = {
+PHASE_NAMES: dict[str, str] = {  # Seq keys: a StrEnum looks up as its str
     Seq.IDENTIFYING: "identification",
     Seq.RAMP_UP: "ramp up",
     Seq.RUNNING: "dwell",

@@ -11,6 +11,8 @@ tilts perpendicular to the axis has that standard deviation).
 
 from __future__ import annotations
 
+from typing import TypedDict
+
 from microvib import __version__ as _version
 from microvib.plant_sim.core.kinematics import jacobian
 from microvib.plant_sim.core.modes import modes
@@ -48,7 +50,15 @@ def plant_info(rig: Rig, kind: str, key_rig: str | None = None) -> m.PlantInfo:
         **model_fields(rig))
 
 
-def model_fields(rig: Rig) -> dict[str, bytes]:
+class ModelFields(TypedDict):
+    """PlantInfo's model matrices, packed (m.pack_matrix)."""
+
+    model_m: bytes
+    model_c: bytes
+    model_k: bytes
+
+
+def model_fields(rig: Rig) -> ModelFields:
     """PlantInfo's model_m, model_c, model_k: the nominal linearisation at home (no per-leg
     spread, as a design model knows the rig), float64 (6, 6) little-endian each."""
     from microvib.plant_sim.core.linear import mck  # lazily, as modes() does
@@ -56,8 +66,8 @@ def model_fields(rig: Rig) -> dict[str, bytes]:
 
     nominal = rig.model_copy(update={"spread": rig.spread.model_copy(update={"enabled": False})})
     m_, c_, k_, _jac = mck(plant_params(nominal))
-    return {"model_m": m.pack_matrix(m_), "model_c": m.pack_matrix(c_),
-            "model_k": m.pack_matrix(k_)}
+    return ModelFields(model_m=m.pack_matrix(m_), model_c=m.pack_matrix(c_),
+                       model_k=m.pack_matrix(k_))
 
 
 def mode_infos(rig: Rig) -> list[m.ModeInfo]:
