@@ -281,8 +281,8 @@ def final_results(f: h5py.File) -> np.ndarray:
     if rows["final"].any():
         result: np.ndarray = rows[rows["final"]]
         return result
-    result: np.ndarray = rows[rows["iteration"] == rows["iteration"].max()]
-    return result
+    last: np.ndarray = rows[rows["iteration"] == rows["iteration"].max()]
+    return last
 
 
 def read_events(f: h5py.File) -> list[dict[str, Any]]:

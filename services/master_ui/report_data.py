@@ -5,7 +5,9 @@ and, for verification, the simulated plant's true accel6 (`load_truth`)."""
 from __future__ import annotations
 
 import json
+from collections.abc import Collection
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -19,6 +21,11 @@ from microvib.proto import messages as m
 from microvib.proto import runfile as rf
 
 
+def _newer_fields(row: Any, have: Collection[str]) -> dict[str, Any]:
+    """The results row's fields that only newer writers record (uncertainty, window_s)."""
+    return {n: float(row[n]) for n in ("uncertainty", "window_s") if n in have}
+
+
 def _results(f: h5py.File, run_uid: str, test: str) -> tuple[list[res.Row], int | None]:
     """Final line results as rows, and the tick k at which they were taken."""
     final = rf.final_results(f)
@@ -30,7 +37,7 @@ def _results(f: h5py.File, run_uid: str, test: str) -> tuple[list[res.Row], int 
                           phase_rad=float(r["phase_rad"]), error_pct=float(r["error_pct"]),
                           offaxis_pct=float(r["offaxis_pct"]), status=rf.text(r["status"]),
                           # fields a results row has only from newer writers
-                          **{n: float(r[n]) for n in ("uncertainty", "window_s") if n in have})
+                          **_newer_fields(r, have))
              for r in final]
     k = int(final["k"].max())
     msg = m.ResultsMsg(run_uid=run_uid, test_name=test, k=k,

@@ -18,6 +18,8 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Literal
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -51,7 +53,7 @@ def _drive(n_ticks: int) -> np.ndarray:
     return f
 
 
-def _ode(plant: Plant):
+def _ode(plant: Plant) -> tuple[Callable[[float, np.ndarray], np.ndarray], np.ndarray]:
     p = plant.params
     mech = plant._mech
     w = dyn.Work()
@@ -67,7 +69,8 @@ def _ode(plant: Plant):
     return fun, icmd
 
 
-def _integrate_ivp(plant: Plant, forces: np.ndarray, method: str, rtol: float
+def _integrate_ivp(plant: Plant, forces: np.ndarray, method: Literal["DOP853", "RK45"],
+                   rtol: float
                    ) -> tuple[np.ndarray, float]:
     fun, icmd = _ode(plant)
     y = np.zeros(18)

@@ -89,7 +89,7 @@ class ZenohOutput:
         keys = link.keys
         self._codec: Codec[Any] = Codec(object)
         self._drive = link.publisher(keys.drive, express=True)
-        self._by_type = {
+        self._by_type: dict[type, zenoh.Publisher] = {
             m.ControllerStatus: link.publisher(keys.controller_status),
             m.Event: link.publisher(keys.controller_events),
             m.RunDoc: link.publisher(keys.controller_run),

@@ -305,7 +305,7 @@ class Task:
         done = [w for w in self._step_waiters if w[0] <= self.k]
         self._step_waiters = [w for w in self._step_waiters if w[0] > self.k]
         for _, reply in done:
-            reply(m.CmdReply(ok=True, data={"k": self.k}, **self._state()))
+            reply(m.CmdReply(ok=True, data={"k": self.k}, state=self.plc.seq.value))
 
     # --- status --------------------------------------------------------------------------
 
@@ -314,9 +314,6 @@ class Task:
             return True
         # Bring the I/O up to OP: that needs blocks to flow once.
         return self.plc.io not in (Io.OP, Io.INIT) and self.plc.seq != Seq.FAULT
-
-    def _state(self) -> dict[str, str]:
-        return {"state": self.plc.seq.value}
 
     def status(self) -> m.ControllerStatus:
         snap = self.plc.snapshot()

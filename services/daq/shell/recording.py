@@ -98,8 +98,9 @@ class Recording:
             return
         start = wall_time_iso()
         seeds: dict[str, Any] = {"plant_seed": self.info.seed}
-        if isinstance(doc.metadata.get("seeds"), dict):
-            seeds.update(doc.metadata["seeds"])
+        doc_seeds = doc.metadata.get("seeds")
+        if isinstance(doc_seeds, dict):
+            seeds.update(doc_seeds)
         meta = RunMeta(run_uid=doc.run_uid, test_name=doc.test_name, start_k=doc.k,
                        start_wall_time=start, rig=self.info.rig,
                        software_version=software_version(), spec_json=doc.spec_json,
@@ -172,6 +173,7 @@ class Recording:
         for ev in self._held:
             if below_k is None or ev.k < below_k:
                 if self.k_stop is None or ev.k < self.k_stop:
+                    assert self.rec is not None  # both callers write only with a file open
                     self.guard("event", self.rec.add_event, ev)
             else:
                 keep.append(ev)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydantic import ValidationError
+from pydantic_core import ErrorDetails
 
 from microvib.proto import messages as m
 from microvib.proto.testspec import (
@@ -51,7 +52,7 @@ def static_issues(data: object) -> tuple[TestSpec | None, list[FieldIssue]]:
         return None, [_issue(err) for err in exc.errors()]
 
 
-def _issue(err: dict) -> FieldIssue:  # type: ignore[type-arg]
+def _issue(err: ErrorDetails) -> FieldIssue:
     ctx = err.get("ctx", {}).get("error")
     if isinstance(ctx, SpecError):
         return FieldIssue(ctx.field, ctx.message)

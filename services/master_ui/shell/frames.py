@@ -76,7 +76,7 @@ def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
         dwell = view.dwell
         use_dwell = dwell is not None and (hold == "dwell" or (hold == "auto" and not moving))
         win = window_s or auto_window_s(freqs)
-        if use_dwell:
+        if dwell is not None and use_dwell:
             t0, y = dwell.window(win)
             rate = dwell.rate_hz
         else:
@@ -91,7 +91,7 @@ def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
         idx, yv = envelope(y, max_points)
         frame["time"] = {"t0_s": t0, "t_s": _r(idx / rate, 6), "y": _r(yv.T)}
     fmax = f_max_hz or 1.2 * float(band[1])
-    if use_dwell:
+    if dwell is not None and use_dwell:
         f, a = reduce_spectrum(dwell.df_hz, dwell.spectrum_si, fmax, max_points)
         frame["spectrum"] = {"f_hz": _r(f, 6), "y": _r(a.T), "window": "flattop"}
     elif spec is not None:

@@ -197,7 +197,7 @@ class LabView:
             with self.lock:
                 path = self.recording_paths.get(run_uid)
                 closed = path is not None and path in self.closed_recordings
-            if closed:
+            if path is not None and closed:
                 if not Path(path).exists():  # the DAQ runs elsewhere: try our directory
                     path = str(self.recordings_dir / Path(path).name)
                 break
@@ -205,6 +205,7 @@ class LabView:
         else:
             log.info("no closed recording of %s: the page keeps the live view", run_uid)
             return
+        assert path is not None  # the loop breaks only on a closed recording
         try:
             dwell = load_dwell(path, run_uid)
         except Exception as exc:  # a file the DAQ wrote otherwise than expected

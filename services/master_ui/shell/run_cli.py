@@ -352,9 +352,10 @@ class _RecordingWatch:
         self._sub = link.subscribe(link.keys.events("daq"), Codec(m.Event), self._on)
 
     def _on(self, ev: m.Event) -> None:
-        if ev.kind == "recording_opened" and isinstance(ev.data.get("path"), str):
+        path = ev.data.get("path")
+        if ev.kind == "recording_opened" and isinstance(path, str):
             with self._cond:
-                self._paths[str(ev.data.get("run_uid", ""))] = ev.data["path"]
+                self._paths[str(ev.data.get("run_uid", ""))] = path
                 self._cond.notify_all()
 
     def path_of(self, run_uid: str, timeout_s: float = 1.0) -> str:
