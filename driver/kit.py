@@ -36,7 +36,7 @@ from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.driver")
-S, FS = m.SCHEMA_VERSION, m.TICK_RATE_HZ
+FS = m.TICK_RATE_HZ
 Pacing = Literal["any", "realtime"]
 
 

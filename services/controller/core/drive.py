@@ -42,8 +42,6 @@ class LineEval:
 
     results: list[LineResult]
     worst: str
-    max_error_pct: float
-    max_offaxis_pct: float
     worst_text: str
 
 
@@ -103,7 +101,7 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
     standard uncertainty (L, 6) SI of each measured amplitude and the estimate's window
     (window_s long from tick window_k0)."""
     results: list[LineResult] = []
-    worst, worst_text, max_err, max_off = "pass", "", 0.0, 0.0
+    worst, worst_text = "pass", ""
     for i, f in enumerate(freqs_hz):
         amp_t = np.abs(targets_si[i])
         refs = _refs(amp_t, bands.ref_radius_m)
@@ -115,11 +113,9 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
             if amp_t[a] > 0:
                 err = 100.0 * (actual - amp_t[a]) / amp_t[a]
                 dev = abs(err)
-                max_err = max(max_err, dev)
             else:
                 off = 100.0 * actual / refs[a] if refs[a] > 0 else 0.0
                 dev = off
-                max_off = max(max_off, off)
             u_pct = 100.0 * u / ref if ref > 0 else 0.0
             status = line_status(dev, u_pct, bands.alarm_pct, bands.abort_pct)
             if _RANK[status] > _RANK[worst]:
@@ -132,7 +128,7 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
                                       error_pct=float(err), offaxis_pct=float(off),
                                       status=status, uncertainty=u, window_s=window_s,
                                       window_k0=window_k0, window_taper=window_taper))
-    return LineEval(results, worst, max_err, max_off, worst_text)
+    return LineEval(results, worst, worst_text)
 
 
 def references(targets_si: np.ndarray, ref_radius_m: float) -> np.ndarray:

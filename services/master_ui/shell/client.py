@@ -46,7 +46,6 @@ class ControllerClient:
         self._encoder = Codec(m.Command)
         self._reply_codec: Codec[m.CmdReply] = Codec(m.CmdReply)
         self.sent = 0  # commands that can change state (the UI shows it: tests check it)
-        self.queries = 0  # read-only commands (status, FRF, check)
 
     def send(self, cmd: Any, timeout_s: float | None = None) -> m.CmdReply:
         """Send one command and return the controller's reply.
@@ -56,9 +55,7 @@ class ControllerClient:
         """
         timeout = self.timeout_s if timeout_s is None else timeout_s
         payload = self._encoder.encode(cmd)
-        if isinstance(cmd, READ_ONLY):
-            self.queries += 1
-        else:
+        if not isinstance(cmd, READ_ONLY):
             self.sent += 1
         for reply in self.session.get(self.keys.controller_cmd, payload=payload,
                                       timeout=timeout):
