@@ -478,10 +478,9 @@ class CommandsMixin(PlcState):
 
     def _force_check(self, freqs: np.ndarray, targets: np.ndarray
                      ) -> Callable[[np.ndarray], str | None]:
-        limits = self._plant_info().limits
-
         def check(forces: np.ndarray) -> str | None:
-            issues = check_drive_limits(freqs, forces, targets, self.jacobian, limits, 1.0)
+            issues = check_drive_limits(freqs, forces, targets, self.jacobian,
+                                        self._plant_info().limits, 1.0)
             return issues[0].message if issues else None
         return check
 
