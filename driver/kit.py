@@ -243,7 +243,7 @@ class Driver:
         severity = EVENT_FIELDS[kind][0]
         self._pub_events.put(self._out.encode(m.Event(
             k=self.keeper.k_next, source="plant", kind=kind, message=message,
-            severity=severity, data=data)))  # type: ignore[arg-type]
+            severity=severity, data=data)))
         if severity != "info":
             log.warning("%s: %s", kind, message)
 

@@ -20,15 +20,18 @@ suite (tests/conformance/) checks them over the wire. Tick accounting, block by 
 
 from __future__ import annotations
 
-from typing import Literal, NamedTuple
+from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from microvib.proto.messages import Severity
 
 Action = Literal["apply", "stale", "resync", "rewind", "gap", "jump"]
 
 # Every plant event: kind -> (severity, the keys its `data` always has). Documented in
 # DRIVER_GUIDE.md; the conformance suite checks events against it.
-EVENT_FIELDS: dict[str, tuple[str, tuple[str, ...]]] = {
+EVENT_FIELDS: dict[str, tuple[Severity, tuple[str, ...]]] = {
     "watchdog_tripped": ("error", ("k0",)),
     "watchdog_cleared": ("info", ("k0",)),
     "saturation": ("warning", ("k0", "legs")),

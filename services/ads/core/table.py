@@ -9,7 +9,7 @@ Arrays of lines hold MAX_LINES rows, axes in the order x, y, z, rx, ry, rz.
 
 from __future__ import annotations
 
-from microvib.ads.core.symbols import SymbolDef, SymbolTable, t
+from microvib.ads.core.symbols import PlcType, SymbolDef, SymbolTable, t
 from microvib.proto.states import Seq
 
 MAX_LINES = 16
@@ -25,12 +25,12 @@ LINES = t("LREAL", MAX_LINES)
 LINES_AXES = t("LREAL", MAX_LINES, 6)
 
 
-def _ro(name: str, ty: object, comment: str) -> SymbolDef:
-    return SymbolDef(name, ty, False, comment)  # type: ignore[arg-type]
+def _ro(name: str, ty: PlcType, comment: str) -> SymbolDef:
+    return SymbolDef(name, ty, False, comment)
 
 
-def _rw(name: str, ty: object, comment: str) -> SymbolDef:
-    return SymbolDef(name, ty, True, comment)  # type: ignore[arg-type]
+def _rw(name: str, ty: PlcType, comment: str) -> SymbolDef:
+    return SymbolDef(name, ty, True, comment)
 
 
 STATE = [

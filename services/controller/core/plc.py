@@ -331,7 +331,8 @@ class Plc(CommandsMixin):
         self.pending = (Seq.DONE, "success", "")
 
     def _finish_run(self, k: int) -> None:
-        end, exit_status, reason = self.pending  # type: ignore[misc]
+        assert self.pending is not None  # a run finishes once its end is pending
+        end, exit_status, reason = self.pending
         self.pending = None
         run, self.run = self.run, None
         if run is not None:

@@ -10,13 +10,14 @@ from typing import Any
 
 from microvib.daq.core.pipeline import BlockReport
 from microvib.daq.core.reduction import Reduction
+from microvib.proto.messages import Severity
 
 
 @dataclass(frozen=True)
 class DaqEvent:
     kind: str
     message: str
-    severity: str
+    severity: Severity
     data: dict[str, Any] = field(default_factory=dict)
 
 

@@ -149,7 +149,7 @@ class DaqService:
             self._emit("gap", f"{handoff.dropped} sensor blocks arrived before the plant "
                        "described itself and were dropped", "warning")
         red = self.pipe.reduction
-        level = "warning" if red.cond > self.settings.cond_warn else "info"
+        level: m.Severity = "warning" if red.cond > self.settings.cond_warn else "info"
         self._emit("reduction", f"{self.table.n_channels} channels, reduction condition "
                    f"number {red.cond:.3g}", level, {"cond": red.cond})
 
@@ -171,11 +171,11 @@ class DaqService:
                 log.debug("undeclare failed", exc_info=True)
         self._subs = []
 
-    def _emit(self, kind: str, message: str, severity: str = "info",
+    def _emit(self, kind: str, message: str, severity: m.Severity = "info",
               data: dict[str, Any] | None = None, k: int | None = None) -> None:
         k = self.k_now if k is None else k
         ev = m.Event(k=k, source="daq", kind=kind, message=message,
-                     severity=severity, data=data or {})  # type: ignore[arg-type]
+                     severity=severity, data=data or {})
         log.log({"info": logging.INFO, "warning": logging.WARNING}.get(severity, logging.ERROR),
                 message)
         self._pub_events.put(self._codec.encode(ev))

@@ -214,9 +214,10 @@ class PlantService:
                         "error", {"k0": k0, "legs": flags.endstop_legs})
         e.sat, e.endstop = flags.saturated_legs, flags.endstop_legs
 
-    def _event(self, kind: str, message: str, severity: str, data: dict[str, object]) -> None:
+    def _event(self, kind: str, message: str, severity: m.Severity, data: dict[str, object]
+               ) -> None:
         ev = m.Event(k=self.keeper.k_next, source="plant", kind=kind,
-                     message=message, severity=severity, data=data)  # type: ignore[arg-type]
+                     message=message, severity=severity, data=data)
         self._pub_events.put(self._out.encode(ev))
         if severity != "info":
             log.warning("%s: %s", kind, message)
