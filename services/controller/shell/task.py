@@ -10,6 +10,7 @@ so it runs the same over Zenoh, in-process in tests, and in the benchmark.
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -24,6 +25,7 @@ import numpy as np
 from microvib.controller.core.feedback import FeedbackLedger, Take
 from microvib.controller.core.plc import PlcSnapshot
 from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
+from microvib.controller.shell.prefetch import BasisPrefetcher
 from microvib.proto import messages as m
 from microvib.proto.states import ACTIVE, Io, Presence, Seq
 
@@ -44,6 +46,7 @@ class PlcCore(Protocol):
     def drive(self, k0: int, out: np.ndarray) -> None: ...
     def snapshot(self) -> PlcSnapshot: ...
     def take_outbox(self) -> list[Any]: ...
+    def take_basis_requests(self) -> list[tuple[np.ndarray, int, str]]: ...
 
 
 class TaskOutput(Protocol):
@@ -95,6 +98,9 @@ class TaskConfig:
     feedback_timeout_s: float = 5.0
     status_period_s: float = 0.2
     slip_s: float = 0.02  # realtime: a stall longer than this moves the deadlines on
+    # realtime: no garbage collection while something moves (a full pass can stall the
+    # task 36 ms); one pass each time the sequencer comes to rest, between runs
+    collect_between_runs: bool = False
 
 
 class Task:
@@ -120,6 +126,8 @@ class Task:
         self._configured = False
         self.epoch = cfg.epoch          # drive blocks' epoch: new with each I/O bring-up
         self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats, cfg.slip_s)
+        self._was_active = False
+        self._bases = BasisPrefetcher()
 
     @property
     def k(self) -> int:
@@ -127,6 +135,7 @@ class Task:
 
     def stop(self) -> None:
         self._stop.set()
+        self._bases.stop()
         with self.inbox.wake:
             self.inbox.wake.notify()
 
@@ -192,6 +201,9 @@ class Task:
         self.plc.drive(self.k, self._force)
 
     def _write(self) -> None:
+        if self.cfg.collect_between_runs:
+            self._collect_at_rest()
+        self._bases.put(self.plc.take_basis_requests())
         k0 = self.k
         self.out.drive(m.DriveBlock.of(seq=self.n, epoch=self.epoch, k0=k0,
                                        force_n=self._force,
@@ -199,6 +211,12 @@ class Task:
         self.n += 1
         self._flush_outbox()
         self._publish_status()
+
+    def _collect_at_rest(self) -> None:
+        active = self.plc.seq in ACTIVE
+        if self._was_active and not active:
+            gc.collect()  # what the run left in reference cycles, before the next one
+        self._was_active = active
 
     def _flush_outbox(self) -> None:
         for msg in self.plc.take_outbox():
