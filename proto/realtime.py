@@ -106,7 +106,8 @@ def _libc() -> ctypes.CDLL:
 
 def set_timer_slack(ns: int) -> bool:
     """The calling thread's timer slack (inherited by threads it starts)."""
-    return _libc().prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    rc: int = _libc().prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0)
+    return rc == 0
 
 
 def lock_memory() -> str:
