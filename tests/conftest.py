@@ -9,8 +9,9 @@ import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -42,16 +43,26 @@ class UnmarkedIntegration(AssertionError):
 
 @contextlib.contextmanager
 def _no_processes_or_sessions(nodeid: str) -> Iterator[None]:
-    def refuse(what: str) -> object:
-        def guard(*args: object, **kwargs: object) -> object:
+    def refuse(what: str) -> Callable[..., Any]:
+        def guard(*args: object, **kwargs: object) -> Any:
             raise UnmarkedIntegration(
                 f"{nodeid} {what}: mark it @pytest.mark.integration (tests/conftest.py)")
         return guard
 
     from microvib.bench_ident import SimLoop  # here: after numba_cache.check()
 
+    popen = subprocess.Popen.__init__
+
+    def python_popen(self: subprocess.Popen[Any], args: Any, *rest: Any, **kw: Any) -> None:
+        # Python processes (the services, the CLI) only: libraries run helpers of their own
+        # (ctypes.util.find_library runs ldconfig)
+        argv0 = args[0] if isinstance(args, list | tuple) else str(args).split()[0]
+        if os.path.basename(str(argv0)).startswith(("python", "microvib")):
+            refuse("starts a process")()
+        popen(self, args, *rest, **kw)
+
     mp = pytest.MonkeyPatch()
-    mp.setattr(subprocess.Popen, "__init__", refuse("starts a process"))
+    mp.setattr(subprocess.Popen, "__init__", python_popen)
     mp.setattr(zenoh, "open", refuse("opens a Zenoh session"))
     mp.setattr(SimLoop, "__init__", refuse("runs the emulated rig (SimLoop)"))
     try:

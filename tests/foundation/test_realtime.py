@@ -52,6 +52,7 @@ def test_apply_sets_fifo_on_the_calling_thread_only() -> None:
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the test's own thread untouched
 
 
+@pytest.mark.integration
 def test_doctor_says_not_ready_and_why_when_switched_off() -> None:
     env = {**os.environ, rt.ENV_SWITCH: "0"}
     p = subprocess.run([sys.executable, "-m", "microvib", "doctor", "--json", "--seconds",
