@@ -36,8 +36,14 @@ from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.driver")
-S, FS = m.SCHEMA_VERSION, m.TICK_RATE_HZ
+FS = m.TICK_RATE_HZ
 Pacing = Literal["any", "realtime"]
+
+
+class _Declared(Protocol):
+    """A zenoh declaration (queryable, subscriber) to undeclare at close."""
+
+    def undeclare(self) -> object: ...
 
 
 @dataclass
@@ -123,7 +129,7 @@ class Driver:
         self._pub = link.publisher(keys.sensors)
         self._pub_status = link.publisher(keys.plant_status)
         self._pub_events = link.publisher(keys.events("plant"))
-        self._ents = [
+        self._ents: list[_Declared] = [
             s.declare_queryable(keys.plant_info, self._on_info),
             s.liveliness().declare_subscriber(keys.alive("controller"), self._on_presence,
                                               history=True),
@@ -253,7 +259,7 @@ class Driver:
         severity = EVENT_FIELDS[kind][0]
         self._pub_events.put(self._out.encode(m.Event(
             k=self.keeper.k_next, source="plant", kind=kind, message=message,
-            severity=severity, data=data)))  # type: ignore[arg-type]
+            severity=severity, data=data)))
         if severity != "info":
             log.warning("%s: %s", kind, message)
 

@@ -9,10 +9,12 @@ import signal
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
+import zenoh
 
 from microvib.plant_sim.shell import numba_cache
 from microvib.polling import wait_for  # tests import it from here too
@@ -20,6 +22,63 @@ from microvib.polling import wait_for  # tests import it from here too
 numba_cache.check()  # as the plant's entry point does, before tests load its kernels
 
 REPO = Path(__file__).resolve().parent.parent
+
+# The fast subset is `pytest -m "not integration and not browser"`. A test is integration
+# when it starts processes, opens Zenoh sessions or runs the services' cores together on
+# the emulated rig (bench_ident.SimLoop: seconds of CPU each): marked by hand or, for the
+# shared fixtures below, by using them. The guard in pytest_runtest_protocol makes a test
+# that does any of these without the mark fail, so the subset stays what it says.
+PROCESS_FIXTURES = frozenset({"procs", "router"})
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.integration)
+
+
+class UnmarkedIntegration(AssertionError):
+    """A test outside the integration mark started a process or a Zenoh session."""
+
+
+@contextlib.contextmanager
+def _no_processes_or_sessions(nodeid: str) -> Iterator[None]:
+    def refuse(what: str) -> Callable[..., Any]:
+        def guard(*args: object, **kwargs: object) -> Any:
+            raise UnmarkedIntegration(
+                f"{nodeid} {what}: mark it @pytest.mark.integration (tests/conftest.py)")
+        return guard
+
+    from microvib.bench_ident import SimLoop  # here: after numba_cache.check()
+
+    popen = subprocess.Popen.__init__
+
+    def python_popen(self: subprocess.Popen[Any], args: Any, *rest: Any, **kw: Any) -> None:
+        # Python processes (the services, the CLI) only: libraries run helpers of their own
+        # (ctypes.util.find_library runs ldconfig)
+        argv0 = args[0] if isinstance(args, list | tuple) else str(args).split()[0]
+        if os.path.basename(str(argv0)).startswith(("python", "microvib")):
+            refuse("starts a process")()
+        popen(self, args, *rest, **kw)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(subprocess.Popen, "__init__", python_popen)
+    mp.setattr(zenoh, "open", refuse("opens a Zenoh session"))
+    mp.setattr(SimLoop, "__init__", refuse("runs the emulated rig (SimLoop)"))
+    try:
+        yield
+    finally:
+        mp.undo()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None
+                            ) -> Iterator[None]:
+    if item.get_closest_marker("integration") or item.get_closest_marker("browser"):
+        yield
+        return
+    with _no_processes_or_sessions(item.nodeid):
+        yield
 
 
 def free_port() -> int:

@@ -32,7 +32,8 @@ def regularised_inverse(h: np.ndarray, cond_max: float) -> Inverse:
 
 def forces_for(h_inv: np.ndarray, targets_si: np.ndarray) -> np.ndarray:
     """Eq. (14) with errata 10: F0(w_i) = H^-1(w_i) A(w_i); (L, 6) complex, N."""
-    return np.einsum("lij,lj->li", h_inv, targets_si)
+    result: np.ndarray = np.einsum("lij,lj->li", h_inv, targets_si)
+    return result
 
 
 @dataclass(frozen=True)
@@ -41,8 +42,6 @@ class LineEval:
 
     results: list[LineResult]
     worst: str
-    max_error_pct: float
-    max_offaxis_pct: float
     worst_text: str
 
 
@@ -102,7 +101,7 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
     standard uncertainty (L, 6) SI of each measured amplitude and the estimate's window
     (window_s long from tick window_k0)."""
     results: list[LineResult] = []
-    worst, worst_text, max_err, max_off = "pass", "", 0.0, 0.0
+    worst, worst_text = "pass", ""
     for i, f in enumerate(freqs_hz):
         amp_t = np.abs(targets_si[i])
         refs = _refs(amp_t, bands.ref_radius_m)
@@ -114,11 +113,9 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
             if amp_t[a] > 0:
                 err = 100.0 * (actual - amp_t[a]) / amp_t[a]
                 dev = abs(err)
-                max_err = max(max_err, dev)
             else:
                 off = 100.0 * actual / refs[a] if refs[a] > 0 else 0.0
                 dev = off
-                max_off = max(max_off, off)
             u_pct = 100.0 * u / ref if ref > 0 else 0.0
             status = line_status(dev, u_pct, bands.alarm_pct, bands.abort_pct)
             if _RANK[status] > _RANK[worst]:
@@ -131,7 +128,7 @@ def evaluate(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
                                       error_pct=float(err), offaxis_pct=float(off),
                                       status=status, uncertainty=u, window_s=window_s,
                                       window_k0=window_k0, window_taper=window_taper))
-    return LineEval(results, worst, max_err, max_off, worst_text)
+    return LineEval(results, worst, worst_text)
 
 
 def verdict(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
@@ -180,4 +177,5 @@ def error_excess(targets_si: np.ndarray, measured: np.ndarray, uncertainty: np.n
     """(L, 6): the error |A_meas - A| beyond k standard uncertainties (0 inside them), in %
     of the axis's target (or, for a zero-target axis, of its off-axis reference)."""
     excess = np.maximum(np.abs(measured - targets_si) - k * uncertainty, 0.0)
-    return 100.0 * excess / references(targets_si, ref_radius_m)
+    result: np.ndarray = 100.0 * excess / references(targets_si, ref_radius_m)
+    return result

@@ -38,7 +38,7 @@ from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
 from microvib.proto.codec import content_hash
 from microvib.proto.estimation import CalibrationBudget
-from microvib.proto.messages import AXES, Event, PlantInfo
+from microvib.proto.messages import AXES, Event, PlantInfo, Severity
 from microvib.proto.testspec import TestSpec
 
 _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
@@ -89,7 +89,6 @@ class Plc(CommandsMixin):
              "aborts", "faults", "alarms", "commands", "refused", "runs"), 0)
         self.k_next = 0
         self.fb_end: int | None = None
-        self.fb_valid = False
         self.fault_cause = ""
         self.phase, self.progress = "", 0.0
         self.pending: tuple[Seq, str, str] | None = None
@@ -101,7 +100,7 @@ class Plc(CommandsMixin):
     def _emit(self, msg: object) -> None:
         self.outbox.append(msg)
 
-    def _event(self, k: int, kind: str, message: str, severity: str = "info",
+    def _event(self, k: int, kind: str, message: str, severity: Severity = "info",
                **data: object) -> None:
         # numpy scalars do not encode: an event's data is plain JSON-like values
         plain = {key: v.item() if isinstance(v, np.generic) else v for key, v in data.items()}
@@ -244,14 +243,12 @@ class Plc(CommandsMixin):
         finite = K.block_peaks(accel, self._peaks)
         if not valid or not finite:
             self.counters["feedback_invalid"] += 1
-            self.fb_valid = False
             if is_active(self.seq):
                 self._abort("measurement invalid", Seq.ABORTED, "abort", k0)
             self._complete(self.engine.missing(k0, accel.shape[0]), k0)
             if self.io == Io.OP and self.engine.idle(self.k_next):
                 self._io_to(Io.SAFEOP, k0, "measurement invalid")
             return
-        self.fb_valid = True
         self.fb_end = k0 + accel.shape[0]
         if self.io == Io.SAFEOP and self.seq != Seq.FAULT and self.runtime == Runtime.RUN:
             self._io_to(Io.OP, k0, "valid feedback")
@@ -271,7 +268,7 @@ class Plc(CommandsMixin):
         self.counters["feedback_missing"] += 1
         self._complete(self.engine.missing(k0, self.block_ticks), k0)
 
-    def _complete(self, windows: list, k: int) -> None:
+    def _complete(self, windows: list[Measurement], k: int) -> None:
         self.counters["windows"] += len(windows)
         run = self.run
         if run is None or run.kind != "test" or self.pending is not None:
@@ -350,7 +347,8 @@ class Plc(CommandsMixin):
         self.pending = (Seq.DONE, "success", "")
 
     def _finish_run(self, k: int) -> None:
-        end, exit_status, reason = self.pending  # type: ignore[misc]
+        assert self.pending is not None  # a run finishes once its end is pending
+        end, exit_status, reason = self.pending
         self.pending = None
         run, self.run = self.run, None
         if run is not None:
@@ -405,7 +403,7 @@ class Plc(CommandsMixin):
                            phase=self.phase, progress=float(self.progress),
                            fault_cause=self.fault_cause, counters=dict(self.counters))
 
-    def take_outbox(self) -> list:
+    def take_outbox(self) -> list[object]:
         out, self.outbox = self.outbox, []
         return out
 

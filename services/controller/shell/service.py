@@ -20,7 +20,8 @@ import zenoh
 from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
-from microvib.controller.core.plc import Plc, PlcSettings
+from microvib.controller.core.plc import Plc
+from microvib.controller.core.settings import PlcSettings
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
@@ -94,7 +95,7 @@ class ZenohOutput:
         keys = link.keys
         self._codec: Codec[Any] = Codec(object)
         self._drive = link.publisher(keys.drive, express=True)
-        self._by_type = {
+        self._by_type: dict[type, zenoh.Publisher] = {
             m.ControllerStatus: link.publisher(keys.controller_status),
             m.Event: link.publisher(keys.controller_events),
             m.RunDoc: link.publisher(keys.controller_run),

@@ -46,7 +46,6 @@ class ControllerClient:
         self._encoder = Codec(m.Command)
         self._reply_codec: Codec[m.CmdReply] = Codec(m.CmdReply)
         self.sent = 0  # commands that can change state (the UI shows it: tests check it)
-        self.queries = 0  # read-only commands (status, FRF, check)
 
     def send(self, cmd: Any, timeout_s: float | None = None) -> m.CmdReply:
         """Send one command and return the controller's reply.
@@ -56,9 +55,7 @@ class ControllerClient:
         """
         timeout = self.timeout_s if timeout_s is None else timeout_s
         payload = self._encoder.encode(cmd)
-        if isinstance(cmd, READ_ONLY):
-            self.queries += 1
-        else:
+        if not isinstance(cmd, READ_ONLY):
             self.sent += 1
         for reply in self.session.get(self.keys.controller_cmd, payload=payload,
                                       timeout=timeout):
@@ -94,9 +91,6 @@ class ControllerClient:
 
     def abort(self, reason: str = "operator abort") -> m.CmdReply:
         return self.send(m.Abort(reason=reason))
-
-    def estop(self) -> m.CmdReply:
-        return self.send(m.EStop())
 
     def reset(self) -> m.CmdReply:
         return self.send(m.Reset())
@@ -184,21 +178,6 @@ class Follower:
             return None
 
         return self.wait_for(ok, timeout_s, f"controller state in {sorted(wanted)}")
-
-    def latest_frf(self, after: int = 0) -> m.FrfMsg | None:
-        with self._cond:
-            for seq, msg in reversed(self.frfs):
-                if seq > after:
-                    return msg
-        return None
-
-    def final_results(self, after: int) -> m.ResultsMsg | None:
-        """The last final ResultsMsg received after mark `after`."""
-        with self._cond:
-            for seq, msg in reversed(self.results):
-                if seq > after and msg.final:
-                    return msg
-        return None
 
     def events_after(self, after: int) -> list[m.Event]:
         with self._cond:

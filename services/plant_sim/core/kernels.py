@@ -24,9 +24,11 @@ from numba import njit
 from microvib.plant_sim.core import dynamics as dyn
 from microvib.plant_sim.core import sensors as sn
 
+Arr = np.ndarray  # the kernels' arrays (numba types them from the call, not from these hints)
+
 
 @njit(cache=True, inline="always")
-def _endstops(dl, stroke, mask):
+def _endstops(dl: Arr, stroke: float, mask: int) -> int:
     for i in range(6):
         if dl[i] > stroke or dl[i] < -stroke:
             mask |= 1 << i
@@ -117,7 +119,8 @@ class LinearArrays(NamedTuple):
 
 
 @njit(cache=True, error_model="numpy")
-def nonlinear_block(x, cur, dem, n, k0, mech, amps, readout, work, out):
+def nonlinear_block(x: Arr, cur: Arr, dem: Arr, n: int, k0: int, mech: Mechanics,
+                    amps: Amplifiers, readout: Readout, work: Work, out: Outputs) -> int:
     """Advance n ticks of the nonlinear plant; returns the end-stop leg bitmask.
 
     x (12,) state and cur (6,) coil currents A, updated in place; dem (>= n, 6) force
@@ -167,7 +170,8 @@ def nonlinear_block(x, cur, dem, n, k0, mech, amps, readout, work, out):
 
 
 @njit(cache=True, error_model="numpy")
-def linear_block(z, dem, n, k0, lin, readout, zt, out):
+def linear_block(z: Arr, dem: Arr, n: int, k0: int, lin: LinearArrays, readout: Readout,
+                 zt: Arr, out: Outputs) -> int:
     """Advance n ticks of the linear plant; returns the end-stop leg bitmask.
 
     z (18,) state, updated in place; dem (>= n, 6) force demand N; lin LinearArrays;
@@ -210,7 +214,8 @@ def linear_block(z, dem, n, k0, lin, readout, zt, out):
 
 
 @njit(cache=True, error_model="numpy")
-def passthrough_block(dem, n, k0, gain, readout, out):
+def passthrough_block(dem: Arr, n: int, k0: int, gain: Arr, readout: Readout, out: Outputs
+                      ) -> int:
     """Trivial physics for pipeline benchmarks: acc = gain (6, 6) @ demand, no state."""
     smat, _dirs, _quad, sens, scal, seed = readout
     acc_out, _accp, fapp_out, volts_out = out

@@ -36,7 +36,7 @@ from microvib.plant_sim.core.rig import Rig
 from microvib.plant_sim.core.sensors import linear_readout, quadratic_readout
 
 PlantKind = Literal["nonlinear", "linear", "passthrough"]
-KINDS: tuple[str, ...] = ("nonlinear", "linear", "passthrough")
+KINDS: tuple[PlantKind, ...] = ("nonlinear", "linear", "passthrough")
 
 
 class BlockFlags(NamedTuple):
@@ -106,11 +106,6 @@ class Plant:
         """Set the mechanical state (12,) (currents keep their values)."""
         self.x[:] = x
         self.z[:12] = x
-
-    @property
-    def currents_a(self) -> np.ndarray:
-        """Coil currents (6,) A."""
-        return (self.z[12:18] if self.kind == "linear" else self.cur).copy()
 
     def step_block(self, k0: int, force_cmd_n: np.ndarray | None, volts_out: np.ndarray,
                    force_applied_out: np.ndarray, fresh: bool = True) -> BlockFlags:

@@ -26,7 +26,7 @@ Checks that need the whole rig (singular Jacobian, sensors that cannot span six 
 from __future__ import annotations
 
 import math
-from typing import Annotated
+from typing import Annotated, Any
 
 import numpy as np
 from pydantic import (
@@ -133,8 +133,9 @@ class Body(_Frozen):
     def inertia_o_kg_m2(self) -> np.ndarray:
         """Inertia about O (parallel-axis theorem), (3, 3), kg m^2."""
         r = np.array(self.com_m)
-        return np.array(self.inertia_com_kg_m2) + self.mass_kg * (r @ r * np.eye(3)
-                                                                  - np.outer(r, r))
+        result: np.ndarray = np.array(self.inertia_com_kg_m2) + self.mass_kg * (r @ r * np.eye(3)
+                                                                                - np.outer(r, r))
+        return result
 
 
 class Legs(_Frozen):
@@ -395,7 +396,7 @@ def check_rig(rig: Rig, where: str = "rig") -> Rig:
     return rig
 
 
-def rig_from_dict(data: dict, where: str = "rig") -> Rig:
+def rig_from_dict(data: dict[str, Any], where: str = "rig") -> Rig:
     """Validate a dict (parsed TOML) into a checked Rig, or raise RigError."""
     from microvib.proto.settings import format_validation_error
 
