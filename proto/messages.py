@@ -192,6 +192,14 @@ class PlantStatus(_Msg, tag="plant_status"):
     decode_errors: dict[str, int]
     saturated_legs: int = 0
     endstop_legs: int = 0
+    # Drive meters, per leg (6 each, empty when the plant cannot tell): the largest
+    # |applied force| (N) and |coil current| (A) since the previous status, and the leg's
+    # |stroke| from home (m) at the end of its last block; current_limit_a is the current
+    # at the actuator's peak force.
+    leg_force_n: list[float] = []
+    leg_current_a: list[float] = []
+    leg_stroke_m: list[float] = []
+    current_limit_a: float = 0.0
 
 
 # --- DAQ products for the UI and the recorder ----------------------------------------------
@@ -265,6 +273,9 @@ class TaskInfo(Struct, frozen=True, forbid_unknown_fields=True):
     lateness_max_us: float = 0.0
     slip_count: int = 0  # realtime: stalls after which the deadlines moved on (no burst)
     slipped_ms: float = 0.0  # how far emulated time fell behind the wall clock by them
+    # max_exec_us is since the controller started (start-up and warm-up included); this
+    # one since the current (or last) run started, which is what a run is judged by
+    max_exec_run_us: float = 0.0
 
 
 class ControllerStatus(_Msg, tag="controller_status"):
@@ -459,9 +470,25 @@ class Shutdown(_Cmd, tag="shutdown"):
     """Ramp down and end the controller process cleanly."""
 
 
+class GetLog(_Cmd, tag="get_log"):
+    """The controller's events log (a ring of its last events, oldest first), those with
+    a sequence number above `since`; read-only. Reply data: "events" (each an Event as a
+    dict plus "seq"), "last_seq"."""
+
+    since: Annotated[int, Meta(ge=0)] = 0
+
+
+class Note(_Cmd, tag="note"):
+    """Put an operator's note in the controller's events log (and so in the recording),
+    e.g. which station took control; nothing moves. kind: a short word; message: free."""
+
+    kind: Annotated[str, Meta(min_length=1, max_length=32, pattern=r"^[a-z_]+$")]
+    message: Annotated[str, Meta(max_length=500)]
+
+
 Command = (
     LoadTest | CheckTest | Identify | LoadFrf | Start | Stop | Abort | EStop | Reset
-    | GetStatus | GetFrf | Jog | StepTicks | Shutdown
+    | GetStatus | GetFrf | Jog | StepTicks | Shutdown | GetLog | Note
 )
 
 

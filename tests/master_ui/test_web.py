@@ -74,25 +74,44 @@ def test_invalid_editor_input_is_refused_and_nothing_is_sent(app_and_client, edi
     spec = copy.deepcopy(TABLE5)
     key, i, f, value = edit
     spec[key][i][f] = value
-    for name in ("load", "identify", "start"):
-        status, body = _call(app, name, {"spec": spec})
-        assert status == 422 and body["sent"] is False
-        msgs = {x["field"]: x["message"] for x in body["issues"]}
-        assert text in msgs[field]
+    status, body = _call(app, "load", {"spec": spec})
+    assert status == 422 and body["sent"] is False
+    msgs = {x["field"]: x["message"] for x in body["issues"]}
+    assert text in msgs[field]
     assert client.commands == []
 
 
-def test_identify_loads_the_valid_spec_then_identifies(app_and_client):
+def test_identify_and_start_act_on_the_loaded_test_never_on_a_sent_spec(app_and_client):
     app, client = app_and_client
-    status, body = _call(app, "identify", {"spec": TABLE5, "method": "multisine"})
+    status, body = _call(app, "load", {"spec": TABLE5})
     assert status == 200 and body["ok"]
-    assert [type(c).__name__ for c in client.commands] == ["LoadTest", "Identify"]
     assert json.loads(client.commands[0].spec_json)["lines"][2]["freq_hz"] == 300.0
-    assert client.commands[1].method == "multisine"
-    # start with the same spec does not load it again
-    status, body = _call(app, "start", {"spec": TABLE5, "iterations": 2})
-    assert status == 200 and [type(c).__name__ for c in client.commands][2:] == ["Start"]
-    assert client.commands[2].iterations == 2
+    for name in ("identify", "start"):  # a spec with them is refused, nothing sent
+        status, body = _call(app, name, {"spec": TABLE5})
+        assert status == 422 and body["field"] == "spec" and "loaded" in body["error"]
+    assert len(client.commands) == 1
+    assert _call(app, "identify", {"method": "multisine"})[0] == 200
+    assert _call(app, "start", {"iterations": 2})[0] == 200
+    assert [type(c).__name__ for c in client.commands] == ["LoadTest", "Identify", "Start"]
+    assert client.commands[1].method == "multisine" and client.commands[2].iterations == 2
+
+
+def test_every_problem_of_the_draft_at_once_each_naming_its_field(app_and_client):
+    """Five faults of different layers (field values, a cross-field band rule, the rig's
+    band): all five come back from one Load, none of them sent."""
+    app, client = app_and_client
+    spec = copy.deepcopy(TABLE5)
+    spec["lines"][0]["freq_hz"] = "0"
+    spec["lines"][1]["x_mg"] = "abc"
+    spec["dwell_s"] = "-1"
+    spec["alarm_pct"], spec["abort_pct"] = "40", "10"
+    spec["lines"][2]["freq_hz"] = "4000"
+    status, body = _call(app, "load", {"spec": spec})
+    assert status == 422 and client.commands == []
+    fields = [x["field"] for x in body["issues"]]
+    assert sorted(fields) == sorted(["lines.0.freq_hz", "lines.1.x_mg", "dwell_s",
+                                     "abort_pct", "lines.2.freq_hz"]), body["issues"]
+    assert "band" in body["issues"][fields.index("lines.2.freq_hz")]["message"]
 
 
 def test_bad_arguments_are_refused_before_sending(app_and_client):
@@ -100,6 +119,32 @@ def test_bad_arguments_are_refused_before_sending(app_and_client):
     assert _call(app, "start", {"iterations": 99})[0] == 422
     assert _call(app, "identify", {"method": "guess"})[0] == 422
     assert client.commands == []
+
+
+def test_one_station_holds_control_and_take_over_is_logged(app_and_client):
+    app, _ = app_and_client
+    notes: list[str] = []
+    app.control._note = lambda kind, msg: notes.append(f"{kind}: {msg}")
+    assert app.control.why_not("tab-aaaa1111") == ""  # a free lab: the first takes it
+    assert app.control.why_not("tab-aaaa1111") == ""
+    why = app.control.why_not("tab-bbbb2222")
+    assert "tab-aaaa holds control" in why
+    assert "no station id" in app.control.why_not("")
+    assert app.control.take("tab-bbbb2222") == "tab-aaaa1111"
+    assert app.control.why_not("tab-bbbb2222") == "" and app.control.why_not("tab-aaaa1111")
+    assert notes == ["control_taken: station tab-aaaa took control (lab was free)",
+                     "control_taken: station tab-bbbb took control from station tab-aaaa"]
+
+
+def test_profiles_round_trip_through_toml(app_and_client, tmp_path):
+    app, _ = app_and_client
+    status, reply = app.profiles.save({**TABLE5, "name": "my-table5"})
+    assert status == 200 and reply["path"].endswith("profiles/my-table5.toml")
+    listed = app.profiles.list()
+    assert list(listed) == ["my-table5"]
+    assert listed["my-table5"][0]["lines"][2]["freq_hz"] == 300.0
+    status, bad = app.profiles.save({**TABLE5, "name": "a b", "dwell_s": -1})
+    assert status == 422 and {i["field"] for i in bad["issues"]} == {"name", "dwell_s"}
 
 
 def test_controller_refusal_is_passed_on_with_its_field(tmp_path):

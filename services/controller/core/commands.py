@@ -42,11 +42,13 @@ from microvib.proto.messages import (
     CmdReply,
     EStop,
     GetFrf,
+    GetLog,
     GetStatus,
     Identify,
     Jog,
     LoadFrf,
     LoadTest,
+    Note,
     Reset,
     Start,
     Stop,
@@ -116,7 +118,13 @@ class CommandsMixin:
             case Jog():
                 return self._cmd_jog(cmd, k)
             case GetStatus():
-                return self.snapshot()
+                return {**self.snapshot(), "spec_json": self.spec_json}
+            case GetLog(since=since):
+                return {"events": [e for e in self.event_log if e["seq"] > since],
+                        "last_seq": self.event_seq}
+            case Note(kind=kind, message=message):
+                self._event(k, kind, message, source="operator")
+                return None
             case GetFrf():
                 if self.frf is None:
                     why = f": {self.frf_invalidated}" if self.frf_invalidated else " yet"
@@ -180,6 +188,7 @@ class CommandsMixin:
             if is_active(self.seq):
                 raise Refused(f"sequencer {self.seq.value}: cannot load a test now")
             self.spec = spec
+            self.spec_json = spec.model_dump_json()  # once: GetStatus returns it
             if self.seq in (Seq.IDLE, Seq.READY, Seq.DONE, Seq.ABORTED):
                 self._seq_to(self._idle_state(), k, f"test {spec.name} loaded")
             self._event(k, "test_loaded", f"test {spec.name} loaded ({len(spec.lines)} "

@@ -14,6 +14,8 @@ Shell faults and the emergency stop do the same and latch FAULT until Reset.
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -36,7 +38,7 @@ from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
 from microvib.proto.codec import content_hash
 from microvib.proto.estimation import CalibrationBudget
-from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo
+from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo, to_builtins
 from microvib.proto.testspec import TestSpec
 
 _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
@@ -45,9 +47,12 @@ _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
 class Plc(CommandsMixin):
     """The PLC core. block_ticks B; tick_rate_hz fs."""
 
-    def __init__(self, settings: PlcSettings, block_ticks: int, tick_rate_hz: int = 5000
-                 ) -> None:
+    def __init__(self, settings: PlcSettings, block_ticks: int, tick_rate_hz: int = 5000,
+                 uid_source: Callable[[str, int, int], str] = run_uid) -> None:
+        """uid_source(test name, run counter, tick) -> run uid: deterministic by default
+        (tests); the shell passes a time-based one so that uids never repeat."""
         self.s = settings
+        self._uid_source = uid_source
         self.B = int(block_ticks)
         self.fs = int(tick_rate_hz)
         self.runtime, self.io, self.seq = Runtime.CONFIG, Io.INIT, Seq.IDLE
@@ -56,6 +61,11 @@ class Plc(CommandsMixin):
         self.jacobian = np.eye(6)
         self.cal_budget: CalibrationBudget | None = None
         self.spec: TestSpec | None = None
+        self.spec_json = ""  # the loaded spec as JSON, "" when none
+        # The events log: the controller's last events, kept here so that every UI (and a
+        # reloaded page) gets the same log back with GetLog.
+        self.event_log: deque[dict] = deque(maxlen=settings.event_log_size)
+        self.event_seq = 0
         self.frf: Frf | None = None  # always one of the present plant (plant_id)
         self.plant_id = ""  # "<plant/info content hash>/<plant session seen here>"
         self.frf_invalidated = ""  # why the last FRF was dropped (a plant change)
@@ -78,10 +88,13 @@ class Plc(CommandsMixin):
     # --- state helpers -------------------------------------------------------------------
     def _emit(self, msg: object) -> None:
         self.outbox.append(msg)
+        if isinstance(msg, Event):
+            self.event_seq += 1
+            self.event_log.append({"seq": self.event_seq, **to_builtins(msg)})  # type: ignore[dict-item]
 
     def _event(self, k: int, kind: str, message: str, severity: str = "info",
-               **data: object) -> None:
-        self._emit(Event(schema=SCHEMA_VERSION, k=k, source="controller", kind=kind,
+               source: str = "controller", **data: object) -> None:
+        self._emit(Event(schema=SCHEMA_VERSION, k=k, source=source, kind=kind,
                          message=message, severity=severity, data=data))
 
     def _seq_to(self, target: Seq, k: int, reason: str = "") -> None:
@@ -328,7 +341,7 @@ class Plc(CommandsMixin):
                    metadata: dict[str, object]) -> Run:
         self._run_counter += 1
         self.counters["runs"] += 1
-        run = Run(run_uid(name, self._run_counter, k), kind, name, self.k_next, freqs,
+        run = Run(self._uid_source(name, self._run_counter, k), kind, name, self.k_next, freqs,
                   self.spec)
         if kind == "test" and self.spec is not None:
             run.targets = self.spec.targets_si()

@@ -84,6 +84,7 @@ class PlcSettings(BaseModel):
     reg_cond_max: Annotated[float, Field(gt=1.0)] = 1.0e3
     force_margin: Annotated[float, Field(gt=0.0, le=1.0)] = 0.9
     max_test_lines: Annotated[int, Field(ge=1, le=32)] = 32
+    event_log_size: Annotated[int, Field(ge=10, le=100_000)] = 1000  # GetLog ring
     peak_abort_factor: Annotated[float, Field(gt=1.0)] = 3.0
     peak_abort_floor_mg: Annotated[float, Field(gt=0.0)] = 20.0
     peak_abort_floor_mrad_s2: Annotated[float, Field(gt=0.0)] = 2000.0

@@ -51,6 +51,7 @@ class TaskStats:
         self.exceed_count = 0
         self.last_exec_us = 0.0
         self.max_exec_us = 0.0
+        self.max_exec_run_us = 0.0  # since run_started()
         self.lateness_max_us = 0.0
         self.slip_count = 0
         self.slipped_s = 0.0
@@ -62,6 +63,7 @@ class TaskStats:
         self.cycle_count += 1
         self.last_exec_us = exec_us
         self.max_exec_us = max(self.max_exec_us, exec_us)
+        self.max_exec_run_us = max(self.max_exec_run_us, exec_us)
         self.lateness_max_us = max(self.lateness_max_us, lateness_us)
         self._late[self._n % self._late.size] = lateness_us
         self._n += 1
@@ -69,6 +71,10 @@ class TaskStats:
             self.exceed_count += 1
         if self._all is not None:
             self._all.append(lateness_us)
+
+    def run_started(self) -> None:
+        """A run began: its own max exec starts from zero (start-up stays in max_exec_us)."""
+        self.max_exec_run_us = 0.0
 
     def lateness_percentiles(self) -> tuple[float, float]:
         n = min(self._n, self._late.size)
@@ -86,7 +92,8 @@ class TaskStats:
                           max_exec_us=self.max_exec_us, exceed_count=self.exceed_count,
                           lateness_p50_us=p50, lateness_p99_us=p99,
                           lateness_max_us=self.lateness_max_us, slip_count=self.slip_count,
-                          slipped_ms=self.slipped_s * 1e3)
+                          slipped_ms=self.slipped_s * 1e3,
+                          max_exec_run_us=self.max_exec_run_us)
 
 
 class RealtimeClock:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import secrets
 import signal
 import threading
 import time
@@ -21,6 +22,7 @@ from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc, PlcSettings
+from microvib.controller.core.runs import timed_run_uid
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Inbox, Task, TaskConfig
 from microvib.proto import messages as m
@@ -107,6 +109,11 @@ class ZenohOutput:
         pub.put(self._codec.encode(msg))
 
 
+def _new_uid(name: str, counter: int, k: int) -> str:
+    """Run uids that never repeat, even across controller restarts (runs.timed_run_uid)."""
+    return timed_run_uid(name, time.time_ns(), secrets.randbits(16))
+
+
 class ControllerService:
     """Opens the link, wires callbacks to the inbox, runs the task until stopped."""
 
@@ -123,7 +130,8 @@ class ControllerService:
                          slip_s=settings.realtime_slip_ms / 1e3)
         # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.
         plc_settings = settings.plc.model_copy(update={"credit_window_blocks": cfg.window_blocks})
-        plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
+        plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ,
+                  uid_source=_new_uid)
         self.task = Task(cfg, plc, self.inbox, ZenohOutput(self.link),
                          TaskStats(window=settings.stats_window_blocks),
                          extra_counters=self._decode_counters)

@@ -191,6 +191,8 @@ class Task:
 
     def _flush_outbox(self) -> None:
         for msg in self.plc.take_outbox():
+            if isinstance(msg, m.RunDoc) and msg.kind == "start":
+                self.stats.run_started()
             self.out.publish(msg)
 
     # --- feedback ------------------------------------------------------------------------

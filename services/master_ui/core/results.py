@@ -174,3 +174,25 @@ def csv_text(rows: Sequence[Row]) -> str:
 def row_dicts(rows: Sequence[Row]) -> list[dict[str, object]]:
     """Rows as dicts (for the web page), with `passed` added."""
     return [{**asdict(r), "passed": r.passed} for r in rows]
+
+
+def live_errors(targets: Sequence[dict], lines: Sequence[dict], rel_hz: float = 1e-6
+                ) -> list[dict[str, object]]:
+    """Per test line and axis with a target, the live magnitude error (%) of the DAQ's
+    line estimate against it (None where the DAQ has no estimate of that line yet).
+
+    targets: [{"freq_hz", "target": 6 values}]; lines: [{"freq_hz", "amplitude": 6
+    values}], both in operator units (mg, mrad/s^2)."""
+    out: list[dict[str, object]] = []
+    for t in targets:
+        f = float(t["freq_hz"])
+        est = next((ln for ln in lines
+                    if abs(float(ln["freq_hz"]) - f) <= rel_hz * max(f, 1.0)), None)
+        for axis, target in zip(m.AXES, t["target"], strict=True):
+            if not target:
+                continue
+            actual = float(est["amplitude"][m.AXES.index(axis)]) if est else None
+            err = None if actual is None else 100.0 * (actual - target) / target
+            out.append({"freq_hz": f, "axis": axis, "target": float(target),
+                        "actual": actual, "error_pct": err})
+    return out

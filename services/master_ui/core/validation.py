@@ -135,12 +135,84 @@ def rig_issues(spec: TestSpec, info: m.PlantInfo | None, frf: FrfTable | None,
 def validate(data: object, info: m.PlantInfo | None, frf: FrfTable | None,
              max_lines: int | None = None
              ) -> tuple[TestSpec | None, list[FieldIssue], list[str]]:
-    """Static, then rig-dependent validation. The spec is None when there is any issue."""
+    """Static, then rig-dependent validation, every problem at once: when some fields are
+    bad, the checks that need a whole spec (bands, duplicates, band of the rig, predicted
+    forces) still run on what remains of it (`salvage`). The spec is None on any issue."""
     spec, issues = static_issues(data)
     if spec is None:
-        return None, issues, []
+        part, more, lines = salvage(data, issues)
+        issues = _unique(issues + more)
+        if part is None:
+            return None, issues, []
+        rig, notes = rig_issues(part, info, frf, max_lines)
+        return None, _unique(issues + [_remap(i, lines) for i in rig]), notes
     rig, notes = rig_issues(spec, info, frf, max_lines)
     return (None if rig else spec), rig, notes
+
+
+def _unique(issues: list[FieldIssue]) -> list[FieldIssue]:
+    return list(dict.fromkeys(issues))
+
+
+def _line_of(field: str) -> int | None:
+    parts = field.split(".")
+    return int(parts[1]) if len(parts) > 1 and parts[0] == "lines" and parts[1].isdigit() \
+        else None
+
+
+def _remap(issue: FieldIssue, lines: list[int]) -> FieldIssue:
+    """An issue of the salvaged spec, named by the editor's line index."""
+    i = _line_of(issue.field)
+    if i is None or i >= len(lines):
+        return issue
+    parts = issue.field.split(".")
+    parts[1] = str(lines[i])
+    field = ".".join(parts)
+    msg = issue.message
+    if i != lines[i]:
+        msg = msg.replace(f"lines.{i}", f"lines.{lines[i]}").replace(f"(line {i},",
+                                                                     f"(line {lines[i]},")
+    return FieldIssue(field, msg)
+
+
+_PLACEHOLDER = {"name": "draft"}
+_TOGETHER = {"abort_pct": ("alarm_pct", "abort_pct")}  # checked against each other
+
+
+def salvage(data: object, issues: list[FieldIssue], rounds: int = 8
+            ) -> tuple[TestSpec | None, list[FieldIssue], list[int]]:
+    """The spec without its bad parts (a bad top-level field falls back to its default, a
+    line with a bad field is left out), the problems that only showed once the rest was
+    valid, and the editor's index of each line kept. None when nothing valid remains."""
+    if not isinstance(data, dict) or not isinstance(data.get("lines"), list):
+        return None, [], []
+    d = dict(data)
+    lines = list(range(len(d["lines"])))
+    more: list[FieldIssue] = []
+    bad = list(issues)
+    for _ in range(rounds):
+        drop = {lines.index(i) for f in bad if (i := _line_of(f.field)) is not None
+                and i in lines}
+        for f in bad:
+            key = f.field.split(".")[0]
+            if _line_of(f.field) is None and key != "lines":
+                for k in _TOGETHER.get(key, (key,)):
+                    d.pop(k, None)
+                if key in _PLACEHOLDER:  # required: a valid stand-in, not a new issue
+                    d[key] = _PLACEHOLDER[key]
+        d["lines"] = [ln for j, ln in enumerate(d["lines"]) if j not in drop]
+        lines = [i for j, i in enumerate(lines) if j not in drop]
+        if not d["lines"]:
+            return None, more, lines
+        part, found = static_issues(d)
+        if part is not None:
+            return part, more, lines
+        found = [_remap(i, lines) for i in found]
+        if all(i in issues or i in more for i in found):
+            return None, more, lines  # nothing new and still invalid: give up
+        more += [i for i in found if i not in issues and i not in more]
+        bad = found
+    return None, more, lines
 
 
 def frf_table(msg: m.FrfMsg) -> FrfTable:

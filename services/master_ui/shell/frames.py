@@ -20,6 +20,7 @@ from microvib.master_ui.shell.client import BUSY
 from microvib.master_ui.shell.hub import LabView
 from microvib.proto import messages as m
 from microvib.proto.messages import to_builtins
+from microvib.proto.testspec import TARGET_FIELDS
 
 SERVICES = ("controller", "plant", "daq", "ui")
 
@@ -47,6 +48,8 @@ def status_frame(view: LabView, since_event: int, ui_counters: dict[str, int]
         daq_status = to_builtins(view.daq_status) if view.daq_status else None
         versions = dict(view.versions)
         received = dict(view.received)
+        run = view.current_run
+        loaded = view.loaded_spec_json
     st = view.follower.status
     ctl_alive = "controller" in alive
     return {
@@ -57,6 +60,9 @@ def status_frame(view: LabView, since_event: int, ui_counters: dict[str, int]
         "buttons": enabled_buttons(st.sequencer_state if st else None, ctl_alive),
         "plant_status": plant_status, "daq_status": daq_status,
         "events": events, "versions": versions,
+        "run": {k: run[k] for k in ("run_uid", "test", "kind", "exit_status", "frf_fill")
+                if k in run} if run else None,
+        "loaded_test": _spec_name(loaded),
         "ui": {**ui_counters, "commands_sent": view.client.sent,
                "decode_errors": dict(view.link.decode_errors), "received": received},
     }
@@ -103,7 +109,36 @@ def live_frame(view: LabView, window_s: float | None, hold: str = "auto",
         frame["lines"] = [{"freq_hz": ln.freq_hz,
                            "amplitude": _r(np.asarray(ln.amplitude) / SCALE_SI)}
                           for ln in lines.lines]
+    targets = _targets(view)
+    if targets is not None:
+        frame["targets"] = targets
+        frame["line_errors"] = res.live_errors(targets["lines"], frame.get("lines", []))
     return frame
+
+
+def _targets(view: LabView) -> dict[str, Any] | None:
+    """The targets and bands of the running test (else the loaded one), operator units."""
+    with view.lock:
+        run = view.current_run
+        text = run["spec_json"] if run and run.get("spec_json") else view.loaded_spec_json
+    if not text:
+        return None
+    try:
+        spec = json.loads(text)
+        tol = {k: float(spec.get(k, d)) for k, d in (("alarm_pct", 5.0), ("abort_pct", 30.0))}
+        lines = [{"freq_hz": float(ln["freq_hz"]),
+                  "target": [float(ln.get(f, 0.0)) for f in TARGET_FIELDS]}
+                 for ln in spec["lines"]]
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return None
+    return {"test": str(spec.get("name", "")), "lines": lines, **tol}
+
+
+def _spec_name(spec_json: str) -> str:
+    try:
+        return str(json.loads(spec_json)["name"]) if spec_json else ""
+    except (ValueError, KeyError, TypeError):
+        return ""
 
 
 def _active_freqs(view: LabView) -> list[float]:

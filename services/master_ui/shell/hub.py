@@ -60,14 +60,18 @@ class LabView:
         self.recordings_dir = Path(recordings_dir)
         self.recording_paths: dict[str, str] = {}  # run uid -> file, from DAQ events
         self.closed_recordings: deque[str] = deque(maxlen=MAX_HISTORY)
-        self.versions = {"plant_info": 0, "frf": 0, "results": 0, "runs": 0}
+        self.versions = {"plant_info": 0, "frf": 0, "results": 0, "runs": 0, "loaded": 0}
         self.received: dict[str, int] = {}
-        self.loaded_spec_json = ""  # what the UI last loaded successfully
+        self.loaded_spec_json = ""  # the controller's loaded test (GetStatus), "" when none
+        self.current_run: dict[str, Any] | None = None  # the run in progress (start doc)
+        self._log_synced = False  # the controller's events log back-filled (GetLog)
+        self._wake = threading.Event()  # the info loop has something to ask the controller
         self.client = ControllerClient(link.session, link.keys)
         self.follower = Follower(link)
         self.follower.listeners.append(self._on_controller)
         self._stop = threading.Event()
         self._frf_wanted = True  # ask the controller for its FRF once it is there
+        self._spec_wanted = True  # ask it for its loaded test (after each test_loaded)
         self._declare()
         self._info_thread = threading.Thread(target=self._fetch_info_loop, daemon=True,
                                              name="plant-info")
@@ -126,8 +130,13 @@ class LabView:
                 self.plant_info = None  # a (re)started plant may describe another rig
         if service == "controller" and not gone:
             self._frf_wanted = True
+            self._spec_wanted = True
+            self._wake.set()
 
     def _on_event(self, ev: m.Event) -> None:
+        if ev.kind == "test_loaded":  # by any station or tool: ask which (off this thread)
+            self._spec_wanted = True
+            self._wake.set()
         path = ev.data.get("path") if ev.source == "daq" else None
         if ev.kind == "recording_opened" and isinstance(path, str):
             with self.lock:
@@ -172,6 +181,17 @@ class LabView:
 
     def _on_run_doc(self, doc: m.RunDoc) -> None:
         with self.lock:
+            if doc.kind == "start":
+                self.current_run = {"run_uid": doc.run_uid, "test": doc.test_name,
+                                    "kind": str(doc.metadata.get("kind", "")),
+                                    "spec_json": doc.spec_json,
+                                    "frf_fill": doc.metadata.get("frf_fill", [])}
+                if doc.metadata.get("kind") == "test":  # a new test: no old results shown
+                    self.results = None
+                    self.versions["results"] += 1
+            elif self.current_run is not None and self.current_run["run_uid"] == doc.run_uid:
+                self.current_run = {**self.current_run, "exit_status": doc.exit_status,
+                                    "reason": doc.reason}
             run = self.runs.setdefault(doc.run_uid, {"run_uid": doc.run_uid,
                                                      "test": doc.test_name, "results": None,
                                                      "exit_status": "", "reason": "",
@@ -232,7 +252,53 @@ class LabView:
             if self._frf_wanted and "controller" in self.alive:
                 self._frf_wanted = False
                 self._sync_frf()
-            self._stop.wait(0.5)
+            if self._spec_wanted and "controller" in self.alive:
+                self._spec_wanted = False
+                self._sync_spec()
+            if not self._log_synced and "controller" in self.alive:
+                self._sync_log()
+            self._wake.wait(0.5)
+            self._wake.clear()
+
+    def _sync_spec(self) -> None:
+        """The controller's loaded test: the page shows it, whoever loaded it."""
+        try:
+            reply = self.client.status()
+        except TimeoutError:
+            self._spec_wanted = True
+            return
+        if reply.ok:
+            with self.lock:
+                self.loaded_spec_json = str(reply.data.get("spec_json", ""))
+                self.versions["loaded"] = self.versions.get("loaded", 0) + 1
+
+    def _sync_log(self) -> None:
+        """Back-fill the events log from the controller's ring (GetLog) when this UI
+        started after the controller: a restarted UI shows the same log."""
+        try:
+            reply = self.client.send(m.GetLog(schema=m.SCHEMA_VERSION))
+        except TimeoutError:
+            return
+        self._log_synced = True
+        if not reply.ok:
+            return
+        with self.lock:
+            seen = {(e.get("k"), e.get("kind"), e.get("message")) for e in self.events}
+            old = [e for e in reply.data.get("events", [])  # type: ignore[union-attr]
+                   if isinstance(e, dict) and (e.get("k"), e.get("kind"), e.get("message"))
+                   not in seen]
+            kept = list(self.events)
+            self.events.clear()
+            for e in old:  # the controller's older entries first, then what came live
+                self.event_id += 1
+                self.events.append({"id": self.event_id, "wall": None,
+                                    "source": e.get("source", "controller"),
+                                    "kind": e.get("kind", ""),
+                                    "severity": e.get("severity", "info"),
+                                    "message": e.get("message", ""), "k": e.get("k")})
+            for e in kept:
+                self.event_id += 1
+                self.events.append({**e, "id": self.event_id})
 
     def _sync_frf(self) -> None:
         """The controller's current FRF (GetFrf, read-only), if the UI has none yet."""
@@ -256,6 +322,7 @@ class LabView:
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         self.follower.close()
         for sub in self._subs:
             try:

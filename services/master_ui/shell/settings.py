@@ -12,7 +12,8 @@ from microvib.proto.settings import Frozen, LinkSettings
 class UiSettings(Frozen):
     """host/port: where the web app listens (loopback by default). status_hz / live_hz:
     frame rates to each browser (bounded). max_points: points per axis in a live plot.
-    recordings_dir: where the DAQ writes runs (for the history's downloads)."""
+    recordings_dir: where the DAQ writes runs (for the history's downloads).
+    profiles_dir: where saved test profiles go ("" = `profiles` inside recordings_dir)."""
 
     link: LinkSettings = LinkSettings()
     host: str = "127.0.0.1"
@@ -22,4 +23,8 @@ class UiSettings(Frozen):
     max_points: Annotated[int, Field(ge=50, le=5000)] = 800
     queue_size: Annotated[int, Field(ge=1, le=64)] = 4
     recordings_dir: str = "runs"
+    profiles_dir: str = ""
     log_level: str = "INFO"
+
+    def profiles_path(self) -> str:
+        return self.profiles_dir or f"{self.recordings_dir.rstrip('/')}/profiles"

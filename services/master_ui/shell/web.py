@@ -1,9 +1,11 @@
 """The web application: pages, a JSON API for run control and validation, live frames.
 
-Commands reach the controller only through `/api/cmd/<name>`, and only after the editor's
-spec has passed the UI server's validation (static model, rig band, predicted forces from
-the FRF the UI holds); a refusal names the field and sends nothing. Blocking Zenoh queries
-run in worker threads; frames go out through `Broadcaster` (drop-oldest per client).
+The controller owns the test: `load` sends the editor's draft, only after it has passed
+the UI server's validation (static model, rig band, predicted forces from the FRF the UI
+holds; every problem at once, each naming its field; a refusal sends nothing); `identify`
+and `start` act on the test loaded in the controller and take no spec. Commands come from
+the station (tab) holding control (`station.py`). Blocking Zenoh queries run in worker
+threads; frames go out through `Broadcaster` (drop-oldest per client).
 """
 
 from __future__ import annotations
@@ -30,6 +32,14 @@ from microvib.master_ui.shell.broadcast import Broadcaster, dumps
 from microvib.master_ui.shell.hub import LabView
 from microvib.master_ui.shell.plant import info_json
 from microvib.master_ui.shell.settings import UiSettings
+from microvib.master_ui.shell.station import (
+    Control,
+    Profiles,
+    events_csv,
+    note_sender,
+    parse_upload,
+    station_of,
+)
 from microvib.proto import messages as m
 from microvib.proto.messages import to_builtins
 from microvib.proto.testspec import SpecError, load_tests, preset_names
@@ -53,6 +63,8 @@ class UiApp:
         self.settings = settings
         self.bus = Broadcaster(settings.queue_size)
         self.recordings = Path(settings.recordings_dir)
+        self.control = Control(note_sender(view))
+        self.profiles = Profiles(Path(settings.profiles_path()))
         self.app = Starlette(routes=self._routes(), lifespan=self._lifespan)
 
     def _routes(self) -> list[Any]:
@@ -65,6 +77,14 @@ class UiApp:
             Route("/api/presets", self.presets),
             Route("/api/validate", self.validate, methods=["POST"]),
             Route("/api/cmd/{name}", self.cmd, methods=["POST"]),
+            Route("/api/control", self.control_state),
+            Route("/api/control/take", self.take_control, methods=["POST"]),
+            Route("/api/events", self.events),
+            Route("/api/events.csv", self.events_csv),
+            Route("/api/profiles", self.profiles_list),
+            Route("/api/profiles/save", self.profile_save, methods=["POST"]),
+            Route("/api/profiles/toml", self.profile_toml, methods=["POST"]),
+            Route("/api/profiles/upload", self.profile_upload, methods=["POST"]),
             Route("/api/history", self.history),
             Route("/api/recordings/{name}", self.recording),
             Route("/api/report/{run}", self.report),
@@ -97,6 +117,7 @@ class UiApp:
             try:
                 if now - last_status >= 1.0 / s.status_hz - 1e-3:
                     frame = frames.status_frame(self.view, since_event, self.bus.counters())
+                    frame["control"] = self.control.state("")
                     if frame["events"]:
                         since_event = frame["events"][-1]["id"]
                     self.bus.offer_all(frame)
@@ -117,7 +138,9 @@ class UiApp:
     async def state(self, request: Request) -> Response:
         status = frames.status_frame(self.view, 0, self.bus.counters())
         status["events"] = status["events"][-50:]
-        return _json({"status": status, "loaded_spec": self.view.loaded_spec_json})
+        return _json({"status": status, "loaded_spec": self.view.loaded_spec_json,
+                      "current_run": self.view.current_run,
+                      "control": self.control.state(station_of(request.query_params, "station"))})
 
     async def plant(self, request: Request) -> Response:
         info = self.view.plant_info
@@ -179,24 +202,32 @@ class UiApp:
         body = await self._body(request)
         if name not in ("load", "identify", "start", "abort", *SIMPLE):
             return _json({"ok": False, "error": f"unknown command {name!r}"}, 404)
+        if why := await asyncio.to_thread(self.control.why_not, station_of(request.headers)):
+            return _json({"ok": False, "error": why, "field": "control", "sent": False}, 409)
         return await asyncio.to_thread(self._command, name, body)
 
     def _command(self, name: str, body: dict[str, Any]) -> Response:
         client = self.view.client
         steps: list[dict[str, Any]] = []
-        if name in ("load", "identify", "start") and body.get("spec") is not None:
+        if name == "load":
+            if body.get("spec") is None:
+                return _json({"ok": False, "error": "load: no spec in the request (the "
+                              "editor's test as JSON)", "field": "spec", "sent": False}, 422)
             spec, verdict = self._check(body["spec"])
             if spec is None:
                 return _json({**verdict, "sent": False}, 422)
             spec_json = spec.model_dump_json()
-            if name != "start" or spec_json != self.view.loaded_spec_json:
-                reply = self._send(client.load_test, spec_json)
-                steps.append({"cmd": "load_test", **reply})
-                if not reply["ok"]:
-                    return _json({"ok": False, "steps": steps, **_refusal(reply)}, 409)
-                self.view.loaded_spec_json = spec_json
-        if name == "load":
-            return _json({"ok": True, "steps": steps})
+            reply = self._send(client.load_test, spec_json)
+            steps.append({"cmd": "load_test", **reply})
+            if not reply["ok"]:
+                return _json({"ok": False, "steps": steps, **_refusal(reply)}, 409)
+            self.view.loaded_spec_json = spec_json
+            return _json({"ok": True, "steps": steps, "notes": verdict["notes"],
+                          "frf_fill": reply.get("data", {}).get("frf_fill", [])})
+        if name in ("identify", "start") and "spec" in body:
+            return _json({"ok": False, "field": "spec", "sent": False, "error":
+                          f"{name} acts on the test loaded in the controller, never on a "
+                          "spec sent with it: load the draft first (Load)"}, 422)
         match name:
             case "identify":
                 method = body.get("method") or "stepped"
@@ -225,6 +256,61 @@ class UiApp:
         except TimeoutError as exc:
             return {"ok": False, "error": str(exc), "field": "", "state": ""}
         return to_builtins(reply)  # type: ignore[return-value]
+
+    # --- control, events log, profiles -----------------------------------------------------
+
+    async def control_state(self, request: Request) -> Response:
+        return _json(self.control.state(station_of(request.query_params, "station")))
+
+    async def take_control(self, request: Request) -> Response:
+        if why := self._foreign(request):
+            return _json({"ok": False, "error": why}, 403)
+        station = station_of(request.headers)
+        if not station:
+            return _json({"ok": False, "error": "no station id (X-Microvib-Station)"}, 422)
+        previous = await asyncio.to_thread(self.control.take, station)
+        return _json({"ok": True, "previous": previous[:8], **self.control.state(station)})
+
+    def _events_since(self, request: Request) -> list[dict[str, Any]]:
+        try:
+            since = int(request.query_params.get("since", "0"))
+        except ValueError:
+            since = 0
+        with self.view.lock:
+            return [e for e in self.view.events if e["id"] > since]
+
+    async def events(self, request: Request) -> Response:
+        return _json({"events": self._events_since(request)})
+
+    async def events_csv(self, request: Request) -> Response:
+        return Response(events_csv(self._events_since(request)), media_type="text/csv",
+                        headers={"Content-Disposition": 'attachment; filename="events.csv"'})
+
+    async def profiles_list(self, request: Request) -> Response:
+        return _json(await asyncio.to_thread(self.profiles.list))
+
+    async def profile_save(self, request: Request) -> Response:
+        if why := self._foreign(request):
+            return _json({"ok": False, "error": why}, 403)
+        body = await self._body(request)
+        status, reply = await asyncio.to_thread(self.profiles.save, body.get("spec"))
+        return _json(reply, status)
+
+    async def profile_toml(self, request: Request) -> Response:
+        """The editor's test as a TOML download (validated: every problem at once)."""
+        if why := self._foreign(request):
+            return _json({"ok": False, "error": why}, 403)
+        text, issues = self.profiles.toml_of((await self._body(request)).get("spec"))
+        if text is None:
+            return _json({"ok": False, "issues": issues}, 422)
+        return Response(text, media_type="application/toml")
+
+    async def profile_upload(self, request: Request) -> Response:
+        if why := self._foreign(request):
+            return _json({"ok": False, "error": why}, 403)
+        body = await self._body(request)
+        status, reply = parse_upload(str(body.get("toml", "")))
+        return _json(reply, status)
 
     # --- history, downloads, websocket ---------------------------------------------------
 

@@ -44,7 +44,7 @@ const MVPlot = (() => {
   function drawPanel(ctx, box, p) {
     const {x0, y0, w, h} = box;
     const logy = !!p.logy;
-    const [ylo, yhi] = p.yrange || range(p.ys, logy);
+    const [ylo, yhi] = p.yrange || range([...p.ys, (p.marks || []).map(mk => mk.abort ? mk.abort[1] : mk.y)], logy);
     const xs = p.x;
     const xlo = p.xrange ? p.xrange[0] : (xs.length ? xs[0] : 0);
     const xhi = p.xrange ? p.xrange[1] : (xs.length ? xs[xs.length - 1] : 1);
@@ -90,6 +90,18 @@ const MVPlot = (() => {
       }
       ctx.stroke();
     });
+    // target marks: a diamond at the target, the alarm band (thick) and abort band (thin)
+    for (const mk of p.marks || []) {
+      const xx = X(mk.x);
+      for (const [band, color, wdt] of [[mk.abort, "#cf222e", 1], [mk.alarm, "#bf8700", 4]]) {
+        if (!band) continue;
+        ctx.strokeStyle = color; ctx.lineWidth = wdt; ctx.beginPath();
+        ctx.moveTo(xx, Y(Math.max(band[0], logy ? 1e-300 : band[0]))); ctx.lineTo(xx, Y(band[1])); ctx.stroke();
+      }
+      ctx.fillStyle = "#d0006f"; ctx.beginPath();
+      const yy = Y(mk.y);
+      ctx.moveTo(xx, yy - 5); ctx.lineTo(xx + 5, yy); ctx.lineTo(xx, yy + 5); ctx.lineTo(xx - 5, yy); ctx.closePath(); ctx.fill();
+    }
     ctx.restore();
     ctx.fillStyle = "#222"; ctx.textAlign = "left"; ctx.textBaseline = "top";
     ctx.font = "bold 11px sans-serif";

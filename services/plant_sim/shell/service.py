@@ -81,6 +81,10 @@ class PlantService:
         self._edges = _Edges()
         self.seq = 0
         self.blocks_in = 0
+        # drive meters for plant/status: peaks since the last status (under self._lock)
+        self._meter_force = np.zeros(6)
+        self._meter_current = np.zeros(6)
+        self._meter_stroke = np.zeros(6)
         self.busy_s = 0.0  # wall time spent on drive blocks (decode excluded)
         self.free_running = False
         self._last_drive = time.monotonic()
@@ -188,6 +192,7 @@ class PlantService:
         flags = self.plant.step_block(k0, self._cmd[:n], self._volts[:n], self._fapp[:n],
                                       fresh)
         self.keeper.advanced(n, fresh)
+        self._meter(n)
         msg = m.SensorBlock(
             schema=S, seq=self.seq, k0=k0, n_ticks=n, n_channels=self.plant.n_channels,
             volts=self._volts[:n].tobytes(), force_applied_n=self._fapp[:n].tobytes(),
@@ -198,6 +203,14 @@ class PlantService:
         self._pub_sensors.put(self._out.encode(msg))
         self.seq += 1
         self._flag_events(flags, k0)
+
+    def _meter(self, n: int) -> None:
+        """Fold the block into the drive meters (a few 6-vectors: no allocation worth
+        counting). Stroke from the linearised kinematics, leg extension = J pose."""
+        np.maximum(self._meter_force, np.abs(self._fapp[:n]).max(axis=0), out=self._meter_force)
+        np.maximum(self._meter_current, np.abs(self.plant.currents_a),
+                   out=self._meter_current)
+        self._meter_stroke[:] = np.abs(self.plant.model.jac @ self.plant.state[:6])
 
     def _flag_events(self, flags: Any, k0: int) -> None:
         e = self._edges
@@ -265,8 +278,20 @@ class PlantService:
                            watchdog_tripped=e.tripped, blocks_in=self.blocks_in,
                            stale_dropped=self.keeper.stale,
                            decode_errors=dict(self.link.decode_errors),
-                           saturated_legs=e.sat, endstop_legs=e.endstop)
+                           saturated_legs=e.sat, endstop_legs=e.endstop,
+                           **self._take_meters())
         self._pub_status.put(self._out.encode(st))
+
+    def _take_meters(self) -> dict[str, Any]:
+        with self._lock:
+            out = {"leg_force_n": self._meter_force.tolist(),
+                   "leg_current_a": self._meter_current.tolist(),
+                   "leg_stroke_m": self._meter_stroke.tolist(),
+                   "current_limit_a": self.plant.params.peak_force_n
+                   / self.plant.params.kf_nominal_n_a}
+            self._meter_force[:] = 0.0
+            self._meter_current[:] = 0.0
+        return out
 
     def stop(self) -> None:
         self._stop.set()
