@@ -81,8 +81,8 @@ def test_table5_from_the_page(page, lab) -> None:
     page.select_option("#preset", "paper-table5")
     page.click("#btn-apply-preset")
     page.click("#btn-load")
-    page.wait_for_function("document.getElementById('cmd-message').textContent === 'load: ok'",
-                           timeout=10_000)
+    page.wait_for_function("document.getElementById('cmd-message').textContent"
+                           ".startsWith('load: ok')", timeout=10_000)
     page.click("#btn-identify")
     page.wait_for_function("document.getElementById('seq-state').textContent === 'READY'",
                            timeout=120_000)
@@ -174,8 +174,10 @@ def test_single_line_editor_validates_on_the_server(page, lab) -> None:
     assert _sent(base) == before
     page.fill("#single-freq", "40")
     page.click("#btn-load")
-    page.wait_for_function("document.getElementById('cmd-message').textContent === 'load: ok'",
-                           timeout=10_000)
+    page.wait_for_function("document.getElementById('cmd-message').textContent"
+                           ".startsWith('load: ok')", timeout=10_000)
+    # table5's FRF has lines at 20, 150 and 300 Hz: the page says 40 Hz is not measured
+    assert "FRF not measured at 40.000 Hz (interpolated)" in page.text_content("#cmd-message")
     assert _sent(base)[0] == before[0] + 1
     loaded = json.loads(_api_state(base)["loaded_spec"])
     assert loaded["lines"] == [{**loaded["lines"][0], "freq_hz": 40.0, "rx_mrad_s2": 100.0}]

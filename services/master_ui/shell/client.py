@@ -25,7 +25,8 @@ from microvib.proto.transport import Link
 S = m.SCHEMA_VERSION
 TERMINAL = frozenset({"DONE", "ABORTED", "FAULT"})
 BUSY = frozenset({"IDENTIFYING", "RAMP_UP", "RUNNING", "RAMP_DOWN"})
-READ_ONLY = (m.GetStatus, m.GetFrf, m.CheckTest)
+# Commands that move nothing (counted as queries): reads, checks and log notes.
+READ_ONLY = (m.GetStatus, m.GetFrf, m.CheckTest, m.GetLog, m.Note)
 
 
 class CommandError(RuntimeError):
