@@ -21,6 +21,7 @@ from microvib.master_ui.core.spectra import amplitude_spectrum
 from microvib.master_ui.core.validation import FrfTable
 from microvib.master_ui.report import RunData
 from microvib.proto import messages as m
+from microvib.proto import runref
 
 FORMAT = "microvib-run"
 SUFFIXES = (".h5", ".hdf5")
@@ -95,11 +96,12 @@ def find_recording(ref: str, directory: str | Path) -> Path:
         return p
     if (Path(directory) / ref).is_file():
         return Path(directory) / ref
-    hits = [s for s in list_recordings(directory) if s["run_uid"].startswith(ref)]
-    if len(hits) == 1:
-        return Path(hits[0]["path"])
-    what = "no run" if not hits else f"{len(hits)} runs"
-    raise RecordingError(f"{ref}: {what} with that path or run uid in {directory}")
+    cands = [runref.Candidate(s["run_uid"], s["test"], s["start"], s["path"])
+             for s in list_recordings(directory)]
+    try:
+        return runref.pick(ref, cands, directory)
+    except runref.RunRefError as exc:
+        raise RecordingError(str(exc)) from None
 
 
 def _optional(row: np.void, names: tuple[str, ...]) -> dict[str, float]:
@@ -218,7 +220,15 @@ def load_recording(path: str | Path) -> RunData:
         status, reason = (_text(a["status"]), _text(a.get("reason", ""))) \
             if "status" in a else _status_row(f)
         versions = {"recorded by": _text(a.get("software_version", ""))}
-        return RunData(test=test, run_uid=run_uid, spec=spec, rows=rows, exit_status=status,
+        meta = json.loads(_text(a.get("metadata_json", "") or "{}") or "{}")
+        coh = f["frf/coherence"][:] if "frf/coherence" in f else None
+        if coh is not None and (frf is None or coh.shape != frf.h.shape):
+            coh = None
+        elif coh is not None:
+            coh = coh[np.argsort(f["frf/freqs_hz"][:])]
+        return RunData(kind=str(meta.get("kind", "")), coherence=coh,
+                       frf_fill=list(meta.get("frf_fill", []) or []),
+                       test=test, run_uid=run_uid, spec=spec, rows=rows, exit_status=status,
                        reason=reason, frf=frf, frf_method=method, cond=cond, accel_si=accel,
                        fs_hz=fs, t0_s=t0, end_index=end_index,
                        rig={"rig": _text(a.get("rig", ""))},

@@ -47,6 +47,9 @@ class RunData:
     versions: dict[str, str] = field(default_factory=dict)
     source: str = ""
     notes: list[str] = field(default_factory=list)
+    kind: str = ""  # "test", "identification", "jog" (the run document's), "" unknown
+    frf_fill: list[dict[str, Any]] = field(default_factory=list)  # per line: how H was got
+    coherence: np.ndarray | None = None  # (F, 6, 6) like frf.h, when the method gives one
 
     @property
     def freqs_hz(self) -> list[float]:
@@ -82,8 +85,11 @@ def rows_table(rows: Sequence[res.Row], without: Sequence[RunData] = ()) -> str:
     out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
     for run in without:
         why = f"{run.exit_status or 'no results'}{': ' + run.reason if run.reason else ''}"
-        out.append(f"<tr><td class=l>{_e(run.test)}</td><td colspan=8 class='l fail'>"
-                   f"{_e(why)}</td></tr>")
+        ok = run.kind == "identification" and run.exit_status == "success"
+        if run.kind == "identification":  # it has no result rows by design
+            why = f"identification {why}"
+        out.append(f"<tr><td class=l>{_e(run.test)}</td><td colspan=8 class='l "
+                   f"{'pass' if ok else 'fail'}'>{_e(why)}</td></tr>")
     for r in rows:
         cls = {"pass": "pass", "uncertain": "uncertain"}.get(r.status, "fail")
         out.append(
@@ -181,12 +187,45 @@ def _rig_section(run: RunData) -> str:
     return "\n".join(parts) or "<p class=note>No rig description recorded.</p>"
 
 
+def fill_notes(run: RunData) -> str:
+    """The lines whose H was not measured at their own frequency, said in the report."""
+    odd = [n for n in run.frf_fill if n.get("method") != "measured"]
+    if not odd:
+        return ""
+    items = "".join(f"<li>{float(n.get('freq_hz', 0.0)):g} Hz: {_e(n.get('method', ''))}"
+                    f"{' (' + _e(n.get('note', '')) + ')' if n.get('note') else ''}</li>"
+                    for n in odd)
+    return (f"<p class=fail>The FRF this test was driven from was not measured at "
+            f"{len(odd)} of its lines (identify on the test's lines to measure them):</p>"
+            f"<ul>{items}</ul>")
+
+
+def ident_section(run: RunData, index: int, head: str) -> str:
+    """An identification run: its FRF (magnitude, unwrapped phase, coherence, condition
+    number), never dwell figures (nothing dwells in an identification)."""
+    body = [head]
+    if run.frf is None or run.frf.freqs_hz.size == 0:
+        body.append("<p class=note>No FRF in this recording.</p>")
+    else:
+        body.append(_frf_note(run))
+        body.append(_img(figs.ident_figure(run.frf.freqs_hz, run.frf.h, run.cond,
+                                           run.coherence, f"{run.test}: identified FRF"),
+                         "identified FRF"))
+    return "\n".join(body)
+
+
 def run_section(run: RunData, index: int) -> str:
     status = run.exit_status or ("success" if run.rows else "unknown")
-    head = (f"<h2 id=run{index}>{index}. {_e(run.test)}</h2><p>run {_e(run.run_uid)}; "
-            f"exit {_e(status)}{': ' + _e(run.reason) if run.reason else ''}; "
-            f"source {_e(run.source)}</p>")
+    cls = "pass" if status == "success" else "fail"
+    what = "identification" if run.kind == "identification" else "run"
+    head = (f"<h2 id=run{index}>{index}. {_e(run.test)}</h2><p>{what} {_e(run.run_uid)}; "
+            f"exit <span class={cls}>{_e(status)}</span>"
+            f"{': ' + _e(run.reason) if run.reason else ''}; source {_e(run.source)}</p>")
+    if run.kind == "identification":
+        return ident_section(run, index, head)
     body = [head, rows_table(run.rows) if run.rows else "<p class=note>No results.</p>"]
+    if notes := fill_notes(run):
+        body.append(notes)
     body += run_figures(run) or ["<p class=note>No recorded samples: no time-domain or "
                                  "spectrum figure.</p>"]
     body.append(_frf_note(run))

@@ -93,9 +93,9 @@ def frf_figure(freqs_hz: np.ndarray, h: np.ndarray, cond: np.ndarray | None, tit
                bbox_to_anchor=(0.5, 0.955))
     ax = grid[6]
     for j in range(6):
-        ax.plot(freqs_hz, np.degrees(np.angle(h[:, 0, j])), marker, ms=3, lw=0.8,
-                color=LEG_COLOURS[j])
-    ax.set_ylabel("phase H[x, j] (deg)", fontsize=7)
+        ax.plot(freqs_hz, np.degrees(np.unwrap(np.angle(h[:, 0, j]))), marker, ms=3,
+                lw=0.8, color=LEG_COLOURS[j])
+    ax.set_ylabel("phase H[x, j], unwrapped (deg)", fontsize=7)
     ax.set_xlabel("frequency (Hz)", fontsize=8)
     ax.grid(True, lw=0.3)
     ax.tick_params(labelsize=7)
@@ -109,4 +109,40 @@ def frf_figure(freqs_hz: np.ndarray, h: np.ndarray, cond: np.ndarray | None, tit
     ax.set_xlabel("frequency (Hz)", fontsize=8)
     ax.grid(True, which="both", lw=0.3)
     ax.tick_params(labelsize=7)
+    return _png(fig)
+
+
+def ident_figure(freqs_hz: np.ndarray, h: np.ndarray, cond: np.ndarray | None,
+                 coherence: np.ndarray | None, title: str) -> str:
+    """An identification's FRF: |H| of the diagonal-dominant path per DOF (DOF i, every
+    leg), the unwrapped phase of each DOF's strongest leg, the coherence (when the method
+    estimates one) and cond(H), against frequency. h, coherence: (F, 6, 6)."""
+    fig = Figure(figsize=(10, 8))
+    ax_mag, ax_ph, ax_coh, ax_cond = fig.subplots(4, 1, sharex=True)
+    fig.suptitle(title, fontsize=11)
+    marker = "o-" if len(freqs_hz) < 12 else "-"
+    for i in range(6):
+        j = int(np.argmax(np.abs(h[:, i, :]).max(axis=0)))  # the leg that drives DOF i most
+        colour = LEG_COLOURS[i]
+        ax_mag.semilogy(freqs_hz, np.abs(h[:, i, j]) + 1e-300, marker, ms=3, lw=0.8,
+                        color=colour, label=f"{LABELS[i]} / leg {j + 1}")
+        ax_ph.plot(freqs_hz, np.degrees(np.unwrap(np.angle(h[:, i, j]))), marker, ms=3,
+                   lw=0.8, color=colour)
+        if coherence is not None:
+            ax_coh.plot(freqs_hz, coherence[:, i, j], marker, ms=3, lw=0.8, color=colour)
+    ax_mag.set_ylabel("|H| (SI/N)", fontsize=8)
+    ax_mag.legend(fontsize=7, ncol=3)
+    ax_ph.set_ylabel("phase, unwrapped (deg)", fontsize=8)
+    ax_coh.set_ylabel("coherence", fontsize=8)
+    if coherence is None:
+        ax_coh.text(0.5, 0.5, "no coherence: this method gives none", ha="center",
+                    va="center", transform=ax_coh.transAxes, fontsize=8)
+    if cond is not None and len(cond):
+        ax_cond.semilogy(freqs_hz, cond, marker, ms=3, lw=0.9, color="#444444")
+    ax_cond.set_ylabel("cond(H)", fontsize=8)
+    ax_cond.set_xlabel("frequency (Hz)", fontsize=8)
+    for ax in (ax_mag, ax_ph, ax_coh, ax_cond):
+        ax.grid(True, which="both", lw=0.3)
+        ax.tick_params(labelsize=7)
+        ax.yaxis.set_minor_formatter(NullFormatter())
     return _png(fig)

@@ -88,3 +88,40 @@ lines = [{ freq_hz = 40.0, x_mg = 20.0 }]
     assert [x["axis"] for x in doc["lines"]][:1] == ["x"]
     assert doc["lines"][0]["status"] == "alarm" and doc["status"] == "aborted"
     assert "ALARM" in out.stdout
+
+
+def _cli(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "microvib.cli", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=240)
+
+
+@pytest.mark.integration
+def test_two_runs_in_one_folder_have_their_own_ids_reports_and_exports(tmp_path) -> None:
+    """Run uids are time-based plus a random part: two runs of the same preset in one
+    folder never share one, sort by start, and `report`/`export` find each by its uid; a
+    prefix both share is refused with both listed. `--units si` prints SI units."""
+    uids = []
+    for n, units in ((1, "operator"), (2, "si")):
+        out = _run(["paper-table5", "--quiet", "--json", f"r{n}.json", "--units", units],
+                   tmp_path)
+        assert out.returncode == 0, out.stdout + out.stderr
+        doc = json.loads((tmp_path / f"r{n}.json").read_text())
+        (run,) = doc["runs"]
+        assert run["test"] == "table5" and f"run {run['run_uid']}: table5" in out.stdout
+        uids.append(run["run_uid"])
+        units_seen = {x["unit"] for x in doc["lines"]}
+        assert units_seen == ({"mg", "mrad/s^2"} if units == "operator"
+                              else {"m/s^2", "rad/s^2"}), units_seen
+    assert uids[0] != uids[1] and uids[0] < uids[1], uids
+    assert "m/s^2" in out.stdout and "rad/s^2" in out.stdout
+    for uid in uids:
+        rep = _cli(["report", uid, "-o", f"{uid}.html"], tmp_path)
+        assert rep.returncode == 0, rep.stderr
+        assert uid in (tmp_path / f"{uid}.html").read_text()
+        exp = _cli(["export", uid, "--dir", "runs", "--csv", f"{uid}.csv"], tmp_path)
+        assert exp.returncode == 0, exp.stderr
+        assert len((tmp_path / f"{uid}.csv").read_text().splitlines()) == 19
+    common = uids[0][:4]  # the year: every run of this folder
+    amb = _cli(["report", common], tmp_path)
+    assert amb.returncode == 2 and "runs with that prefix" in amb.stderr
+    assert all(uid in amb.stderr for uid in uids), amb.stderr

@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 
 from microvib.daq.shell import layout as L
+from microvib.proto import runref
 
 
 class RunFileError(ValueError):
@@ -85,11 +86,11 @@ def find_run(ref: str, directory: str | Path) -> Path:
         return p
     if (Path(directory) / ref).is_file():
         return Path(directory) / ref
-    hits = [r for r in list_runs(directory) if r.run_uid.startswith(ref)]
-    if len(hits) == 1:
-        return Path(hits[0].path)
-    what = "no run" if not hits else f"{len(hits)} runs"
-    raise RunFileError(f"{ref}: {what} with that path or run uid in {directory}")
+    cands = [runref.Candidate(r.run_uid, r.test, r.start, r.path) for r in list_runs(directory)]
+    try:
+        return runref.pick(ref, cands, directory)
+    except runref.RunRefError as exc:
+        raise RunFileError(str(exc)) from None
 
 
 def read_stream(f: h5py.File, stream: str) -> tuple[np.ndarray, np.ndarray]:

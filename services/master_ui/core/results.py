@@ -11,10 +11,11 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from microvib.master_ui.core.units import to_operator, unit_of
 from microvib.proto import messages as m
+from microvib.proto.testspec import MG_M_S2
 
 PASS = "pass"
 OUT_OF_BAND = ("alarm", "abort")
@@ -97,7 +98,32 @@ def exit_code(status: str) -> int:
     return EXIT_CODES.get(status, 3)
 
 
+UNIT_SYSTEMS: dict[str, dict[str, tuple[str, float]]] = {
+    "operator": {"mg": ("mg", 1.0), "mrad/s^2": ("mrad/s^2", 1.0)},
+    "si": {"mg": ("m/s^2", MG_M_S2), "mrad/s^2": ("rad/s^2", 1e-3)},
+    "g": {"mg": ("g", 1e-3), "mrad/s^2": ("rad/s^2", 1e-3)},
+}
+"""Unit systems of the result rows: operator unit -> (shown unit, factor), per kind."""
+
+
+def in_units(rows: Sequence[Row], system: str) -> list[Row]:
+    """The rows in a unit system of UNIT_SYSTEMS (errors in % do not change); ValueError
+    naming the systems when unknown."""
+    try:
+        table = UNIT_SYSTEMS[system]
+    except KeyError:
+        raise ValueError(f"units {system!r}: one of {', '.join(UNIT_SYSTEMS)}") from None
+    out = []
+    for r in rows:
+        unit, k = table.get(r.unit, (r.unit, 1.0))
+        out.append(replace(r, unit=unit, target=r.target * k, actual=r.actual * k,
+                           uncertainty=r.uncertainty * k))
+    return out
+
+
 def _fmt(value: float, unit: str) -> str:
+    if unit not in ("mg", "mrad/s^2"):
+        return f"{value:.4g}"  # SI and g values are small: significant digits
     return f"{value:.2f}" if unit == "mg" or abs(value) < 100 else f"{value:.1f}"
 
 

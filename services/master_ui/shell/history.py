@@ -12,15 +12,20 @@ from microvib.master_ui.shell.hub import LabView
 
 def history_json(view: LabView, recordings_dir: Path) -> dict[str, Any]:
     """Runs newest first, each with its recording (if found on disk) and a report link."""
-    files = list_recordings(recordings_dir)
-    by_uid = {f["run_uid"]: f for f in files}
+    files = list_recordings(recordings_dir)  # newest first
+    by_uid: dict[str, dict[str, Any]] = {}
+    for f in files:  # a uid names one run; (old files may repeat one: the newest is it)
+        by_uid.setdefault(f["run_uid"], f)
+    used: set[str] = set()
     with view.lock:
         live = [dict(r) for r in view.runs.values()]
     runs = []
     for r in reversed(live):
         results = r.get("results")
         rows = res.rows_from_results(results) if results is not None else []
-        rec = by_uid.pop(r["run_uid"], None)
+        rec = by_uid.get(r["run_uid"])
+        if rec is not None:
+            used.add(rec["path"])
         runs.append({
             "run_uid": r["run_uid"], "test": r["test"], "exit_status": r["exit_status"],
             "kind": str((r.get("metadata") or {}).get("kind", "")),
@@ -30,8 +35,8 @@ def history_json(view: LabView, recordings_dir: Path) -> dict[str, Any]:
             "recording": rec["name"] if rec else None,
             "report": f"/api/report/{r['run_uid']}",
         })
-    for f in files:  # recordings of runs this UI did not follow
-        if f["run_uid"] in by_uid:
+    for f in files:  # recordings of runs this UI did not follow: one row per file
+        if f["path"] not in used:
             runs.append({"run_uid": f["run_uid"], "test": f["test"], "kind": f.get("kind", ""),
                          "exit_status": f["status"], "reason": f["reason"],
                          "started": f["start"], "max_error_pct": None, "passed": None,

@@ -65,6 +65,8 @@ def report_for_outcomes(outcomes: Sequence[Any], info: m.PlantInfo | None,
                              o.frf, info)
         run.exit_status = run.exit_status or o.state.lower()
         run.reason = run.reason or o.reason
+        run.frf_fill = run.frf_fill or list(o.frf_fill)
+        run.kind = run.kind or "test"
         if o.results is not None and not run.rows:
             run.rows = res.rows_from_results(o.results)
         runs.append(run)
@@ -90,4 +92,6 @@ def report_for_ref(ref: str, recordings_dir: Path, live_runs: dict[str, dict[str
     run = _live_data(live["test"], ref, live.get("spec_json", ""), live.get("results"),
                      frf if frf is not None and frf.run_uid == ref else None, info)
     run.exit_status, run.reason = live.get("exit_status", ""), live.get("reason", "")
+    meta = live.get("metadata") or {}
+    run.kind, run.frf_fill = str(meta.get("kind", "")), list(meta.get("frf_fill", []) or [])
     return render_html([run], f"microvib report {run.test}"), f"{ref}.html"

@@ -78,6 +78,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--log-dir", type=Path, help="service logs (default: a temporary "
                    "directory, kept only when the run fails)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--units", choices=list(res.UNIT_SYSTEMS), default="operator",
+                   help="units of the table, JSON and CSV: operator (mg, mrad/s^2), si "
+                   "(m/s^2, rad/s^2) or g (g, rad/s^2); recordings are always SI")
     p.add_argument("--connect", metavar="ENDPOINT", help="run on a lab that is already "
                    "running (e.g. `microvib lab --plant external`), its plant whatever it "
                    "is, instead of a private one (its controller's pace applies, --pace "
@@ -261,7 +264,8 @@ def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
 
 def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outcome],
             wall_s: float, plant_info: m.PlantInfo | None) -> int:
-    rows = [r for o in outcomes if o.results for r in res.rows_from_results(o.results)]
+    rows = res.in_units([r for o in outcomes if o.results
+                         for r in res.rows_from_results(o.results)], args.units)
     summary = res.RunSummary(
         test=args.spec if len(specs) > 1 else specs[0].name,
         iterations=args.iterate if args.iterate is not None else max(
@@ -270,6 +274,9 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
         ident_emulated_s=sum(o.ident_emulated_s for o in outcomes),
         emulated_s=sum(o.emulated_s for o in outcomes), wall_s=wall_s)
     print(res.table_text(rows))
+    for o in outcomes:
+        print(f"run {o.run_uid or '-'}: {o.spec.name}"
+              + (f" -> {o.recording}" if o.recording else ""))
     print(f"emulated {summary.emulated_s:.2f} s in {wall_s:.2f} s wall "
           f"(x{summary.emulated_s / max(wall_s, 1e-9):.0f}); identification "
           f"{summary.ident_method} {summary.ident_emulated_s:.2f} s emulated")
@@ -278,7 +285,10 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
         ended.append("not run")
     status = res.run_status([o.results for o in outcomes if o.results], ended)
     if args.json_file:
-        doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes)}
+        doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes),
+               "units": args.units,
+               "runs": [{"test": o.spec.name, "run_uid": o.run_uid,
+                         "recording": o.recording} for o in outcomes]}
         args.json_file.write_text(json.dumps(doc, indent=2) + "\n")
     if args.csv_file:
         args.csv_file.write_text(res.csv_text(rows))
