@@ -94,3 +94,34 @@ def test_busy_router_port_is_a_clear_error(procs: Processes, tmp_path: Path) -> 
                              timeout=30)
     assert out.returncode == 2
     assert f"port {port}" in out.stderr and "busy" in out.stderr
+
+
+def test_busy_ui_port_names_the_port_and_the_flag(tmp_path: Path) -> None:
+    """Before anything starts: which port, and how to choose another (not "ui exited with
+    code 2")."""
+    import socket
+
+    from microvib.master_ui.shell.lab import Lab, LabOptions
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        lab = Lab(LabOptions(port=free_port(), ui_port=port, log_dir=tmp_path / "logs",
+                             services=("plant", "daq", "controller", "ui")))
+        with pytest.raises(OSError, match=rf"UI port {port} on 127.0.0.1 is busy.*--ui-port"):
+            lab.start()
+        lab.stop()
+    assert lab.children == {}  # nothing was spawned
+
+
+def test_a_dead_service_is_reported_with_its_cause_and_log(tmp_path: Path) -> None:
+    from microvib.master_ui.shell.lab import ChildDied
+
+    log = tmp_path / "ui.log"
+    log.write_text("starting\nmicrovib-ui: cannot listen on 127.0.0.1:8080: [Errno 98] "
+                   "Address already in use\n\n")
+    msg = str(ChildDied("ui", 2, log))
+    assert msg == (f"ui exited with code 2: microvib-ui: cannot listen on 127.0.0.1:8080: "
+                   f"[Errno 98] Address already in use; log {log}")
+    assert "use --log-dir" in str(ChildDied("ui", 2, None))

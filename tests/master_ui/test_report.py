@@ -80,3 +80,42 @@ def test_a_run_without_results_gets_a_row_saying_how_it_ended(tmp_path):
     html = render_html([done, aborted], "t")
     assert "<td colspan=8 class='l fail'>abort: peak acceleration rx</td>" in html
     assert "2. table3-x-5hz" in html and "No recorded samples" in html
+
+
+def test_an_identification_run_gets_an_identification_report(tmp_path) -> None:
+    """No dwell figures of zero response and no red "success": its FRF (magnitude,
+    unwrapped phase, coherence, condition) and a green exit."""
+    import h5py
+
+    from microvib.master_ui.recording import load_recording
+    from microvib.master_ui.report import render_html
+    from tests.master_ui.helpers import TABLE5, write_recording
+
+    path = write_recording(tmp_path / "ident.h5", TABLE5, run_uid="20261217T000000000Z-0a0b-x")
+    with h5py.File(path, "a") as f:
+        f.attrs["metadata_json"] = '{"kind": "identification"}'
+        del f["results"]
+    run = load_recording(path)
+    assert run.kind == "identification"
+    html = render_html([run], "ident")
+    assert "identification 20261217T000000000Z-0a0b-x" in html
+    assert "<span class=pass>success</span>" in html and "'l fail'" not in html
+    assert html.count("data:image/png") == 2  # the FRF overview and the identification figure
+    assert "(dwell" not in html
+
+
+def test_a_test_on_an_frf_not_measured_at_its_lines_says_so_in_the_report(tmp_path) -> None:
+    import h5py
+
+    from microvib.master_ui.recording import load_recording
+    from microvib.master_ui.report import render_html
+    from tests.master_ui.helpers import TABLE5, write_recording
+
+    path = write_recording(tmp_path / "t.h5", TABLE5)
+    with h5py.File(path, "a") as f:
+        f.attrs["metadata_json"] = ('{"kind": "test", "frf_fill": [{"freq_hz": 20.0, '
+                                    '"method": "measured"}, {"freq_hz": 150.0, "method": '
+                                    '"interpolated", "note": "between 100 and 200 Hz"}]}')
+    html = render_html([load_recording(path)], "t")
+    assert "not measured at 1 of its lines" in html
+    assert "150 Hz: interpolated (between 100 and 200 Hz)" in html

@@ -215,3 +215,22 @@ def test_f_save_a_profile_reload_load_it_and_run_it(page, lab) -> None:
     runs = [r for r in json.load(urllib.request.urlopen(base + "/api/history", timeout=10))
             ["runs"] if r["test"] == "my-table5"]
     assert len(runs) == 1 and runs[0]["exit_status"] == "success"
+
+
+def test_units_switch_in_the_results_and_the_events_log_exports(page, lab) -> None:
+    page.wait_for_function("document.querySelectorAll('#results-table tbody tr').length === 18",
+                           timeout=20_000)
+    units = page.eval_on_selector_all("#results-table tbody tr",
+                                      "rs => [...new Set(rs.map(r => r.cells[5].textContent))]")
+    assert sorted(units) == ["mg", "mrad/s^2"], units
+    page.select_option("#units-trans", "m/s²")
+    page.select_option("#units-rot", "rad/s²")
+    page.wait_for_function("[...document.querySelectorAll('#results-table tbody tr')]"
+                           ".every(r => ['m/s²', 'rad/s²'].includes(r.cells[5].textContent))",
+                           timeout=10_000)
+    assert "ATx (m/s²)" in (page.text_content("#live-units") or "").replace(
+        "ATx, ATy, ATz in m/s²", "ATx (m/s²)")
+    with urllib.request.urlopen(lab[1] + "/api/events.csv", timeout=10) as r:
+        rows = r.read().decode().splitlines()
+    assert rows[0] == "id,wall_utc,t_s,source,kind,severity,message"
+    assert any("control_taken" in row for row in rows[1:]), rows[:5]

@@ -148,6 +148,8 @@ class Lab:
         check_port_free(self.opts.endpoint)
         if ADS_SERVICE in self.opts.services:  # a clear error, not a dying child
             _check_ads_port(self.opts.ads_port)
+        if "ui" in self.opts.services and self.opts.ui_port:
+            _check_port("UI", self.opts.ui_port, "--ui-port")
         self._spawn("router")
         self._wait_router()
         self._supervisor = Link(self._link_settings("lab"), "lab")
@@ -196,7 +198,11 @@ class Lab:
     def _check_children(self) -> None:
         for name, proc in self.children.items():
             if proc.poll() is not None:
-                raise ChildDied(name, proc.returncode)
+                raise ChildDied(name, proc.returncode, self.log_path(name))
+
+    def log_path(self, name: str) -> Path | None:
+        """Where a service's output goes (None: discarded, no --log-dir)."""
+        return self.opts.log_dir / f"{name}.log" if self.opts.log_dir else None
 
     def supervise(self, poll_s: float = 0.2) -> int:
         """Block until stopped (0) or until a child that may not be restarted dies (1)."""
@@ -254,10 +260,42 @@ def _check_ads_port(port: int) -> None:
 
 
 class ChildDied(RuntimeError):
-    def __init__(self, name: str, code: int | None) -> None:
-        super().__init__(f"{name} exited with code {code}")
+    """A service process ended: its name, exit code, and the cause from its log (the
+    last line it wrote, e.g. "cannot listen on 127.0.0.1:8080: address in use")."""
+
+    def __init__(self, name: str, code: int | None, log: Path | None = None) -> None:
+        cause = _last_line(log) if log is not None else ""
+        where = f"; log {log}" if log is not None else "; no log kept (use --log-dir)"
+        super().__init__(f"{name} exited with code {code}"
+                         + (f": {cause}" if cause else "") + where)
         self.name = name
         self.code = code
+        self.log = log
+
+
+def _last_line(path: Path) -> str:
+    """The last non-empty line of a log (the cause a service printed before it ended)."""
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, f.seek(0, 2) - 4096))
+            lines = [ln.strip() for ln in f.read().decode("utf-8", "replace").splitlines()]
+    except OSError:
+        return ""
+    return next((ln for ln in reversed(lines) if ln), "")[:300]
+
+
+def _check_port(what: str, port: int, flag: str) -> None:
+    """Refuse a busy TCP port on loopback before anything starts, naming it and the flag."""
+    import socket
+
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the servers do
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise OSError(f"{what} port {port} on 127.0.0.1 is busy ({exc.strerror}): "
+                          f"another lab or program holds it; choose another with {flag}"
+                          ) from None
 
 
 def _terminate(proc: subprocess.Popen[bytes], grace_s: float) -> None:

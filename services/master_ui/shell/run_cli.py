@@ -348,7 +348,7 @@ def _check_children(lab: Lab) -> None:
     """Raise ChildDied as soon as a lab process has exited."""
     for name, proc in lab.children.items():
         if proc.poll() is not None:
-            raise ChildDied(name, proc.returncode)
+            raise ChildDied(name, proc.returncode, lab.log_path(name))
 
 
 class _RecordingWatch:
