@@ -222,7 +222,7 @@ def test_units_switch_in_the_results_and_the_events_log_exports(page, lab) -> No
                            timeout=20_000)
     units = page.eval_on_selector_all("#results-table tbody tr",
                                       "rs => [...new Set(rs.map(r => r.cells[5].textContent))]")
-    assert sorted(units) == ["mg", "mrad/s^2"], units
+    assert sorted(units) == ["mg", "mrad/s²"], units
     page.select_option("#units-trans", "m/s²")
     page.select_option("#units-rot", "rad/s²")
     page.wait_for_function("[...document.querySelectorAll('#results-table tbody tr')]"
