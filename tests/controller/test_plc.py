@@ -144,3 +144,42 @@ def test_table3_row_through_the_sequencer_with_multisine():
     out = run_spec(plc, loop, spec, method="multisine")
     assert out.state == "DONE" and out.frf.method == "multisine"
     assert out.errors().max() < 0.5 and out.offaxis().max() < 0.5
+
+
+def test_the_controller_holds_the_loaded_test_and_its_events_log():
+    """GetStatus gives the loaded spec as the controller holds it (any UI, any reload);
+    GetLog gives its events ring, with notes (a station taking control) in it."""
+    plc, loop = make_loop()
+    assert plc.command(m.GetStatus(schema=S), loop.k).data["spec_json"] == ""
+    assert plc.command(m.LoadTest(schema=S, spec_json=SPEC.model_dump_json()), loop.k).ok
+    held = plc.command(m.GetStatus(schema=S), loop.k).data["spec_json"]
+    assert parse_spec(held) == SPEC
+    assert plc.command(m.Note(schema=S, kind="control_taken", message="station ab took"),
+                       loop.k).ok
+    log = plc.command(m.GetLog(schema=S), loop.k).data
+    kinds = [(e["source"], e["kind"]) for e in log["events"]]
+    assert ("controller", "test_loaded") in kinds and kinds[-1] == ("operator",
+                                                                    "control_taken")
+    seqs = [e["seq"] for e in log["events"]]
+    assert seqs == sorted(seqs) and log["last_seq"] == seqs[-1]
+    newer = plc.command(m.GetLog(schema=S, since=seqs[-2]), loop.k).data["events"]
+    assert [e["kind"] for e in newer] == ["control_taken"]
+
+
+def test_the_events_ring_is_bounded():
+    plc = Plc(PlcSettings(event_log_size=10), 250)
+    for i in range(25):
+        plc.command(m.Note(schema=S, kind="n", message=str(i)), 0)
+    events = plc.command(m.GetLog(schema=S), 0).data["events"]
+    assert [e["message"] for e in events] == [str(i) for i in range(15, 25)]
+
+
+def test_timed_run_uids_are_unique_and_sort_by_start():
+    from microvib.controller.core.runs import timed_run_uid
+
+    a = timed_run_uid("table5", 1_797_477_612_345_000_000, 0x3FA9)
+    assert a == "20261217T032012345Z-3fa9-table5"
+    b = timed_run_uid("table5", 1_797_477_612_346_000_000, 0x0001)
+    assert a != b and sorted([b, a]) == [a, b]
+    assert timed_run_uid("t", 1_797_477_612_345_000_000, 1) != \
+        timed_run_uid("t", 1_797_477_612_345_000_000, 2)
