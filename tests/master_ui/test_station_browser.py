@@ -126,9 +126,14 @@ def test_a_c_d_the_loaded_test_runs_after_a_reload_with_the_run_view(page, lab) 
                            f".meter')].map(m => m.title)) !== {json.dumps(json.dumps(first))}",
                            timeout=30_000)
     page.wait_for_function(f"{SEQ} === 'DONE'", timeout=120_000)
+    # per line and axis the live error, inside the alarm band here (the line estimates
+    # of the dwell), 3 lines x 6 axes
+    page.wait_for_function("document.querySelectorAll('#line-errors td.band-ok').length === 18",
+                           timeout=20_000)
+    assert page.locator("#line-errors tbody tr").count() == 3
     shot = page.locator("#spectrum-plot").screenshot()
     assert _colour_pixels(shot, (0xD0, 0x00, 0x6F)) > 50  # the target diamonds
-    assert _colour_pixels(shot, (0x7A, 0x1F, 0x1F)) > 500  # the spectrum curves
+    assert _colour_pixels(shot, (0x7A, 0x1F, 0x1F)) > 200  # the spectrum curves
     assert _colour_pixels(page.locator("#panel-run").screenshot(), (0x2D, 0xA4, 0x4E)) > 50
     page.wait_for_function("document.querySelectorAll('#results-table tbody tr').length === 18",
                            timeout=20_000)

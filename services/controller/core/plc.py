@@ -38,10 +38,22 @@ from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Io, Runtime, Seq, is_active, transition
 from microvib.proto.codec import content_hash
 from microvib.proto.estimation import CalibrationBudget
-from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo, to_builtins
+from microvib.proto.messages import AXES, SCHEMA_VERSION, Event, PlantInfo
 from microvib.proto.testspec import TestSpec
 
 _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
+
+
+def _plain(obj: object) -> object:
+    """Event data as plain builtins (numpy scalars and arrays as numbers and lists): the
+    events ring is replied as it is."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic | np.ndarray):
+        return obj.tolist()
+    return obj if obj is None or isinstance(obj, str | int | float | bool) else str(obj)
 
 
 class Plc(CommandsMixin):
@@ -90,7 +102,9 @@ class Plc(CommandsMixin):
         self.outbox.append(msg)
         if isinstance(msg, Event):
             self.event_seq += 1
-            self.event_log.append({"seq": self.event_seq, **to_builtins(msg)})  # type: ignore[dict-item]
+            self.event_log.append({"seq": self.event_seq, "k": msg.k, "source": msg.source,
+                                   "kind": msg.kind, "message": msg.message,
+                                   "severity": msg.severity, "data": _plain(msg.data)})
 
     def _event(self, k: int, kind: str, message: str, severity: str = "info",
                source: str = "controller", **data: object) -> None:

@@ -139,15 +139,25 @@
     }
     $("leg-meters").tBodies[0].innerHTML = rows.join("");
   }
+  // One row per test line, one cell per axis with a target: live error (%) coloured by the
+  // band it is in (the title gives target and live value in the chosen units).
   function lineErrors(f) {
     const t = f.targets, body = $("line-errors").tBodies[0];
     if (!t) { body.innerHTML = ""; return; }
-    body.innerHTML = (f.line_errors || []).map(e => {
-      const i = AXES.indexOf(e.axis), k = scale(i), err = e.error_pct;
-      const band = err === null ? "-" : Math.abs(err) > t.abort_pct ? "abort" : Math.abs(err) > t.alarm_pct ? "alarm" : "ok";
-      return `<tr><td>${e.freq_hz}</td><td class=l>${e.axis}</td><td>${(e.target * k).toPrecision(4)}</td><td>${e.actual === null ? "-" : (e.actual * k).toPrecision(4)}</td>` +
-        `<td class=l>${esc(unitOf(i))}</td><td class="error-pct">${num(err, 2)}</td><td class="band-${band}" title="alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} %">${band}</td></tr>`;
-    }).join("");
+    const byLine = new Map();
+    for (const e of f.line_errors || []) {
+      if (!byLine.has(e.freq_hz)) byLine.set(e.freq_hz, {});
+      byLine.get(e.freq_hz)[e.axis] = e;
+    }
+    body.innerHTML = [...byLine].map(([freq, cells]) => `<tr><td>${freq}</td>` + AXES.map((a, i) => {
+      const e = cells[a];
+      if (!e) return "<td></td>";
+      const k = scale(i), err = e.error_pct;
+      const band = err === null ? "none" : Math.abs(err) > t.abort_pct ? "abort" : Math.abs(err) > t.alarm_pct ? "alarm" : "ok";
+      const tip = `${a} ${freq} Hz: target ${(e.target * k).toPrecision(4)}, live ${e.actual === null ? "-" : (e.actual * k).toPrecision(4)} ${unitOf(i)}; alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} %`;
+      return `<td class="band-${band}" title="${esc(tip)}">${err === null ? "-" : (err >= 0 ? "+" : "") + err.toFixed(2)}</td>`;
+    }).join("") + "</tr>").join("");
+    $("line-bands").textContent = `alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} % (${t.test})`;
   }
 
   function refresh(what) {
@@ -226,13 +236,13 @@
     const legs = leg === "all" ? [0, 1, 2, 3, 4, 5] : [+leg];
     const n = f.freqs_hz.length;
     $("frf-info").textContent = `${f.method}, ${n} lines, ${f.emulated_s.toFixed(1)} s emulated; cond ${Math.min(...f.cond).toFixed(1)} – ${Math.max(...f.cond).toFixed(1)}`;
-    const col = legs.map(j => MVPlot.COLORS[j]);
+    const col = legs.map(j => MVPlot.COLORS[j]), names = legs.map(j => `leg ${j + 1}`);
     const panels = [
-      {x: f.freqs_hz, ys: legs.map(j => f.mag[i][j]), colors: col, logy: true, label: `|H| ${NAMES[i]} per leg (SI/N)`},
-      {x: f.freqs_hz, ys: legs.map(j => unwrap(f.phase_deg[i][j])), colors: col, label: "phase, unwrapped (deg)"},
-      {x: f.freqs_hz, ys: [f.cond], colors: ["#444"], logy: true, label: "condition number"},
+      {x: f.freqs_hz, ys: legs.map(j => f.mag[i][j]), colors: col, names, logy: true, label: `|H| ${NAMES[i]} (SI/N)`},
+      {x: f.freqs_hz, ys: legs.map(j => unwrap(f.phase_deg[i][j])), colors: col, names, label: "phase, unwrapped (°)"},
+      {x: f.freqs_hz, ys: [f.cond], colors: ["#444"], names: ["cond"], logy: true, label: "condition number"},
     ];
-    if (f.coherence) panels.push({x: f.freqs_hz, ys: legs.map(j => f.coherence[i][j]), colors: col, label: "coherence", yrange: [0, 1.05]});
+    if (f.coherence) panels.push({x: f.freqs_hz, ys: legs.map(j => f.coherence[i][j]), colors: col, names, label: "coherence", yrange: [0, 1.05]});
     MVPlot.stack(cv, panels, "frequency (Hz)");
   }
 
