@@ -123,5 +123,5 @@ def test_two_runs_in_one_folder_have_their_own_ids_reports_and_exports(tmp_path)
         assert len((tmp_path / f"{uid}.csv").read_text().splitlines()) == 19
     common = uids[0][:4]  # the year: every run of this folder
     amb = _cli(["report", common], tmp_path)
-    assert amb.returncode == 2 and "runs with that prefix" in amb.stderr
+    assert amb.returncode == 2 and "runs match" in amb.stderr
     assert all(uid in amb.stderr for uid in uids), amb.stderr

@@ -36,7 +36,6 @@ from microvib.controller.core.runs import peak_limits
 from microvib.controller.core.states import Io, Runtime, Seq, is_active
 from microvib.proto import estimation as est
 from microvib.proto.messages import (
-    SCHEMA_VERSION,
     Abort,
     CheckTest,
     CmdReply,
@@ -81,14 +80,14 @@ class CommandsMixin:
         self.counters["commands"] += 1
         try:
             data = self._dispatch(cmd, k) or {}
-            return CmdReply(schema=SCHEMA_VERSION, ok=True, state=self.seq.value, data=data)
+            return CmdReply(ok=True, state=self.seq.value, data=data)
         except Refused as exc:
             self.counters["refused"] += 1
-            return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
+            return CmdReply(ok=False, state=self.seq.value,
                             error=exc.error, field=exc.field, data=exc.data)
         except Exception as exc:  # a bug answered, not raised into the shell
             self.counters["refused"] += 1
-            return CmdReply(schema=SCHEMA_VERSION, ok=False, state=self.seq.value,
+            return CmdReply(ok=False, state=self.seq.value,
                             error=f"internal error: {type(exc).__name__}: {exc}")
 
     def _dispatch(self: Any, cmd: object, k: int) -> dict | None:
@@ -118,7 +117,7 @@ class CommandsMixin:
             case Jog():
                 return self._cmd_jog(cmd, k)
             case GetStatus():
-                return {**self.snapshot(), "spec_json": self.spec_json}
+                return {**self.snapshot().as_data(), "spec_json": self.spec_json}
             case GetLog(since=since):
                 return {"events": [e for e in self.event_log if e["seq"] > since],
                         "last_seq": self.event_seq}

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 
 import numpy as np
 
@@ -11,7 +10,7 @@ from microvib.controller.core.drive import Bands, LineEval, evaluate, worst_stat
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.settings import PlcSettings
 from microvib.proto import estimation as est
-from microvib.proto.messages import SCHEMA_VERSION, ChannelInfo, ResultsMsg, RunDoc
+from microvib.proto.messages import ChannelInfo, ResultsMsg, RunDoc
 from microvib.proto.testspec import MG_M_S2, MRAD, TestSpec
 
 
@@ -32,28 +31,19 @@ class Run:
 
 def run_uid(name: str, counter: int, k: int) -> str:
     """Deterministic: the same test, counter and tick give the same uid (for tests; a
-    service uses timed_run_uid, since a restarted controller repeats counter and tick)."""
+    service times its uids (shell/service.py): a restarted controller repeats these)."""
     return f"{name}-{counter:04d}-k{k}"
-
-
-def timed_run_uid(name: str, wall_ns: int, rand: int) -> str:
-    """A unique, sortable run uid: UTC start time to the millisecond, a 16-bit random part
-    (two runs in the same millisecond), then the test name for people:
-    "20261217T032012345Z-3fa9-table5". Sorting the strings sorts the runs by start."""
-    ms = wall_ns // 1_000_000  # the caller reads the clock: the core only formats
-    stamp = datetime.fromtimestamp(ms // 1000, UTC).strftime("%Y%m%dT%H%M%S")
-    return f"{stamp}{ms % 1000:03d}Z-{rand & 0xFFFF:04x}-{name}"
 
 
 def start_doc(run: Run, metadata: dict[str, object]) -> RunDoc:
     spec_json = run.spec.model_dump_json() if run.spec is not None else ""
     meta = {"kind": run.kind, "lines_hz": [float(f) for f in run.freqs_hz], **metadata}
-    return RunDoc(schema=SCHEMA_VERSION, kind="start", run_uid=run.uid, k=run.k_start,
+    return RunDoc(kind="start", run_uid=run.uid, k=run.k_start,
                   test_name=run.name, spec_json=spec_json, metadata=meta)
 
 
 def stop_doc(run: Run, k: int, exit_status: str, reason: str, fs: int) -> RunDoc:
-    return RunDoc(schema=SCHEMA_VERSION, kind="stop", run_uid=run.uid, k=k,
+    return RunDoc(kind="stop", run_uid=run.uid, k=k,
                   test_name=run.name, exit_status=exit_status, reason=reason,
                   metadata={"kind": run.kind, "emulated_s": (k - run.k_start) / fs})
 
@@ -103,7 +93,7 @@ def results_msg(run: Run, ev: LineEval, k: int, iteration: int, final: bool,
     if frf is not None:
         ident = {"method": frf.method, "emulated_s": float(frf.emulated_s),
                  "n_lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
-    return ResultsMsg(schema=SCHEMA_VERSION, run_uid=run.uid, test_name=run.name, k=k,
+    return ResultsMsg(run_uid=run.uid, test_name=run.name, k=k,
                       iteration=iteration, lines=ev.results, identification=ident,
                       emulated_s=(k - run.k_start) / fs, final=final,
                       status=worst_status([r.status for r in ev.results]),

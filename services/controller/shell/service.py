@@ -22,16 +22,15 @@ from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc, PlcSettings
-from microvib.controller.core.runs import timed_run_uid
 from microvib.controller.shell.pacing import TaskStats
-from microvib.controller.shell.task import Inbox, Task, TaskConfig
+from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
+from microvib.proto.states import Presence
 from microvib.proto.transport import Link, fetch_plant_info
 
 log = logging.getLogger("microvib.controller")
-S = m.SCHEMA_VERSION
 DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
 # Fast pacing keeps at most this much emulated time in flight ahead of the feedback: the PLC
 # then always acts on feedback at most 100 ms old, and a lost plant or DAQ is noticed within
@@ -109,8 +108,18 @@ class ZenohOutput:
         pub.put(self._codec.encode(msg))
 
 
+def timed_run_uid(name: str, wall_ns: int, rand: int) -> str:
+    """A unique, sortable run uid: UTC start time to the millisecond, a 16-bit random part
+    (two runs in the same millisecond), then the test name for people:
+    "20261217T032012345Z-3fa9-table5". Sorting the strings sorts the runs by start."""
+    ms = wall_ns // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(ms // 1000))
+    return f"{stamp}{ms % 1000:03d}Z-{rand & 0xFFFF:04x}-{name}"
+
+
 def _new_uid(name: str, counter: int, k: int) -> str:
-    """Run uids that never repeat, even across controller restarts (runs.timed_run_uid)."""
+    """Run uids that never repeat, even across controller restarts (the core's default is
+    deterministic, for tests)."""
     return timed_run_uid(name, time.time_ns(), secrets.randbits(16))
 
 
@@ -169,7 +178,7 @@ class ControllerService:
         if sample.kind == zenoh.SampleKind.DELETE:
             self._peer_lost(service)
             return
-        self.inbox.put(self.inbox.alerts, f"{service} back")
+        self.inbox.put(self.inbox.alerts, Alert(service, Presence.BACK))
         if service == "plant" and self._plant_lost:
             # A restarted (or reconnected) plant may describe another rig: ask again before
             # driving it (off the zenoh callback thread).
@@ -188,7 +197,7 @@ class ControllerService:
 
     def _peer_lost(self, service: str) -> None:
         self._plant_lost = self._plant_lost or service == "plant"
-        self.inbox.put(self.inbox.alerts, f"{service} lost")
+        self.inbox.put(self.inbox.alerts, Alert(service, Presence.LOST))
 
     def _refetch_plant_info(self) -> None:
         try:
@@ -203,7 +212,7 @@ class ControllerService:
             cmd = self._cmd_codec.decode(payload)
         except ProtoError as exc:
             self.link.count_error(key, exc)
-            self._reply(query, m.CmdReply(schema=S, ok=False, field="payload",
+            self._reply(query, m.CmdReply(ok=False, field="payload",
                                           error=f"malformed command: {exc}"))
             return
         self.inbox.put(self.inbox.commands, (cmd, lambda r: self._reply(query, r)))

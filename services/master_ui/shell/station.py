@@ -87,7 +87,7 @@ def note_sender(view: Any) -> Any:
     a UI event when no controller answers (the change of hands is never unlogged)."""
     def note(kind: str, message: str) -> None:
         try:
-            reply = view.client.send(m.Note(schema=m.SCHEMA_VERSION, kind=kind,
+            reply = view.client.send(m.Note(kind=kind,
                                             message=message))
             if reply.ok:
                 return
