@@ -175,7 +175,7 @@ def test_the_events_ring_is_bounded():
 
 
 def test_timed_run_uids_are_unique_and_sort_by_start():
-    from microvib.controller.core.runs import timed_run_uid
+    from microvib.controller.shell.service import timed_run_uid
 
     a = timed_run_uid("table5", 1_797_477_612_345_000_000, 0x3FA9)
     assert a == "20261217T032012345Z-3fa9-table5"

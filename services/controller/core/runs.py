@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 
 import numpy as np
 
@@ -32,17 +31,8 @@ class Run:
 
 def run_uid(name: str, counter: int, k: int) -> str:
     """Deterministic: the same test, counter and tick give the same uid (for tests; a
-    service uses timed_run_uid, since a restarted controller repeats counter and tick)."""
+    service times its uids (shell/service.py): a restarted controller repeats these)."""
     return f"{name}-{counter:04d}-k{k}"
-
-
-def timed_run_uid(name: str, wall_ns: int, rand: int) -> str:
-    """A unique, sortable run uid: UTC start time to the millisecond, a 16-bit random part
-    (two runs in the same millisecond), then the test name for people:
-    "20261217T032012345Z-3fa9-table5". Sorting the strings sorts the runs by start."""
-    ms = wall_ns // 1_000_000  # the caller reads the clock: the core only formats
-    stamp = datetime.fromtimestamp(ms // 1000, UTC).strftime("%Y%m%dT%H%M%S")
-    return f"{stamp}{ms % 1000:03d}Z-{rand & 0xFFFF:04x}-{name}"
 
 
 def start_doc(run: Run, metadata: dict[str, object]) -> RunDoc:

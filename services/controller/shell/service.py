@@ -22,7 +22,6 @@ from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc, PlcSettings
-from microvib.controller.core.runs import timed_run_uid
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Inbox, Task, TaskConfig
 from microvib.proto import messages as m
@@ -109,8 +108,18 @@ class ZenohOutput:
         pub.put(self._codec.encode(msg))
 
 
+def timed_run_uid(name: str, wall_ns: int, rand: int) -> str:
+    """A unique, sortable run uid: UTC start time to the millisecond, a 16-bit random part
+    (two runs in the same millisecond), then the test name for people:
+    "20261217T032012345Z-3fa9-table5". Sorting the strings sorts the runs by start."""
+    ms = wall_ns // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(ms // 1000))
+    return f"{stamp}{ms % 1000:03d}Z-{rand & 0xFFFF:04x}-{name}"
+
+
 def _new_uid(name: str, counter: int, k: int) -> str:
-    """Run uids that never repeat, even across controller restarts (runs.timed_run_uid)."""
+    """Run uids that never repeat, even across controller restarts (the core's default is
+    deterministic, for tests)."""
     return timed_run_uid(name, time.time_ns(), secrets.randbits(16))
 
 
