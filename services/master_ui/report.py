@@ -7,6 +7,7 @@ file has no external reference at all: it opens offline.
 
 from __future__ import annotations
 
+import dataclasses
 import html
 import json
 import time
@@ -94,7 +95,8 @@ def rows_table(rows: Sequence[res.Row], without: Sequence[RunData] = ()) -> str:
         cls = {"pass": "pass", "uncertain": "uncertain"}.get(r.status, "fail")
         out.append(
             f"<tr><td class=l>{_e(r.test)}</td><td class=l>{_e(r.axis)}</td>"
-            f"<td>{r.freq_hz:g}</td><td>{r.target:.2f}</td><td>{r.actual:.2f}</td>"
+            f"<td>{r.freq_hz:g}</td><td>{res.fmt_value(r.target, r.unit)}</td>"
+            f"<td>{res.fmt_value(r.actual, r.unit)}</td>"
             f"<td class=l>{_e(r.unit)}</td><td>{r.error_pct:+.2f}</td>"
             f"<td>{r.offaxis_pct:.2f}</td><td class='l {cls}' title='u {r.uncertainty:.3g} "
             f"{_e(r.unit)}, window {r.window_s:g} s'>{_e(r.status.upper())}</td></tr>")
@@ -236,8 +238,11 @@ def run_section(run: RunData, index: int) -> str:
     return "\n".join(body)
 
 
-def render_html(runs: Sequence[RunData], title: str) -> str:
-    """One self-contained HTML document for `runs` (summary table first)."""
+def render_html(runs: Sequence[RunData], title: str, units: str = "operator") -> str:
+    """One self-contained HTML document for `runs` (summary table first); result rows in
+    `units` (results.UNIT_SYSTEMS: operator, si, g)."""
+    if units != "operator":
+        runs = [dataclasses.replace(r, rows=res.in_units(r.rows, units)) for r in runs]
     all_rows = [r for run in runs for r in run.rows]
     versions = {"microvib": software_version()}
     for run in runs:

@@ -12,6 +12,7 @@ import os
 import sys
 from pathlib import Path
 
+from microvib.master_ui.core.results import UNIT_SYSTEMS
 from microvib.master_ui.recording import RecordingError, find_recording, load_recording
 from microvib.master_ui.report import render_html
 
@@ -24,6 +25,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--recordings-dir", default=os.environ.get(
         "MICROVIB_DAQ_RECORDINGS_DIR", "runs"), help="where run ids are looked up (./runs)")
     p.add_argument("--title", help="report title")
+    p.add_argument("--units", choices=list(UNIT_SYSTEMS), default="operator",
+                   help="units of the result tables: operator (mg, mrad/s^2), si (m/s^2, "
+                   "rad/s^2) or g (g, rad/s^2)")
     return p.parse_args(argv)
 
 
@@ -43,7 +47,7 @@ def command(name: str, argv: list[str]) -> int:
     title = args.title or ("microvib report: " + ", ".join(r.test for r in runs[:3])
                            + (f" and {len(runs) - 3} more" if len(runs) > 3 else ""))
     out = args.output or Path(f"{Path(runs[0].source.split()[-1]).stem or 'report'}.html")
-    out.write_text(render_html(runs, title), encoding="utf-8")
+    out.write_text(render_html(runs, title, args.units), encoding="utf-8")
     print(f"microvib report: wrote {out} ({out.stat().st_size / 1e3:.0f} kB, "
           f"{len(runs)} run(s))")
     return 0

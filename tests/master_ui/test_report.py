@@ -119,3 +119,16 @@ def test_a_test_on_an_frf_not_measured_at_its_lines_says_so_in_the_report(tmp_pa
     html = render_html([load_recording(path)], "t")
     assert "not measured at 1 of its lines" in html
     assert "150 Hz: interpolated (between 100 and 200 Hz)" in html
+
+
+def test_report_units_are_selectable(tmp_path) -> None:
+    from microvib.master_ui import report_cli
+    from tests.master_ui.helpers import TABLE5, write_recording
+
+    path = write_recording(tmp_path / "t.h5", TABLE5)
+    out = tmp_path / "si.html"
+    assert report_cli.command("report", [str(path), "-o", str(out), "--units", "si"]) == 0
+    html = out.read_text()
+    assert "<td class=l>m/s^2</td>" in html and "<td class=l>rad/s^2</td>" in html
+    assert "<td class=l>mg</td>" not in html
+    assert "0.02942" in html  # 3 mg

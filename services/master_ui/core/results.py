@@ -121,6 +121,11 @@ def in_units(rows: Sequence[Row], system: str) -> list[Row]:
     return out
 
 
+def fmt_value(value: float, unit: str) -> str:
+    """A result value as the tables print it (2 decimals in mg, 4 significant in SI)."""
+    return _fmt(value, unit)
+
+
 def _fmt(value: float, unit: str) -> str:
     if unit not in ("mg", "mrad/s^2"):
         return f"{value:.4g}"  # SI and g values are small: significant digits
