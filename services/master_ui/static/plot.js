@@ -1,7 +1,7 @@
-// Stacked plots on uPlot (vendor/, MIT): one chart per panel, x zoom by dragging (all
-// panels of a stack follow; double-click resets), cursor read-outs in the legend, log y,
-// and target marks with their alarm/abort bands. Live data updates a chart in place
-// (setData) and keeps the operator's zoom.
+// Stacked plots on uPlot (vendor/, MIT): one chart per panel, x zoom by dragging or the
+// wheel, pan by shift+wheel (all panels of a stack follow; double-click resets), cursor
+// read-outs in the legend, log y, and target marks with their alarm/abort bands. Live data
+// updates a chart in place (setData) and keeps the operator's zoom.
 "use strict";
 const MVPlot = (() => {
   const COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b"];
@@ -83,7 +83,27 @@ const MVPlot = (() => {
         }],
       },
     };
-    return new uPlot(opts, [p.x, ...p.ys], el);
+    const u = new uPlot(opts, [p.x, ...p.ys], el);
+    u.over.addEventListener("wheel", ev => wheel(u, st, ev), {passive: false});
+    return u;
+  }
+
+  // wheel: zoom x about the cursor; shift+wheel: pan x; every panel of the stack follows
+  function wheel(u, st, ev) {
+    ev.preventDefault();
+    const {min, max} = u.scales.x;
+    if (min === null || max === null) return;
+    const span = max - min, at = u.posToVal(ev.offsetX, "x");
+    let lo, hi;
+    if (ev.shiftKey) {
+      const d = Math.sign(ev.deltaY || ev.deltaX) * 0.1 * span;
+      lo = min + d; hi = max + d;
+    } else {
+      const k = ev.deltaY < 0 ? 0.8 : 1.25;
+      lo = at - (at - min) * k; hi = at + (max - at) * k;
+    }
+    st.zoomed = true;
+    for (const c of st.charts) c.setScale("x", {min: lo, max: hi});
   }
 
   // Stacked panels filling the element (its data-height, its width); the last carries the x label.
