@@ -178,6 +178,7 @@ def test_single_line_editor_validates_on_the_server(page, lab) -> None:
                            ".startsWith('load: ok')", timeout=10_000)
     # table5's FRF has lines at 20, 150 and 300 Hz: the page says 40 Hz is not measured
     assert "FRF not measured at 40.000 Hz (interpolated)" in page.text_content("#cmd-message")
+    assert page.is_visible("#btn-identify-first")  # and offers to identify first
     assert _sent(base)[0] == before[0] + 1
     loaded = json.loads(_api_state(base)["loaded_spec"])
     assert loaded["lines"] == [{**loaded["lines"][0], "freq_hz": 40.0, "rx_mrad_s2": 100.0}]

@@ -147,6 +147,13 @@ def test_a_c_d_the_loaded_test_runs_after_a_reload_with_the_run_view(page, lab) 
     assert new != run["run_uid"] and new > run["run_uid"]  # unique and sortable
     assert new in (page.text_content("#results-info") or "")
     assert page.locator("#results-table tbody tr").count() == 0
+    # a reload mid-run keeps the context: the log, the running test, this run's results
+    page.reload()
+    page.wait_for_function(f"document.getElementById('results-info').textContent"
+                           f".includes('{new}')", timeout=20_000)
+    page.wait_for_function("document.querySelectorAll('#events div').length > 10",
+                           timeout=10_000)
+    assert page.input_value("#f-name") == "table5"
     page.wait_for_function(f"{SEQ} === 'DONE'", timeout=120_000)
     page.wait_for_function(f"document.getElementById('results-info').textContent"
                            f".startsWith('run {new}')", timeout=20_000)

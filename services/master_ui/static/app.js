@@ -122,7 +122,7 @@
       fill.map(n => `${(+n.freq_hz).toFixed(3)} Hz: ${n.method}${n.note ? " (" + n.note + ")" : ""}`).join("\n") : "";
     $("fill-notes").className = "message" + (fill.length ? " error" : "");
     meters(f.plant_status);
-    if (r && r.kind === "test" && state.results && state.results.run_uid !== r.run_uid) clearResults(r);
+    if (r && r.kind === "test" && (!state.results || state.results.run_uid !== r.run_uid)) clearResults(r);
   }
   function meter(v, lim) {
     if (v === undefined || v === null || !lim) return "-";
@@ -258,7 +258,8 @@
 
   function clearResults(r) {
     state.results = null;
-    $("results-info").textContent = `run ${r.run_uid} (${r.test}): running, no results yet`;
+    $("results-info").textContent = `run ${r.run_uid} (${r.test}): ` +
+      (r.exit_status ? `ended ${r.exit_status}, no results` : "running, no results yet");
     $("results-table").tBodies[0].innerHTML = "";
   }
   async function loadResults() {
@@ -416,6 +417,12 @@
       const fill = (data.frf_fill || (data.steps || []).map(s => (s.data || {}).frf_fill).find(Boolean) || []).filter(n => n.method !== "measured");
       out.textContent = `${name}: ok` + draftNote + (fill.length ? `\nFRF not measured at ${fill.map(n => (+n.freq_hz).toFixed(3) + " Hz (" + n.method + ")").join(", ")}: Identify first to measure them` : "");
       out.className = "message ok";
+      if (fill.length && name === "load") {  // the offer: identify on the test's own lines
+        const b = document.createElement("button");
+        b.id = "btn-identify-first"; b.textContent = "Identify now";
+        b.addEventListener("click", () => command("identify"));
+        out.append(" ", b);
+      }
       $("editor-message").textContent = (data.notes || []).join("\n");
       if (name === "load") { state.loaded = JSON.stringify(body.spec); await loadLoaded(true); }
     } else {
