@@ -183,3 +183,15 @@ def test_timed_run_uids_are_unique_and_sort_by_start():
     assert a != b and sorted([b, a]) == [a, b]
     assert timed_run_uid("t", 1_797_477_612_345_000_000, 1) != \
         timed_run_uid("t", 1_797_477_612_345_000_000, 2)
+def test_events_with_numpy_values_encode() -> None:
+    """A light payload's test extended its settle with numpy floats in the event data, and
+    the controller died encoding it (paper-table3 on rigs/light-payload.toml)."""
+    from microvib.proto.codec import encode
+
+    plc = Plc(PlcSettings(), 250)
+    plc.take_outbox()
+    plc._event(0, "settle_extended", "settle extended", settle_s=np.float64(2.5),
+               n=np.int64(3))
+    (ev,) = plc.take_outbox()
+    assert ev.data == {"settle_s": 2.5, "n": 3} and type(ev.data["n"]) is int
+    assert encode(ev)
