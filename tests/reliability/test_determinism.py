@@ -10,6 +10,9 @@ wall-clock times or identities of one process by design:
   process's start time in ms, so that a plant can tell a restarted controller); the message and
   data of the DAQ's recording_* events (they carry the file path, named after the wall-clock
   start). File names carry the wall-clock start too.
+- the run uids (time-based plus a random part by design, so that no two runs share one:
+  issue 13) wherever they appear (results JSON `runs`, run file attributes, FRF info,
+  event texts): compared with each run's uid replaced by its place in the run.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from tests.reliability.kit import run_paper_table5
 
 pytestmark = pytest.mark.integration
 WALL_ATTRS = {"start_wall_time", "stop_wall_time", "rig"}
+UID_PLACEHOLDER = "<run {}>"
 PROCESS_FIELDS = {("drive/blocks", "epoch"), ("sensors/blocks", "drive_epoch"),
                   ("applied/blocks", "drive_epoch"), ("verification/blocks", "drive_epoch"),
                   ("run/status", "stop_wall_time")}
@@ -34,16 +38,37 @@ def _run(tmp_path: Path, name: str) -> tuple[dict, list[Path]]:
     return run_paper_table5(tmp_path / name)
 
 
-def _events(ds: h5py.Dataset) -> list[tuple]:
+def _mask(value: object, uids: list[str]) -> object:
+    """`value` with each run uid replaced by its placeholder (bytes, str, arrays of them)."""
+    if isinstance(value, np.ndarray) and value.dtype.kind in "SUO":
+        return np.array([_mask(v, uids) for v in value.ravel()], dtype=object)
+    if isinstance(value, bytes):
+        return _mask(value.decode("utf-8", "replace"), uids)
+    if isinstance(value, str):
+        for i, uid in enumerate(uids):
+            value = value.replace(uid, UID_PLACEHOLDER.format(i))
+    return value
+
+
+def _events(ds: h5py.Dataset, uids: list[str]) -> list[tuple]:
     rows = []
     for e in ds[()]:
         ours = e["source"] == b"daq" and e["kind"].startswith(b"recording_")
         rows.append((int(e["k"]), e["source"], e["kind"], e["severity"],
-                     b"" if ours else e["message"], b"" if ours else e["data_json"]))
+                     "" if ours else _mask(e["message"], uids),
+                     "" if ours else _mask(e["data_json"], uids)))
     return sorted(rows)  # arrival order across services is not part of the data
 
 
-def _compare(a: Path, b: Path) -> list[str]:
+def _uids(files: list[Path]) -> list[str]:
+    out = []
+    for path in files:
+        with h5py.File(path, "r") as f:
+            out.append(str(f.attrs["run_uid"]))
+    return out
+
+
+def _compare(a: Path, b: Path, uids_a: list[str], uids_b: list[str]) -> list[str]:
     """Names of everything that differs between two run files (beyond the exclusions)."""
     diffs: list[str] = []
     with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
@@ -55,13 +80,14 @@ def _compare(a: Path, b: Path) -> list[str]:
         for name in names_a:
             x, y = fa[name][()], fb[name][()]
             if name == "events":
-                if _events(fa[name]) != _events(fb[name]):
+                if _events(fa[name], uids_a) != _events(fb[name], uids_b):
                     diffs.append(name)
             elif x.shape != y.shape:
                 diffs.append(f"{name} shape {x.shape} != {y.shape}")
             elif x.dtype.names:
                 diffs += [f"{name}.{f}" for f in x.dtype.names
-                          if (name, f) not in PROCESS_FIELDS and not np.array_equal(x[f], y[f])]
+                          if (name, f) not in PROCESS_FIELDS and not np.array_equal(
+                              _mask(x[f], uids_a), _mask(y[f], uids_b))]
             elif not np.array_equal(x, y, equal_nan=x.dtype.kind == "f"):
                 diffs.append(name)
         for key in set(fa.attrs) | set(fb.attrs):
@@ -69,6 +95,7 @@ def _compare(a: Path, b: Path) -> list[str]:
             if key == "metadata_json":
                 va, vb = ({k: v for k, v in json.loads(s).items() if k != "rig"}
                           for s in (va, vb))
+            va, vb = _mask(va, uids_a), _mask(vb, uids_b)
             if key not in WALL_ATTRS and not np.array_equal(np.asarray(va, dtype=object),
                                                             np.asarray(vb, dtype=object)):
                 diffs.append(f"attr {key}")
@@ -78,12 +105,17 @@ def _compare(a: Path, b: Path) -> list[str]:
 def test_the_same_fast_run_twice_gives_the_same_results_and_recordings(tmp_path: Path) -> None:
     (res_a, files_a), (res_b, files_b) = _run(tmp_path, "a"), _run(tmp_path, "b")
     wall = (res_a["timing"].pop("wall_s"), res_b["timing"].pop("wall_s"))
-    assert res_a == res_b, "results JSON differs beyond timing.wall_s"
+    runs = (res_a.pop("runs"), res_b.pop("runs"))
+    assert res_a == res_b, "results JSON differs beyond timing.wall_s and the run uids"
+    assert [r["test"] for r in runs[0]] == [r["test"] for r in runs[1]] == ["table5"]
+    assert runs[0][0]["run_uid"] != runs[1][0]["run_uid"]  # unique by design
     assert len(res_a["lines"]) == 18 and wall[0] > 0
     assert len(files_a) == len(files_b) == 2  # identification and test
+    uids_a, uids_b = _uids(files_a), _uids(files_b)
+    assert not set(uids_a) & set(uids_b)
     for a, b in zip(files_a, files_b, strict=True):
-        assert a.name.split("_", 1)[1] == b.name.split("_", 1)[1]  # same run uid
-        assert _compare(a, b) == [], (a.name, b.name)
+        assert a.name.rsplit("-", 1)[1] == b.name.rsplit("-", 1)[1]  # same test
+        assert _compare(a, b, uids_a, uids_b) == [], (a.name, b.name)
         with h5py.File(a, "r") as f:  # a complete run: every stream covers [start, stop)
             start, stop = int(f.attrs["start_k"]), int(f.attrs["stop_k"])
             for stream in ("sensors", "accel6", "drive"):
