@@ -125,16 +125,14 @@ def test_a_c_d_the_loaded_test_runs_after_a_reload_with_the_run_view(page, lab) 
     page.wait_for_function(f"JSON.stringify([...document.querySelectorAll('#leg-meters "
                            f".meter')].map(m => m.title)) !== {json.dumps(json.dumps(first))}",
                            timeout=30_000)
+    run_view = page.locator("#leg-meters").screenshot()  # the bars, while they move
+    bars = sum(_colour_pixels(run_view, rgb) for rgb in ((0x2D, 0xA4, 0x4E), (0xBF, 0x87, 0x00),
+                                                         (0xCF, 0x22, 0x2E)))
+    assert bars > 10, bars  # (the bars are as long as the drive is against its limits)
     page.wait_for_function(f"{SEQ} === 'DONE'", timeout=120_000)
-    # per line and axis the live error, inside the alarm band here (the line estimates
-    # of the dwell), 3 lines x 6 axes
-    page.wait_for_function("document.querySelectorAll('#line-errors td.band-ok').length === 18",
-                           timeout=20_000)
-    assert page.locator("#line-errors tbody tr").count() == 3
     shot = page.locator("#spectrum-plot").screenshot()
     assert _colour_pixels(shot, (0xD0, 0x00, 0x6F)) > 50  # the target diamonds
     assert _colour_pixels(shot, (0x7A, 0x1F, 0x1F)) > 200  # the spectrum curves
-    assert _colour_pixels(page.locator("#panel-run").screenshot(), (0x2D, 0xA4, 0x4E)) > 50
     page.wait_for_function("document.querySelectorAll('#results-table tbody tr').length === 18",
                            timeout=20_000)
     assert run["run_uid"] in (page.text_content("#results-info") or "")
@@ -212,6 +210,7 @@ def test_f_save_a_profile_reload_load_it_and_run_it(page, lab) -> None:
     page.select_option("#preset", "preset:paper-table5")
     page.click("#btn-apply-preset")
     page.fill("#f-name", "my-table5")
+    page.fill('[data-field="dwell_s"]', "15")  # a dwell long enough to watch in fast pacing
     page.click("#btn-save-profile")
     page.wait_for_function("document.getElementById('editor-message').textContent"
                            ".startsWith('profile my-table5 saved')", timeout=10_000)
@@ -223,7 +222,15 @@ def test_f_save_a_profile_reload_load_it_and_run_it(page, lab) -> None:
     page.click("#btn-load")
     page.wait_for_function(f"{SEQ} === 'READY'", timeout=30_000)  # the FRF covers its lines
     page.click("#btn-start")
+    # (c) per line and axis the live error against the bands while it runs (3 lines x 6
+    # axes, all inside the alarm band in the dwell), kept once the run is over
+    page.wait_for_function("document.querySelectorAll('#line-errors td.band-ok').length "
+                           "=== 18", timeout=120_000)
+    assert page.locator("#line-errors tbody tr").count() == 3
     page.wait_for_function(f"{SEQ} === 'DONE'", timeout=120_000)
+    page.wait_for_function("document.getElementById('line-bands').textContent"
+                           ".includes('last values during the run')", timeout=10_000)
+    assert page.locator("#line-errors td[class^=band-]:not(.band-none)").count() == 18
     runs = [r for r in json.load(urllib.request.urlopen(base + "/api/history", timeout=10))
             ["runs"] if r["test"] == "my-table5"]
     assert len(runs) == 1 and runs[0]["exit_status"] == "success"

@@ -143,7 +143,21 @@
   // band it is in (the title gives target and live value in the chosen units).
   function lineErrors(f) {
     const t = f.targets, body = $("line-errors").tBodies[0];
-    if (!t) { body.innerHTML = ""; return; }
+    // live while the test runs; afterwards the last values seen during it (the DAQ goes on
+    // estimating the lines at rest, where an error against the targets means nothing)
+    const c = state.status && state.status.controller;
+    const running = c && c.sequencer_state === "RUNNING";
+    if (!running && body.rows.length && state.errorsOf === (t && t.test)) {
+      $("line-bands").textContent = `alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} % (${t.test}; last values during the run)`;
+      return;
+    }
+    if (!t || !running) {  // nothing seen during a run yet
+      body.innerHTML = "";
+      $("line-bands").textContent = t ? `alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} % (${t.test}; live while it runs)` : "";
+      state.errorsOf = null;
+      return;
+    }
+    state.errorsOf = t.test;
     const byLine = new Map();
     for (const e of f.line_errors || []) {
       if (!byLine.has(e.freq_hz)) byLine.set(e.freq_hz, {});
@@ -157,7 +171,7 @@
       const tip = `${a} ${freq} Hz: target ${(e.target * k).toPrecision(4)}, live ${e.actual === null ? "-" : (e.actual * k).toPrecision(4)} ${unitOf(i)}; alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} %`;
       return `<td class="band-${band}" title="${esc(tip)}">${err === null ? "-" : (err >= 0 ? "+" : "") + err.toFixed(2)}</td>`;
     }).join("") + "</tr>").join("");
-    $("line-bands").textContent = `alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} % (${t.test})`;
+    $("line-bands").textContent = `alarm ±${t.alarm_pct} %, abort ±${t.abort_pct} % (${t.test}, live)`;
   }
 
   function refresh(what) {
