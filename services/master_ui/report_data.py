@@ -91,7 +91,14 @@ def load_recording(path: str | Path) -> RunData:
         frf, cond, method = _frf(f)
         status, reason = rf.run_status(f)
         versions = {"recorded by": rf.text(a.get("software_version", ""))}
-        return RunData(test=test, run_uid=run_uid, spec=spec, rows=rows, exit_status=status,
+        meta = json.loads(rf.text(a.get("metadata_json", "") or "{}") or "{}")
+        coh = rf.read_coherence(f) if frf is not None else None
+        if coh is not None:
+            coh = coh[np.argsort(f["frf/freqs_hz"][:])] \
+                if frf is not None and coh.shape == frf.h.shape else None
+        return RunData(kind=str(meta.get("kind", "")), coherence=coh,
+                       frf_fill=list(meta.get("frf_fill", []) or []),
+                       test=test, run_uid=run_uid, spec=spec, rows=rows, exit_status=status,
                        reason=reason, frf=frf, frf_method=method, cond=cond, accel_si=accel,
                        fs_hz=fs, t0_s=t0, end_index=None,
                        rig={"rig": rf.text(a.get("rig", ""))},

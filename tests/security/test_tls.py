@@ -20,7 +20,9 @@ from microvib.proto.settings import LinkSettings
 from microvib.proto.transport import base_config, client_config
 from tests.foundation.test_pipeline import _contiguous, run_jog
 
-pytestmark = pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl")
+# a TLS router and nodes: Zenoh sessions
+pytestmark = [pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl"),
+              pytest.mark.integration]
 
 
 @pytest.fixture(scope="module")

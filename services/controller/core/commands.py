@@ -7,6 +7,7 @@ offending field (dotted path into the command, e.g. "spec.lines.2.freq_hz").
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -43,11 +44,13 @@ from microvib.proto.messages import (
     EStop,
     FrfMsg,
     GetFrf,
+    GetLog,
     GetStatus,
     Identify,
     Jog,
     LoadFrf,
     LoadTest,
+    Note,
     Reset,
     Start,
     Stop,
@@ -108,13 +111,15 @@ class PlcState:
     counters: dict[str, int]
     k_next: int
     fb_end: int | None
+    event_log: deque[dict[str, object]]
+    event_seq: int
     fault_cause: str
     pending: tuple[Seq, str, str] | None
     peak_limit: np.ndarray
 
     if TYPE_CHECKING:
         def _event(self, k: int, kind: str, message: str, severity: Severity = "info",
-                   **data: object) -> None: ...
+                   source: str = "controller", **data: object) -> None: ...
 
         def _seq_to(self, target: Seq, k: int, reason: str = "") -> None: ...
 
@@ -182,7 +187,14 @@ class CommandsMixin(PlcState):
             case Jog():
                 return self._cmd_jog(cmd, k)
             case GetStatus():
-                return self.snapshot().as_data()
+                return {**self.snapshot().as_data(), "spec_json": self.spec_json}
+            case GetLog(since=since):
+                return {"events": [e for e in self.event_log
+                                   if isinstance(e["seq"], int) and e["seq"] > since],
+                        "last_seq": self.event_seq}
+            case Note(kind=kind, message=message):
+                self._event(k, kind, message, source="operator")
+                return None
             case GetFrf():
                 if self.frf is None:
                     why = f": {self.frf_invalidated}" if self.frf_invalidated else " yet"
@@ -247,6 +259,7 @@ class CommandsMixin(PlcState):
             if is_active(self.seq):
                 raise Refused(f"sequencer {self.seq.value}: cannot load a test now")
             self.spec = spec
+            self.spec_json = spec.model_dump_json()  # once: GetStatus returns it
             if self.seq in (Seq.IDLE, Seq.READY, Seq.DONE, Seq.ABORTED):
                 self._seq_to(self._idle_state(), k, f"test {spec.name} loaded")
             self._event(k, "test_loaded", f"test {spec.name} loaded ({len(spec.lines)} "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -44,6 +45,16 @@ from microvib.proto.testspec import TestSpec
 _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
 
 
+def _plain(obj: object) -> object:
+    """Event data as plain builtins (numpy scalars and arrays as numbers and lists): the
+    events ring is replied as it is."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic | np.ndarray):
+        return obj.tolist()
+    return obj if obj is None or isinstance(obj, str | int | float | bool) else str(obj)
 @dataclasses.dataclass(frozen=True, slots=True)
 class PlcSnapshot:
     """What the PLC shows outside (ControllerStatus, GetStatus): states and progress."""
@@ -66,9 +77,12 @@ class PlcSnapshot:
 class Plc(CommandsMixin):
     """The PLC core. block_ticks B; tick_rate_hz fs."""
 
-    def __init__(self, settings: PlcSettings, block_ticks: int, tick_rate_hz: int = 5000
-                 ) -> None:
+    def __init__(self, settings: PlcSettings, block_ticks: int, tick_rate_hz: int = 5000,
+                 uid_source: Callable[[str, int, int], str] = run_uid) -> None:
+        """uid_source(test name, run counter, tick) -> run uid: deterministic by default
+        (tests); the shell passes a time-based one so that uids never repeat."""
         self.settings = settings
+        self._uid_source = uid_source
         self.block_ticks = int(block_ticks)
         self.fs = int(tick_rate_hz)
         self.runtime, self.io, self.seq = Runtime.CONFIG, Io.INIT, Seq.IDLE
@@ -78,6 +92,11 @@ class Plc(CommandsMixin):
         self.jacobian = np.eye(6)
         self.cal_budget: CalibrationBudget | None = None
         self.spec: TestSpec | None = None
+        self.spec_json = ""  # the loaded spec as JSON, "" when none
+        # The events log: the controller's last events, kept here so that every UI (and a
+        # reloaded page) gets the same log back with GetLog.
+        self.event_log: deque[dict[str, object]] = deque(maxlen=settings.event_log_size)
+        self.event_seq = 0
         self.frf: Frf | None = None  # always one of the present plant (plant_id)
         self.plant_id = ""  # "<plant/info content hash>/<plant session seen here>"
         self.frf_invalidated = ""  # why the last FRF was dropped (a plant change)
@@ -99,12 +118,17 @@ class Plc(CommandsMixin):
     # --- state helpers -------------------------------------------------------------------
     def _emit(self, msg: object) -> None:
         self.outbox.append(msg)
+        if isinstance(msg, Event):
+            self.event_seq += 1
+            self.event_log.append({"seq": self.event_seq, "k": msg.k, "source": msg.source,
+                                   "kind": msg.kind, "message": msg.message,
+                                   "severity": msg.severity, "data": _plain(msg.data)})
 
     def _event(self, k: int, kind: str, message: str, severity: Severity = "info",
-               **data: object) -> None:
+               source: str = "controller", **data: object) -> None:
         # numpy scalars do not encode: an event's data is plain JSON-like values
         plain = {key: v.item() if isinstance(v, np.generic) else v for key, v in data.items()}
-        self._emit(Event(k=k, source="controller", kind=kind,
+        self._emit(Event(k=k, source=source, kind=kind,
                          message=message, severity=severity, data=plain))
 
     def _seq_to(self, target: Seq, k: int, reason: str = "") -> None:
@@ -367,7 +391,7 @@ class Plc(CommandsMixin):
                    metadata: dict[str, object]) -> Run:
         self._run_counter += 1
         self.counters["runs"] += 1
-        run = Run(run_uid(name, self._run_counter, k), kind, name, self.k_next, freqs,
+        run = Run(self._uid_source(name, self._run_counter, k), kind, name, self.k_next, freqs,
                   self.spec)
         if kind == "test" and self.spec is not None:
             run.targets = self.spec.targets_si()

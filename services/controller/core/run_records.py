@@ -30,7 +30,8 @@ class Run:
 
 
 def run_uid(name: str, counter: int, k: int) -> str:
-    """Deterministic: the same test, counter and tick give the same uid."""
+    """Deterministic: the same test, counter and tick give the same uid (for tests; a
+    service times its uids (shell/service.py): a restarted controller repeats these)."""
     return f"{name}-{counter:04d}-k{k}"
 
 

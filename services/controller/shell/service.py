@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import secrets
 import signal
 import threading
 import time
@@ -114,6 +115,21 @@ class ZenohOutput:
         pub.put(self._codec.encode(msg))
 
 
+def timed_run_uid(name: str, wall_ns: int, rand: int) -> str:
+    """A unique, sortable run uid: UTC start time to the millisecond, a 16-bit random part
+    (two runs in the same millisecond), then the test name for people:
+    "20261217T032012345Z-3fa9-table5". Sorting the strings sorts the runs by start."""
+    ms = wall_ns // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(ms // 1000))
+    return f"{stamp}{ms % 1000:03d}Z-{rand & 0xFFFF:04x}-{name}"
+
+
+def _new_uid(name: str, counter: int, k: int) -> str:
+    """Run uids that never repeat, even across controller restarts (the core's default is
+    deterministic, for tests)."""
+    return timed_run_uid(name, time.time_ns(), secrets.randbits(16))
+
+
 class ControllerService:
     """Opens the link, wires callbacks to the inbox, runs the task until stopped."""
 
@@ -131,7 +147,8 @@ class ControllerService:
                          collect_between_runs=settings.pace == "realtime")
         # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.
         plc_settings = settings.plc.model_copy(update={"credit_window_blocks": cfg.window_blocks})
-        plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ)
+        plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ,
+                  uid_source=_new_uid)
         self.task = Task(cfg, plc, self.inbox, ZenohOutput(self.link),
                          TaskStats(window=settings.stats_window_blocks),
                          extra_counters=self._decode_counters)

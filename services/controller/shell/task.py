@@ -242,6 +242,8 @@ class Task:
         for msg in self.plc.take_outbox():
             if isinstance(msg, m.RunDoc):  # a run's ticks are this session's
                 msg = msgspec.structs.replace(msg, session=self.session)
+                if msg.kind == "start":
+                    self.stats.run_started()
             self.out.publish(msg)
 
     # --- feedback ------------------------------------------------------------------------

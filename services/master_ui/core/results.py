@@ -11,10 +11,12 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 from microvib.master_ui.core.units import to_operator, unit_of
 from microvib.proto import messages as m
+from microvib.proto.testspec import MG_M_S2
 
 PASS = "pass"
 OUT_OF_BAND = ("alarm", "abort")
@@ -97,7 +99,37 @@ def exit_code(status: str) -> int:
     return EXIT_CODES.get(status, 3)
 
 
+UNIT_SYSTEMS: dict[str, dict[str, tuple[str, float]]] = {
+    "operator": {"mg": ("mg", 1.0), "mrad/s^2": ("mrad/s^2", 1.0)},
+    "si": {"mg": ("m/s^2", MG_M_S2), "mrad/s^2": ("rad/s^2", 1e-3)},
+    "g": {"mg": ("g", 1e-3), "mrad/s^2": ("rad/s^2", 1e-3)},
+}
+"""Unit systems of the result rows: operator unit -> (shown unit, factor), per kind."""
+
+
+def in_units(rows: Sequence[Row], system: str) -> list[Row]:
+    """The rows in a unit system of UNIT_SYSTEMS (errors in % do not change); ValueError
+    naming the systems when unknown."""
+    try:
+        table = UNIT_SYSTEMS[system]
+    except KeyError:
+        raise ValueError(f"units {system!r}: one of {', '.join(UNIT_SYSTEMS)}") from None
+    out = []
+    for r in rows:
+        unit, k = table.get(r.unit, (r.unit, 1.0))
+        out.append(replace(r, unit=unit, target=r.target * k, actual=r.actual * k,
+                           uncertainty=r.uncertainty * k))
+    return out
+
+
+def fmt_value(value: float, unit: str) -> str:
+    """A result value as the tables print it (2 decimals in mg, 4 significant in SI)."""
+    return _fmt(value, unit)
+
+
 def _fmt(value: float, unit: str) -> str:
+    if unit not in ("mg", "mrad/s^2"):
+        return f"{value:.4g}"  # SI and g values are small: significant digits
     return f"{value:.2f}" if unit == "mg" or abs(value) < 100 else f"{value:.1f}"
 
 
@@ -174,3 +206,26 @@ def csv_text(rows: Sequence[Row]) -> str:
 def row_dicts(rows: Sequence[Row]) -> list[dict[str, object]]:
     """Rows as dicts (for the web page), with `passed` added."""
     return [{**asdict(r), "passed": r.passed} for r in rows]
+
+
+def live_errors(targets: Sequence[dict[str, Any]], lines: Sequence[dict[str, Any]],
+                rel_hz: float = 1e-6
+                ) -> list[dict[str, object]]:
+    """Per test line and axis with a target, the live magnitude error (%) of the DAQ's
+    line estimate against it (None where the DAQ has no estimate of that line yet).
+
+    targets: [{"freq_hz", "target": 6 values}]; lines: [{"freq_hz", "amplitude": 6
+    values}], both in operator units (mg, mrad/s^2)."""
+    out: list[dict[str, object]] = []
+    for t in targets:
+        f = float(t["freq_hz"])
+        est = next((ln for ln in lines
+                    if abs(float(ln["freq_hz"]) - f) <= rel_hz * max(f, 1.0)), None)
+        for axis, target in zip(m.AXES, t["target"], strict=True):
+            if not target:
+                continue
+            actual = float(est["amplitude"][m.AXES.index(axis)]) if est else None
+            err = None if actual is None else 100.0 * (actual - target) / target
+            out.append({"freq_hz": f, "axis": axis, "target": float(target),
+                        "actual": actual, "error_pct": err})
+    return out

@@ -23,7 +23,8 @@ from microvib.proto.keys import Keys
 from microvib.proto.states import Seq
 from microvib.proto.transport import Link
 
-READ_ONLY = (m.GetStatus, m.GetFrf, m.CheckTest)
+# Commands that move nothing (counted as queries): reads, checks and log notes.
+READ_ONLY = (m.GetStatus, m.GetFrf, m.CheckTest, m.GetLog, m.Note)
 
 
 class CommandError(RuntimeError):

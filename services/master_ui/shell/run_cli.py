@@ -32,11 +32,11 @@ from pathlib import Path
 import zenoh
 
 from microvib.master_ui.core import results as res
-from microvib.master_ui.core.progress import ProgressView, render
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions, realtime_precheck
 from microvib.master_ui.shell.net import free_port, unique_rig_key
 from microvib.master_ui.shell.plant import fetch_plant_info
+from microvib.master_ui.shell.progress_bar import Progress
 from microvib.master_ui.shell.runner import FaultLatched, Outcome, RunStuck, TestRunner
 from microvib.proto import messages as m
 from microvib.proto.arguments import add_rig_file, add_rig_key
@@ -84,6 +84,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--reset-faults", action="store_true",
                    help="Reset a controller latched in FAULT (a plant or DAQ lost before) "
                         "instead of stopping with exit 3")
+    p.add_argument("--units", choices=list(res.UNIT_SYSTEMS), default="operator",
+                   help="units of the table, JSON and CSV: operator (mg, mrad/s^2), si "
+                   "(m/s^2, rad/s^2) or g (g, rad/s^2); recordings are always SI")
     p.add_argument("--connect", metavar="ENDPOINT", help="run on a lab that is already "
                    "running (e.g. `microvib lab --plant external`), its plant whatever it "
                    "is, instead of a private one (its controller's pace applies, --pace "
@@ -131,36 +134,6 @@ def load_frf_json(path: Path) -> m.FrfMsg:
     h = h_re + 1j * h_im
     return m.FrfMsg.of(run_uid="", method=str(data.get("method", "model")), freqs_hz=f,
                        h=h, cond=np.linalg.cond(h))
-
-
-class Progress:
-    """The progress bar on stderr: redrawn in place on a terminal, one line per phase else."""
-
-    def __init__(self, n_rows: int, quiet: bool) -> None:
-        self.n_rows, self.quiet = n_rows, quiet
-        self.tty = sys.stderr.isatty()
-        self.row, self.test, self.k0 = 0, "", 0
-        self._last = ("", "")
-
-    def begin(self, row: int, spec: TestSpec, k0: int) -> None:
-        self.row, self.test, self.k0 = row, spec.name, k0
-
-    def __call__(self, st: m.ControllerStatus) -> None:
-        if self.quiet:
-            return
-        view = ProgressView(self.row, self.n_rows, self.test, st.sequencer_state, st.phase,
-                            st.progress, (st.k - self.k0) * m.TICK_S)
-        if self.tty:
-            sys.stderr.write("\r" + render(view) + "\x1b[K")
-        elif (st.sequencer_state, st.phase) != self._last:
-            sys.stderr.write(render(view) + "\n")
-        self._last = (st.sequencer_state, st.phase)
-        sys.stderr.flush()
-
-    def end(self) -> None:
-        if self.tty and not self.quiet:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 def command(name: str, argv: list[str]) -> int:
@@ -272,7 +245,8 @@ def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
 
 def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outcome],
             wall_s: float, plant_info: m.PlantInfo | None) -> int:
-    rows = [r for o in outcomes if o.results for r in res.rows_from_results(o.results)]
+    rows = res.in_units([r for o in outcomes if o.results
+                         for r in res.rows_from_results(o.results)], args.units)
     summary = res.RunSummary(
         test=args.spec if len(specs) > 1 else specs[0].name,
         iterations=args.iterate if args.iterate is not None else max(
@@ -281,6 +255,9 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
         ident_emulated_s=sum(o.ident_emulated_s for o in outcomes),
         emulated_s=sum(o.emulated_s for o in outcomes), wall_s=wall_s)
     print(res.table_text(rows))
+    for o in outcomes:
+        print(f"run {o.run_uid or '-'}: {o.spec.name}"
+              + (f" -> {o.recording}" if o.recording else ""))
     print(f"emulated {summary.emulated_s:.2f} s in {wall_s:.2f} s wall "
           f"(x{summary.emulated_s / max(wall_s, 1e-9):.0f}); identification "
           f"{summary.ident_method} {summary.ident_emulated_s:.2f} s emulated")
@@ -289,7 +266,10 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
         ended.append("not run")
     status = res.run_status([o.results for o in outcomes if o.results], ended)
     if args.json_file:
-        doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes)}
+        doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes),
+               "units": args.units,
+               "runs": [{"test": o.spec.name, "run_uid": o.run_uid,
+                         "recording": o.recording} for o in outcomes]}
         args.json_file.write_text(json.dumps(doc, indent=2) + "\n")
     if args.csv_file:
         args.csv_file.write_text(res.csv_text(rows))
@@ -349,7 +329,7 @@ def _check_children(lab: Lab) -> None:
     """Raise ChildDied as soon as a lab process has exited."""
     for name, proc in lab.children.items():
         if proc.poll() is not None:
-            raise ChildDied(name, proc.returncode)
+            raise ChildDied(name, proc.returncode, lab.log_path(name))
 
 
 class _RecordingWatch:
