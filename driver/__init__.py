@@ -15,12 +15,14 @@ import logging
 import signal
 import threading
 
+from microvib.driver.core import PlantCore
 from microvib.driver.kit import Device, Driver, DriverConfig, Pacing, Step
 from microvib.driver.rules import EVENT_FIELDS
 from microvib.proto.settings import Frozen, LinkSettings, load_settings
 from microvib.proto.transport import Link
 
-__all__ = ["EVENT_FIELDS", "Device", "Driver", "DriverConfig", "Pacing", "Step", "serve"]
+__all__ = ["EVENT_FIELDS", "Device", "Driver", "DriverConfig", "Pacing", "PlantCore", "Step",
+           "serve"]
 
 
 class _Settings(Frozen):

@@ -25,6 +25,7 @@ MASS = np.diag([30.0, 30.0, 30.0, 0.6, 0.6, 0.9])      # kg, kg m^2 (pose coordi
 MODES_HZ, ZETA = np.array([3.0, 3.0, 4.0, 3.5, 3.5, 4.5]), 0.1
 STIFF = MASS @ np.diag((2 * np.pi * MODES_HZ) ** 2)    # N/m, N m/rad
 DAMP = 2 * ZETA * MASS @ np.diag(2 * np.pi * MODES_HZ)  # N s/m, N m s/rad
+STROKE_M = 0.005                                        # +/- leg stroke to the end stops
 
 
 def hexapod() -> np.ndarray:
@@ -68,19 +69,21 @@ class SuspendedTable:
         return m.PlantInfo(
             schema=m.SCHEMA_VERSION, rig="", kind="example-table", tick_rate_hz=m.TICK_RATE_HZ,
             channels=chans, limits=m.LegLimits(peak_force_n=100.0, continuous_force_n=40.0,
-                                               stroke_m=0.005, max_speed_m_s=0.1),
+                                               stroke_m=STROKE_M, max_speed_m_s=0.1),
             jacobian=self.jac.tobytes(), band_hz=[2.0, 400.0], watchdog_s=0.05,
             rig_toml="# examples/example_driver.py: suspended table, modes 3-4.5 Hz\n",
             model_m=MASS.tobytes(), model_c=DAMP.tobytes(), model_k=STIFF.tobytes())
 
     def step(self, force_n: np.ndarray) -> Step:
-        accel = np.empty((force_n.shape[0], 6))
+        accel, stops = np.empty((force_n.shape[0], 6)), np.zeros(6, bool)
         for t, f in enumerate(force_n):
+            stops |= np.abs(self.jac @ self.x[:6]) > STROKE_M  # the legs' limit switches
             # the sample at the start of tick t, before f acts: the force of tick t - 1
             accel[t] = self.acc_x @ self.x + self.acc_f @ self.f_prev
             self.x = self.ad @ self.x + self.bd @ f
             self.f_prev = f
-        return Step(accel @ self.chan.T, force_applied_n=force_n, accel6_true=accel)
+        return Step(accel @ self.chan.T, force_applied_n=force_n, accel6_true=accel,
+                    endstop_legs=int(np.sum(stops << np.arange(6))))
 
 
 if __name__ == "__main__":

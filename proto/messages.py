@@ -182,7 +182,9 @@ class PlantInfo(_Msg, tag="plant_info"):
 
 class PlantStatus(_Msg, tag="plant_status"):
     """Plant health, ~5 Hz wall: its tick, watchdog, counters (blocks in, stale drive blocks
-    dropped, decode errors per key)."""
+    dropped, decode errors per key). session: the plant's session id (its zenoh zid): a
+    new one is a new plant, seen by the controller even while the old one's liveliness
+    token (the same key) is still present."""
 
     k: int
     free_running: bool
@@ -192,6 +194,7 @@ class PlantStatus(_Msg, tag="plant_status"):
     decode_errors: dict[str, int]
     saturated_legs: int = 0
     endstop_legs: int = 0
+    session: str = ""
 
 
 # --- DAQ products for the UI and the recorder ----------------------------------------------

@@ -256,6 +256,69 @@ def events_are_documented(plant: Harness) -> None:
         rule("event-fields", not missing, f"event {e.kind}: data lacks {missing}")
 
 
+def _model(info: m.PlantInfo) -> tuple[np.ndarray, np.ndarray] | None:
+    """(K (6, 6), J (6, 6)) of the declared model, None when the plant declares none."""
+    if not info.model_k:
+        return None
+    return (np.frombuffer(info.model_k, "<f8").reshape(6, 6),
+            np.frombuffer(info.jacobian, "<f8").reshape(6, 6))
+
+
+def endstop_push(info: m.PlantInfo) -> tuple[np.ndarray, int] | str:
+    """A static vertical push that the declared model puts at twice the stroke on its
+    furthest leg: (leg forces (6,) N, the legs mask beyond 1.2 strokes), or why none can
+    be made (no model, or the stroke is out of reach within 80 % of the peak force)."""
+    model = _model(info)
+    if model is None:
+        return "the plant declares no model (model_k): the push to its end stops is unknown"
+    kk, jac = model
+    unit = _wrench_forces(info, np.array([0, 0, 1.0, 0, 0, 0]))
+    dl = jac @ np.linalg.solve(kk, jac.T @ unit)  # leg strokes (m) per N of Fz
+    scale = 2.0 * info.limits.stroke_m / np.abs(dl).max()
+    legs = scale * unit
+    if np.abs(legs).max() > 0.8 * info.limits.peak_force_n:
+        return (f"the stroke needs {np.abs(legs).max():.3g} N on a leg, beyond 80 % of the "
+                f"peak force {info.limits.peak_force_n:g} N")
+    beyond = np.abs(scale * dl) > 1.2 * info.limits.stroke_m
+    return legs, int(np.sum(beyond << np.arange(6)))
+
+
+def endstops(plant: Harness) -> None:
+    """A slow static push to twice the stroke (by the declared model) and back: the legs
+    beyond their stroke are flagged in `endstop_legs` while pushed and clear after, with an
+    `endstop` event (error) whose data names the legs and the tick."""
+    info = plant.info()
+    push = endstop_push(info)
+    if isinstance(push, str):
+        import pytest
+
+        pytest.skip(push)
+    legs, expected = push
+    # ramps of 1 s (quasi-static beside modes of a few Hz), 1.5 s held, 0.5 s at rest
+    n_ramp, n_hold, n_rest = FS, 3 * FS // 2, FS // 2
+    up = 0.5 - 0.5 * np.cos(np.pi * np.arange(n_ramp) / n_ramp)
+    shape = np.concatenate([up, np.ones(n_hold), up[::-1], np.zeros(n_rest)])
+    drive = shape[:, None] * legs
+    epoch, n_ev, k0 = fresh_epoch(), len(plant.events), 0
+    ans = plant.run_blocks(epoch, k0, [drive[i:i + 250] for i in range(0, drive.shape[0], 250)],
+                           timeout_s=60.0)
+    held = [b for b in ans if n_ramp + FS // 2 <= b.k0 < n_ramp + n_hold]
+    flagged = int(np.bitwise_or.reduce([b.endstop_legs for b in held]))
+    rule("endstop-flags", flagged & expected == expected, f"pushed to twice the stroke on "
+         f"legs {expected:#x} (by the declared model), endstop_legs shows {flagged:#x}: flag "
+         "every leg at its end stop")
+    rule("endstop-flags", ans[-1].endstop_legs == 0, f"still flagged {ans[-1].endstop_legs:#x} "
+         "at rest after the push: clear the flags when the legs leave the end stops")
+    evs = wait_rule("event-fields", lambda: [e for e in plant.events[n_ev:]
+                                             if e.kind == "endstop"], 3.0, "`endstop` event")
+    legs_ev = int(np.bitwise_or.reduce([int(e.data.get("legs", 0)) for e in evs]))
+    rule("event-fields", legs_ev & expected == expected and evs[0].severity == "error",
+         f"endstop events name legs {legs_ev:#x} (expected {expected:#x}), severity "
+         f"{evs[0].severity}")
+    k_ev = int(evs[0].data.get("k0", -1))
+    rule("event-fields", k0 <= k_ev < k0 + drive.shape[0], f"endstop event at k0={k_ev}, "
+         f"outside the push's ticks [{k0}, {k0 + drive.shape[0]})")
+
 
 def master_lost(plant: Harness) -> None:
     """The controller's token goes: free-run, trip, ramp; then blocks of its epoch are stale

@@ -23,9 +23,8 @@ from pathlib import Path
 
 import pytest
 
-from microvib.credentials import role_env
-from tests.conformance.harness import Harness
-from tests.conftest import REPO, Processes, free_port, wait_for
+from tests.conformance.harness import Harness, started_plant
+from tests.conftest import REPO, Processes
 
 IMPLS = {
     "sim": [sys.executable, "-m", "microvib.plant_sim"],
@@ -67,22 +66,11 @@ def plant(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFacto
         return
     procs = Processes(Path(tmp_path_factory.mktemp(f"conf-{request.param}")))
     try:
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = procs.start([sys.executable, "-m", "microvib.router", "--listen", endpoint],
-                             "router")
-        wait_for(lambda: "router ready" in procs.log_text("router") or router.poll() is not None,
-                 15.0, "router start")
-        rig = f"conf{request.param}{os.getpid() % 10000}"
-        proc = procs.start({**IMPLS, **REALTIME_IMPLS}[request.param], "plant",
-                           env={"MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig,
-                                **role_env("plant")})
-        h = Harness(endpoint, rig, request.param in REALTIME_IMPLS)
-        try:
-            h.info(timeout_s=60.0)  # a cold numba cache compiles first
-            assert proc.poll() is None, procs.log_text("plant")
-            yield h
-        finally:
-            h.close()
-            print(procs.log_text("plant")[-3000:])
+        with started_plant(procs, {**IMPLS, **REALTIME_IMPLS}[request.param],
+                           f"conf{request.param}", request.param in REALTIME_IMPLS) as h:
+            try:
+                yield h
+            finally:
+                print(procs.log_text("plant")[-3000:])
     finally:
         procs.stop_all()

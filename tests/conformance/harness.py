@@ -7,15 +7,20 @@ plant/info. Nothing here knows how the plant is implemented.
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 
-from microvib.credentials import link_settings
+from microvib.credentials import link_settings, role_env
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, pack_array
 from microvib.proto.transport import Link, query
+from tests.conftest import REPO, Processes, free_port, wait_for
 
 S = m.SCHEMA_VERSION
 FS = m.TICK_RATE_HZ
@@ -142,3 +147,26 @@ class Harness:
         if self.master is not None:
             self.master.close()
         self.obs.close()
+
+
+@contextmanager
+def started_plant(procs: Processes, argv: list[str], tag: str, realtime: bool = False,
+                  info_timeout_s: float = 60.0) -> Iterator[Harness]:
+    """A router of its own, the plant process `argv` on a rig key of its own (role plant),
+    and a Harness on them once the plant describes itself (60 s: a cold numba cache
+    compiles first); the processes are procs' to stop."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = procs.start([sys.executable, "-m", "microvib.router", "--listen", endpoint],
+                         "router")
+    wait_for(lambda: "router ready" in procs.log_text("router") or router.poll() is not None,
+             15.0, "router start")
+    rig = f"{tag}{os.getpid() % 10000}"
+    proc = procs.start(argv, "plant", env={"MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig,
+                                           "PYTHONPATH": str(REPO), **role_env("plant")})
+    h = Harness(endpoint, rig, realtime)
+    try:
+        h.info(timeout_s=info_timeout_s)
+        assert proc.poll() is None, procs.log_text("plant")
+        yield h
+    finally:
+        h.close()

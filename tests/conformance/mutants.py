@@ -1,11 +1,12 @@
-"""Deliberately broken drivers: the minimal plant on the kit with one rule of the contract
-broken each. tests/conformance/test_mutants.py proves the suite catches every one.
+"""Deliberately broken drivers: the minimal plant on the kit (the example's table for the
+end stops, which need a declared model) with one rule of the contract broken each. tests/conformance/test_mutants.py proves the suite catches every one.
 
 Run: python -m tests.conformance.mutants NAME (env as for any plant). NAMES lists them.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 import threading
 import time
@@ -17,6 +18,7 @@ from microvib.driver.rules import TickKeeper, Watchdog
 from microvib.plant_sim.shell.minimal_plant import FreeBody
 from microvib.proto.settings import Frozen, LinkSettings, load_settings
 from microvib.proto.transport import Link
+from tests.conftest import REPO
 
 
 class _NoRampNoReport(FreeBody):
@@ -50,6 +52,28 @@ class _Late(FreeBody):
         return super().step(force_n)
 
 
+def _example_table() -> type:
+    """The example driver's device (examples/ is not a package)."""
+    spec = importlib.util.spec_from_file_location("example_driver",
+                                                  REPO / "examples" / "example_driver.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.SuspendedTable
+
+
+def _blind_to_endstops() -> object:
+    """The example's table (a declared model, end stops within reach), never flagging them."""
+
+    class Blind(_example_table()):  # type: ignore[misc]
+        def step(self, force_n: np.ndarray) -> Step:
+            res = super().step(force_n)
+            res.endstop_legs = 0
+            return res
+
+    return Blind()
+
+
 class _IgnoresTrip(TickKeeper):
     def on_drive(self, epoch: int, k0: int, *, tripped: bool, realtime: bool):  # type: ignore[override]
         return super().on_drive(epoch, k0, tripped=False, realtime=realtime)
@@ -65,19 +89,21 @@ class _Blind(Driver):
 def build(name: str, link: Link) -> Driver:
     """The mutant `name` serving on `link`."""
     device = {"no-ramp": _NoRampNoReport, "zero-volts": _ZeroVolts,
-              "sampling-order": _SamplesAfter, "late-blocks": _Late}.get(name, FreeBody)()
+              "sampling-order": _SamplesAfter, "late-blocks": _Late,
+              "blind-to-endstops": _blind_to_endstops}.get(name, FreeBody)()
     driver = (_Blind if name == "blind-to-controller" else Driver)(device, link)
+    core = driver.core
     if name == "blind-to-controller":
         driver.controller_alive = True
     elif name == "no-ramp":
-        driver.watchdog = _Holds(driver.watchdog.hold_ticks, driver.watchdog.ramp_ticks)
+        core.watchdog = _Holds(core.watchdog.hold_ticks, core.watchdog.ramp_ticks)
     elif name == "applies-after-trip":
-        driver.keeper = _IgnoresTrip()
+        core.keeper = _IgnoresTrip()
     return driver
 
 
 NAMES = ("no-ramp", "zero-volts", "sampling-order", "late-blocks", "applies-after-trip",
-         "blind-to-controller")
+         "blind-to-controller", "blind-to-endstops")
 
 
 def main(argv: list[str]) -> int:

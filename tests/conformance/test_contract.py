@@ -9,6 +9,7 @@ are in checks.py; each failure names its rule.
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -114,6 +115,14 @@ def test_fast_blocks_refused_in_the_realtime_profile(plant: Harness) -> None:
     if not plant.realtime:
         pytest.skip("realtime profile only (--realtime)")
     c.refuses_fast_blocks(plant)
+
+
+def test_endstops_are_flagged_and_reported(plant: Harness) -> None:
+    # On hardware a push into the end stops is for a rig set up for it: on request only.
+    if plant.realtime and os.environ.get("MICROVIB_CONFORMANCE_ENDSTOPS", "") != "1":
+        pytest.skip("realtime profile: end stops provoked only with "
+                    "MICROVIB_CONFORMANCE_ENDSTOPS=1")
+    c.endstops(plant)
 
 
 def test_events_are_documented(plant: Harness) -> None:

@@ -3,18 +3,17 @@ breaks, with a message naming that rule: the suite can catch what it claims to."
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
-from microvib.credentials import link_settings, role_env
+from microvib.credentials import link_settings
 from microvib.proto.transport import Link
 from tests.conformance import checks as c
-from tests.conformance.harness import Harness
-from tests.conftest import REPO, Processes, free_port, wait_for
+from tests.conformance.harness import Harness, started_plant
+from tests.conftest import Processes
 
 pytestmark = pytest.mark.integration
 
@@ -25,6 +24,7 @@ CASES: dict[str, tuple[Callable[[Harness], None], str]] = {
     "late-blocks": (lambda h: c.one_answer_per_block(h, 50), "answer-latency"),
     "applies-after-trip": (c.master_lost, "stale-after-trip"),
     "blind-to-controller": (c.master_lost, "watchdog-free-run"),
+    "blind-to-endstops": (c.endstops, "endstop-flags"),
 }
 
 
@@ -32,21 +32,9 @@ CASES: dict[str, tuple[Callable[[Harness], None], str]] = {
 def mutant(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Harness]:
     procs = Processes(tmp_path)
     try:
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        router = procs.start([sys.executable, "-m", "microvib.router", "--listen", endpoint],
-                             "router")
-        wait_for(lambda: "router ready" in procs.log_text("router") or router.poll() is not None,
-                 15.0, "router start")
-        rig = f"mutant{os.getpid() % 10000}"
-        procs.start([sys.executable, "-m", "tests.conformance.mutants", request.param], "plant",
-                    env={"MICROVIB_CONNECT": endpoint, "MICROVIB_RIG": rig,
-                         "PYTHONPATH": str(REPO), **role_env("plant")})
-        h = Harness(endpoint, rig)
-        try:
-            h.info(timeout_s=30.0)
+        with started_plant(procs, [sys.executable, "-m", "tests.conformance.mutants",
+                                   request.param], "mutant", info_timeout_s=30.0) as h:
             yield h
-        finally:
-            h.close()
     finally:
         procs.stop_all()
 

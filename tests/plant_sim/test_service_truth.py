@@ -1,70 +1,30 @@
-"""The plant service publishes the true accel6 at O in every SensorBlock (fresh, gap-filled
-and free-running blocks alike), equal to what its core Plant computed; run on a fake link
-(the service's callbacks without zenoh)."""
+"""The simulated plant on the kit publishes the true accel6 at O in every SensorBlock (fresh,
+gap-filled and free-running blocks alike), equal to what its core Plant computed; run
+through the kit's pure PlantCore (no zenoh)."""
 
 from __future__ import annotations
-
-from types import SimpleNamespace
-from typing import Any
 
 import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
+from microvib.driver.core import PlantCore
+from microvib.plant_sim.core.info import plant_info
 from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import Rig
-from microvib.plant_sim.shell import service as svc_mod
-from microvib.plant_sim.shell.service import PlantService, PlantSettings
+from microvib.plant_sim.shell.service import PlantSettings, SimDevice, driver_config
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
-from microvib.proto.keys import Keys
+from microvib.proto.codec import pack_array
 
 B = 50
 
 
-class _Pub:
-    def __init__(self) -> None:
-        self.payloads: list[bytes] = []
-
-    def put(self, payload: bytes) -> None:
-        self.payloads.append(bytes(payload))
-
-
-class _Entity:
-    def undeclare(self) -> None:
-        pass
-
-
-class _FakeLink:
-    """What PlantService uses of proto.transport.Link, collecting what it publishes."""
-
-    def __init__(self, settings: Any, service: str, announce: bool = True) -> None:
-        self.settings = settings
-        self.keys = Keys(settings.rig)
-        self.decode_errors: dict[str, int] = {}
-        self.pubs: dict[str, _Pub] = {}
-        live = SimpleNamespace(declare_subscriber=lambda *a, **kw: _Entity())
-        self.session = SimpleNamespace(declare_queryable=lambda *a, **kw: _Entity(),
-                                       declare_subscriber=lambda *a, **kw: _Entity(),
-                                       liveliness=lambda: live)
-
-    def publisher(self, key: str, *, express: bool = True) -> _Pub:
-        return self.pubs.setdefault(key, _Pub())
-
-    def announce(self) -> None:
-        pass
-
-    def count_error(self, key: str, exc: Exception) -> None:
-        self.decode_errors[key] = self.decode_errors.get(key, 0) + 1
-
-    def close(self) -> None:
-        pass
-
-
 @pytest.fixture()
-def service(monkeypatch: pytest.MonkeyPatch, paper: Rig) -> PlantService:
-    monkeypatch.setattr(svc_mod, "Link", _FakeLink)
-    return PlantService(PlantSettings(free_run_block_ticks=B, max_block_ticks=1000), paper)
+def core(paper: Rig) -> PlantCore:
+    settings = PlantSettings(free_run_block_ticks=B, max_block_ticks=1000)
+    info = plant_info(paper, "nonlinear", "t")
+    return PlantCore(SimDevice(Plant(paper, "nonlinear", max_block=1000), info, 1000), info,
+                     driver_config(settings, paper))
 
 
 def _forces(n_blocks: int) -> list[np.ndarray]:
@@ -72,24 +32,20 @@ def _forces(n_blocks: int) -> list[np.ndarray]:
     return [rng.normal(scale=2.0, size=(B, 6)) for _ in range(n_blocks)]
 
 
-def _sent(service: PlantService) -> list[m.SensorBlock]:
-    codec = Codec(m.SensorBlock)
-    return [codec.decode(p) for p in service.link.pubs[service.link.keys.sensors].payloads]
-
-
-def test_every_sensor_block_carries_the_plants_true_accel6(service: PlantService,
+def test_every_sensor_block_carries_the_plants_true_accel6(core: PlantCore,
                                                            paper: Rig) -> None:
     forces = _forces(4)
+    out: list[object] = []
     for i, f in enumerate(forces):
         if i == 2:
-            continue  # a lost drive block: the plant free-runs over its ticks
-        service._apply(m.DriveBlock(schema=m.SCHEMA_VERSION, seq=i, epoch=7, k0=i * B,
-                                    n_ticks=B, force_n=pack_array(f)))
-    service._free_run(2 * B)  # the master is gone: free-running blocks
-    blocks = _sent(service)
+            continue  # a lost drive block: the plant steps its ticks on the held command
+        out += core.on_drive(m.DriveBlock(schema=m.SCHEMA_VERSION, seq=i, epoch=7, k0=i * B,
+                                          n_ticks=B, force_n=pack_array(f))).out
+    out += core.free_run(2 * B)  # the master is gone: free-running blocks
+    blocks = [b for b in out if isinstance(b, m.SensorBlock)]
     assert [(b.k0, b.free_running) for b in blocks] == [
         (0, False), (B, False), (2 * B, True), (3 * B, False), (4 * B, True), (5 * B, True)]
-    # the same plant stepped alone gives the same truth, bit for bit
+    # the same plant stepped alone (its own watchdog holding) gives the same truth, bit for bit
     ref = Plant(paper, "nonlinear")
     volts, fapp = np.zeros((B, ref.n_channels)), np.zeros((B, 6))
     for b in blocks:
@@ -98,6 +54,7 @@ def test_every_sensor_block_carries_the_plants_true_accel6(service: PlantService
         truth = np.frombuffer(b.accel6_true, "<f8").reshape(b.n_ticks, 6)
         assert_array_equal(truth, ref.accel_platform[:B])  # in platform axes, as accel6
         assert_array_equal(np.frombuffer(b.volts, "<f8").reshape(B, -1), volts)
+        assert_array_equal(np.frombuffer(b.force_applied_n, "<f8").reshape(B, 6), fapp)
     assert np.abs(truth).max() > 0  # the plate is still moving, not an empty default
 
 
