@@ -157,11 +157,40 @@ def query(session: zenoh.Session, key: str, payload: bytes, timeout_s: float = 5
     raise TimeoutError(f"{key}: no reply within {timeout_s} s (is the service running?)")
 
 
+def plant_info_reply(session: zenoh.Session, key: str, timeout_s: float,
+                     plant_session: str = "") -> tuple[bytes, str]:
+    """(payload, replier's session id) of one plant/info reply; with `plant_session`, of
+    that plant only (while a swapped plant and its successor both answer, every reply is
+    asked for). TimeoutError when none (of it) answered."""
+    if not plant_session:
+        for reply in session.get(key, timeout=timeout_s):
+            if reply.ok is None:
+                raise ConnectionError(f"{key}: error reply: {reply.err.payload.to_bytes()!r}")
+            rid = reply.replier_id
+            return reply.ok.payload.to_bytes(), str(rid.zid) if rid is not None else ""
+        raise TimeoutError(f"{key}: no reply within {timeout_s} s (is the plant running?)")
+    for reply in session.get(key, timeout=timeout_s, target=zenoh.QueryTarget.ALL,
+                             consolidation=zenoh.ConsolidationMode.NONE):
+        rid = reply.replier_id
+        if reply.ok is not None and rid is not None and str(rid.zid) == plant_session:
+            return reply.ok.payload.to_bytes(), plant_session
+    raise TimeoutError(f"{key}: no reply from plant session {plant_session} within "
+                       f"{timeout_s} s")
+
+
 def fetch_plant_info(link: Link, timeout_s: float, stop: threading.Event | None = None,
-                     retry_s: float = 0.25) -> m.PlantInfo:
+                     retry_s: float = 0.25, plant_session: str = "") -> m.PlantInfo:
     """Query plant/info until a valid PlantInfo arrives; TimeoutError after timeout_s (or
     when `stop` is set first). Invalid replies are counted under the key like any other bad
     payload; a plant at another tick rate than this build's is an invalid reply too."""
+    return fetch_plant_info_from(link, timeout_s, stop, retry_s, plant_session)[0]
+
+
+def fetch_plant_info_from(link: Link, timeout_s: float, stop: threading.Event | None = None,
+                          retry_s: float = 0.25, plant_session: str = ""
+                          ) -> tuple[m.PlantInfo, str]:
+    """fetch_plant_info, and the session id of the plant that answered ("" if unknown);
+    with `plant_session`, that plant's description only."""
     key = link.keys.plant_info
     codec = Codec(m.PlantInfo)
     deadline = time.monotonic() + timeout_s
@@ -171,11 +200,12 @@ def fetch_plant_info(link: Link, timeout_s: float, stop: threading.Event | None 
         attempts += 1
         try:
             remaining = max(0.1, min(2.0, deadline - time.monotonic()))
-            info = codec.decode(query(link.session, key, b"", remaining))
+            payload, replier = plant_info_reply(link.session, key, remaining, plant_session)
+            info = codec.decode(payload)
             if info.tick_rate_hz != m.TICK_RATE_HZ:
                 raise ProtoError(f"tick_rate_hz {info.tick_rate_hz}, this build runs at "
                                  f"{m.TICK_RATE_HZ}")
-            return info
+            return info, replier
         except ProtoError as exc:
             link.count_error(key, exc)
             last = f"invalid reply: {exc}"

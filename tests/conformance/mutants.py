@@ -1,5 +1,6 @@
 """Deliberately broken drivers: the minimal plant on the kit (the example's table for the
-end stops, which need a declared model) with one rule of the contract broken each. tests/conformance/test_mutants.py proves the suite catches every one.
+end stops, which need a declared model) with one rule of the contract broken each.
+tests/conformance/test_mutants.py proves the suite catches every one.
 
 Run: python -m tests.conformance.mutants NAME (env as for any plant). NAMES lists them.
 """

@@ -1,7 +1,8 @@
 """Outside plants (issue 15): `microvib lab --plant external` waits for a driver and tells
 it what to use, `microvib run --connect` runs a test on that lab within 1 %, and the
 controller notices a plant swap: Start after a swap refuses "plant changed since
-identification"."""
+identification", and a swap during a run (the next plant up before the old one leaves)
+faults it with that cause."""
 
 from __future__ import annotations
 
@@ -100,10 +101,14 @@ def test_start_refuses_after_a_plant_swap(procs: Processes, tmp_path: Path) -> N
         long = spec.model_copy(update={"dwell_s": 60.0})  # a run that lasts a few s of wall
         client.must(m.LoadTest(schema=S, spec_json=long.model_dump_json()))
         uid = str(client.must(m.Start(schema=S)).data["run_uid"])
-        procs.stop(procs.children[-1])
+        # a hot swap: the next plant connects before the old one leaves (its token has the
+        # same key, so the controller knows it by its status's session and re-reads info)
+        old = procs.children[-1]
         procs.start(DRIVER, "driver2", env=driver_env(opts))
         doc = runner._wait_end(uid, mark, "the run")
-        assert doc.exit_status == "fault" and doc.reason == "plant lost"
+        procs.stop(old)
+        assert doc.exit_status == "fault", doc
+        assert doc.reason.startswith("plant changed since identification"), doc.reason
         follower.wait_for(lambda: [e for e in follower.events_after(mark)
                                    if e.kind == "frf_invalidated"], 30.0, "frf_invalidated")
         follower.close()

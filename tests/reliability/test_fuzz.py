@@ -42,7 +42,7 @@ TOPICS = {
     "controller/events": (m.Event, "controller", ("daq*", "ui")),
     "plant/events": (m.Event, "plant", ("daq*", "ui")),
     "daq/events": (m.Event, "daq", ("daq*", "ui")),
-    "plant/status": (m.PlantStatus, "plant", ("ui",)),
+    "plant/status": (m.PlantStatus, "plant", ("controller", "ui")),
     "daq/status": (m.DaqStatus, "daq", ("ui",)),
     "daq/lines": (m.LinesMsg, "daq", ("ui",)),
     "daq/spectrum": (m.SpectrumMsg, "daq", ("ui",)),

@@ -26,7 +26,7 @@ from microvib.controller.shell.task import Inbox, Task, TaskConfig
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
-from microvib.proto.transport import Link, fetch_plant_info
+from microvib.proto.transport import Link, fetch_plant_info_from
 
 log = logging.getLogger("microvib.controller")
 S = m.SCHEMA_VERSION
@@ -129,6 +129,13 @@ class ControllerService:
                          extra_counters=self._decode_counters)
         self._cmd_codec: Codec[Any] = Codec(m.Command)
         self._plant_lost = False
+        # Plant sessions (zenoh zids): the one described to the task, and every one seen. A
+        # swapped plant's successor holds the same token key as it, so the router reports
+        # no new token while both are up: a status from a session never seen is a new plant.
+        self._plant_lock = threading.Lock()
+        self._plant_session = ""
+        self._plant_sessions_seen: set[str] = set()
+        self._rereading = False
         self._declare()
         self.link.announce()  # last: present means subscribed and answering commands
 
@@ -140,6 +147,7 @@ class ControllerService:
         self._subs = [
             link.subscribe(keys.accel6, Codec(m.Accel6Block),
                            lambda b: self.inbox.put(self.inbox.feedback, b)),
+            link.subscribe(keys.plant_status, Codec(m.PlantStatus), self._on_plant_status),
             # history: tokens present now arrive as declarations too, so that zenoh resolves
             # their later loss by the right key (without it, a peer's loss was seen as a
             # loss of this process's own token now and then)
@@ -167,6 +175,31 @@ class ControllerService:
             # driving it (off the zenoh callback thread).
             self._plant_lost = False
             threading.Thread(target=self._refetch_plant_info, daemon=True).start()
+
+    def _on_plant_status(self, st: m.PlantStatus) -> None:
+        """A plant session never seen while another one is described: a new plant came
+        (its token is the old one's key): ask it for its description (off zenoh's thread)."""
+        with self._plant_lock:
+            new = bool(st.session) and st.session not in self._plant_sessions_seen
+            # (at start-up the first fetch decides; one re-read at a time)
+            if not new or not self._plant_session or self._rereading:
+                return
+            self._plant_sessions_seen.add(st.session)
+            self._rereading = True
+        log.warning("a new plant session %s beside %s: reading its description",
+                    st.session, self._plant_session)
+        threading.Thread(target=self._reread_plant, args=(st.session,), daemon=True).start()
+
+    def _reread_plant(self, plant_session: str) -> None:
+        try:
+            self._ask_plant_info(self.settings.plant_info_timeout_s, plant_session)
+        except TimeoutError as exc:  # gone again, or never a plant: a later status retries
+            log.error("a new plant session did not describe itself: %s", exc)
+            with self._plant_lock:
+                self._plant_sessions_seen.discard(plant_session)
+        finally:
+            with self._plant_lock:
+                self._rereading = False
 
     def _recheck_peers(self) -> None:
         try:
@@ -217,9 +250,14 @@ class ControllerService:
             time.sleep(0.1)
         self._ask_plant_info(max(0.1, deadline - time.monotonic()))
 
-    def _ask_plant_info(self, timeout_s: float) -> None:
-        """Hand the plant's description to the task; TimeoutError if none came in time."""
-        info = fetch_plant_info(self.link, timeout_s, self.task._stop)
+    def _ask_plant_info(self, timeout_s: float, plant_session: str = "") -> None:
+        """Hand the plant's description (of `plant_session`, if given) to the task;
+        TimeoutError if none came in time."""
+        info, session = fetch_plant_info_from(self.link, timeout_s, self.task._stop,
+                                              plant_session=plant_session)
+        with self._plant_lock:
+            self._plant_session = session or self._plant_session
+            self._plant_sessions_seen.add(session)
         self.inbox.put(self.inbox.plant_info, info)
 
     def run(self) -> None:
