@@ -12,7 +12,7 @@ from microvib.controller.core.settings import PlcSettings
 from microvib.controller.core.states import Seq
 from microvib.proto import messages as m
 from microvib.proto.testspec import parse_spec
-from tests.controller.closedloop import END, S, make_loop, model_frf_msg
+from tests.controller.closedloop import END, S, make_loop, model_frf_msg, run_spec
 from tests.controller.fakes import LinearPlant, paper_rig, plant_info
 
 NOMINAL = LinearPlant(paper_rig())
@@ -92,3 +92,27 @@ def test_an_identification_that_leaves_the_test_uncovered_says_why() -> None:
     moved = [e for e in out if isinstance(e, m.Event) and e.kind == "sequencer_state"]
     assert "not READY: the FRF does not cover the test's lines at 50 Hz" in moved[-1].message
     assert any(isinstance(e, m.Event) and e.kind == "not_ready" for e in out)
+
+
+def test_lines_at_the_band_edges_are_identified_and_driven_or_refused_at_load() -> None:
+    """On a plant declaring 6-400 Hz: lines at 6 and 400 Hz exactly are identified
+    (multisine: its range follows the band, not a fixed 5-300 Hz) and driven within 1 %;
+    one just outside is refused at Load, naming it. (The band starts above the paper rig's
+    1.6-4.2 Hz modes: a line between lightly damped modes needs a settle of 7 decay times,
+    DRIVER_GUIDE.md, which a plant without a declared model cannot get by itself.)"""
+    plc, loop = make_loop()
+    plc.configure(msgspec.structs.replace(plant_info(), band_hz=[6.0, 400.0]))
+    loop.step(6)
+    for f_hz in (5.9, 400.5):
+        outside = parse_spec({"name": "out", "lines": [{"freq_hz": f_hz, "x_mg": 1.0}]})
+        r = plc.command(m.LoadTest(schema=S, spec_json=outside.model_dump_json()), loop.k)
+        assert not r.ok and r.field == "spec.lines.0.freq_hz" and \
+            "outside the rig's band [6.0, 400.0]" in r.error, (r.field, r.error)
+    edges = parse_spec({"name": "edges", "lines": [{"freq_hz": 6.0, "x_mg": 5.0},
+                                                   {"freq_hz": 400.0, "z_mg": 10.0}],
+                        "ramp_s": 1.0, "settle_s": 4.0, "dwell_s": 2.0})
+    out = run_spec(plc, loop, edges, method="multisine")
+    assert out.state == "DONE", out.cause
+    assert out.errors().size == 2 and out.errors().max() < 1.0, out.errors()
+    assert out.frf is not None and out.frf.freqs_hz.min() <= 6.0 \
+        and out.frf.freqs_hz.max() >= 400.0
