@@ -13,6 +13,7 @@ Regenerate only after a deliberate change of behaviour:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -41,11 +42,10 @@ LINE_KEYS = ("axis", "freq_hz", "target", "actual", "error_pct", "offaxis_pct", 
 
 def _machine() -> str:
     cpu = ""
-    try:
-        cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").open()
+    with contextlib.suppress(OSError):
+        text = Path("/proc/cpuinfo").read_text()
+        cpu = next((ln.split(":", 1)[1].strip() for ln in text.splitlines()
                     if ln.startswith("model name")), "")
-    except OSError:
-        pass
     return f"{platform.machine()} {cpu} numpy {np.__version__}"
 
 
@@ -96,7 +96,7 @@ def _differences(now: dict[str, Any], stored: dict[str, Any], exact: bool) -> li
     diffs = [] if now["status"] == stored["status"] else ["status"]
     pairs = [("lines", now["lines"], stored["lines"])]
     if len(now["files"]) != len(stored["files"]):
-        return diffs + [f"{len(now['files'])} run files, stored {len(stored['files'])}"]
+        return [*diffs, f"{len(now['files'])} run files, stored {len(stored['files'])}"]
     for i, (a, b) in enumerate(zip(now["files"], stored["files"], strict=True)):
         pairs += [(f"file {i} {name}", a[name], b.get(name, {})) for name in a]
     for label, a, b in pairs:
