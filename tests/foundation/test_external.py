@@ -98,7 +98,9 @@ def test_start_refuses_after_a_plant_swap(procs: Processes, tmp_path: Path) -> N
         uid = str(client.must(m.Identify(schema=S)).data["run_uid"])
         runner._wait_end(uid, mark, "identification")
         follower.wait_status({"READY"}, mark, 30.0)
-        long = spec.model_copy(update={"dwell_s": 60.0})  # a run that lasts a few s of wall
+        # a run that lasts far longer than a new driver's start-up (its imports take 1-2 s of
+        # a loaded host; 60 s emulated was over in 3 s of fast pacing): it ends by the swap
+        long = spec.model_copy(update={"dwell_s": 1200.0})
         client.must(m.LoadTest(schema=S, spec_json=long.model_dump_json()))
         uid = str(client.must(m.Start(schema=S)).data["run_uid"])
         # a hot swap: the next plant connects before the old one leaves (its token has the

@@ -21,6 +21,7 @@ from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc, PlcSettings
+from microvib.controller.core.sessions import PlantSessions
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Inbox, Task, TaskConfig
 from microvib.proto import messages as m
@@ -129,13 +130,10 @@ class ControllerService:
                          extra_counters=self._decode_counters)
         self._cmd_codec: Codec[Any] = Codec(m.Command)
         self._plant_lost = False
-        # Plant sessions (zenoh zids): the one described to the task, and every one seen. A
-        # swapped plant's successor holds the same token key as it, so the router reports
-        # no new token while both are up: a status from a session never seen is a new plant.
+        # A swapped plant's successor holds the same token key: the router reports no new
+        # token while both are up; a status from a session never seen is a new plant.
         self._plant_lock = threading.Lock()
-        self._plant_session = ""
-        self._plant_sessions_seen: set[str] = set()
-        self._rereading = False
+        self._sessions = PlantSessions()
         self._declare()
         self.link.announce()  # last: present means subscribed and answering commands
 
@@ -180,26 +178,22 @@ class ControllerService:
         """A plant session never seen while another one is described: a new plant came
         (its token is the old one's key): ask it for its description (off zenoh's thread)."""
         with self._plant_lock:
-            new = bool(st.session) and st.session not in self._plant_sessions_seen
-            # (at start-up the first fetch decides; one re-read at a time)
-            if not new or not self._plant_session or self._rereading:
+            if not self._sessions.on_status(st.session):
                 return
-            self._plant_sessions_seen.add(st.session)
-            self._rereading = True
         log.warning("a new plant session %s beside %s: reading its description",
-                    st.session, self._plant_session)
+                    st.session, self._sessions.current)
         threading.Thread(target=self._reread_plant, args=(st.session,), daemon=True).start()
 
     def _reread_plant(self, plant_session: str) -> None:
+        ok = False
         try:
             self._ask_plant_info(self.settings.plant_info_timeout_s, plant_session)
+            ok = True
         except TimeoutError as exc:  # gone again, or never a plant: a later status retries
             log.error("a new plant session did not describe itself: %s", exc)
-            with self._plant_lock:
-                self._plant_sessions_seen.discard(plant_session)
         finally:
             with self._plant_lock:
-                self._rereading = False
+                self._sessions.reread_done(plant_session, ok)
 
     def _recheck_peers(self) -> None:
         try:
@@ -256,8 +250,7 @@ class ControllerService:
         info, session = fetch_plant_info_from(self.link, timeout_s, self.task._stop,
                                               plant_session=plant_session)
         with self._plant_lock:
-            self._plant_session = session or self._plant_session
-            self._plant_sessions_seen.add(session)
+            self._sessions.described(session)
         self.inbox.put(self.inbox.plant_info, info)
 
     def run(self) -> None:
