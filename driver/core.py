@@ -21,9 +21,8 @@ import numpy as np
 
 from microvib.driver.rules import EVENT_FIELDS, TickKeeper, Watchdog, limit
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
 
-S, FS = m.SCHEMA_VERSION, m.TICK_RATE_HZ
+FS = m.TICK_RATE_HZ
 Pacing = Literal["any", "realtime"]
 Out = m.SensorBlock | m.Event
 
@@ -46,7 +45,7 @@ class Device(Protocol):
     """What a driver author writes."""
 
     def describe(self) -> m.PlantInfo:
-        """The plant's description (the kit fills in `rig` and `schema`)."""
+        """The plant's description (the kit fills in `rig`)."""
         ...
 
     def step(self, force_n: np.ndarray) -> np.ndarray | Step:
@@ -130,8 +129,7 @@ class PlantCore:
                                   ticks=d.fill_ticks))
             out += self.free_run(d.fill_ticks)
         self.free_running = False
-        force = np.frombuffer(block.force_n, "<f8").reshape(block.n_ticks, 6)
-        out += self._stepped(force, fresh=True)
+        out += self._stepped(block.force_n_array(), fresh=True)
         return Served(True, out)
 
     def free_run(self, n_ticks: int) -> list[Out]:
@@ -153,14 +151,12 @@ class PlantCore:
         res = self._step(k0, cmd)
         res = res if isinstance(res, Step) else Step(np.asarray(res))
         self.keeper.advanced(n, fresh)
-        fa, truth = res.force_applied_n, res.accel6_true
-        block = m.SensorBlock(
-            schema=S, seq=self.seq, k0=k0, n_ticks=n, n_channels=self.n_channels,
-            volts=pack_array(res.volts), force_applied_n=b"" if fa is None else pack_array(fa),
+        block = m.SensorBlock.of(
+            seq=self.seq, k0=k0, volts=np.asarray(res.volts, float).reshape(n, self.n_channels),
+            force_applied_n=res.force_applied_n, accel6_true=res.accel6_true,
             saturated_legs=sat, endstop_legs=res.endstop_legs,
             watchdog_tripped=self.watchdog.tripped, free_running=not fresh,
-            drive_epoch=self.keeper.epoch or 0,
-            accel6_true=b"" if truth is None else pack_array(truth))
+            drive_epoch=self.keeper.epoch or 0)
         self.seq += 1
         return [block, *self._flag_events(sat, res.endstop_legs, k0)]
 
@@ -186,7 +182,7 @@ class PlantCore:
     # --- events, free-running, status ----------------------------------------------------
     def event(self, kind: str, message: str, **data: object) -> m.Event:
         """A plant event; its severity is the kind's (rules.EVENT_FIELDS)."""
-        return m.Event(schema=S, k=self.keeper.k_next, source="plant", kind=kind,
+        return m.Event(k=self.keeper.k_next, source="plant", kind=kind,
                        message=message, severity=EVENT_FIELDS[kind][0],
                        data=data)  # type: ignore[arg-type]
 
@@ -200,7 +196,7 @@ class PlantCore:
     def status(self, decode_errors: dict[str, int], session: str = "") -> m.PlantStatus:
         """The plant's status now; `session` is the shell's session id."""
         return m.PlantStatus(
-            schema=S, k=self.keeper.k_next, free_running=self.free_running,
+            k=self.keeper.k_next, free_running=self.free_running,
             watchdog_tripped=self.watchdog.tripped, blocks_in=self.blocks_in,
             stale_dropped=self.keeper.stale, decode_errors=decode_errors,
             saturated_legs=self.sat, endstop_legs=self.endstop, session=session)

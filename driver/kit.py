@@ -36,7 +36,7 @@ from microvib.proto.transport import Link
 
 __all__ = ["Device", "Driver", "DriverConfig", "Pacing", "Step"]
 log = logging.getLogger("microvib.driver")
-S, FS = m.SCHEMA_VERSION, m.TICK_RATE_HZ
+FS = m.TICK_RATE_HZ
 
 
 class _Pacer:
@@ -62,7 +62,7 @@ class Driver:
 
     def __init__(self, device: Device, link: Link, cfg: DriverConfig | None = None) -> None:
         self.device, self.link, self.cfg = device, link, cfg or DriverConfig()
-        info = msgspec.structs.replace(device.describe(), schema=S, rig=link.settings.rig)
+        info = msgspec.structs.replace(device.describe(), rig=link.settings.rig)
         self.core = PlantCore(device, info, self.cfg)
         self.info = info
         self.pacer = _Pacer(self.cfg.slip_s)

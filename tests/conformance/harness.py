@@ -16,13 +16,14 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from microvib.credentials import link_settings, role_env
 from microvib.proto import messages as m
-from microvib.proto.codec import Codec, pack_array
+from microvib.proto.arrays import pack
+from microvib.proto.codec import Codec
+from microvib.proto.credentials import role_env
+from microvib.proto.settings import link_settings
 from microvib.proto.transport import Link, query
 from tests.conftest import REPO, Processes, free_port, wait_for
 
-S = m.SCHEMA_VERSION
 FS = m.TICK_RATE_HZ
 
 
@@ -84,8 +85,8 @@ class Harness:
         realtime = self.realtime if realtime is None else realtime
         self.put_at[(epoch, k0)] = time.monotonic()
         self.put_raw(self.codec.encode(m.DriveBlock(
-            schema=S, seq=seq, epoch=epoch, k0=k0, n_ticks=force_n.shape[0],
-            force_n=pack_array(force_n), realtime=realtime)))
+            seq=seq, epoch=epoch, k0=k0, n_ticks=force_n.shape[0],
+            force_n=pack(force_n), realtime=realtime)))
 
     # --- observations ---------------------------------------------------------------------
 

@@ -10,9 +10,8 @@ from microvib.driver.core import DriverConfig, PlantCore, Step
 from microvib.driver.rules import EVENT_FIELDS
 from microvib.plant_sim.shell.minimal_plant import FreeBody
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array, unpack_array
 
-B, S = 50, m.SCHEMA_VERSION
+B = 50
 
 
 class _Recorder(FreeBody):
@@ -37,8 +36,8 @@ def _core(cfg: DriverConfig | None = None, **kw: object) -> tuple[PlantCore, _Re
 
 def _block(k0: int, force: float = 1.0, epoch: int = 7, realtime: bool = False,
            n: int = B) -> m.DriveBlock:
-    return m.DriveBlock(schema=S, seq=0, epoch=epoch, k0=k0, n_ticks=n,
-                        force_n=pack_array(np.full((n, 6), force)), realtime=realtime)
+    return m.DriveBlock.of(seq=0, epoch=epoch, k0=k0, force_n=np.full((n, 6), force),
+                           realtime=realtime)
 
 
 def _sensors(out: list[object]) -> list[m.SensorBlock]:
@@ -72,7 +71,7 @@ def test_watchdog_trip_ramp_and_clear_events_and_no_stale_force_after_a_trip() -
     out = core.free_run(round(0.1 * m.TICK_RATE_HZ))  # 100 ms without drive
     blocks = _sensors(out)
     assert "watchdog_tripped" in _kinds(out) and blocks[-1].watchdog_tripped
-    applied = unpack_array(blocks[-1].force_applied_n, (B, 6))
+    applied = blocks[-1].force_applied_n_array()
     assert np.all(applied[-1] == 0.0)  # ramped to zero within 100 ms of the last fresh tick
     late = core.on_drive(_block(B, force=9.0))  # same epoch, held up on the way: stale
     assert _kinds(late.out) == ["stale_dropped"] and not _sensors(late.out)
@@ -87,8 +86,7 @@ def test_limits_endstops_and_refusals_are_events_with_their_fields() -> None:
     out += core.on_drive(_block(2 * B, n=200)).out
     assert _kinds(out) == ["resync", "saturation", "endstop", "refused"]
     sat = _sensors(out)[0]
-    assert sat.saturated_legs == 0x3F and np.abs(unpack_array(sat.force_applied_n, (B, 6))).max() \
-        == core.peak_n
+    assert sat.saturated_legs == 0x3F and np.abs(sat.force_applied_n_array()).max() == core.peak_n
     assert _sensors(out)[1].endstop_legs == 0b100 and core.status({}).endstop_legs == 0b100
     for ev in out:
         if isinstance(ev, m.Event):

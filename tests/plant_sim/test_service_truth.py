@@ -14,7 +14,6 @@ from microvib.plant_sim.core.plant import Plant
 from microvib.plant_sim.core.rig import Rig
 from microvib.plant_sim.shell.service import PlantSettings, SimDevice, driver_config
 from microvib.proto import messages as m
-from microvib.proto.codec import pack_array
 
 B = 50
 
@@ -39,8 +38,7 @@ def test_every_sensor_block_carries_the_plants_true_accel6(core: PlantCore,
     for i, f in enumerate(forces):
         if i == 2:
             continue  # a lost drive block: the plant steps its ticks on the held command
-        out += core.on_drive(m.DriveBlock(schema=m.SCHEMA_VERSION, seq=i, epoch=7, k0=i * B,
-                                          n_ticks=B, force_n=pack_array(f))).out
+        out += core.on_drive(m.DriveBlock.of(seq=i, epoch=7, k0=i * B, force_n=f)).out
     out += core.free_run(2 * B)  # the master is gone: free-running blocks
     blocks = [b for b in out if isinstance(b, m.SensorBlock)]
     assert [(b.k0, b.free_running) for b in blocks] == [
@@ -51,17 +49,17 @@ def test_every_sensor_block_carries_the_plants_true_accel6(core: PlantCore,
     for b in blocks:
         cmd = forces[b.k0 // B] if not b.free_running else None
         ref.step_block(b.k0, cmd, volts, fapp, fresh=not b.free_running)
-        truth = np.frombuffer(b.accel6_true, "<f8").reshape(b.n_ticks, 6)
+        truth = b.accel6_true_array()
         assert_array_equal(truth, ref.accel_platform[:B])  # in platform axes, as accel6
-        assert_array_equal(np.frombuffer(b.volts, "<f8").reshape(B, -1), volts)
-        assert_array_equal(np.frombuffer(b.force_applied_n, "<f8").reshape(B, 6), fapp)
+        assert_array_equal(b.volts_array(), volts)
+        assert_array_equal(b.force_applied_n_array(), fapp)
     assert np.abs(truth).max() > 0  # the plate is still moving, not an empty default
 
 
 def test_the_truth_is_in_platform_axes() -> None:
     """Tilted by a static rotation about z, the platform's axes turn: a base-x acceleration
     reads along both platform x and y, as the sensors that ride on it see it."""
-    from microvib.plant_sim.core.rig import load_rig
+    from microvib.plant_sim.rig_file import load_rig
 
     plant = Plant(load_rig(None).ideal(), "nonlinear")
     x = plant.state

@@ -29,8 +29,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from microvib import credentials as cr
-from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings
+from microvib.master_ui.shell.net import check_port_free, endpoint_port
+from microvib.proto import credentials as cr
+from microvib.proto.arguments import add_rig_file, add_rig_key
+from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings, link_settings
 from microvib.proto.transport import Link
 
 SERVICES = ("plant", "daq", "controller", "ui")
@@ -132,7 +134,7 @@ class Lab:
         return self._cli
 
     def _link_settings(self, role: str) -> LinkSettings:
-        return cr.link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds)
+        return link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds)
 
     def check_credentials(self) -> None:
         """Load the credentials file; CredentialsError when it is unusable or, in production
@@ -142,8 +144,6 @@ class Lab:
             cr.check_production(path, self._creds)
 
     def start(self) -> None:
-        from microvib.router import check_port_free
-
         self.check_credentials()
         check_port_free(self.opts.endpoint)
         if ADS_SERVICE in self.opts.services:  # a clear error, not a dying child
@@ -169,8 +169,6 @@ class Lab:
             stdout=out, stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
 
     def _wait_router(self) -> None:
-        from microvib.router import endpoint_port
-
         host, port = endpoint_port(self.opts.endpoint)
         deadline = time.monotonic() + self.opts.start_timeout_s
         import socket
@@ -273,10 +271,10 @@ def _terminate(proc: subprocess.Popen[bytes], grace_s: float) -> None:
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib lab", description=__doc__.split("\n\n")[0])
     p.add_argument("--pace", choices=["fast", "realtime"], default="realtime")
-    p.add_argument("--rig", dest="rig_file", help="rig description TOML (default: paper rig)")
+    add_rig_file(p)
     p.add_argument("--port", type=int, default=DEFAULT_ROUTER_PORT, help="router TCP port")
     p.add_argument("--ui-port", type=int, default=8080)
-    p.add_argument("--rig-key", default="paper", help="the <rig> in microvib/<rig>/...")
+    add_rig_key(p, default="paper")
     p.add_argument("--plant", choices=["sim", "external"], default="sim",
                    help="external: start no plant; print what a driver needs and wait for "
                         "one (microvib.master_ui.shell.external)")
