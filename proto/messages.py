@@ -289,7 +289,9 @@ def pack_matrix(a: np.ndarray) -> bytes:
 
 class PlantStatus(_Msg, frozen=True, tag="plant_status"):
     """Plant health, ~5 Hz wall: its tick, watchdog, counters (blocks in, stale drive blocks
-    dropped, decode errors per key)."""
+    dropped, decode errors per key). session: the plant's session id (its zenoh zid): a
+    new one is a new plant, seen by the controller even while the old one's liveliness
+    token (the same key) is still present."""
 
     k: int
     free_running: bool
@@ -307,6 +309,7 @@ class PlantStatus(_Msg, frozen=True, tag="plant_status"):
     leg_current_a: list[float] = []
     leg_stroke_m: list[float] = []
     current_limit_a: float = 0.0
+    session: str = ""
 
 
 # --- DAQ products for the UI and the recorder ----------------------------------------------

@@ -22,6 +22,7 @@ from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc
+from microvib.controller.core.sessions import PlantSessions
 from microvib.controller.core.settings import PlcSettings
 from microvib.controller.shell.pacing import TaskStats
 from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
@@ -30,7 +31,7 @@ from microvib.proto import realtime as rt
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.settings import Frozen, LinkSettings
 from microvib.proto.states import Presence
-from microvib.proto.transport import Link, fetch_plant_info
+from microvib.proto.transport import Link, fetch_plant_info_from
 
 log = logging.getLogger("microvib.controller")
 DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
@@ -154,6 +155,10 @@ class ControllerService:
                          extra_counters=self._decode_counters)
         self._cmd_codec: Codec[Any] = Codec(m.Command)
         self._plant_lost = False
+        # A swapped plant's successor holds the same token key: the router reports no new
+        # token while both are up; a status from a session never seen is a new plant.
+        self._plant_lock = threading.Lock()
+        self._sessions = PlantSessions()
         self._declare()
         self.link.announce()  # last: present means subscribed and answering commands
 
@@ -167,6 +172,7 @@ class ControllerService:
                            lambda b: self.inbox.put(self.inbox.feedback, b)),
             # A recording that failed (a full disk) stops the run it records.
             link.subscribe(keys.events("daq"), Codec(m.Event), self._on_daq_event),
+            link.subscribe(keys.plant_status, Codec(m.PlantStatus), self._on_plant_status),
             # history: tokens present now arrive as declarations too, so that zenoh resolves
             # their later loss by the right key (without it, a peer's loss was seen as a
             # loss of this process's own token now and then)
@@ -198,6 +204,27 @@ class ControllerService:
             # driving it (off the zenoh callback thread).
             self._plant_lost = False
             threading.Thread(target=self._refetch_plant_info, daemon=True).start()
+
+    def _on_plant_status(self, st: m.PlantStatus) -> None:
+        """A plant session never seen while another one is described: a new plant came
+        (its token is the old one's key): ask it for its description (off zenoh's thread)."""
+        with self._plant_lock:
+            if not self._sessions.on_status(st.session):
+                return
+        log.warning("a new plant session %s beside %s: reading its description",
+                    st.session, self._sessions.current)
+        threading.Thread(target=self._reread_plant, args=(st.session,), daemon=True).start()
+
+    def _reread_plant(self, plant_session: str) -> None:
+        ok = False
+        try:
+            self._ask_plant_info(self.settings.plant_info_timeout_s, plant_session)
+            ok = True
+        except TimeoutError as exc:  # gone again, or never a plant: a later status retries
+            log.error("a new plant session did not describe itself: %s", exc)
+        finally:
+            with self._plant_lock:
+                self._sessions.reread_done(plant_session, ok)
 
     def _recheck_peers(self) -> None:
         try:
@@ -248,9 +275,13 @@ class ControllerService:
             time.sleep(0.1)
         self._ask_plant_info(max(0.1, deadline - time.monotonic()))
 
-    def _ask_plant_info(self, timeout_s: float) -> None:
-        """Hand the plant's description to the task; TimeoutError if none came in time."""
-        info = fetch_plant_info(self.link, timeout_s, self.task._stop)
+    def _ask_plant_info(self, timeout_s: float, plant_session: str = "") -> None:
+        """Hand the plant's description (of `plant_session`, if given) to the task;
+        TimeoutError if none came in time."""
+        info, session = fetch_plant_info_from(self.link, timeout_s, self.task._stop,
+                                              plant_session=plant_session)
+        with self._plant_lock:
+            self._sessions.described(session)
         self.inbox.put(self.inbox.plant_info, info)
 
     def run(self) -> None:
