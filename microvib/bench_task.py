@@ -54,14 +54,22 @@ def _timed_blocks(n_lines: int, block: int, dwell_s: float, n_blocks: int) -> np
     loop = SimLoop(load_rig(None), kind="passthrough", block=block)
     plc = loop.plc
     plc.engine.start(_dwell_plan(_lines_hz(n_lines), dwell_s), loop.k)
-    prefetch = BasisPrefetcher()  # as the controller's task computes bases ahead
+    return _run_timed(loop, n_blocks)
+
+
+def _run_timed(loop: SimLoop, n_blocks: int) -> np.ndarray:
+    """n_blocks of the loop; per block the CPU us of the PLC's drive + feedback. A block
+    period of wall time passes per block and the fit bases are computed ahead on a thread,
+    as in the controller's task."""
+    plc, block = loop.plc, loop.block
+    prefetch = BasisPrefetcher()
     times = np.zeros(n_blocks)
     for i in range(n_blocks):
         t0 = time.thread_time()
         plc.drive(loop.k, loop.out)
         spent = time.thread_time() - t0
         prefetch.put(plc.take_basis_requests())
-        time.sleep(block / FS)  # a block period passes, as for the shell's worker
+        time.sleep(block / FS)
         loop.plant.step_block(loop.k, loop.out, loop.volts, loop.fapp)
         loop.inflight.append((loop.k, loop.plant.accel_true[:block].copy()))
         loop.k += block
@@ -92,24 +100,7 @@ def _line_test_blocks(n_lines: int, dwell_s: float, run_s: float, block: int = 5
         reply = loop.command(cmd)
         if not reply.ok:
             raise RuntimeError(f"bench line test: {reply.error}")
-    prefetch = BasisPrefetcher()
-    times = np.zeros(round(run_s * FS / block))
-    for i in range(len(times)):
-        t0 = time.thread_time()
-        plc.drive(loop.k, loop.out)
-        spent = time.thread_time() - t0
-        prefetch.put(plc.take_basis_requests())
-        time.sleep(block / FS)
-        loop.plant.step_block(loop.k, loop.out, loop.volts, loop.fapp)
-        loop.inflight.append((loop.k, loop.plant.accel_true[:block].copy()))
-        loop.k += block
-        if len(loop.inflight) >= loop.window:
-            k0, accel = loop.inflight.popleft()
-            t0 = time.thread_time()
-            plc.feedback(k0, accel, True)
-            spent += time.thread_time() - t0
-        times[i] = spent * 1e6
-    prefetch.stop()
+    times = _run_timed(loop, round(run_s * FS / block))
     if plc.seq != Seq.RUNNING:
         raise RuntimeError(f"bench line test not in its dwell: {plc.seq} {plc.fault_cause}")
     return times

@@ -47,7 +47,8 @@ def _app(tmp_path, **kw: Any) -> tuple[UiApp, StubClient]:
     return ui, client
 
 
-JSON = {"content-type": "application/json"}
+# one page of this UI (a station holds control: tests/master_ui/test_station_browser.py)
+JSON = {"content-type": "application/json", "x-microvib-station": "guard-test-page"}
 
 
 def test_a_rebinding_host_is_refused_even_with_a_matching_origin(tmp_path):
@@ -63,7 +64,8 @@ def test_a_rebinding_host_is_refused_even_with_a_matching_origin(tmp_path):
     assert _call(ui.app, "POST", "/api/cmd/estop", ok, [b"{}"])[0] == 200
     assert _call(ui.app, "POST", "/api/cmd/stop", {"host": "localhost:8080", **JSON},
                  [b"{}"])[0] == 200  # no Origin: curl, scripts
-    assert [type(c).__name__ for c in client.commands] == ["EStop", "Stop"]
+    sent = [type(c).__name__ for c in client.commands if type(c).__name__ != "Note"]
+    assert sent == ["EStop", "Stop"]  # (Notes: the station log's "took control")
 
 
 def test_host_and_origin_rules():
@@ -85,7 +87,8 @@ def test_a_configured_host_name_is_accepted(tmp_path):
     assert _call(ui.app, "POST", "/api/cmd/reset", headers, [b"{}"])[0] == 200
     assert _call(ui.app, "POST", "/api/cmd/reset", {"host": "127.0.0.1:8080", **JSON},
                  [b"{}"])[0] == 421
-    assert len(client.commands) == 1
+    assert [type(c).__name__ for c in client.commands if type(c).__name__ != "Note"] == [
+        "Reset"]
 
 
 def test_request_bodies_are_limited(tmp_path):
@@ -121,3 +124,19 @@ def test_reports_come_only_from_the_recordings_folder(tmp_path, monkeypatch):
         status, body = _call(ui.app, "GET", f"/api/report/{ref}", host)
         assert status == 404, (ref, body)
         assert b"not for the browser" not in body
+
+
+def test_any_station_may_emergency_stop_and_it_is_logged(tmp_path):
+    """Control decides who may start or stop; an emergency stop is every station's (as a
+    hardware button is), logged with the station that sent it."""
+    ui, client = _app(tmp_path)
+    a = {"host": "127.0.0.1:8080", "content-type": "application/json",
+         "x-microvib-station": "page-a"}
+    b = {**a, "x-microvib-station": "page-b"}
+    assert _call(ui.app, "POST", "/api/cmd/reset", a, [b"{}"])[0] == 200  # a takes control
+    assert _call(ui.app, "POST", "/api/cmd/stop", b, [b"{}"])[0] == 409
+    assert _call(ui.app, "POST", "/api/cmd/estop", b, [b"{}"])[0] == 200
+    names = [type(c).__name__ for c in client.commands]
+    assert "EStop" in names and "Stop" not in names
+    notes = [c.message for c in client.commands if type(c).__name__ == "Note"]
+    assert any("emergency stop" in n and "holds control" in n for n in notes)

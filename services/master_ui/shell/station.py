@@ -67,6 +67,14 @@ class Control:
         self._note("control_taken", f"station {short(station)} took control (lab was free)")
         return ""
 
+    def note_estop(self, station: str) -> None:
+        """An emergency stop from `station`, holder or not: logged with who sent it."""
+        with self._lock:
+            holder = self.holder
+        if holder != station:
+            self._note("estop", f"station {short(station)} sent an emergency stop"
+                       + (f" (station {short(holder)} holds control)" if holder else ""))
+
     def take(self, station: str) -> str:
         """Give control to `station`; the previous holder ('' if none)."""
         with self._lock:

@@ -205,7 +205,11 @@ class UiApp:
         body = await self._body(request)
         if name not in ("load", "identify", "start", "abort", *SIMPLE):
             return _json({"ok": False, "error": f"unknown command {name!r}"}, 404)
-        if why := await asyncio.to_thread(self.control.why_not, station_of(request.headers)):
+        station = station_of(request.headers)
+        if name == "estop":  # an emergency stop is every station's, as a hardware button is
+            if station:
+                await asyncio.to_thread(self.control.note_estop, station)
+        elif why := await asyncio.to_thread(self.control.why_not, station):
             return _json({"ok": False, "error": why, "field": "control", "sent": False}, 409)
         return await asyncio.to_thread(self._command, name, body)
 
