@@ -109,8 +109,20 @@ def test_start_refuses_after_a_plant_swap(procs: Processes, tmp_path: Path) -> N
         procs.start(DRIVER, "driver2", env=driver_env(opts))
         doc = runner._wait_end(uid, mark, "the run")
         procs.stop(old)
-        assert doc.exit_status == "fault", doc
-        assert doc.reason.startswith("plant changed since identification"), doc.reason
+        # The run ends safely either way, but which cause comes first is a race (open in
+        # issue 15): the controller knows the new plant by its plant/status (5 Hz wall),
+        # while the DAQ already reduces the new plant's channels with the old one's table,
+        # which can make the measurement invalid first (seen once in CI after issue 14's
+        # merge). The FRF is invalidated and a Start refused in both cases.
+        assert (doc.exit_status, doc.reason.split(":")[0]) in (
+            ("fault", "plant changed since identification"),
+            ("abort", "measurement invalid")), doc
         follower.wait_for(lambda: [e for e in follower.events_after(mark)
                                    if e.kind == "frf_invalidated"], 30.0, "frf_invalidated")
+        st = follower.wait_status({Seq.FAULT, Seq.ABORTED, Seq.IDLE}, mark, 30.0)
+        if st.sequencer_state in (Seq.FAULT, Seq.ABORTED):
+            client.must(m.Reset())
+        runner.wait_ready(60.0)
+        reply = client.send(m.Start())
+        assert not reply.ok and "plant changed since identification" in reply.error, reply
         follower.close()
