@@ -149,3 +149,22 @@ def router(procs: Processes) -> str:
 def rig_name(request: pytest.FixtureRequest) -> str:
     """A rig key unique to this test, so concurrent tests never share traffic."""
     return "t" + str(abs(hash(request.node.nodeid)) % 10**8)
+
+
+# A recorder that fills a 4 MB disk quickly (the full-disk tests).
+SMALL_RECORDING = {"chunk_ticks": 500, "buffer_ticks": 2500, "min_free_mb": 0.25,
+                   "reserve_mb": 0.25}
+
+
+@pytest.fixture
+def tiny_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 4 MB tmpfs, unmounted afterwards (root only)."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], check=True)
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], check=False)

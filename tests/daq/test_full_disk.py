@@ -8,35 +8,17 @@ Needs root (mount); skipped elsewhere."""
 
 from __future__ import annotations
 
-import os
-import subprocess
 import time
-from collections.abc import Iterator
 from pathlib import Path
-
-import pytest
 
 from microvib.proto import messages as m
 from microvib.proto import runfile as reader
 from microvib.proto.codec import Codec
+from tests.conftest import SMALL_RECORDING
 from tests.daq.fakes import make_service
 from tests.daq.test_service_inproc import feed, volts_for
 
 B = 250
-SMALL = {"chunk_ticks": 500, "buffer_ticks": 2500, "min_free_mb": 0.25, "reserve_mb": 0.25}
-
-
-@pytest.fixture
-def tiny_disk(tmp_path: Path) -> Iterator[Path]:
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], check=True)
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 def _events(link) -> list[m.Event]:
@@ -62,7 +44,7 @@ def _run(svc, link, uid: str, k0: int, n_blocks: int, now: float) -> float:
 
 
 def test_a_full_disk_stops_the_recording_cleanly_and_the_next_run_records(tiny_disk: Path):
-    svc, link = make_service(tiny_disk, recording=SMALL)
+    svc, link = make_service(tiny_disk, recording=SMALL_RECORDING)
     now = _run(svc, link, "fills-the-disk", 0, 400, time.monotonic())  # 100 000 ticks
     failed = [e for e in _events(link) if e.kind == "recording_failed"]
     assert len(failed) == 1 and failed[0].message == "recording failed: no space left"
@@ -88,7 +70,7 @@ def test_a_full_disk_stops_the_recording_cleanly_and_the_next_run_records(tiny_d
 
 def test_a_write_that_fails_anyway_stops_at_the_first_error(tiny_disk: Path, monkeypatch):
     # Another process fills the disk behind the checks' back: HDF5's write fails (ENOSPC).
-    svc, link = make_service(tiny_disk, recording=SMALL)
+    svc, link = make_service(tiny_disk, recording=SMALL_RECORDING)
     monkeypatch.setattr(type(svc.recording), "space_short", lambda self, extra=0: "")
     _run(svc, link, "fails", 0, 400, time.monotonic())
     failed = [e for e in _events(link) if e.kind == "recording_failed"]

@@ -8,38 +8,21 @@ flush, and the next run on a freed disk records normally."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from microvib.proto import messages as m
 from microvib.proto import runfile as reader
-from tests.conftest import wait_for
+from tests.conftest import SMALL_RECORDING, wait_for
 from tests.reliability.kit import command, jog, lab_options, running_lab
 
 pytestmark = pytest.mark.integration
-SMALL = {"chunk_ticks": 500, "buffer_ticks": 2500, "min_free_mb": 0.25, "reserve_mb": 0.25}
-
-
-@pytest.fixture
-def tiny_disk(tmp_path: Path) -> Iterator[Path]:
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    mnt = tmp_path / "disk"
-    mnt.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], check=True)
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
 def test_a_full_disk_stops_the_run_and_the_daq_lives_on(tmp_path: Path, tiny_disk: Path):
     opts = lab_options(tmp_path, "full", block_ticks=250,
-                       env={"MICROVIB_DAQ_RECORDING": json.dumps(SMALL)})
+                       env={"MICROVIB_DAQ_RECORDING": json.dumps(SMALL_RECORDING)})
     opts.recordings_dir = str(tiny_disk)
     with running_lab(opts) as (lab, obs):
         obs.wait_op()
