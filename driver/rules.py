@@ -190,6 +190,8 @@ class Watchdog:
 
 def limit(force_n: np.ndarray, peak_n: float) -> tuple[np.ndarray, int]:
     """(commands clamped to +/- peak_n with non-finite ones as 0 N, the legs mask of both)."""
+    if np.abs(force_n).max() <= peak_n:  # the usual block (NaN compares False): one pass
+        return force_n.copy(), 0
     bad = ~np.isfinite(force_n) | (np.abs(np.nan_to_num(force_n)) > peak_n)
     mask = int(np.bitwise_or.reduce(bad.any(0) << np.arange(6)))
     return np.clip(np.nan_to_num(force_n, nan=0.0, posinf=0.0, neginf=0.0), -peak_n, peak_n), mask

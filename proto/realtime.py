@@ -10,8 +10,10 @@ normal scheduling.
 
 Nothing may spin unboundedly under SCHED_FIFO: RT throttling (sched_rt_runtime_us)
 stalls such a task for 50 ms each second. The controller's realtime clock sleeps until
-shortly before each deadline and spins only the last SPIN_MARGIN; the plant and the DAQ
-wait on their transport.
+shortly before each deadline and spins only the last margin (DeadlineSleeper: the margin
+follows the measured sleep overshoot, 200 us with the kernel's default slack, tens of us
+with a 1 ns slack under SCHED_FIFO, so the spin does not eat a fifth of a core); the plant
+and the DAQ wait on their transport.
 
 Applied only to realtime runs: in fast pacing the block processes run flat out by
 design, and at FIFO priority they would starve everything else on the host.
@@ -184,6 +186,39 @@ P99_READY_US = 100.0
 LATE_FRACTION_READY = 0.01
 
 
+class DeadlineSleeper:
+    """Sleep, then spin, to absolute deadlines (perf_counter s). `time.sleep` wakes late by
+    its overshoot (here 45-50 us median, p99 140-155 us even under SCHED_FIFO with 1 ns
+    timer slack: a VM's wake-up latency): the sleep ends `margin_s` before the deadline
+    and the rest is spun. The margin follows the overshoot measured on every sleep, as a
+    retransmission timer follows round trips: mean + 3 mean deviations + 10 us (averaged
+    over ~64 sleeps), within [min_margin_s, max_margin_s]. A fixed 200 us margin spun
+    150 us of every 1 ms block (a seventh of a core, with the GIL held); a wake-up later
+    than the margin only makes that block late by the difference."""
+
+    def __init__(self, min_margin_s: float = 20e-6, max_margin_s: float = 200e-6) -> None:
+        self.min_margin_s, self.max_margin_s = min_margin_s, max_margin_s
+        self.margin_s = max_margin_s  # until overshoots have been measured
+        self._mean_s = max_margin_s / 2
+        self._dev_s = max_margin_s / 4
+
+    def until(self, deadline_s: float) -> float:
+        """Return at or after deadline_s (the wake time, perf_counter s)."""
+        now = time.perf_counter()
+        if deadline_s - now > self.margin_s:
+            target = deadline_s - self.margin_s
+            time.sleep(target - now)
+            now = time.perf_counter()
+            over = now - target
+            self._dev_s += (abs(over - self._mean_s) - self._dev_s) / 64
+            self._mean_s += (over - self._mean_s) / 64
+            self.margin_s = min(self.max_margin_s, max(
+                self.min_margin_s, self._mean_s + 3 * self._dev_s + 10e-6))
+        while now < deadline_s:
+            now = time.perf_counter()
+        return now
+
+
 def _read(path: str) -> str:
     try:
         return Path(path).read_text().strip()
@@ -206,15 +241,11 @@ def probe(seconds: float, fifo_priority: int | None) -> dict[str, float]:
                 result["error"] = why
                 return
         set_timer_slack(1)
+        sleeper = DeadlineSleeper(max_margin_s=SPIN_S)
         t0 = time.perf_counter() + PERIOD_S
         for i in range(n):
             deadline = t0 + i * PERIOD_S
-            remaining = deadline - time.perf_counter()
-            if remaining > SPIN_S:
-                time.sleep(remaining - SPIN_S)
-            now = time.perf_counter()
-            while now < deadline:
-                now = time.perf_counter()
+            now = sleeper.until(deadline)
             late[i] = (now - deadline) * 1e6
             end = now + WORK_S
             while time.perf_counter() < end:

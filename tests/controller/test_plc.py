@@ -195,3 +195,30 @@ def test_events_with_numpy_values_encode() -> None:
     (ev,) = plc.take_outbox()
     assert ev.data == {"settle_s": 2.5, "n": 3} and type(ev.data["n"]) is int
     assert encode(ev)
+
+
+def test_io_goes_op_only_on_fresh_feedback():
+    """Feedback that is valid but a backlog behind the task (a DAQ that came up after the
+    task started) does not bring the I/O to OP: a motion started on it would trip the
+    watchdog at the first hiccup. OP comes once the feedback is within a quarter of the
+    watchdog (125 ticks at 100 ms), and the watchdog itself still allows 500."""
+    b = 5
+    plc = Plc(PlcSettings(credit_window_blocks=4), b)
+    plc.configure(plant_info())
+    out = np.zeros((b, 6))
+    k = 0
+    for _ in range(60):  # the task runs 300 ticks ahead of any feedback
+        plc.drive(k, out)
+        k += b
+    assert plc.io.value == "SAFEOP"
+    fb = 0
+    while k - (fb + b) > 125:  # the backlog comes in, one old block per new one
+        plc.feedback(fb, np.zeros((b, 6)), True)
+        fb += b
+        assert plc.io.value == "SAFEOP", f"OP on feedback {k - fb} ticks old"
+        plc.feedback(fb, np.zeros((b, 6)), True)
+        fb += b
+        plc.drive(k, out)
+        k += b
+    plc.feedback(fb, np.zeros((b, 6)), True)
+    assert plc.io.value == "OP" and k - (fb + b) <= 125

@@ -7,6 +7,7 @@ import pytest
 
 from microvib.controller.shell import pacing
 from microvib.controller.shell.pacing import RealtimeClock, TaskStats
+from microvib.proto import realtime
 
 
 class FakeTime:
@@ -27,6 +28,7 @@ class FakeTime:
 def clock(monkeypatch: pytest.MonkeyPatch) -> tuple[FakeTime, RealtimeClock, TaskStats]:
     fake = FakeTime()
     monkeypatch.setattr(pacing, "time", fake)
+    monkeypatch.setattr(realtime, "time", fake)  # the deadline sleeper's clock
     stats = TaskStats(window=64)
     return fake, RealtimeClock(1e-3, stats, slip_s=0.02), stats
 
@@ -62,3 +64,33 @@ def test_a_long_stall_moves_the_deadlines_on_instead_of_a_burst(clock) -> None:
     assert nxt - released == pytest.approx(1e-3, abs=1e-6)  # one period later, no burst
     info = stats.info()
     assert info.slip_count == 1 and info.slipped_ms == pytest.approx(49.1, abs=0.5)
+
+
+class OvershootTime(FakeTime):
+    """A sleep that wakes `overshoot_s` late, as time.sleep does on a real host."""
+
+    def __init__(self, overshoot_s: float) -> None:
+        super().__init__()
+        self.overshoot_s = overshoot_s
+
+    def sleep(self, s: float) -> None:
+        self.now += s + self.overshoot_s
+
+
+@pytest.mark.parametrize(("overshoot_us", "margin_us", "late_us"),
+                         [(40.0, 50.0, 0.0), (5.0, 20.0, 0.0), (300.0, 200.0, 100.0)])
+def test_the_spin_margin_follows_the_sleep_overshoot(monkeypatch: pytest.MonkeyPatch,
+                                                     overshoot_us: float, margin_us: float,
+                                                     late_us: float) -> None:
+    fake = OvershootTime(overshoot_us * 1e-6)
+    monkeypatch.setattr(realtime, "time", fake)
+    sleeper = realtime.DeadlineSleeper(min_margin_s=20e-6, max_margin_s=200e-6)
+    assert sleeper.margin_s == pytest.approx(200e-6)  # before anything was measured
+    for n in range(1, 1000):
+        deadline = 100.0 + n * 1e-3
+        woke = sleeper.until(deadline)
+        assert woke >= deadline
+    # a constant overshoot: the margin settles on it (+10 us), within its bounds; an
+    # overshoot beyond the largest margin makes the wake-up late by the difference
+    assert sleeper.margin_s * 1e6 == pytest.approx(margin_us, abs=0.5)
+    assert (woke - deadline) * 1e6 == pytest.approx(late_us, abs=0.5)

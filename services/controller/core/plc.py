@@ -242,13 +242,25 @@ class Plc(CommandsMixin):
         if self.pending is not None and self.engine.idle(self.k_next):
             self._finish_run(self.k_next)
 
+    def _watchdog_ticks(self) -> int:
+        # watchdog_s, or the credit window when that is longer (fast pacing with large
+        # blocks, where W blocks are in flight by design): the sum of the two let a
+        # realtime run (W * B = 4 ms) go 104 ms without feedback.
+        return max(self.settings.credit_window_blocks * self.block_ticks,
+                   round(self.settings.watchdog_s * self.fs))
+
     def _feedback_stale(self, k0: int) -> bool:
-        # No feedback for watchdog_s, or for the credit window when that is longer (fast
-        # pacing with large blocks, where W blocks are in flight by design): the sum of the
-        # two let a realtime run (W * B = 4 ms) go 104 ms without feedback.
-        allow = max(self.settings.credit_window_blocks * self.block_ticks,
-                    round(self.settings.watchdog_s * self.fs))
-        return k0 - (self.fb_end if self.fb_end is not None else k0) >= allow
+        return k0 - (self.fb_end if self.fb_end is not None else k0) >= self._watchdog_ticks()
+
+    def _feedback_fresh(self) -> bool:
+        """The latest feedback is recent enough to go OP on: within a quarter of the
+        watchdog (or the credit window). A realtime chain that is still working off a
+        backlog (a DAQ that came up after the task started: its early blocks arrive 100 ms
+        late) must not be declared OP, or the motion it lets start trips the watchdog at
+        the first hiccup; fast pacing is always within its credit window."""
+        fresh = max(self.settings.credit_window_blocks * self.block_ticks,
+                    self._watchdog_ticks() // 4)
+        return self.fb_end is not None and self.k_next - self.fb_end <= fresh
 
     def _watchdog(self, k0: int) -> None:
         if not self._feedback_stale(k0):
@@ -274,7 +286,8 @@ class Plc(CommandsMixin):
                 self._io_to(Io.SAFEOP, k0, "measurement invalid")
             return
         self.fb_end = k0 + accel.shape[0]
-        if self.io == Io.SAFEOP and self.seq != Seq.FAULT and self.runtime == Runtime.RUN:
+        if self.io == Io.SAFEOP and self.seq != Seq.FAULT and self.runtime == Runtime.RUN \
+                and self._feedback_fresh():
             self._io_to(Io.OP, k0, "valid feedback")
         run = self.run
         if is_active(self.seq) and self.pending is None and run and k0 >= run.k_start:

@@ -23,21 +23,9 @@ from typing import Literal
 import numpy as np
 
 from microvib.proto import messages as m
+from microvib.proto import realtime as rt
 
 Pace = Literal["fast", "realtime", "step"]
-SPIN_MARGIN_S = 200e-6  # sleep until this long before a deadline, then spin
-
-
-def sleep_until(deadline_s: float) -> float:
-    """Sleep, then spin, until time.perf_counter() >= deadline_s; returns the wake time."""
-    remaining = deadline_s - time.perf_counter()
-    if remaining > SPIN_MARGIN_S:
-        time.sleep(remaining - SPIN_MARGIN_S)
-    now = time.perf_counter()
-    while now < deadline_s:
-        now = time.perf_counter()
-    return now
-
 
 class TaskStats:
     """Cycle count, last/max execution time, exceed counter and lateness percentiles.
@@ -100,6 +88,7 @@ class RealtimeClock:
         self.t0 = time.perf_counter()
         self.n0 = 0
         self._due = self.t0  # block n's deadline before any slip (for its lateness)
+        self._sleeper = rt.DeadlineSleeper()
 
     def restart(self, n: int) -> None:
         """Re-anchor the deadlines at block n (after a hold or a long stall)."""
@@ -119,7 +108,7 @@ class RealtimeClock:
             self.stats.slipped_s += late_s
             self.restart(n)
             return self.t0
-        return sleep_until(self._due)
+        return self._sleeper.until(self._due)
 
     def finished(self, n: int, released_s: float) -> None:
         now = time.perf_counter()

@@ -34,7 +34,12 @@ from microvib.proto.states import Presence
 from microvib.proto.transport import Link, fetch_plant_info_from
 
 log = logging.getLogger("microvib.controller")
-DEFAULT_BLOCK = {"fast": 250, "realtime": 5, "step": 250}
+# Realtime: a 2 ms task with 10-times oversampled I/O (as a TwinCAT task with oversampling
+# terminals). Measured on this 2-core host, an idle realtime lab costs 155-175 % of the
+# two cores at B = 5 (1000 blocks/s through four processes and the router: the cost is
+# per message, not per tick) and every paper-table5 run aborted on the feedback watchdog;
+# at B = 10 it costs about 108 % and the runs complete. B = 5 remains a setting.
+DEFAULT_BLOCK = {"fast": 250, "realtime": 10, "step": 250}
 # Fast pacing keeps at most this much emulated time in flight ahead of the feedback: the PLC
 # then always acts on feedback at most 100 ms old, and a lost plant or DAQ is noticed within
 # 100 ms emulated of its last block (as a 100 ms EtherCAT watchdog would). The pipeline is
