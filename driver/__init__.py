@@ -18,6 +18,7 @@ import threading
 from microvib.driver.core import PlantCore
 from microvib.driver.kit import Device, Driver, DriverConfig, Pacing, Step
 from microvib.driver.rules import EVENT_FIELDS
+from microvib.proto import realtime as rt
 from microvib.proto.settings import Frozen, LinkSettings, load_settings
 from microvib.proto.transport import Link
 
@@ -27,6 +28,9 @@ __all__ = ["EVENT_FIELDS", "Device", "Driver", "DriverConfig", "Pacing", "PlantC
 
 class _Settings(Frozen):
     link: LinkSettings = LinkSettings()
+    # SCHED_FIFO at the plant's priority, locked memory, 1 ns timer slack: for a driver
+    # that serves realtime pacing only, or when the lab asks (MICROVIB_REALTIME=1)
+    realtime: rt.RealtimeSettings = rt.RealtimeSettings()
 
 
 def serve(device: Device, cfg: DriverConfig | None = None, env_prefix: str = "MICROVIB_DRIVER_",
@@ -38,9 +42,15 @@ def serve(device: Device, cfg: DriverConfig | None = None, env_prefix: str = "MI
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
-    with Link(load_settings(_Settings, None, env_prefix).link, "plant", announce=False) as link:
+    settings = load_settings(_Settings, None, env_prefix)
+    pacing = (cfg or DriverConfig()).pacing
+    log = logging.getLogger("microvib.driver")
+    if rt.wanted(settings.realtime, realtime_run=pacing == "realtime"):
+        log.info("%s", rt.apply(settings.realtime, "plant").summary())  # before the
+        # session opens: its threads (the drive callbacks) inherit the scheduling
+    with Link(settings.link, "plant", announce=False) as link:
         driver = Driver(device, link, cfg)
-        logging.getLogger("microvib.driver").info(
+        log.info(
             "plant %s (%s) up on rig %s, pacing %s", driver.info.kind,
             type(device).__name__, link.settings.rig, driver.cfg.pacing)
         try:

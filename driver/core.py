@@ -92,6 +92,7 @@ class PlantCore:
         self.sat = self.endstop = 0
         self._tripped = False
         self._refused_epoch = -1
+        self.session = ""  # this plant's session id (the shell's zenoh zid), in every block
 
     # --- drive blocks --------------------------------------------------------------------
     def on_drive(self, block: m.DriveBlock) -> Served:
@@ -166,7 +167,7 @@ class PlantCore:
             saturated_legs=sat, endstop_legs=res.endstop_legs,
             watchdog_tripped=self.watchdog.tripped or self.latch.latched,
             free_running=not fresh, drive_epoch=self.keeper.epoch or 0,
-            drive_session=self.keeper.session or 0)
+            drive_session=self.keeper.session or 0, plant_session=self.session)
         self.seq += 1
         return [block, *self._flag_events(sat, res.endstop_legs, k0)]
 

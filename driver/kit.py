@@ -80,6 +80,7 @@ class Driver:
         self._codec, self._out = Codec(m.DriveBlock), Codec(object)
         self._info_bytes = Codec(m.PlantInfo).encode(info)
         self._session = str(link.session.zid())
+        self.core.session = self._session
         keys, s = link.keys, link.session
         self._pub = link.publisher(keys.sensors)
         self._pub_status = link.publisher(keys.plant_status)

@@ -41,6 +41,8 @@ MAX_TICK = 2**62
 Tick = Annotated[int, Meta(ge=0, le=MAX_TICK)]
 # A controller session: a random 63-bit id drawn at process start (never 0; 0 = unknown).
 SessionId = Annotated[int, Meta(ge=0, le=2**63 - 1)]
+# A plant session: the plant process's zenoh zid in hex ("" = unknown).
+PlantSession = Annotated[str, Meta(max_length=64, pattern=r"^[0-9a-f]*$")]
 BlockTicks = Annotated[int, Meta(ge=1, le=50_000)]
 Vec3 = Annotated[list[float], Meta(min_length=3, max_length=3)]
 
@@ -108,6 +110,10 @@ class SensorBlock(_Msg, frozen=True, tag="sensors"):
     simulated plant, empty bytes from one that does not know it (hardware).
     watchdog_tripped is also set while the plant holds its safe state after a trip (rule 4).
     drive_session: the `session` of the drive blocks the plant follows (0 before any).
+    plant_session: the session id of the plant process that made the block (its zenoh
+    zid, as in its PlantStatus; "" unknown): a DAQ reduces only the blocks of the plant
+    session whose description it holds, so a swapped plant's channels are never read
+    through its predecessor's table ("Plant identity" in proto/README.md).
     """
 
     seq: NonNegInt
@@ -123,13 +129,14 @@ class SensorBlock(_Msg, frozen=True, tag="sensors"):
     drive_epoch: NonNegInt = 0
     accel6_true: bytes = b""
     drive_session: SessionId = 0
+    plant_session: PlantSession = ""
 
     @classmethod
     def of(cls, *, seq: int, k0: int, volts: np.ndarray,
            force_applied_n: np.ndarray | None = None, accel6_true: np.ndarray | None = None,
            saturated_legs: int = 0, endstop_legs: int = 0, watchdog_tripped: bool = False,
            free_running: bool = False, drive_epoch: int = 0,
-           drive_session: int = 0) -> SensorBlock:
+           drive_session: int = 0, plant_session: str = "") -> SensorBlock:
         """A block from its channels, (n_ticks, n_channels) V, and the optional arrays."""
         n, c = np.shape(volts)
         return cls(seq=seq, k0=k0, n_ticks=n, n_channels=c, volts=pack(volts, (n, c), "volts"),
@@ -139,7 +146,8 @@ class SensorBlock(_Msg, frozen=True, tag="sensors"):
                    else pack(accel6_true, (n, N_DOF), "accel6_true"),
                    saturated_legs=saturated_legs, endstop_legs=endstop_legs,
                    watchdog_tripped=watchdog_tripped, free_running=free_running,
-                   drive_epoch=drive_epoch, drive_session=drive_session)
+                   drive_epoch=drive_epoch, drive_session=drive_session,
+                   plant_session=plant_session)
 
     def volts_array(self) -> np.ndarray:
         """(n_ticks, n_channels) channel voltages, V (read-only)."""
@@ -165,6 +173,9 @@ class Accel6Block(_Msg, frozen=True, tag="accel6"):
     valid is False when the healthy channels no longer span six DOF: the controller aborts.
     session: the sensor block's drive_session (a controller ignores another session's);
     plant_tripped: the sensor block's watchdog_tripped (the plant holds zero force).
+    plant_session: the sensor block's plant_session. A block of a plant session other than
+    the one the DAQ's table describes is not reduced: zeros, valid False, stamped with that
+    session, so that the controller learns of a swapped plant from its first block.
     """
 
     seq: NonNegInt
@@ -177,17 +188,19 @@ class Accel6Block(_Msg, frozen=True, tag="accel6"):
     source_seq: NonNegInt = 0
     session: SessionId = 0
     plant_tripped: bool = False
+    plant_session: PlantSession = ""
 
     @classmethod
     def of(cls, *, seq: int, k0: int, accel: np.ndarray, valid: bool = True,
            excluded_channels: list[int] | None = None, cond: float = 0.0,
-           source_seq: int = 0, session: int = 0, plant_tripped: bool = False
-           ) -> Accel6Block:
+           source_seq: int = 0, session: int = 0, plant_tripped: bool = False,
+           plant_session: str = "") -> Accel6Block:
         """A block from its 6-DOF acceleration, (n_ticks, 6) SI."""
         return cls(seq=seq, k0=k0, n_ticks=len(accel),
                    accel=pack(accel, (len(accel), N_DOF), "accel"), valid=valid,
                    excluded_channels=list(excluded_channels or []), cond=cond,
-                   source_seq=source_seq, session=session, plant_tripped=plant_tripped)
+                   source_seq=source_seq, session=session, plant_tripped=plant_tripped,
+                   plant_session=plant_session)
 
     def accel_array(self) -> np.ndarray:
         """(n_ticks, 6) acceleration at O, SI (read-only)."""

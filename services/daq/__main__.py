@@ -55,7 +55,7 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
     from microvib.daq.core.reduction import SpanError
     from microvib.daq.shell.service import DaqService, SensorHandoff
     from microvib.proto import realtime as rt
-    from microvib.proto.transport import Link, fetch_plant_info
+    from microvib.proto.transport import Link, fetch_plant_info_from
 
     realtime = rt.wanted(settings.realtime, realtime_run=False)
     if realtime:  # before the session's threads
@@ -73,12 +73,13 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
         handoff = SensorHandoff(link)
         link.announce()
         try:
-            info = fetch_plant_info(link, settings.plant_info_timeout_s, stop)
+            info, plant_session = fetch_plant_info_from(link, settings.plant_info_timeout_s,
+                                                        stop)
         except TimeoutError as exc:
             log.error("%s", exc)
             return 0 if stop.is_set() else 3
         try:
-            service = DaqService(link, settings, info)
+            service = DaqService(link, settings, info, plant_session)
         except (SpanError, ChannelTableError) as exc:
             log.error("plant %s refused: %s", info.rig, exc)
             return 4

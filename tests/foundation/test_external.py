@@ -109,14 +109,12 @@ def test_start_refuses_after_a_plant_swap(procs: Processes, tmp_path: Path) -> N
         procs.start(DRIVER, "driver2", env=driver_env(opts))
         doc = runner._wait_end(uid, mark, "the run")
         procs.stop(old)
-        # The run ends safely either way, but which cause comes first is a race (open in
-        # issue 15): the controller knows the new plant by its plant/status (5 Hz wall),
-        # while the DAQ already reduces the new plant's channels with the old one's table,
-        # which can make the measurement invalid first (seen once in CI after issue 14's
-        # merge). The FRF is invalidated and a Start refused in both cases.
-        assert (doc.exit_status, doc.reason.split(":")[0]) in (
-            ("fault", "plant changed since identification"),
-            ("abort", "measurement invalid")), doc
+        # The DAQ stamps accel6 with the plant session of its sensor block and does not
+        # reduce a session it has no description of: the first block of the new plant
+        # faults the run with the cause (it once ended "measurement invalid" first, when the
+        # DAQ read the new plant's channels through the old table).
+        assert (doc.exit_status, doc.reason.split(":")[0]) == \
+            ("fault", "plant changed since identification"), doc
         follower.wait_for(lambda: [e for e in follower.events_after(mark)
                                    if e.kind == "frf_invalidated"], 30.0, "frf_invalidated")
         st = follower.wait_status({Seq.FAULT, Seq.ABORTED, Seq.IDLE}, mark, 30.0)

@@ -99,7 +99,7 @@ def _run(pace: str, commands: list[Any], drop: frozenset[int] = frozenset(),
     task = Task(TaskConfig(pace=pace, block_ticks=50, window_blocks=window, epoch=7,
                            feedback_timeout_s=timeout_s, status_period_s=0.01),
                 plc, inbox, out)
-    inbox.put(inbox.plant_info, object())
+    inbox.put(inbox.plant_info, (object(), ""))
     replies: list[m.CmdReply] = []
     done = threading.Event()
 
@@ -170,7 +170,7 @@ def test_credit_window_bounds_blocks_in_flight(pace: str) -> None:
     task = Task(TaskConfig(pace=pace, block_ticks=50, window_blocks=3, epoch=1,
                            feedback_timeout_s=5.0, status_period_s=0.01),
                 plc, inbox, Holding(inbox))
-    inbox.put(inbox.plant_info, object())
+    inbox.put(inbox.plant_info, (object(), ""))
     inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=1, amplitude_n=1,
                                      duration_s=1.0), lambda r: None))
     thread = threading.Thread(target=task.run, daemon=True)
@@ -209,7 +209,7 @@ def test_a_fault_found_while_idle_is_published_without_another_block() -> None:
     out = EchoPlant(inbox, drop_k0=frozenset({150}))
     task = Task(TaskConfig(pace="fast", block_ticks=50, window_blocks=2, epoch=7,
                            feedback_timeout_s=30.0, status_period_s=0.01), plc, inbox, out)
-    inbox.put(inbox.plant_info, object())
+    inbox.put(inbox.plant_info, (object(), ""))
     inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=10, amplitude_n=1,
                                      duration_s=200 / m.TICK_RATE_HZ), lambda r: None))
     thread = threading.Thread(target=task.run, daemon=True)
@@ -232,3 +232,42 @@ def test_a_fault_found_while_idle_is_published_without_another_block() -> None:
         task.stop()
         thread.join(5)
     assert not thread.is_alive()
+
+
+def test_feedback_of_another_plant_session_faults_the_motion_and_asks_for_it() -> None:
+    """A swapped plant: from tick 150 on the DAQ stamps the feedback with a plant session
+    the task was not described by. That feedback never reaches the PLC; the running motion
+    faults with "plant changed since identification" at once, and the shell is asked once
+    for the new session's description."""
+    inbox, plc = Inbox(), CountingPlc()
+    asked: list[str] = []
+
+    class SwappedAt150(EchoPlant):
+        def drive(self, block: m.DriveBlock) -> None:
+            self.drives.append(block)
+            accel = m.Accel6Block(seq=block.seq, k0=block.k0, n_ticks=block.n_ticks,
+                                  accel=pack(np.zeros((block.n_ticks, 6))),
+                                  plant_session="bb" if block.k0 >= 150 else "aa")
+            self.inbox.put(self.inbox.feedback, accel)
+
+    task = Task(TaskConfig(pace="fast", block_ticks=50, window_blocks=2, epoch=7,
+                           feedback_timeout_s=0.05, status_period_s=0.01),
+                plc, inbox, SwappedAt150(inbox), on_new_plant=asked.append)
+    inbox.put(inbox.plant_info, (object(), "aa"))
+    inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=10, amplitude_n=1,
+                                     duration_s=0.1), lambda r: None))
+    thread = threading.Thread(target=task.run, daemon=True)
+    thread.start()
+    try:
+        for _ in range(500):
+            if task.k >= 500 and not task._busy():
+                break
+            threading.Event().wait(0.01)
+    finally:
+        task.stop()
+        thread.join(5)
+    assert not thread.is_alive()
+    assert plc.feedback_k == [0, 50, 100], "no feedback of the other plant reaches the PLC"
+    assert plc.faults and all(f.startswith("plant changed since identification: feedback "
+                                           "of plant session bb") for f in plc.faults)
+    assert asked == ["bb"] and task.other_plant >= 1

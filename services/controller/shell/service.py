@@ -157,7 +157,8 @@ class ControllerService:
                   uid_source=_new_uid)
         self.task = Task(cfg, plc, self.inbox, ZenohOutput(self.link),
                          TaskStats(window=settings.stats_window_blocks),
-                         extra_counters=self._decode_counters)
+                         extra_counters=self._decode_counters,
+                         on_new_plant=self._on_plant_session)
         self._cmd_codec: Codec[Any] = Codec(m.Command)
         self._plant_lost = False
         # A swapped plant's successor holds the same token key: the router reports no new
@@ -211,14 +212,19 @@ class ControllerService:
             threading.Thread(target=self._refetch_plant_info, daemon=True).start()
 
     def _on_plant_status(self, st: m.PlantStatus) -> None:
-        """A plant session never seen while another one is described: a new plant came
-        (its token is the old one's key): ask it for its description (off zenoh's thread)."""
+        self._on_plant_session(st.session)
+
+    def _on_plant_session(self, plant_session: str) -> None:
+        """A plant session never seen while another one is described, from its status or
+        from feedback the DAQ stamped with it: a new plant came (its token is the old one's
+        key): ask it for its description (off zenoh's and the task's thread)."""
         with self._plant_lock:
-            if not self._sessions.on_status(st.session):
+            if not self._sessions.on_status(plant_session):
                 return
         log.warning("a new plant session %s beside %s: reading its description",
-                    st.session, self._sessions.current)
-        threading.Thread(target=self._reread_plant, args=(st.session,), daemon=True).start()
+                    plant_session, self._sessions.current)
+        threading.Thread(target=self._reread_plant, args=(plant_session,),
+                         daemon=True).start()
 
     def _reread_plant(self, plant_session: str) -> None:
         ok = False
@@ -287,7 +293,7 @@ class ControllerService:
                                               plant_session=plant_session)
         with self._plant_lock:
             self._sessions.described(session)
-        self.inbox.put(self.inbox.plant_info, info)
+        self.inbox.put(self.inbox.plant_info, (info, session))
 
     def run(self) -> None:
         info_thread = threading.Thread(target=self._fetch_guarded, daemon=True)

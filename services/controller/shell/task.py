@@ -32,6 +32,8 @@ from microvib.proto.states import ACTIVE, Io, Presence, Seq
 
 log = logging.getLogger("microvib.controller")
 MOTIONS = (m.Start, m.Identify, m.Jog)  # commands that begin a motion (DriveBlock.motion)
+PLANT_SWAPPED = "plant changed since identification: feedback of plant session {new} " \
+    "(the I/O was described by {old}) during a run"
 PLANT_TRIPPED = ("plant watchdog tripped: legs held at zero force until Reset and a new "
                  "start")
 
@@ -86,7 +88,8 @@ class Inbox:
     alerts: deque[Alert] = field(default_factory=deque)
     # why the running motion must stop (the DAQ's "recording failed: <cause>")
     aborts: deque[str] = field(default_factory=deque)
-    plant_info: deque[m.PlantInfo] = field(default_factory=deque)
+    # a plant's description and the session id of the plant that gave it ("" unknown)
+    plant_info: deque[tuple[m.PlantInfo, str]] = field(default_factory=deque)
     wake: threading.Condition = field(default_factory=threading.Condition)
 
     def put(self, queue: deque[Any], item: Any) -> None:
@@ -121,8 +124,13 @@ class Task:
 
     def __init__(self, cfg: TaskConfig, plc: PlcCore, inbox: Inbox, out: TaskOutput,
                  stats: TaskStats | None = None,
-                 extra_counters: Callable[[], Mapping[str, int]] | None = None) -> None:
+                 extra_counters: Callable[[], Mapping[str, int]] | None = None,
+                 on_new_plant: Callable[[str], None] | None = None) -> None:
         self.cfg = cfg
+        # Called (task thread) with a plant session whose feedback came but whose
+        # description the task does not have: the shell reads it.
+        self.on_new_plant = on_new_plant or (lambda _session: None)
+        self.plant_session = ""         # the plant session the PLC is configured from
         self.extra_counters = extra_counters or dict
         self.plc = plc
         self.inbox = inbox
@@ -131,6 +139,8 @@ class Task:
         self.n = 0                      # next block to produce
         self.ledger = FeedbackLedger(cfg.block_ticks)
         self.other_session = 0          # feedback blocks of another controller session
+        self.other_plant = 0            # feedback blocks of another plant session
+        self._plants_flagged: set[str] = set()
         # Session identity (proto/README.md): ticks are this session's; `motion` counts the
         # motions begun, from tick `motion_k` on (a tripped plant waits for a newer one).
         self.session = cfg.session or new_session_id()
@@ -283,6 +293,11 @@ class Task:
                 fb.popleft()
                 self.other_session += 1
                 continue
+            if block.plant_session and self.plant_session \
+                    and block.plant_session != self.plant_session:
+                fb.popleft()  # a swapped plant's (the DAQ did not reduce it)
+                self._other_plant(block.plant_session)
+                continue
             take = self.ledger.sort(block.k0, block.n_ticks, self.k, limit_k)
             if take is Take.LATER:
                 break
@@ -295,6 +310,19 @@ class Task:
                 self._plant_tripped(block.k0)
             self.ledger.used(block.k0, block.n_ticks, block.valid)
             self.plc.feedback(block.k0, block.accel_array(), block.valid)
+
+    def _other_plant(self, plant_session: str) -> None:
+        """Feedback from a plant session the PLC is not configured from: the plant was
+        swapped (its successor may run beside it for a while). A motion on it cannot go on:
+        FAULT with the cause at once (the DAQ stamps the first such block, before any
+        status of the new plant could tell); its description is asked for once."""
+        self.other_plant += 1
+        if self.plc.seq in ACTIVE:
+            self.plc.fault(PLANT_SWAPPED.format(new=plant_session, old=self.plant_session),
+                           self.k)
+        if plant_session not in self._plants_flagged:
+            self._plants_flagged.add(plant_session)
+            self.on_new_plant(plant_session)
 
     def _plant_tripped(self, k0: int) -> None:
         """Feedback of the current motion says the plant's watchdog tripped: its legs are
@@ -312,7 +340,10 @@ class Task:
                 # A plant that came back: a new session of the I/O. Blocks of the old one
                 # still on their way are stale to a plant whose watchdog tripped.
                 self.epoch += 1
-            self.plc.configure(self.inbox.plant_info.popleft())
+            info, plant_session = self.inbox.plant_info.popleft()
+            self.plc.configure(info)
+            self.plant_session = plant_session
+            self._plants_flagged.discard(plant_session)
             self._configured = True
         self._handle_alerts()
         while self.inbox.commands:
@@ -384,7 +415,8 @@ class Task:
     def status(self) -> m.ControllerStatus:
         snap = self.plc.snapshot()
         counters = {**snap.counters, **self.ledger.counters, **self.extra_counters(),
-                    "feedback_other_session": self.other_session}
+                    "feedback_other_session": self.other_session,
+                    "feedback_other_plant": self.other_plant}
         return m.ControllerStatus(
             k=self.k, pace=self.cfg.pace, block_ticks=self.cfg.block_ticks,
             runtime_state=snap.runtime_state, io_state=snap.io_state,

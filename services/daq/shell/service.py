@@ -33,7 +33,7 @@ from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.estimation import CalibrationBudget
-from microvib.proto.transport import Link, fetch_plant_info
+from microvib.proto.transport import Link, fetch_plant_info_from
 
 log = logging.getLogger("microvib.daq")
 HISTORY = 64  # blocks kept for a late start document
@@ -81,10 +81,16 @@ class SensorHandoff:
 class DaqService:
     """Built from an open Link and the plant's description; `start()` subscribes."""
 
-    def __init__(self, link: Link, settings: DaqSettings, info: m.PlantInfo) -> None:
+    def __init__(self, link: Link, settings: DaqSettings, info: m.PlantInfo,
+                 plant_session: str = "") -> None:
         self.link = link
         self.settings = settings
         self.info = info
+        # The plant session the table describes ("" unknown: every block is reduced), and
+        # every session seen: another one's blocks are not reduced (proto: SensorBlock).
+        self.plant_session = plant_session
+        self._plant_sessions = {plant_session} if plant_session else set()
+        self.other_plant_blocks = 0
         self.table = ChannelTable.from_channels(info.channels)
         self.pipe = Accel6Pipeline(self.table, settings.health, settings.cond_max)
         self._budget_of: object = None
@@ -195,6 +201,9 @@ class DaqService:
             self.link.count_error(key, ProtoError(
                 f"n_channels {blk.n_channels}, the channel table has {self.table.n_channels}"))
             return
+        if blk.plant_session and self.plant_session and blk.plant_session != self.plant_session:
+            self._other_plant(blk)
+            return
         volts = blk.volts_array()
         with self.lock:
             if self._refused is not None:
@@ -208,20 +217,40 @@ class DaqService:
             out = m.Accel6Block.of(seq=self.accel_seq, k0=blk.k0, accel=accel, valid=rep.valid,
                                    excluded_channels=self._excluded_list, cond=rep.cond,
                                    source_seq=blk.seq, session=blk.drive_session,
-                                   plant_tripped=blk.watchdog_tripped)
+                                   plant_tripped=blk.watchdog_tripped,
+                                   plant_session=blk.plant_session)
             self._pub_accel.put(self._codec.encode(out))
             self.accel_seq += 1
             self._after_block(blk, volts, accel, out, rep)
 
-    def _publish_invalid(self, blk: m.SensorBlock) -> None:
-        """accel6 for a plant whose channels the DAQ refused: zeros, valid = False."""
+    def _publish_invalid(self, blk: m.SensorBlock, clock: bool = True) -> None:
+        """accel6 for a plant whose channels the DAQ refused, or of a plant session it
+        has no description of: zeros, valid = False."""
         out = m.Accel6Block.of(seq=self.accel_seq, k0=blk.k0,
                                accel=np.zeros((blk.n_ticks, m.N_DOF)), valid=False,
                                source_seq=blk.seq, session=blk.drive_session,
-                               plant_tripped=blk.watchdog_tripped)
+                               plant_tripped=blk.watchdog_tripped,
+                               plant_session=blk.plant_session)
         self._pub_accel.put(self._codec.encode(out))
         self.accel_seq += 1
-        self._clock(blk)
+        if clock:
+            self._clock(blk)
+
+    def _other_plant(self, blk: m.SensorBlock) -> None:
+        """A block of another plant session than the described one (a swapped plant,
+        maybe beside its predecessor): not reduced, not recorded, published invalid with its
+        session (the controller learns of the swap from it); a session not seen before is
+        asked for its description."""
+        with self.lock:
+            self.other_plant_blocks += 1
+            self._publish_invalid(blk, clock=False)
+            new = blk.plant_session not in self._plant_sessions
+            self._plant_sessions.add(blk.plant_session)
+        if new:
+            log.warning("sensor blocks of plant session %s, the table describes %s: reading "
+                        "its description", blk.plant_session, self.plant_session)
+            threading.Thread(target=self._refetch_plant_info, args=(blk.plant_session,),
+                             daemon=True, name="plant-info").start()
 
     def _clock(self, blk: m.SensorBlock) -> None:
         """The DAQ's tick: the latest block's end, within one controller session. Another
@@ -357,19 +386,27 @@ class DaqService:
             threading.Thread(target=self._refetch_plant_info, daemon=True,
                              name="plant-info").start()
 
-    def _refetch_plant_info(self) -> None:
+    def _refetch_plant_info(self, plant_session: str = "") -> None:
         try:
-            info = fetch_plant_info(self.link, self.settings.plant_info_timeout_s, self._stop)
+            info, session = fetch_plant_info_from(self.link, self.settings.plant_info_timeout_s,
+                                                  self._stop, plant_session=plant_session)
         except TimeoutError as exc:
+            with self.lock:  # gone again: a later block of it asks once more
+                self._plant_sessions.discard(plant_session)
             self._emit("plant_info", f"the plant came back but did not describe itself: {exc}",
                        "error")
             return
-        self.reconfigure(info)
+        self.reconfigure(info, session)
 
-    def reconfigure(self, info: m.PlantInfo) -> None:
-        """The plant described itself again. Same channels: nothing changes. Other channels:
-        a new reduction (a run being recorded ends, its channels are gone). Channels that
-        cannot resolve six DOF: refused, and accel6 is invalid until a usable plant comes."""
+    def reconfigure(self, info: m.PlantInfo, plant_session: str = "") -> None:
+        """The plant described itself again (from plant_session). Same channels: the table
+        stays. Other channels: a new reduction (a run being recorded ends, its channels are
+        gone). Channels that cannot resolve six DOF: refused, and accel6 is invalid until a
+        usable plant comes. Either way, blocks of that session are reduced from now on."""
+        with self.lock:
+            if plant_session:
+                self.plant_session = plant_session
+                self._plant_sessions.add(plant_session)
         if info.channels == self.info.channels:
             with self.lock:
                 self.info = self.recording.info = info
