@@ -2,7 +2,7 @@
 
     python -m tests.reliability.chaos --injections 200 --seed 14 [--out report.json]
 
-One lab (fast pacing, B = 50, recordings on a 64 MB tmpfs when run as root) serves every
+One lab (fast pacing, B = 50, recordings on a 256 MB tmpfs when run as root) serves every
 injection. Each one: a long jog on a random leg, a random wait, then one fault drawn by the
 seeded generator:
 
@@ -12,7 +12,10 @@ seeded generator:
 - clock_behind  the controller is killed and restarted with its epoch 60 s behind;
 - disk_full  the recordings disk is filled behind the DAQ's back, freed after the check;
 - forged_k0  a drive block with k0 near 2^63 (raw), one 10^6 s ahead, a sensor block of
-  no session: published with the controller's and the plant's credentials.
+  no session: published with the controller's and the plant's credentials;
+- link_cut:<plant|daq|controller>  the process's TCP links to the router are reset, and
+  every reconnection with them, for 1-5 s (`ss -K`, the kernel's socket destroy): a cable
+  pulled and plugged in again; the process itself keeps running and must reconnect.
 
 After each: the safe state is reached (no motion running), the fault is reported (an abort
 or fault event, a plant watchdog trip, a failed recording, a counted decode error or a
@@ -59,7 +62,7 @@ from tests.reliability.kit import (
     running_lab,
 )
 
-KINDS = ("sigkill", "sigstop", "clock_behind", "disk_full", "forged_k0")
+KINDS = ("sigkill", "sigstop", "clock_behind", "disk_full", "forged_k0", "link_cut")
 RAMP_TICKS = round(0.1 * m.TICK_RATE_HZ)  # the contract: zero force within 100 ms
 
 
@@ -83,8 +86,10 @@ class Tally:
 
 
 class Chaos:
-    def __init__(self, lab: Any, obs: Any, rng: random.Random, disk: Path | None) -> None:
+    def __init__(self, lab: Any, obs: Any, rng: random.Random, disk: Path | None,
+                 kinds: tuple[str, ...] = KINDS) -> None:
         self.lab, self.obs, self.rng, self.disk = lab, obs, rng, disk
+        self.kinds = kinds
         self.tally = Tally()
         self.seen_files: set[str] = set()
         self.epoch_ms = time.time_ns() // 1_000_000
@@ -92,11 +97,11 @@ class Chaos:
     # --- one injection --------------------------------------------------------------------
 
     def inject(self, i: int) -> None:
-        kind = self.rng.choice(KINDS)
+        kind = self.rng.choice(self.kinds)
         if kind == "disk_full" and self.disk is None:
             kind = "sigstop"
         target = ""
-        if kind == "sigkill" or kind == "sigstop":
+        if kind in ("sigkill", "sigstop", "link_cut"):
             target = self.rng.choice(("plant", "daq", "controller"))
         name = f"{kind}:{target}" if target else kind
         self.tally.injections[name] += 1
@@ -128,6 +133,17 @@ class Chaos:
         os.kill(proc.pid, signal.SIGSTOP)
         time.sleep(self.rng.uniform(1.0, 5.0))
         os.kill(proc.pid, signal.SIGCONT)
+        return ""
+
+    def _link_cut(self, target: str) -> str:
+        pid = self.lab.children[target].pid
+        port = self.lab.opts.port
+        end = time.monotonic() + self.rng.uniform(1.0, 5.0)
+        while time.monotonic() < end:  # bounded: reconnections are cut again until `end`
+            for sport in _router_links(pid, port):
+                subprocess.run(["ss", "-K", "dst", "127.0.0.1", "dport", "=", str(port),
+                                "sport", "=", str(sport)], capture_output=True, check=False)
+            time.sleep(0.05)
         return ""
 
     def _clock_behind(self, _: str) -> str:
@@ -246,6 +262,10 @@ class Chaos:
         if killed in ("plant", "daq", "controller"):
             respawn(self.lab, killed)
         self.lab.wait_alive(("plant", "daq", "controller"), 60)
+        # The injection's recordings are checked now and (on the small disk) removed, so
+        # the next run has the room it needs (a run that filled the disk left its file).
+        self.ready()
+        self.check_recordings(self.obs.status())
 
     def ready(self) -> None:
         obs = self.obs
@@ -308,6 +328,18 @@ class Chaos:
                     path.unlink(missing_ok=True)
 
 
+def _router_links(pid: int, port: int) -> list[int]:
+    """Local ports of the process's established TCP connections to the router's port."""
+    out = subprocess.run(["ss", "-tnpH", "state", "established", "dport", "=", str(port)],
+                         capture_output=True, text=True, check=False).stdout
+    ports = []
+    for line in out.splitlines():
+        if f"pid={pid}," in line:
+            local = line.split()[2]  # Recv-Q Send-Q Local Peer Process
+            ports.append(int(local.rsplit(":", 1)[1]))
+    return ports
+
+
 def _mount(tmp: Path, size_mb: int) -> Path | None:
     if os.geteuid() != 0:
         return None
@@ -318,10 +350,12 @@ def _mount(tmp: Path, size_mb: int) -> Path | None:
     return mnt if ok else None
 
 
-def run(injections: int, seed: int, tmp: Path, budget_s: float = 1e9) -> dict[str, Any]:
-    """Run the suite (at most budget_s of wall time); the tally as a dict."""
+def run(injections: int, seed: int, tmp: Path, budget_s: float = 1e9,
+        kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
+    """Run the suite (at most budget_s of wall time; faults drawn from `kinds`); the
+    tally as a dict."""
     rng = random.Random(seed)
-    disk = _mount(tmp, 64)
+    disk = _mount(tmp, 256)
     env = {"MICROVIB_DAQ_RECORDING": json.dumps({"chunk_ticks": 500, "buffer_ticks": 5000,
                                                  "min_free_mb": 0.5, "reserve_mb": 0.5})}
     opts = lab_options(tmp, "chaos", block_ticks=50, env=env)
@@ -331,7 +365,7 @@ def run(injections: int, seed: int, tmp: Path, budget_s: float = 1e9) -> dict[st
     try:
         with running_lab(opts) as (lab, obs):
             obs.wait_op(60)
-            chaos = Chaos(lab, obs, rng, disk)
+            chaos = Chaos(lab, obs, rng, disk, kinds)
             for i in range(injections):
                 if time.monotonic() - t0 > budget_s:
                     break
@@ -355,9 +389,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=14)
     p.add_argument("--out", type=Path)
     p.add_argument("--budget-s", type=float, default=1e9, help="stop injecting after this")
+    p.add_argument("--kinds", default=",".join(KINDS),
+                   help=f"comma-separated fault kinds to draw from (default: all: {KINDS})")
+    p.add_argument("--keep", type=Path, help="work (logs, lab files) in this folder, kept")
     args = p.parse_args(argv)
-    with tempfile.TemporaryDirectory(prefix="microvib-chaos-") as tmp:
-        out = run(args.injections, args.seed, Path(tmp), args.budget_s)
+    kinds = tuple(k for k in args.kinds.split(",") if k)
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown or not kinds:
+        p.error(f"--kinds: unknown {unknown}; choose from {', '.join(KINDS)}")
+    if args.keep:
+        args.keep.mkdir(parents=True, exist_ok=True)
+        out = run(args.injections, args.seed, args.keep, args.budget_s, kinds)
+    else:
+        with tempfile.TemporaryDirectory(prefix="microvib-chaos-") as tmp:
+            out = run(args.injections, args.seed, Path(tmp), args.budget_s, kinds)
     text = json.dumps(out, indent=2)
     print(text)
     if args.out:
