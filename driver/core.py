@@ -209,12 +209,14 @@ class PlantCore:
         return self.drive_seen and idle_s > self.cfg.grace_s and (
             self.last_realtime or not controller_alive)
 
-    def status(self, decode_errors: dict[str, int], session: str = "") -> m.PlantStatus:
-        """The plant's status now; `session` is the shell's session id. A device with a
-        `meters()` (dict of PlantStatus's leg_* fields) adds its drive meters."""
+    def status(self, decode_errors: dict[str, int], session: str = "",
+               loop: m.TaskInfo | None = None) -> m.PlantStatus:
+        """The plant's status now; `session` is the shell's session id, `loop` its drive
+        handler's statistics. A device with a `meters()` (dict of PlantStatus's leg_*
+        fields) adds its drive meters."""
         meters = getattr(self.device, "meters", None)
         return m.PlantStatus(**(meters() if meters is not None else {}),
             k=self.keeper.k_next, free_running=self.free_running,
             watchdog_tripped=self.watchdog.tripped, blocks_in=self.blocks_in,
             stale_dropped=self.keeper.stale, decode_errors=decode_errors,
-            saturated_legs=self.sat, endstop_legs=self.endstop, session=session)
+            saturated_legs=self.sat, endstop_legs=self.endstop, session=session, loop=loop)

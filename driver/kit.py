@@ -33,6 +33,7 @@ import zenoh
 from microvib.driver.core import Device, DriverConfig, Out, Pacing, PlantCore, Step
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
+from microvib.proto.loopstats import BlockLoopStats
 from microvib.proto.transport import Link
 
 __all__ = ["Device", "Driver", "DriverConfig", "Pacing", "Step"]
@@ -77,6 +78,8 @@ class Driver:
         self.controller_alive = False
         self.last_drive = time.monotonic()
         self.busy_s = 0.0  # wall time spent in the core on drive blocks (decode excluded)
+        self.loop = BlockLoopStats()  # the drive handler's statistics, in plant/status
+        self._motion = -1
         self._codec, self._out = Codec(m.DriveBlock), Codec(object)
         self._info_bytes = Codec(m.PlantInfo).encode(info)
         self._session = str(link.session.zid())
@@ -126,10 +129,17 @@ class Driver:
     # --- decode -> core -> encode --------------------------------------------------------
     def apply(self, block: m.DriveBlock) -> None:
         """One decoded drive block through the core; its output published."""
+        arrival = time.perf_counter()
         with self.lock:
+            if block.motion != self._motion:  # a new motion: its own max execution time
+                self._motion = block.motion
+                self.loop.run_started()
             t0 = time.perf_counter()
             served = self.core.on_drive(block)
-            self.busy_s += time.perf_counter() - t0
+            exec_s = time.perf_counter() - t0
+            self.busy_s += exec_s
+            self.loop.record(block.k0, block.n_ticks, arrival, exec_s, block.realtime,
+                             block.session)
             if served.driven:
                 self.last_drive = time.monotonic()
             self.publish(served.out)
@@ -173,7 +183,8 @@ class Driver:
             if now >= next_status:
                 next_status = now + self.cfg.status_period_s
                 with self.lock:
-                    st = self.core.status(dict(self.link.decode_errors), self._session)
+                    st = self.core.status(dict(self.link.decode_errors), self._session,
+                                          self.loop.info())
                 self._pub_status.put(self._out.encode(st))
 
     def close(self) -> None:

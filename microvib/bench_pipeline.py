@@ -4,10 +4,13 @@
   with pass-through physics (the transport and the services' per-block work, not the
   dynamics), start-up excluded: a Jog of a few emulated seconds timed from the command's
   reply to the controller's return to idle.
-- realtime_*: a realtime run (B = 5, a 1 ms task) of 60 emulated seconds with the
-  nonlinear plant; lateness percentiles over every block, overruns per block, the slips
+- realtime_*: a realtime run (the default B = 10, a 2 ms task) of 60 emulated seconds with
+  the nonlinear plant; lateness percentiles over every block, overruns per block, the slips
   (host stalls over 20 ms after which the deadlines moved on) and whether the jog ran to
-  its end (1) or was aborted (0).
+  its end (1) or was aborted (0); realtime_plant_* / realtime_daq_*: the same statistics
+  of the plant's drive handler and the DAQ's sensor handler (proto/loopstats.py: lateness
+  of a block's arrival against the fastest transit, execution per block, blocks whose
+  handling took longer than their ticks).
 - host_stall_*: the same host running a bare spin loop, for comparison.
 """
 
@@ -34,12 +37,18 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _jog_and_time(lab: Lab, duration_s: float,
-                  timeout_s: float) -> tuple[float, m.ControllerStatus]:
-    """Run a Jog; returns (emulated s / wall s, last status)."""
+def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float,
+                  peers: dict[str, LatestValue] | None = None
+                  ) -> tuple[float, m.ControllerStatus]:
+    """Run a Jog; returns (emulated s / wall s, last status); `peers` (name -> holder)
+    receive the latest plant and DAQ status meanwhile."""
     assert lab.link is not None
     status = LatestValue()
     done = threading.Event()
+    peer_subs = [lab.link.subscribe(getattr(lab.link.keys, f"{name}_status"),
+                                    Codec(cls), holder.set)
+                 for name, holder in (peers or {}).items()
+                 for cls in [m.PlantStatus if name == "plant" else m.DaqStatus]]
 
     def on_status(st: m.ControllerStatus) -> None:
         status.set(st)
@@ -67,6 +76,9 @@ def _jog_and_time(lab: Lab, duration_s: float,
     wall = time.perf_counter() - t0
     st = status.get()
     sub.undeclare()
+    time.sleep(0.5)  # the peers' next status covers the whole jog
+    for peer in peer_subs:
+        peer.undeclare()
     return (st.k - k_start) / m.TICK_RATE_HZ / wall, st
 
 
@@ -94,14 +106,16 @@ def realtime_lateness(duration_s: float, suffix: str = "", hogs: int = 0,
             opts = LabOptions(port=_free_port(), rig_key=f"benchrt{suffix}", pace="realtime",
                               ui_port=_free_port(), log_dir=Path(tmp) / "logs",
                               recordings_dir=str(Path(tmp) / "runs"), extra_env=env)
+            peers = {"plant": LatestValue(), "daq": LatestValue()}
             with Lab(opts) as lab:
-                _, st = _jog_and_time(lab, duration_s, timeout_s=duration_s * 3 + 30)
+                _, st = _jog_and_time(lab, duration_s, timeout_s=duration_s * 3 + 30,
+                                      peers=peers)
     finally:
         for proc in hog_procs:  # ended by pid, whatever happened
             proc.kill()
             proc.wait(5)
     task = st.task
-    return {
+    out = {
         f"realtime_lateness_p50_us{suffix}": task.lateness_p50_us,
         f"realtime_lateness_p99_us{suffix}": task.lateness_p99_us,
         f"realtime_lateness_max_us{suffix}": task.lateness_max_us,
@@ -110,7 +124,18 @@ def realtime_lateness(duration_s: float, suffix: str = "", hogs: int = 0,
         f"realtime_slipped_s{suffix}": task.slipped_ms / 1e3,
         # 0: the jog aborted
         f"realtime_completed{suffix}": float(st.sequencer_state == Seq.IDLE),
+        f"realtime_block_ticks{suffix}": float(st.block_ticks),
     }
+    for name, holder in peers.items():
+        loop = getattr(holder.get(), "loop", None)
+        if loop is None:
+            continue
+        out.update({f"realtime_{name}_lateness_p99_us{suffix}": loop.lateness_p99_us,
+                    f"realtime_{name}_lateness_max_us{suffix}": loop.lateness_max_us,
+                    f"realtime_{name}_max_exec_us{suffix}": loop.max_exec_run_us,
+                    f"realtime_{name}_exceed_fraction{suffix}":
+                        loop.exceed_count / max(loop.cycle_count, 1)})
+    return out
 
 
 def host_stalls(duration_s: float, slot_s: float = 1e-3, late_us: float = 100.0

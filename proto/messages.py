@@ -323,6 +323,8 @@ class PlantStatus(_Msg, frozen=True, tag="plant_status"):
     leg_stroke_m: list[float] = []
     current_limit_a: float = 0.0
     session: str = ""
+    # the drive handler's block statistics (proto/loopstats.py; lateness in realtime)
+    loop: TaskInfo | None = None
 
 
 # --- DAQ products for the UI and the recorder ----------------------------------------------
@@ -397,6 +399,8 @@ class DaqStatus(_Msg, frozen=True, tag="daq_status"):
     blocks_in: int
     gaps: int
     decode_errors: dict[str, int]
+    # the sensor handler's block statistics (proto/loopstats.py; lateness in realtime)
+    loop: TaskInfo | None = None
 
 
 # --- controller status, events, commands ---------------------------------------------------

@@ -60,3 +60,5 @@ def test_blocks_of_an_undescribed_plant_session_are_not_reduced(tmp_path: Path) 
     assert sent(_block(3, "bb", c)).valid
     old = sent(_block(4, "aa", c))
     assert not old.valid and old.plant_session == "aa" and asked == ["bb"]
+    loop = svc._status().loop  # the sensor handler's statistics: the reduced blocks only
+    assert loop is not None and loop.cycle_count == 2 and loop.max_exec_us > 0

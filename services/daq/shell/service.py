@@ -33,6 +33,7 @@ from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.estimation import CalibrationBudget
+from microvib.proto.loopstats import BlockLoopStats
 from microvib.proto.transport import Link, fetch_plant_info_from
 
 log = logging.getLogger("microvib.daq")
@@ -91,6 +92,8 @@ class DaqService:
         self.plant_session = plant_session
         self._plant_sessions = {plant_session} if plant_session else set()
         self.other_plant_blocks = 0
+        self.loop = BlockLoopStats()  # the sensor handler's statistics, in daq/status
+        self._drive_realtime = False  # the latest drive block's pacing (for lateness)
         self.table = ChannelTable.from_channels(info.channels)
         self.pipe = Accel6Pipeline(self.table, settings.health, settings.cond_max)
         self._budget_of: object = None
@@ -204,24 +207,31 @@ class DaqService:
         if blk.plant_session and self.plant_session and blk.plant_session != self.plant_session:
             self._other_plant(blk)
             return
+        arrival = time.perf_counter()
         volts = blk.volts_array()
         with self.lock:
-            if self._refused is not None:
-                self._publish_invalid(blk)
-                return
-            accel, rep = self.pipe.process(blk.k0, volts)
-            if rep.switched:
-                self._excluded_list = list(rep.excluded)  # a new list: sent ones stay intact
-                self._mask[:] = False
-                self._mask[self._excluded_list] = True
-            out = m.Accel6Block.of(seq=self.accel_seq, k0=blk.k0, accel=accel, valid=rep.valid,
-                                   excluded_channels=self._excluded_list, cond=rep.cond,
-                                   source_seq=blk.seq, session=blk.drive_session,
-                                   plant_tripped=blk.watchdog_tripped,
-                                   plant_session=blk.plant_session)
-            self._pub_accel.put(self._codec.encode(out))
-            self.accel_seq += 1
-            self._after_block(blk, volts, accel, out, rep)
+            self._on_sensors(blk, volts)
+            self.loop.record(blk.k0, blk.n_ticks, arrival, time.perf_counter() - arrival,
+                             self._drive_realtime, blk.drive_session)
+
+    def _on_sensors(self, blk: m.SensorBlock, volts: np.ndarray) -> None:
+        """The sensor block through the reduction (the caller holds self.lock)."""
+        if self._refused is not None:
+            self._publish_invalid(blk)
+            return
+        accel, rep = self.pipe.process(blk.k0, volts)
+        if rep.switched:
+            self._excluded_list = list(rep.excluded)  # a new list: sent ones stay intact
+            self._mask[:] = False
+            self._mask[self._excluded_list] = True
+        out = m.Accel6Block.of(seq=self.accel_seq, k0=blk.k0, accel=accel, valid=rep.valid,
+                               excluded_channels=self._excluded_list, cond=rep.cond,
+                               source_seq=blk.seq, session=blk.drive_session,
+                               plant_tripped=blk.watchdog_tripped,
+                               plant_session=blk.plant_session)
+        self._pub_accel.put(self._codec.encode(out))
+        self.accel_seq += 1
+        self._after_block(blk, volts, accel, out, rep)
 
     def _publish_invalid(self, blk: m.SensorBlock, clock: bool = True) -> None:
         """accel6 for a plant whose channels the DAQ refused, or of a plant session it
@@ -318,6 +328,7 @@ class DaqService:
             if blk.session != self._drive_session:  # another controller's clock
                 self._drive_session, self._drive_end = blk.session, 0
             self._drive_end = max(self._drive_end, blk.k0 + blk.n_ticks)
+            self._drive_realtime = blk.realtime
             self._record_drive(blk)
 
     def _record_drive(self, blk: m.DriveBlock) -> None:
@@ -339,6 +350,7 @@ class DaqService:
                 self.products.set_lines(lines_from(doc))
                 red = self.pipe.reduction
                 self.recording.open(doc, red.matrix_v, red.cond)
+                self.loop.run_started()
                 for blk, out in self._history:  # arrived before the start document
                     self._record(blk, blk.volts_array(), out.accel_array(), out)
                 for drive in self._drive_history:
@@ -472,7 +484,8 @@ class DaqService:
         return m.DaqStatus(k=self.k_now, excluded_channels=list(red.excluded),
                            cond=red.cond, valid=red.spans, recording=self.recording.path,
                            blocks_in=self.tracker.blocks, gaps=self.tracker.gaps,
-                           decode_errors=dict(self.link.decode_errors))
+                           decode_errors=dict(self.link.decode_errors),
+                           loop=self.loop.info())
 
 
 def _cut(blk: Any, a: int, b: int) -> Any:

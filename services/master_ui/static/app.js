@@ -33,6 +33,14 @@
   }
 
   // --- status -----------------------------------------------------------------------------
+  // A block handler's statistics (proto/loopstats.py): execution per block, blocks that took
+  // longer than their ticks, and in realtime the arrival lateness against the fastest transit.
+  function loopText(l, pace) {
+    if (!l) return "-";
+    const exec = `exec ${num(l.last_exec_us)} / max this run ${num(l.max_exec_run_us)} µs, exceeds ${l.exceed_count}`;
+    return pace === "realtime" ? `${exec}; lateness p50 / p99 / max ${num(l.lateness_p50_us)} / ${num(l.lateness_p99_us)} / ${num(l.lateness_max_us)} µs` : exec;
+  }
+
   function onStatus(f) {
     state.status = f;
     const svc = Object.entries(f.services).map(([s, on]) => [s, `<span class="dot ${on ? "on" : ""}"></span>${on ? "alive" : "absent"}`]);
@@ -68,6 +76,8 @@
       ["DAQ blocks in / gaps", d ? `${d.blocks_in} / ${d.gaps}` : "-"],
       ["plant blocks / stale dropped", p ? `${p.blocks_in} / ${p.stale_dropped}` : "-"],
       ["plant watchdog / free running", p ? `${p.watchdog_tripped} / ${p.free_running}` : "-"],
+      ["plant drive handler", loopText(p && p.loop, c && c.pace)],
+      ["DAQ sensor handler", loopText(d && d.loop, c && c.pace)],
       ["UI browsers / frames dropped", `${u.ws_clients} / ${u.ws_dropped}`],
       ["UI commands sent", `<span id="commands-sent">${u.commands_sent}</span>`],
       ["decode errors", esc(JSON.stringify({...(d ? d.decode_errors : {}), ...(p ? p.decode_errors : {}), ...u.decode_errors}))]]);
