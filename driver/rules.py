@@ -23,7 +23,11 @@ over as a resync whatever its epoch (a restarted controller whose wall clock is 
 predecessor's is followed at once), but only once the master of the current session is gone
 (`master_gone()`: its liveliness token went away); while it is present, another session's
 block is stale (a forged or stray block cannot take the plant over). A block of a session
-the plant has left behind is stale.
+the plant has left behind is stale. A new session replaces a followed one only from a
+block near its start (k0 <= NEW_SESSION_MAX_K0, 10 min: a controller counts its ticks from
+0) and never for session 0 (unknown): the chaos suite's forged block, session 0 and k0 10^6 s
+ahead, arriving after a spurious loss of the master's token, had moved the plant's tick
+10^6 s on, and every block of the live controller was stale from then on.
 
 The latched safe state (`SafeLatch`): once the watchdog has tripped, no block of any epoch
 or session drives the legs until one of a newer motion comes (the controller counts the
@@ -62,6 +66,7 @@ EVENT_FIELDS: dict[str, tuple[Severity, tuple[str, ...]]] = {
     "safe_released": ("info", ("k0", "session", "motion")),
 }
 RETIRED_SESSIONS = 64  # sessions left behind that are remembered as stale
+NEW_SESSION_MAX_K0 = 600 * 5000  # ticks (10 min at 5 kHz): a new session starts near 0
 
 
 class Decision(NamedTuple):
@@ -91,7 +96,9 @@ class TickKeeper:
         tripped: the watchdog tripped since the last applied block; realtime: the block is
         paced in real time; session: the controller's session id (module docstring)."""
         if session != self.session:
-            if session in self.retired or not self.open_to_new:
+            implausible = self.session is not None and (session == 0
+                                                        or k0 > NEW_SESSION_MAX_K0)
+            if session in self.retired or not self.open_to_new or implausible:
                 self.stale += 1
                 return Decision("stale")
             if self.session is not None:

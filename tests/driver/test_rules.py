@@ -52,3 +52,20 @@ def test_limit_clamps_and_flags() -> None:
 def test_every_event_has_a_severity_and_fields() -> None:
     for kind, (severity, keys) in EVENT_FIELDS.items():
         assert severity in ("info", "warning", "error") and keys, kind
+
+
+def test_a_new_session_replaces_a_followed_one_only_from_its_start() -> None:
+    """Even once the master is gone (or a liveliness loss was reported for it), a block of
+    another session takes the plant over only near that session's tick 0 and never with
+    session 0 (unknown): a forged k0 10^6 s ahead cannot move the plant's clock."""
+    t = TickKeeper()
+    assert t.on_drive(1, 0, session=7).action == "resync"
+    t.advanced(50, True)
+    t.master_gone()
+    assert t.on_drive(2**62, 10**6 * FS, session=0).action == "stale"   # the forged block
+    assert t.on_drive(2**62, 10**6 * FS, session=99).action == "stale"  # far from its start
+    assert t.k_next == 50 and t.session == 7
+    assert t.on_drive(1, 50, session=7).action == "apply"  # the live master goes on
+    t.advanced(50, True)
+    assert t.on_drive(5, 250, session=8).action == "resync"  # a restarted controller
+    assert t.session == 8 and t.k_next == 250
