@@ -369,11 +369,15 @@ def run(injections: int, seed: int, tmp: Path, budget_s: float = 1e9,
             for i in range(injections):
                 if time.monotonic() - t0 > budget_s:
                     break
+                n_failed = len(chaos.tally.failures)
                 try:
                     chaos.inject(i)
                 except Exception as exc:  # the lab could not even be driven: a failure
                     chaos.tally.failures.append(f"#{i}: {type(exc).__name__}: {exc}")
                     chaos.tally.next_run_failed += 1
+                print(f"chaos #{i} at {time.monotonic() - t0:.0f} s: "
+                      f"{'; '.join(chaos.tally.failures[n_failed:]) or 'ok'}",
+                      file=sys.stderr, flush=True)
             out = chaos.tally.as_dict()
     finally:
         if disk is not None:
