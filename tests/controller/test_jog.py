@@ -52,6 +52,24 @@ def test_jog_can_be_aborted_and_ramps_down() -> None:
     assert np.abs(loop.out).max() == 0.0
 
 
+def test_an_operator_stop_ends_a_jog_ramped_and_successful() -> None:
+    plc, loop = make_loop()
+    assert plc.command(m.Jog(leg=2, freq_hz=20.0, amplitude_n=1.0,
+                             duration_s=600.0), loop.k).ok
+    loop.step(20)
+    plc.take_outbox()
+    reply = plc.command(m.Stop(), loop.k)
+    assert reply.ok, reply.error
+    k_stop = loop.k
+    assert loop.run_until(lambda: plc.seq.value == "IDLE", 2.0), plc.seq
+    assert (loop.k - k_stop) / 5000 < 1.0, "ramped within the identification ramp"
+    loop.step(2)
+    assert np.abs(loop.out).max() == 0.0
+    docs = [o for o in plc.take_outbox() if isinstance(o, m.RunDoc)]
+    assert [(d.kind, d.exit_status, d.reason) for d in docs] == \
+        [("stop", "success", "operator stop")]
+
+
 def test_a_watchdog_abort_during_identification_ramps_down_to_aborted() -> None:
     plc, loop = make_loop()
     assert plc.command(m.Identify(method="stepped"), loop.k).ok

@@ -512,6 +512,13 @@ class CommandsMixin(PlcState):
         if self.seq == Seq.IDENTIFYING:
             self._abort("operator stop during identification", Seq.ABORTED, "abort", k)
             return None
+        if self.seq == Seq.JOGGING:
+            # a jog stops as it ends: ramped to rest, back to IDLE/READY, the run a success
+            # stopped by the operator (found by the chaos suite: Stop was refused)
+            self.engine.cancel(self.k_next, round(self.settings.ident_ramp_s * self.fs))
+            self.pending = (Seq.DONE, "success", "operator stop")
+            self._event(k, "jog_stopped", "jog stopped by the operator: ramping to rest")
+            return None
         raise Refused(f"nothing to stop (sequencer {self.seq.value})")
 
     def _cmd_reset(self, k: int) -> None:
