@@ -292,8 +292,11 @@ class Chaos:
         bad = [e for e in self.obs.since("events", n_ev) if e.kind in ("abort", "fault")]
         if bad:
             raise AssertionError(bad[0].message)
+        stem = uid[:24]  # "<time>Z-<rand>": how the file name begins to name the run
         closed = wait_for(lambda: [e for e in self.obs.since("daq_events", n_dev)
-                                   if e.kind == "recording_closed"], 30, "its recording")[0]
+                                   if e.kind == "recording_closed"
+                                   and stem in str(e.data.get("path", ""))], 30,
+                          "its recording")[0]
         if closed.data.get("status") != "success":
             raise AssertionError(f"recording {closed.data}")
         self.check_recordings(self.obs.status())
