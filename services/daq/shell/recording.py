@@ -29,6 +29,7 @@ import re
 import shutil
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
@@ -81,8 +82,19 @@ def lines_from(doc: m.RunDoc) -> tuple[float, ...]:
     return tuple(dict.fromkeys(out))
 
 
+@dataclass
+class Prepared:
+    """A run's file made ahead of `Recording.open` (or why not: short of space, an error)."""
+
+    rec: RunFileWriter | None = None
+    reserve: Path | None = None
+    short: str = ""
+    error: Exception | None = None
+
+
 class Recording:
-    """Owns the current RunFileWriter (if any). Callers hold the service lock."""
+    """Owns the current RunFileWriter (if any). Callers hold the service lock (but for
+    `prepare`)."""
 
     def __init__(self, settings: DaqSettings, info: m.PlantInfo, table: ChannelTable,
                  emit: Callable[..., None]) -> None:
@@ -110,13 +122,13 @@ class Recording:
     def path(self) -> str:
         return str(self.rec.path) if self.rec is not None else ""
 
-    def open(self, doc: m.RunDoc, matrix_v: np.ndarray, cond: float) -> None:
-        if self.rec is not None:
-            self.close("superseded", f"new run {doc.run_uid} started", doc.k)
-        self.k_start, self.k_stop = doc.k, None
-        self.session, self.k_last, self.refused = doc.session, doc.k, 0
+    def prepare(self, doc: m.RunDoc, matrix_v: np.ndarray, cond: float) -> Prepared:
+        """Create the run's file (the slow part of opening: tens of datasets, the reserve,
+        the first flush; 100-300 ms on a loaded host). Touches no state of the recording,
+        so a realtime DAQ calls it outside its lock and the sensor path goes on meanwhile;
+        `open()` installs the result. A failure is returned, reported by `open()`."""
         if not self.settings.recording.enabled:
-            return
+            return Prepared()
         start = wall_time_iso()
         seeds: dict[str, Any] = {"plant_seed": self.info.seed}
         doc_seeds = doc.metadata.get("seeds")
@@ -130,24 +142,49 @@ class Recording:
                        lines_hz=lines_from(doc), metadata=dict(doc.metadata), seeds=seeds,
                        session=doc.session)
         directory = Path(self.settings.recordings_dir)
+        out = Prepared()
         try:
             directory.mkdir(parents=True, exist_ok=True)
             short = self.space_short(self._mb(self.settings.recording.reserve_mb))
             if short:
-                self._report(NO_SPACE, short, "")
-                return
+                out.short = short
+                return out
             path = directory / run_file_name(start, doc.test_name, doc.run_uid)
             n = 1
             while path.exists():
                 n += 1
                 path = path.with_name(f"{path.stem.rsplit('~', 1)[0]}~{n}.h5")
-            self._reserve = self._make_reserve(path)
-            self.rec = RunFileWriter(path, meta, self.table, matrix_v, cond,
-                                   self.applied_seen is not False, self.settings.recording,
-                                   with_truth=self.truth_seen is not False)
+            out.reserve = self._make_reserve(path)
+            out.rec = RunFileWriter(path, meta, self.table, matrix_v, cond,
+                                    self.applied_seen is not False, self.settings.recording,
+                                    with_truth=self.truth_seen is not False)
+        except Exception as exc:  # a full or read-only disk must not stop the acquisition
+            out.error = exc
+        return out
+
+    def open(self, doc: m.RunDoc, matrix_v: np.ndarray, cond: float,
+             prepared: Prepared | None = None) -> None:
+        """The run starts recording: its file (made now, or by `prepare` beforehand)."""
+        if self.rec is not None:
+            self.close("superseded", f"new run {doc.run_uid} started", doc.k)
+        self.k_start, self.k_stop = doc.k, None
+        self.session, self.k_last, self.refused = doc.session, doc.k, 0
+        if not self.settings.recording.enabled:
+            return
+        ready = prepared if prepared is not None else self.prepare(doc, matrix_v, cond)
+        if ready.short:
+            self._report(NO_SPACE, ready.short, "")
+            return
+        if ready.error is not None or ready.rec is None:
+            self._reserve = ready.reserve
+            self._failed("open", ready.error or OSError("no file"))
+            return
+        self.rec, self._reserve = ready.rec, ready.reserve
+        path = ready.rec.path
+        try:
             if self.last_frf is not None:
                 self.frf(self.last_frf)
-        except Exception as exc:  # a full or read-only disk must not stop the acquisition
+        except Exception as exc:
             self._failed("open", exc)
             return
         self.emit("recording_opened", f"recording {path}", "info",

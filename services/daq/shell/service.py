@@ -37,7 +37,28 @@ from microvib.proto.loopstats import BlockLoopStats
 from microvib.proto.transport import Link, fetch_plant_info_from
 
 log = logging.getLogger("microvib.daq")
-HISTORY = 64  # blocks kept for a late start document
+# Blocks kept for a late start document: at least 64 and at least 1 s of ticks (a realtime
+# DAQ makes a run's file outside its lock, up to ~0.3 s, while the blocks go on).
+HISTORY_BLOCKS, HISTORY_TICKS = 64, m.TICK_RATE_HZ
+
+
+class History(deque[Any]):
+    """The latest blocks (objects with n_ticks, or tuples whose first item has), at least
+    HISTORY_BLOCKS of them and at least HISTORY_TICKS of ticks."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.ticks = 0
+
+    @staticmethod
+    def _n(item: Any) -> int:
+        return int((item[0] if isinstance(item, tuple) else item).n_ticks)
+
+    def append(self, item: Any) -> None:
+        super().append(item)
+        self.ticks += self._n(item)
+        while len(self) > HISTORY_BLOCKS and self.ticks - self._n(self[0]) >= HISTORY_TICKS:
+            self.ticks -= self._n(self.popleft())
 
 
 class SensorHandoff:
@@ -125,8 +146,8 @@ class DaqService:
         self._next_flush = 0.0
         # The last blocks, for a run whose start document arrives after some of its blocks
         # (topics from different publishers are not ordered with each other).
-        self._history: deque[tuple[m.SensorBlock, m.Accel6Block]] = deque(maxlen=HISTORY)
-        self._drive_history: deque[m.DriveBlock] = deque(maxlen=HISTORY)
+        self._history = History()  # (SensorBlock, Accel6Block)
+        self._drive_history = History()  # DriveBlock
         self._drive_end = 0
         self._session = self._drive_session = 0  # controller sessions of the latest blocks
         self._next_ui = 0.0
@@ -345,11 +366,19 @@ class DaqService:
 
     def on_run(self, doc: m.RunDoc) -> None:
         t0 = time.perf_counter()
+        prepared = None
+        if doc.kind == "start" and self._drive_realtime:
+            # Realtime: the file is made outside the lock, so the sensor path does not wait
+            # for it (100-300 ms: the controller's feedback watchdog is 100 ms); the blocks
+            # meanwhile are in the history and recorded below. Fast pacing makes it under
+            # the lock: emulated time moves only as the DAQ answers, the history stays short.
+            red = self.pipe.reduction
+            prepared = self.recording.prepare(doc, red.matrix_v, red.cond)
         with self.lock:
             if doc.kind == "start":
                 self.products.set_lines(lines_from(doc))
                 red = self.pipe.reduction
-                self.recording.open(doc, red.matrix_v, red.cond)
+                self.recording.open(doc, red.matrix_v, red.cond, prepared)
                 self.loop.run_started()
                 for blk, out in self._history:  # arrived before the start document
                     self._record(blk, blk.volts_array(), out.accel_array(), out)
@@ -364,7 +393,7 @@ class DaqService:
                 self.recording.finish(doc.exit_status or "stopped", doc.reason, doc.k,
                                       time.monotonic())
         took_s = time.perf_counter() - t0
-        if took_s > 0.1:  # the sensor path waited that long (the disk, most likely)
+        if took_s > 0.1 and prepared is None:  # the sensor path waited that long (the disk)
             log.warning("run document %s %s took %.0f ms to handle", doc.kind, doc.run_uid,
                         1e3 * took_s)
 
