@@ -11,7 +11,7 @@ bench's and the doctor's business).
   test of 32 lines and a 3000 s dwell (LoadTest, LoadFrf, Start), over its ramp, settle
   and the dwell's first seconds: the scheduling of the dwell and the first completed
   windows included; task_blocks_over_period_b5_lines32_dwell3000 counts blocks longer than
-  their 1 ms.
+  their 1 ms; the same keys with b10 for the realtime default, 10-tick (2 ms) blocks.
 """
 
 from __future__ import annotations
@@ -114,8 +114,11 @@ def run_bench(quick: bool = False) -> dict[str, float]:
     for lines in (1, 8, 64):
         t = _timed_blocks(lines, 250, dwell_s=seconds + 5.0, n_blocks=n)
         out[f"task_us_per_block_b250_lines{lines}"] = float(np.mean(t[n // 5:]))
-    t = _line_test_blocks(32, dwell_s=3000.0, run_s=5.0 if quick else 15.0)
-    out["task_max_block_us_b5_lines32_dwell3000"] = float(t.max())
-    out["task_blocks_over_period_b5_lines32_dwell3000"] = float(np.sum(t > 1e3))
-    out["task_us_per_block_b5_lines32_dwell3000"] = float(np.median(t))
+    for block in (5, 10):  # B = 10 (a 2 ms task) is the realtime default
+        t = _line_test_blocks(32, dwell_s=3000.0, run_s=5.0 if quick else 15.0, block=block)
+        period_us = block / FS * 1e6
+        out[f"task_max_block_us_b{block}_lines32_dwell3000"] = float(t.max())
+        out[f"task_blocks_over_period_b{block}_lines32_dwell3000"] = \
+            float(np.sum(t > period_us))
+        out[f"task_us_per_block_b{block}_lines32_dwell3000"] = float(np.median(t))
     return out
