@@ -165,6 +165,7 @@ class ControllerService:
         # token while both are up; a status from a session never seen is a new plant.
         self._plant_lock = threading.Lock()
         self._sessions = PlantSessions()
+        self._rechecking = False  # a peer check after a mislabelled token loss is running
         self._declare()
         self.link.announce()  # last: present means subscribed and answering commands
 
@@ -196,6 +197,12 @@ class ControllerService:
         if service == "controller" and sample.kind == zenoh.SampleKind.DELETE:
             # Our own token cannot be gone while we run: some peer's loss under the wrong
             # key. Ask who is still there (off zenoh's callback thread).
+            # Seen in storms (every ~100 ms for seconds, in the chaos suite around
+            # SIGSTOPs and restarts): one check at a time, and said once per storm.
+            with self._plant_lock:
+                if self._rechecking:
+                    return
+                self._rechecking = True
             log.warning("liveliness: a token loss reported as our own; checking the peers")
             threading.Thread(target=self._recheck_peers, daemon=True).start()
             return
@@ -243,6 +250,9 @@ class ControllerService:
         except Exception:  # the session is closing
             log.debug("liveliness query failed", exc_info=True)
             return
+        finally:
+            with self._plant_lock:
+                self._rechecking = False
         for service in ("plant", "daq"):
             if service not in alive:
                 self._peer_lost(service)
