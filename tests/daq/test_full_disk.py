@@ -8,6 +8,9 @@ Needs root (mount); skipped elsewhere."""
 
 from __future__ import annotations
 
+import contextlib
+import gc
+import os
 import time
 from pathlib import Path
 
@@ -80,4 +83,36 @@ def test_a_write_that_fails_anyway_stops_at_the_first_error(tiny_disk: Path, mon
             ticks = reader.check_ticks(f, stream)
             assert ticks["ok"] == 1 and ticks["rows"] > 0, ticks
     assert len(link.pubs[link.keys.accel6].payloads) == 400
+    svc.close()
+
+
+def test_a_stop_that_fails_too_leaves_the_daq_running(tiny_disk: Path, monkeypatch):
+    # HDF5's writes fail (the checks fooled) and the space a failure gives back is taken at
+    # once: the stop's own flush fails as well, leaving HDF5's objects half closed. Freeing
+    # them killed the DAQ (SIGSEGV, found by the chaos suite; this test without the fix: a
+    # segmentation fault). The writer is retired, detached from its file, and the DAQ goes
+    # on; a freed disk records the next run.
+    rec = {**SMALL_RECORDING, "reserve_mb": 0.0}
+    svc, link = make_service(tiny_disk, recording=rec)
+    monkeypatch.setattr(type(svc.recording), "space_short", lambda self, extra=0: "")
+    monkeypatch.setattr(type(svc.recording), "headroom", lambda self: 10**12)
+
+    def grab_the_rest(self) -> None:  # the other process takes whatever is left
+        st = os.statvfs(tiny_disk)
+        with open(tiny_disk / "grabbed", "wb") as fh, contextlib.suppress(OSError):
+            fh.write(bytes(st.f_bavail * st.f_frsize))
+    monkeypatch.setattr(type(svc.recording), "_drop_reserve", grab_the_rest)
+    now = _run(svc, link, "fails-twice", 0, 400, time.monotonic())
+    failed = [e for e in _events(link) if e.kind == "recording_failed"]
+    assert len(failed) == 1 and failed[0].message == "recording failed: no space left"
+    assert svc.recording.retired, "the stop did not fail: not the case under test"
+    gc.collect()  # what would free a retired writer's objects
+    assert len(link.pubs[link.keys.accel6].payloads) == 400
+    monkeypatch.undo()
+    for p in [*tiny_disk.rglob("*.h5"), tiny_disk / "grabbed"]:
+        p.unlink()
+    _run(svc, link, "after-freeing", 100 * B * 4, 8, now)
+    runs = [s for s in reader.list_runs(Path(failed[0].data["path"]).parent)
+            if s.status == "success"]
+    assert [(s.ticks, s.gaps) for s in runs] == [(8 * B, 0)]
     svc.close()

@@ -107,6 +107,7 @@ class Recording:
         self.applied_seen: bool | None = None
         self.truth_seen: bool | None = None  # the latest sensor block carried accel6_true
         self.failures = 0
+        self.retired: list[RunFileWriter] = []  # writers whose stop failed (see _stop)
         self._reserve: Path | None = None
         self.k_start = 0
         self.k_stop: int | None = None
@@ -249,10 +250,29 @@ class Recording:
             try:
                 rec.stop(f"recording failed: {cause}", self.k_last, wall_time_iso())
             except Exception:
-                # Nothing more is written to it: the file stays as of its last flush.
+                # Nothing more is written to it: the file stays as of its last flush. Its
+                # HDF5 objects are left half closed ("Can't decrement id ref count"), and
+                # freeing them calls into HDF5 again: the chaos suite saw the DAQ die that
+                # way (a full disk, the reserve too small for the final flush). A writer
+                # whose stop failed is kept, never touched again, for the process's life,
+                # and detached from its file.
                 log.exception("stopping %s after a failure", path)
+                self._retire(rec)
         log.error("recording %s stopped: %s (%s)", path or "(none)", cause, detail)
         self._report(cause, detail, path)
+
+    def _retire(self, rec: RunFileWriter) -> None:
+        """Keep a writer whose stop failed for the process's life, its file descriptor
+        pointed at /dev/null: the file is released (its space too, once deleted) and
+        whatever HDF5 still does with the descriptor (at exit) goes nowhere."""
+        self.retired.append(rec)
+        null = os.open(os.devnull, os.O_RDWR)
+        try:
+            os.dup2(null, rec.fd)
+        except OSError:
+            log.warning("could not detach %s from its file", rec.path)
+        finally:
+            os.close(null)
 
     def _failed(self, what: str, exc: Exception) -> None:
         log.error("recording %s failed: %s", what, exc)

@@ -175,6 +175,9 @@ class RunFileWriter:
         self.meta = meta
         self.closed = False
         self.f = h5py.File(path, "w", libver="latest")
+        # The OS file descriptor under HDF5 (sec2 driver): a writer that cannot be closed is
+        # detached from its file through it (Recording._stop).
+        self.fd = int(self.f.id.get_vfd_handle())
         self._write_meta(meta)
         self._write_channels(table, matrix_v, cond)
         s = settings
