@@ -93,6 +93,7 @@ class Chaos:
         self.tally = Tally()
         self.seen_files: set[str] = set()
         self.epoch_ms = time.time_ns() // 1_000_000
+        self._crash_counted = 0  # id of the process whose death check_after counted
 
     # --- one injection --------------------------------------------------------------------
 
@@ -200,6 +201,7 @@ class Chaos:
         for svc, proc in list(self.lab.children.items()):
             if svc != killed and proc.poll() is not None:
                 self.tally.crashes += 1
+                self._crash_counted = id(proc)
                 raise AssertionError(f"{svc} died (exit {proc.returncode})")
 
     def _reported(self, name: str, marks: dict[str, int], uid: str) -> bool:
@@ -261,6 +263,13 @@ class Chaos:
             (self.disk / "filler").unlink(missing_ok=True)
         if killed in ("plant", "daq", "controller"):
             respawn(self.lab, killed)
+        for svc in ("plant", "daq", "controller"):  # one that died by itself: counted (if
+            proc = self.lab.children[svc]  # the checks did not get there) and restarted,
+            if proc.poll() is not None:  # so that one crash does not fail every later run
+                if svc != killed and self._crash_counted != id(proc):
+                    self.tally.crashes += 1
+                    self.tally.failures.append(f"{svc} died (exit {proc.returncode})")
+                respawn(self.lab, svc)
         self.lab.wait_alive(("plant", "daq", "controller"), 60)
         # The injection's recordings are checked now and (on the small disk) removed, so
         # the next run has the room it needs (a run that filled the disk left its file).
