@@ -94,6 +94,7 @@ def test_a_stop_that_fails_too_leaves_the_daq_running(tiny_disk: Path, monkeypat
     # on; a freed disk records the next run.
     rec = {**SMALL_RECORDING, "reserve_mb": 0.0}
     svc, link = make_service(tiny_disk, recording=rec)
+    retired = len(svc.recording.retired)  # the process's, kept for its life
     monkeypatch.setattr(type(svc.recording), "space_short", lambda self, extra=0: "")
     monkeypatch.setattr(type(svc.recording), "headroom", lambda self: 10**12)
 
@@ -105,7 +106,7 @@ def test_a_stop_that_fails_too_leaves_the_daq_running(tiny_disk: Path, monkeypat
     now = _run(svc, link, "fails-twice", 0, 400, time.monotonic())
     failed = [e for e in _events(link) if e.kind == "recording_failed"]
     assert len(failed) == 1 and failed[0].message == "recording failed: no space left"
-    assert svc.recording.retired, "the stop did not fail: not the case under test"
+    assert len(svc.recording.retired) == retired + 1, "the stop did not fail: not the case"
     gc.collect()  # what would free a retired writer's objects
     assert len(link.pubs[link.keys.accel6].payloads) == 400
     monkeypatch.undo()
@@ -116,3 +117,5 @@ def test_a_stop_that_fails_too_leaves_the_daq_running(tiny_disk: Path, monkeypat
             if s.status == "success"]
     assert [(s.ticks, s.gaps) for s in runs] == [(8 * B, 0)]
     svc.close()
+    del svc, link
+    gc.collect()  # whatever held the service: its retired writer is the process's

@@ -46,6 +46,9 @@ GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
 HOLD_TICKS = 5000  # events are written once the sensor stream is 1 s (emulated) past them
 NO_SPACE = "no space left"
 DATA_CALLS = frozenset({"sensors", "accel6", "drive", "flush", "results", "frf"})
+# Writers whose stop failed, for the process's life: not the recording's, which may itself
+# be freed (a test's service; a DAQ re-made), and freeing them would call into HDF5.
+RETIRED: list[RunFileWriter] = []
 # A block this far beyond the latest one of the run (10 min emulated) is no tick of it.
 PLAUSIBLE_AHEAD_TICKS = 600 * m.TICK_RATE_HZ
 
@@ -107,7 +110,7 @@ class Recording:
         self.applied_seen: bool | None = None
         self.truth_seen: bool | None = None  # the latest sensor block carried accel6_true
         self.failures = 0
-        self.retired: list[RunFileWriter] = []  # writers whose stop failed (see _stop)
+        self.retired = RETIRED  # writers whose stop failed (see _stop)
         self._reserve: Path | None = None
         self.k_start = 0
         self.k_stop: int | None = None
