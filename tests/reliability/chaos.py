@@ -312,8 +312,12 @@ class Chaos:
 
     def check_recordings(self, st: m.ControllerStatus | None) -> None:
         folder = Path(self.lab.opts.recordings_dir)
+        # only files the DAQ is done with (closed or failed): one still closing is being
+        # reopened to stamp its status, and a reader then finds it open for write
+        done = {str(e.data.get("path", "")) for e in self.obs.get("daq_events")
+                if e.kind in ("recording_closed", "recording_failed")}
         for path in sorted(folder.glob("*.h5")):
-            if str(path) in self.seen_files:
+            if str(path) in self.seen_files or str(path) not in done:
                 continue
             self.seen_files.add(str(path))
             self.tally.recordings_checked += 1
