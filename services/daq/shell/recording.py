@@ -252,6 +252,8 @@ class Recording:
         if rec is not None:
             try:
                 rec.stop(f"recording failed: {cause}", self.k_last, wall_time_iso())
+                if not rec.released:  # a close() whose flush failed came first
+                    self._retire(rec)
             except Exception:
                 # Nothing more is written to it: the file stays as of its last flush. Its
                 # HDF5 objects are left half closed ("Can't decrement id ref count"), and

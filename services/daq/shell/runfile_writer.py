@@ -173,7 +173,8 @@ class RunFileWriter:
                  with_truth: bool = False) -> None:
         self.path = path
         self.meta = meta
-        self.closed = False
+        self.closed = False  # stop() or close() was called (later calls are no-ops)
+        self.released = False  # ... and HDF5 closed the file (not after a failed flush)
         self.f = h5py.File(path, "w", libver="latest")
         # The OS file descriptor under HDF5 (sec2 driver): a writer that cannot be closed is
         # detached from its file through it (Recording._stop).
@@ -377,20 +378,23 @@ class RunFileWriter:
         if self.closed:
             return
         self.closed = True
-        try:
-            for rows in self._streams():
-                rows.discard()
-            for tab in self._tables():
-                tab.discard()
-            for name, n in getattr(self, "_good", {}).items():
-                ds = self.f[name]
-                if ds.shape[0] != n:
-                    ds.resize(n, axis=0)
-            self.f["run/status"][0] = (b"failed", rf.fixed(reason, 256), stop_k,
-                                       rf.fixed(wall_time, 32))
-            self.f.flush()
-        finally:
-            self.f.close()
+        # No `finally: close()`: closing a file whose flush failed leaves HDF5's ids half
+        # released, and the library crashes later (SIGSEGV at the next file it makes, seen
+        # in the chaos suite and in the test suite). On failure the file stays open, and
+        # the recording retires this writer (its descriptor pointed at /dev/null).
+        for rows in self._streams():
+            rows.discard()
+        for tab in self._tables():
+            tab.discard()
+        for name, n in getattr(self, "_good", {}).items():
+            ds = self.f[name]
+            if ds.shape[0] != n:
+                ds.resize(n, axis=0)
+        self.f["run/status"][0] = (b"failed", rf.fixed(reason, 256), stop_k,
+                                   rf.fixed(wall_time, 32))
+        self.f.flush()
+        self.f.close()
+        self.released = True
 
     def counters(self) -> dict[str, int]:
         main = (self.sensors, self.accel6, self.drive)
@@ -403,12 +407,11 @@ class RunFileWriter:
         if self.closed:
             return
         self.closed = True
-        try:
-            self.flush()
-            self.f["run/status"][0] = (rf.fixed(status, 16), rf.fixed(reason, 256), stop_k,
-                                       rf.fixed(wall_time, 32))
-        finally:
-            self.f.close()
+        self.flush()  # on failure left open, as in stop()
+        self.f["run/status"][0] = (rf.fixed(status, 16), rf.fixed(reason, 256), stop_k,
+                                   rf.fixed(wall_time, 32))
+        self.f.close()
+        self.released = True
         with h5py.File(self.path, "a") as f:  # SWMR is off now: attributes may be added
             if self._truth is not None and self.truth_rows == 0:
                 del f[rf.TRUTH_GROUP]  # the plant never sent truth (hardware)
