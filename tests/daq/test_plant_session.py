@@ -62,3 +62,32 @@ def test_blocks_of_an_undescribed_plant_session_are_not_reduced(tmp_path: Path) 
     assert not old.valid and old.plant_session == "aa" and asked == ["bb"]
     loop = svc._status().loop  # the sensor handler's statistics: the reduced blocks only
     assert loop is not None and loop.cycle_count == 2 and loop.max_exec_us > 0
+
+
+def test_a_stray_block_of_no_session_far_ahead_is_not_reduced(tmp_path: Path) -> None:
+    """The chaos suite's forged sensor block (drive session 0, k0 10^6 s ahead) reset the
+    DAQ's clock; it is counted as bad data now, and the session followed goes on."""
+    link = FakeLink()
+    info = plant_info(triax_channels())
+    svc = DaqService(link, DaqSettings(recordings_dir=str(tmp_path / "runs")),  # type: ignore[arg-type]
+                     info)
+    svc.start()
+    c = len(info.channels)
+    accel = link.pubs[link.keys.accel6]
+
+    def send(k0: int, session: int) -> None:
+        volts = np.random.default_rng(k0).normal(scale=1e-3, size=(B, c))
+        link.deliver(link.keys.sensors, ENC.encode(m.SensorBlock.of(
+            seq=k0 // B, k0=k0, volts=volts, drive_session=session)))
+
+    send(0, 7)
+    send(B, 7)
+    n = accel.count
+    send(10**6 * 5000, 0)  # forged: no session, far ahead
+    send(10**6 * 5000, 99)  # another session, but not near its start
+    assert accel.count == n and svc.k_now == 2 * B
+    assert link.decode_errors[link.keys.sensors] == 2
+    send(2 * B, 7)
+    assert accel.count == n + 1 and DEC.decode(accel.last).valid and svc.k_now == 3 * B
+    send(0, 8)  # a restarted controller (from tick 0) is followed
+    assert accel.count == n + 2 and svc.k_now == B

@@ -40,6 +40,7 @@ log = logging.getLogger("microvib.daq")
 # Blocks kept for a late start document: at least 64 and at least 1 s of ticks (a realtime
 # DAQ makes a run's file outside its lock, up to ~0.3 s, while the blocks go on).
 HISTORY_BLOCKS, HISTORY_TICKS = 64, m.TICK_RATE_HZ
+NEW_SESSION_MAX_K0 = 600 * m.TICK_RATE_HZ  # a new controller session starts near tick 0
 
 
 class History(deque[Any]):
@@ -227,6 +228,16 @@ class DaqService:
             return
         if blk.plant_session and self.plant_session and blk.plant_session != self.plant_session:
             self._other_plant(blk)
+            return
+        if self._session and blk.drive_session != self._session and \
+                (blk.drive_session == 0 or blk.k0 > NEW_SESSION_MAX_K0):
+            # Not a controller that just started (its ticks count from 0): a stray or forged
+            # block, never reduced (as the plant refuses it: driver.rules). The chaos suite's
+            # forged block (session 0, k0 10^6 s ahead) had reset the DAQ's clock, and no
+            # motion's feedback held until the DAQ was restarted.
+            self.link.count_error(self.link.keys.sensors, ProtoError(
+                f"sensor block k0={blk.k0} of drive session {blk.drive_session}: not the "
+                f"session followed ({self._session}) nor the start of a new one"))
             return
         arrival = time.perf_counter()
         volts = blk.volts_array()
