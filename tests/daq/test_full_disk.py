@@ -90,9 +90,10 @@ def test_a_stop_that_fails_too_leaves_the_daq_running(tiny_disk: Path, monkeypat
     # HDF5's writes fail (the checks fooled) and the space a failure gives back is taken at
     # once: the stop's own flush fails as well, leaving HDF5's objects half closed. Freeing
     # them killed the DAQ (SIGSEGV, found by the chaos suite; this test without the fix: a
-    # segmentation fault). The writer is retired, detached from its file, and the DAQ goes
-    # on; a freed disk records the next run.
+    # segmentation fault). The writer is retired, its file left open, and the DAQ goes on;
+    # once room is made, the next run records.
     rec = {**SMALL_RECORDING, "reserve_mb": 0.0}
+    (tiny_disk / "ballast").write_bytes(bytes(1_500_000))  # other data on the disk
     svc, link = make_service(tiny_disk, recording=rec)
     retired = len(svc.recording.retired)  # the process's, kept for its life
     monkeypatch.setattr(type(svc.recording), "space_short", lambda self, extra=0: "")
@@ -110,8 +111,8 @@ def test_a_stop_that_fails_too_leaves_the_daq_running(tiny_disk: Path, monkeypat
     gc.collect()  # what would free a retired writer's objects
     assert len(link.pubs[link.keys.accel6].payloads) == 400
     monkeypatch.undo()
-    for p in [*tiny_disk.rglob("*.h5"), tiny_disk / "grabbed"]:
-        p.unlink()
+    for p in [tiny_disk / "ballast", tiny_disk / "grabbed"]:  # the operator makes room (the
+        p.unlink()  # failed file stays open, its space held, until the DAQ restarts)
     _run(svc, link, "after-freeing", 100 * B * 4, 8, now)
     runs = [s for s in reader.list_runs(Path(failed[0].data["path"]).parent)
             if s.status == "success"]

@@ -259,25 +259,20 @@ class Recording:
                 # HDF5 objects are left half closed ("Can't decrement id ref count"), and
                 # freeing them calls into HDF5 again: the chaos suite saw the DAQ die that
                 # way (a full disk, the reserve too small for the final flush). A writer
-                # whose stop failed is kept, never touched again, for the process's life,
-                # and detached from its file.
+                # whose stop failed is kept, never touched again, for the process's life.
                 log.exception("stopping %s after a failure", path)
                 self._retire(rec)
         log.error("recording %s stopped: %s (%s)", path or "(none)", cause, detail)
         self._report(cause, detail, path)
 
     def _retire(self, rec: RunFileWriter) -> None:
-        """Keep a writer whose stop failed for the process's life, its file descriptor
-        pointed at /dev/null: the file is released (its space too, once deleted) and
-        whatever HDF5 still does with the descriptor (at exit) goes nowhere."""
+        """Keep a writer whose final flush failed for the process's life, its file open:
+        HDF5 cannot close it safely (a half-failed close crashed the library later), and
+        while it is open HDF5 never takes a later file for it (HDF5 knows open files by
+        device and inode: with the descriptor closed, a new file on the inode was opened
+        as the old one). Its space is released when the DAQ restarts."""
         self.retired.append(rec)
-        null = os.open(os.devnull, os.O_RDWR)
-        try:
-            os.dup2(null, rec.fd)
-        except OSError:
-            log.warning("could not detach %s from its file", rec.path)
-        finally:
-            os.close(null)
+        log.error("%s stays open until the DAQ restarts (its final flush failed)", rec.path)
 
     def _failed(self, what: str, exc: Exception) -> None:
         log.error("recording %s failed: %s", what, exc)

@@ -176,9 +176,6 @@ class RunFileWriter:
         self.closed = False  # stop() or close() was called (later calls are no-ops)
         self.released = False  # ... and HDF5 closed the file (not after a failed flush)
         self.f = h5py.File(path, "w", libver="latest")
-        # The OS file descriptor under HDF5 (sec2 driver): a writer that cannot be closed is
-        # detached from its file through it (Recording._stop).
-        self.fd = int(self.f.id.get_vfd_handle())
         self._write_meta(meta)
         self._write_channels(table, matrix_v, cond)
         s = settings
@@ -381,7 +378,7 @@ class RunFileWriter:
         # No `finally: close()`: closing a file whose flush failed leaves HDF5's ids half
         # released, and the library crashes later (SIGSEGV at the next file it makes, seen
         # in the chaos suite and in the test suite). On failure the file stays open, and
-        # the recording retires this writer (its descriptor pointed at /dev/null).
+        # the recording retires this writer.
         for rows in self._streams():
             rows.discard()
         for tab in self._tables():
