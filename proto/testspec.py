@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -218,14 +218,19 @@ def _merge(defaults: dict[str, Any], row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def tests_from_toml(text: str, where: str = "spec") -> list[TestSpec]:
-    """One test (top-level table) or a preset ([defaults] + [[rows]]) as a list of specs."""
+_S = TypeVar("_S")
+
+
+def specs_from_toml(text: str, where: str, parse: Callable[[dict[str, Any]], _S]
+                    ) -> list[_S]:
+    """One test (top-level table) or a preset ([defaults] + [[rows]]), each table parsed
+    by `parse` (parse_spec; proto.sweepspec.parse_any also takes sweeps)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError("", f"{where}: not valid TOML: {exc}") from None
     if "rows" not in data:
-        return [parse_spec(data)]
+        return [parse(data)]
     extra = set(data) - {"rows", "defaults", "preset", "description"}
     if extra:
         raise SpecError(sorted(extra)[0], f"{where}: unknown preset key")
@@ -233,14 +238,19 @@ def tests_from_toml(text: str, where: str = "spec") -> list[TestSpec]:
     specs = []
     for i, row in enumerate(data["rows"]):
         try:
-            specs.append(parse_spec(_merge(defaults, row)))
+            specs.append(parse(_merge(defaults, row)))
         except SpecError as exc:
             raise SpecError(f"rows.{i}.{exc.field}", exc.message) from None
-    names = [s.name for s in specs]
+    names = [getattr(s, "name", "") for s in specs]
     for i, name in enumerate(names):
         if names.index(name) != i:
             raise SpecError(f"rows.{i}.name", f"duplicate test name {name!r}")
     return specs
+
+
+def tests_from_toml(text: str, where: str = "spec") -> list[TestSpec]:
+    """One test (top-level table) or a preset ([defaults] + [[rows]]) as a list of specs."""
+    return specs_from_toml(text, where, parse_spec)
 
 
 tests_from_toml.__test__ = False  # type: ignore[attr-defined]  # not a pytest test
@@ -253,12 +263,18 @@ def preset_names() -> list[str]:
 
 def load_tests(spec: str | Path) -> list[TestSpec]:
     """Specs from a TOML file path or a bundled preset name (e.g. "paper-table3")."""
+    path = preset_path(spec)
+    return tests_from_toml(path.read_text(), str(path))
+
+
+def preset_path(spec: str | Path) -> Path:
+    """The TOML file of a path or a bundled preset name; SpecError if neither."""
     path = Path(spec)
     if not path.suffix and (PRESET_DIR / f"{spec}.toml").exists():
         path = PRESET_DIR / f"{spec}.toml"
     if not path.exists():
         raise SpecError("", f"{spec}: neither a file nor a preset ({', '.join(preset_names())})")
-    return tests_from_toml(path.read_text(), str(path))
+    return path
 
 
 # --- rig-dependent checks (pure; the controller and the UI both call them) ----------------

@@ -36,6 +36,7 @@ from microvib.controller.core.premotion import (
 )
 from microvib.controller.core.run_records import peak_limits
 from microvib.controller.core.states import Io, Runtime, Seq, is_active
+from microvib.controller.core.sweep_cmd import start_sweep, sweep_issues
 from microvib.proto import estimation as est
 from microvib.proto.messages import (
     Abort,
@@ -55,6 +56,7 @@ from microvib.proto.messages import (
     Start,
     Stop,
 )
+from microvib.proto.sweepspec import AnySpec, SweepSpec, parse_any
 from microvib.proto.testspec import (
     IdentSpec,
     SpecError,
@@ -64,7 +66,6 @@ from microvib.proto.testspec import (
     check_for_rig,
     issues_data,
     issues_text,
-    parse_spec,
 )
 
 if TYPE_CHECKING:
@@ -96,6 +97,7 @@ class PlcState:
 
     settings: PlcSettings
     fs: int
+    block_ticks: int
     runtime: Runtime
     io: Io
     seq: Seq
@@ -103,7 +105,7 @@ class PlcState:
     info: PlantInfo | None
     jacobian: np.ndarray
     cal_budget: CalibrationBudget | None
-    spec: TestSpec | None
+    spec: AnySpec | None
     frf: Frf | None
     plant_id: str
     frf_invalidated: str
@@ -122,6 +124,8 @@ class PlcState:
                    source: str = "controller", **data: object) -> None: ...
 
         def _seq_to(self, target: Seq, k: int, reason: str = "") -> None: ...
+
+        def _emit(self, msg: object) -> None: ...
 
         def _io_to(self, target: Io, k: int, reason: str = "") -> None: ...
 
@@ -205,7 +209,7 @@ class CommandsMixin(PlcState):
                               "cmd")
 
     # --- tests ---------------------------------------------------------------------------
-    def _issues(self, spec: TestSpec) -> tuple[list[SpecIssue], Data]:
+    def _issues(self, spec: AnySpec) -> tuple[list[SpecIssue], Data]:
         """Band and budget problems, and every limit the drive is predicted to break: from
         the identified FRF when it covers the lines, else from the rig's model (before
         anything moves), else (no model) not yet. pred: premotion.drive_prediction's."""
@@ -213,6 +217,8 @@ class CommandsMixin(PlcState):
         pred: Data = {}
         if self.info is None:
             return issues, pred
+        if isinstance(spec, SweepSpec):
+            return sweep_issues(self, spec)
         issues += check_for_rig(spec, self.info.band_hz, self.settings.max_test_lines)
         freqs = spec.freqs_hz()
         model = rig_model(self.info, self.jacobian)
@@ -244,7 +250,7 @@ class CommandsMixin(PlcState):
 
     def _cmd_load(self, text: str, k: int, load: bool) -> Data:
         try:
-            spec = parse_spec(text)
+            spec = parse_any(text)
         except SpecError as exc:
             raise Refused(exc.message, f"spec.{exc.field}" if exc.field else "spec") from None
         issues, pred = self._issues(spec)
@@ -262,8 +268,9 @@ class CommandsMixin(PlcState):
             self.spec_json = spec.model_dump_json()  # once: GetStatus returns it
             if self.seq in (Seq.IDLE, Seq.READY, Seq.DONE, Seq.ABORTED):
                 self._seq_to(self._idle_state(), k, f"test {spec.name} loaded")
-            self._event(k, "test_loaded", f"test {spec.name} loaded ({len(spec.lines)} "
-                        f"lines)", name=spec.name)
+            what = (f"{len(spec.lines)} lines" if isinstance(spec, TestSpec) else
+                    f"sweep {spec.start_hz:g}-{spec.end_hz:g} Hz, {len(spec.passes())} passes")
+            self._event(k, "test_loaded", f"test {spec.name} loaded ({what})", name=spec.name)
         return {"name": spec.name, "lines_hz": spec.freqs_hz().tolist(), "predicted": pred,
                 "predicted_identification": ident_pred,
                 "frf_fill": self._frf_fill(spec.freqs_hz())}
@@ -336,11 +343,12 @@ class CommandsMixin(PlcState):
         return ident_prediction(cfg, method, h, self._plant_info().limits,
                                 self.settings.force_margin, source)
 
-    def _ident_config(self, method: str, spec: TestSpec | None = None) -> IdentConfig:
+    def _ident_config(self, method: str, spec: AnySpec | None = None) -> IdentConfig:
         """The plan's configuration for `spec` (default: the loaded test; none: the band)."""
         spec = spec if spec is not None else self.spec
         ident = spec.identification if spec is not None else IdentSpec()
-        lines = spec.freqs_hz() if spec is not None else None
+        # a sweep has no lines of its own: the band's grid covers it (sweepspec)
+        lines = spec.freqs_hz() if isinstance(spec, TestSpec) else None
         s, fs, info = self.settings, self.fs, self._plant_info()
         band = (float(info.band_hz[0]), float(info.band_hz[1]))  # the plant's
         if s.multisine_band_hz is not None:  # narrowed by the operator's setting
@@ -406,11 +414,14 @@ class CommandsMixin(PlcState):
         """The spec's settle, extended (with an event saying so) to test_mode_settle_tau
         decay times of the slowest mode inside the test's span of lines: a mode still
         ringing beside a line reads as that line's error."""
-        freqs = spec.freqs_hz()
+        return self._settle_ticks_for(spec.settle_s, spec.freqs_hz(), k)
+
+    def _settle_ticks_for(self, settle_spec_s: float, freqs: np.ndarray, k: int) -> int:
+        """_test_settle_ticks for a settle of settle_spec_s s before freqs (Hz)."""
         tau = self._mode_tau_s((0.8 * float(np.min(freqs)), 1.2 * float(np.max(freqs))))
-        settle_s = max(spec.settle_s, self.settings.test_mode_settle_tau * tau)
-        if settle_s > spec.settle_s:
-            self._event(k, "settle_extended", f"settle {spec.settle_s:g} s extended to "
+        settle_s = max(settle_spec_s, self.settings.test_mode_settle_tau * tau)
+        if settle_s > settle_spec_s:
+            self._event(k, "settle_extended", f"settle {settle_spec_s:g} s extended to "
                         f"{settle_s:.1f} s: a mode of the rig inside the test's lines rings "
                         f"for {tau:.2f} s (decay time)", settle_s=float(settle_s), tau_s=float(tau))
         return round(settle_s * self.fs)
@@ -452,7 +463,7 @@ class CommandsMixin(PlcState):
         return {"lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
 
     def _cmd_start(self, iterations: int | None, k: int) -> Data:
-        spec: TestSpec | None = self.spec
+        spec: AnySpec | None = self.spec
         if spec is None:
             raise Refused("no test loaded", "spec")
         if self.frf is None and self.frf_invalidated:
@@ -464,6 +475,8 @@ class CommandsMixin(PlcState):
         issues, pred = self._issues(spec)
         if issues:
             self._refuse(issues, {"test": pred})
+        if isinstance(spec, SweepSpec):
+            return start_sweep(self, spec, k)
         fill = self._frf_fill(freqs)
         inv = regularised_inverse(self.frf.at(freqs), self.settings.reg_cond_max)
         targets = spec.targets_si()

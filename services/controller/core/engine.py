@@ -7,6 +7,10 @@ A procedure is a generator that yields instructions and receives answers:
   `Measurement` handle per window.
 - `Wait(handles)`: suspend until every handle has its result (feedback arrives W blocks
   after the drive of the same ticks); the answer is the list of handles, now complete.
+A segment may also carry a `source` (`Source`): a generator of its own forces beside the
+lines (the sine sweep, whose frequency moves tick by tick), added to the synthesis from
+the segment's start tick and fed every feedback block, cancelled and ramped down with the
+lines; it stays until a new plan starts.
 Segments are laid end to end on the timeline as soon as they are yielded, so an open-loop
 plan (identification) never waits a round trip between steps; while a procedure waits,
 the last coefficients are held. The engine knows nothing of the PLC's states: a segment
@@ -19,7 +23,7 @@ import heapq
 from collections import deque
 from collections.abc import Generator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -44,9 +48,32 @@ class Window:
     nuisance_hz: np.ndarray | None = None
 
 
+class Source(Protocol):
+    """Forces beyond the lines' sums of sinusoids, tick by tick (see the module text).
+    add() adds its forces (n, 6) N for ticks [k0, k0 + n) into out (zero before begin's
+    tick) and returns the peak |force| of out; feed()/missing() get feedback blocks."""
+
+    def begin(self, k: int) -> None: ...
+
+    def add(self, k0: int, out: np.ndarray) -> float: ...
+
+    def feed(self, k0: int, accel: np.ndarray) -> None: ...
+
+    def missing(self, k0: int, n_ticks: int) -> None: ...
+
+    def cancel(self, k: int, ramp_ticks: int) -> None: ...
+
+    def idle(self, k: int) -> bool: ...
+
+
+class PlanAbort(RuntimeError):
+    """Raised by a plan that must end the run (its cause is the text): the PLC aborts."""
+
+
 @dataclass
 class Segment:
-    """freqs_hz (L,), coeffs (L, 6) complex leg force phasors, N (L may be 0: zero force)."""
+    """freqs_hz (L,), coeffs (L, 6) complex leg force phasors, N (L may be 0: zero force);
+    source: a Source that begins with this segment (None: keep the present one)."""
 
     freqs_hz: np.ndarray
     coeffs: np.ndarray
@@ -56,6 +83,7 @@ class Segment:
     label: str = ""
     state: Any = None
     progress: float | None = None
+    source: Source | None = None
 
 
 @dataclass
@@ -177,11 +205,14 @@ class Engine:
         self.result: Any = None
         self.current: Segment | None = None
         self.begun: list[Segment] = []
+        self.source: Source | None = None
 
     # --- plans ---------------------------------------------------------------------------
     def start(self, plan: Plan, k_next: int) -> None:
         self.plan, self._answer, self._waiting = plan, None, None
         self.finished, self.result = False, None
+        if self.source is not None and self.source.idle(k_next):
+            self.source = None
         self.schedule_end = max(self.schedule_end, k_next)
 
     def cancel(self, k_now: int, ramp_ticks: int) -> None:
@@ -196,11 +227,14 @@ class Engine:
         self.synth = _Synth(self.synth.f_uhz, self.synth.freqs_hz, c_now,
                             np.zeros_like(c_now), k_now, ramp_ticks)
         self.schedule_end = k_now + ramp_ticks
+        if self.source is not None:
+            self.source.cancel(k_now, ramp_ticks)
 
     def idle(self, k: int) -> bool:
         """No plan, nothing scheduled, and the forces are zero from tick k on."""
         return (self.plan is None and not self.schedule and k >= self.synth.kb + self.synth.nb
-                and not np.any(self.synth.c_to))
+                and not np.any(self.synth.c_to)
+                and (self.source is None or self.source.idle(k)))
 
     def advance(self, k_horizon: int, k_next: int) -> None:
         """Pull instructions until the schedule reaches k_horizon or the plan waits."""
@@ -261,6 +295,9 @@ class Engine:
         if len(seg.freqs_hz):
             c_to[np.searchsorted(freqs, seg.freqs_hz)] = seg.coeffs
         self.synth = _Synth(K.to_uhz(freqs), freqs, c_from, c_to, k_start, seg.blend)
+        if seg.source is not None:
+            self.source = seg.source
+            seg.source.begin(k_start)
         self.current = seg
         self.begun.append(seg)
 
@@ -283,12 +320,16 @@ class Engine:
                                   out[t:stop], self._z, self._rot)
                 peak = max(peak, p)
             t = stop
+        if self.source is not None:
+            peak = max(peak, self.source.add(k0, out))
         return peak
 
     # --- demodulation --------------------------------------------------------------------
     def feed(self, k0: int, accel: np.ndarray) -> list[Measurement]:
         """Accumulate a feedback block into the open windows; the ones it completed."""
         end = k0 + accel.shape[0]
+        if self.source is not None:
+            self.source.feed(k0, accel)
         for _, w in self._opening(end):
             if w.kb > k0:
                 w.n += K.lsq_block(k0, accel, w.f_uhz, w.ka, w.kb, self.fs_uhz,
@@ -298,6 +339,8 @@ class Engine:
     def missing(self, k0: int, n_ticks: int) -> list[Measurement]:
         """A feedback block that never came: windows over it lose those ticks."""
         end = k0 + n_ticks
+        if self.source is not None:
+            self.source.missing(k0, n_ticks)
         for _, w in self._opening(end):
             if w.kb > k0:
                 w.missing.append((k0, n_ticks))

@@ -21,7 +21,7 @@ import numpy as np
 
 from microvib.controller.core import kernels as K
 from microvib.controller.core.commands import CommandsMixin
-from microvib.controller.core.engine import Engine, Measurement
+from microvib.controller.core.engine import Engine, Measurement, PlanAbort
 from microvib.controller.core.frf import Frf
 from microvib.controller.core.line_test import DriveRefused
 from microvib.controller.core.run_records import (
@@ -40,7 +40,7 @@ from microvib.controller.core.states import Io, Runtime, Seq, is_active, transit
 from microvib.proto.codec import content_hash
 from microvib.proto.estimation import CalibrationBudget
 from microvib.proto.messages import AXES, Event, PlantInfo, Severity
-from microvib.proto.testspec import TestSpec
+from microvib.proto.sweepspec import AnySpec
 
 _SEVERITY = {Seq.DONE: 0, Seq.ABORTED: 1, Seq.FAULT: 2}
 
@@ -91,7 +91,7 @@ class Plc(CommandsMixin):
         self.info: PlantInfo | None = None
         self.jacobian = np.eye(6)
         self.cal_budget: CalibrationBudget | None = None
-        self.spec: TestSpec | None = None
+        self.spec: AnySpec | None = None
         self.spec_json = ""  # the loaded spec as JSON, "" when none
         # The events log: the controller's last events, kept here so that every UI (and a
         # reloaded page) gets the same log back with GetLog.
@@ -220,6 +220,8 @@ class Plc(CommandsMixin):
             self.engine.advance(k0 + out.shape[0], k0)
         except DriveRefused as exc:
             self._abort(f"force saturation: {exc}", Seq.ABORTED, "abort", k0)
+        except PlanAbort as exc:  # the plan's own safety (a sweep's bands and leg limits)
+            self._abort(str(exc), Seq.ABORTED, "abort", k0)
         except Exception as exc:  # a plan bug must not take the task down
             self._abort(f"internal error in plan: {exc}", Seq.FAULT, "fault", k0)
         if self.engine.finished:

@@ -11,6 +11,7 @@ from microvib.controller.core.frf import Frf
 from microvib.controller.core.settings import PlcSettings
 from microvib.proto import estimation as est
 from microvib.proto.messages import ChannelInfo, ResultsMsg, RunDoc
+from microvib.proto.sweepspec import AnySpec
 from microvib.proto.testspec import MG_M_S2, MRAD, TestSpec
 
 
@@ -23,7 +24,7 @@ class Run:
     name: str
     k_start: int
     freqs_hz: np.ndarray
-    spec: TestSpec | None = None
+    spec: AnySpec | None = None
     targets: np.ndarray | None = None
     alarmed: set[str] = field(default_factory=set)
     iterations: int = 0
@@ -82,7 +83,7 @@ def evaluate_run(run: Run, measured: np.ndarray, uncertainty: np.ndarray,
                  taper: str = "") -> LineEval:
     """The line results of one estimate over the window span = (ka, kb) ticks."""
     spec = run.spec
-    assert spec is not None and run.targets is not None
+    assert isinstance(spec, TestSpec) and run.targets is not None
     bands = Bands(spec.alarm_pct, spec.abort_pct, settings.offaxis_ref_radius_m)
     return evaluate(run.freqs_hz, run.targets, measured, uncertainty, bands,
                     (span[1] - span[0]) / fs, span[0], taper)
@@ -92,7 +93,7 @@ def run_verdict(run: Run, measured: np.ndarray, uncertainty: np.ndarray,
                 settings: PlcSettings) -> tuple[str, str]:
     """The worst line status of one estimate and its text (`evaluate_run`'s, cheaply)."""
     spec = run.spec
-    assert spec is not None and run.targets is not None
+    assert isinstance(spec, TestSpec) and run.targets is not None
     bands = Bands(spec.alarm_pct, spec.abort_pct, settings.offaxis_ref_radius_m)
     return verdict(run.freqs_hz, run.targets, measured, uncertainty, bands)
 

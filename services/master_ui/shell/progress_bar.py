@@ -8,7 +8,7 @@ from typing import Any
 
 from microvib.master_ui.core.progress import ProgressView, phase_label, render
 from microvib.proto import messages as m
-from microvib.proto.testspec import TestSpec
+from microvib.proto.sweepspec import AnySpec
 
 
 class Progress:
@@ -22,7 +22,7 @@ class Progress:
         self._last = ("", "")
         self._bar: Any = None
 
-    def begin(self, row: int, spec: TestSpec, k0: int) -> None:
+    def begin(self, row: int, spec: AnySpec, k0: int) -> None:
         self.row, self.test, self.k0 = row, spec.name, k0
 
     def __call__(self, st: m.ControllerStatus) -> None:

@@ -32,6 +32,7 @@ from pathlib import Path
 import zenoh
 
 from microvib.master_ui.core import results as res
+from microvib.master_ui.core.sweep_results import sweep_json, sweep_table
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions, realtime_precheck
 from microvib.master_ui.shell.net import free_port, unique_rig_key
@@ -45,7 +46,8 @@ from microvib.proto.credentials import CredentialsError
 from microvib.proto.credentials import load as load_credentials
 from microvib.proto.settings import link_settings
 from microvib.proto.states import Seq
-from microvib.proto.testspec import SpecError, TestSpec, load_tests
+from microvib.proto.sweepspec import AnySpec, SweepSpec, load_any
+from microvib.proto.testspec import SpecError
 from microvib.proto.transport import Link
 
 EXIT_PASS, EXIT_OUT_OF_BAND, EXIT_USAGE, EXIT_ABORTED = 0, 1, 2, 3  # see res.exit_code
@@ -139,7 +141,7 @@ def load_frf_json(path: Path) -> m.FrfMsg:
 def command(name: str, argv: list[str]) -> int:
     try:
         args = parse_args(argv)
-        specs = load_tests(args.spec)
+        specs = load_any(args.spec)
     except _Usage as exc:
         print(exc, file=sys.stderr)
         return EXIT_USAGE
@@ -182,13 +184,13 @@ def command(name: str, argv: list[str]) -> int:
     return code
 
 
-def _run_lab(args: argparse.Namespace, specs: list[TestSpec], opts: LabOptions) -> int:
+def _run_lab(args: argparse.Namespace, specs: list[AnySpec], opts: LabOptions) -> int:
     with Lab(opts) as lab:
         assert lab.link is not None
         return _run_on(lab.link, args, specs, lambda: _check_children(lab))
 
 
-def _run_connected(args: argparse.Namespace, specs: list[TestSpec]) -> int:
+def _run_connected(args: argparse.Namespace, specs: list[AnySpec]) -> int:
     """On a running lab (--connect, --rig-key), its plant whatever it is: as role cli."""
     creds = load_credentials(args.credentials)[1]
     with Link(link_settings("cli", args.rig_key, [args.connect], creds), "cli") as link:
@@ -197,7 +199,7 @@ def _run_connected(args: argparse.Namespace, specs: list[TestSpec]) -> int:
         return _run_on(link, args, specs, None, ready_s=args.stall_timeout)
 
 
-def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
+def _run_on(link: Link, args: argparse.Namespace, specs: list[AnySpec],
             health: Callable[[], None] | None, ready_s: float = 30.0) -> int:
     progress = Progress(len(specs), args.quiet)
     follower = Follower(link)
@@ -243,18 +245,25 @@ def _run_on(link: Link, args: argparse.Namespace, specs: list[TestSpec],
     return _report(args, specs, outcomes, wall_s, plant_info)
 
 
-def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outcome],
+def _report(args: argparse.Namespace, specs: list[AnySpec], outcomes: list[Outcome],
             wall_s: float, plant_info: m.PlantInfo | None) -> int:
-    rows = res.in_units([r for o in outcomes if o.results
+    # a sweep's profile points are not table rows: its figures go under "sweep"
+    rows = res.in_units([r for o in outcomes if o.results and not isinstance(o.spec, SweepSpec)
                          for r in res.rows_from_results(o.results)], args.units)
+    sweep = sweep_json([(o.spec.name, dict(e.data)) for o in outcomes
+                        if isinstance(o.spec, SweepSpec)
+                        for e in o.events if e.kind == "sweep_pass" and e.source == "controller"])
     summary = res.RunSummary(
         test=args.spec if len(specs) > 1 else specs[0].name,
         iterations=args.iterate if args.iterate is not None else max(
-            s.iteration.count for s in specs),
+            (s.iteration.count for s in specs if not isinstance(s, SweepSpec)), default=0),
         ident_method=outcomes[0].ident_method if outcomes else "",
         ident_emulated_s=sum(o.ident_emulated_s for o in outcomes),
         emulated_s=sum(o.emulated_s for o in outcomes), wall_s=wall_s)
-    print(res.table_text(rows))
+    if rows or not sweep:
+        print(res.table_text(rows))
+    if sweep:
+        print(sweep_table(sweep))
     for o in outcomes:
         print(f"run {o.run_uid or '-'}: {o.spec.name}"
               + (f" -> {o.recording}" if o.recording else ""))
@@ -267,7 +276,7 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
     status = res.run_status([o.results for o in outcomes if o.results], ended)
     if args.json_file:
         doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes),
-               "units": args.units,
+               "units": args.units, **({"sweep": sweep} if sweep else {}),
                "runs": [{"test": o.spec.name, "run_uid": o.run_uid,
                          "recording": o.recording} for o in outcomes]}
         args.json_file.write_text(json.dumps(doc, indent=2) + "\n")
@@ -292,7 +301,7 @@ def _report(args: argparse.Namespace, specs: list[TestSpec], outcomes: list[Outc
     return res.exit_code(status)
 
 
-def _refused(runner: TestRunner, specs: list[TestSpec]) -> bool:
+def _refused(runner: TestRunner, specs: list[AnySpec]) -> bool:
     """CheckTest every row (the controller predicts the drive and the identification
     from the rig's model); print every violation of the refused ones."""
     refused = [o for o in (runner.check(s) for s in specs) if o is not None]

@@ -19,7 +19,7 @@ from typing import Any
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.proto import messages as m
 from microvib.proto.states import FAILED, Io, Runtime, Seq
-from microvib.proto.testspec import TestSpec
+from microvib.proto.sweepspec import AnySpec
 
 END_STATE = {"success": Seq.DONE, "abort": Seq.ABORTED, "fault": Seq.FAULT}
 
@@ -36,7 +36,7 @@ class FaultLatched(RuntimeError):
 class Outcome:
     """How one test ended. Times in s."""
 
-    spec: TestSpec
+    spec: AnySpec
     state: str = ""
     reason: str = ""
     results: m.ResultsMsg | None = None
@@ -126,7 +126,7 @@ class TestRunner:
         if self.say is not None:
             self.say(text)
 
-    def check(self, spec: TestSpec) -> Outcome | None:
+    def check(self, spec: AnySpec) -> Outcome | None:
         """CheckTest before anything moves: None when the controller accepts the spec,
         else an Outcome in state "REFUSED" with the reason and every violation (the
         controller predicts the drive and the identification from the rig's model)."""
@@ -137,7 +137,7 @@ class TestRunner:
         return Outcome(spec=spec, state="REFUSED", reason=reply.error,
                        violations=list(found) if isinstance(found, list) else [])
 
-    def run(self, spec: TestSpec) -> Outcome:
+    def run(self, spec: AnySpec) -> Outcome:
         out = Outcome(spec=spec, ident_method=self.identify or spec.identification.method)
         status = self.wait_ready()
         k_start = status.k

@@ -1,0 +1,385 @@
+"""The closed-loop sine sweep as an engine Source (pure core).
+
+Timeline (ticks from the sweep's first tick): a cosine ramp up at the first frequency,
+a settle there (the loop converges, no bands yet), the passes (proto.sweepspec), a cosine
+ramp down at the last frequency. The frequency f[k] follows the pass law (log:
+f0 (f1 / f0)^u, lin: f0 + (f1 - f0) u, u the pass's elapsed fraction) and the phase is
+its running sum, phi[k + 1] = phi[k] + 2 pi f[k] / fs, carried from block to block (kept
+modulo 2 pi), so frequency and phase are continuous across passes and ramps; an abort
+freezes the frequency where it is and ramps the amplitude down.
+
+Drive, per leg: F[k] = a[k] Re(C[k] e^{j phi[k]}) with a the ramp and
+C = n H^-1(f) (r(f) + s(f) c): r the reference phasors (6,) SI, H^-1 the regularised
+inverse of the identified FRF at the instantaneous frequency (a table over the band,
+interpolated in log f), c (6,) the loop's correction in units of s (s: the largest
+reference of the kind, per axis), n <= 1 the notch factor that keeps every leg's
+commanded force within the spec's limit profile. C is computed at each block's last tick
+and interpolated linearly from the previous block's, so it has no steps.
+
+Loop (proto.sweepspec's compression): the tracking filter (tracking.py) estimates the
+response A over its window; once a window has seen only the present correction (and
+the half window before it), c <- c - kappa e, e = (A - n r) / (n s) shrunk by
+noise_k standard uncertainties (no correction inside the noise). The window's
+reference is the mean of its blocks' (a n r).
+
+Safety on every estimate over a pass: the dB bands around n r (beyond by 5 u: as the
+line tests), the legs' stroke and speed from the measured motion (J A / w^2, J A / w).
+The profile keeps an estimate per 1 / points_per_octave octave of each pass
+(profile.py reduces it).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from microvib.controller.core.drive import regularised_inverse
+from microvib.controller.core.tracking import Estimate, Tracker, block_stats
+from microvib.proto.messages import AXES
+
+Reference = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n, 6) complex SI
+Limit = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n,) N
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Everything the sweep needs, SI. passes: (from Hz, to Hz) each, pass_ticks long;
+    grid_hz (n,) / h_inv (n, 6, 6): the inverse FRF table; reference / force_limit (None:
+    no notching); jacobian (6, 6); stroke_m, speed_m_s: leg limits; axes: indices with a
+    reference; scale_radius_m converts between kinds for s; bands in dB."""
+
+    fs: int
+    passes: list[tuple[float, float]]
+    pass_ticks: int
+    log: bool
+    ramp_ticks: int
+    settle_ticks: int
+    grid_hz: np.ndarray
+    h_inv: np.ndarray
+    reference: Reference
+    force_limit: Limit | None
+    jacobian: np.ndarray
+    stroke_m: float
+    speed_m_s: float
+    axes: list[int]
+    compression: float = 0.5
+    noise_k: float = 2.0
+    tracking_cycles: float = 6.0
+    tracking_min_ticks: int = 500
+    tracking_max_ticks: int = 10_000
+    alarm_db: float = 1.0
+    abort_db: float = 3.0
+    cross_alarm_db: float = -20.0
+    scale_radius_m: float = 0.15
+    points_per_octave: int = 48
+    max_correction: float = 1.0  # |c| per axis, in units of s (a runaway is an abort)
+
+    @property
+    def total_ticks(self) -> int:
+        return 2 * self.ramp_ticks + self.settle_ticks + len(self.passes) * self.pass_ticks
+
+
+def inverse_table(freqs_hz: np.ndarray, h: np.ndarray, cond_max: float) -> np.ndarray:
+    """H^-1 (n, 6, 6) from H (n, 6, 6), regularised above cond_max (drive.py)."""
+    return regularised_inverse(h, cond_max).h_inv
+
+
+@dataclass
+class _Block:
+    """What a drive block was, for its feedback: phase (cos, sin) per tick, the mean
+    frequency (Hz), ramp (min), reference (a n r) and scale (a n s) means, the
+    correction's version, the pass (-1: ramp or settle), the commanded |C| per leg."""
+
+    k0: int
+    cos: np.ndarray
+    sin: np.ndarray
+    f_hz: float
+    a_min: float
+    ref: np.ndarray
+    scale: np.ndarray
+    version: int
+    pass_index: int
+    force_n: np.ndarray
+    notch: float
+
+
+@dataclass
+class Point:
+    """One profile point: window [ka, kb), f Hz, phasor (6,) and u (6,) SI, reference
+    (6,) complex SI (notched: n r), scale (6,) SI, notch factor, |C| per leg (6,) N."""
+
+    pass_index: int
+    ka: int
+    kb: int
+    f_hz: float
+    phasor: np.ndarray
+    u: np.ndarray
+    ref: np.ndarray
+    scale: np.ndarray
+    notch: float
+    force_n: np.ndarray
+
+
+@dataclass
+class _Cancel:
+    k: int
+    ticks: int
+    f_hz: float
+    a: float
+
+
+@dataclass
+class Sweep:
+    """The engine Source of one sweep run (see the module text)."""
+
+    cfg: SweepConfig
+    kb: int = -1
+    phase: float = 0.0  # phi at tick k_synth, rad (mod 2 pi)
+    k_synth: int = -1
+    c: np.ndarray = field(default_factory=lambda: np.zeros(6, complex))
+    version: int = 0
+    updates: int = 0
+    abort_cause: str = ""
+    alarms: list[str] = field(default_factory=list)
+    points: list[Point] = field(default_factory=list)
+    fed_to: int = -1  # the last feedback tick + 1
+    _c_end: np.ndarray = field(default_factory=lambda: np.zeros(6, complex))
+    _blocks: dict[int, _Block] = field(default_factory=dict)
+    _cancel: _Cancel | None = None
+    _alarmed: set[tuple[int, int]] = field(default_factory=set)
+    _last_kept: dict[int, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.tracker = Tracker(self.cfg.tracking_max_ticks)
+        self._log_grid = np.log(self.cfg.grid_hz)
+
+    # --- timeline ----------------------------------------------------------------------
+    def nominal(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(f Hz, ramp a, pass index (-1 outside)) at ticks k (n,), before any cancel."""
+        c = self.cfg
+        t = np.asarray(k, np.int64) - self.kb
+        f_first, f_last = c.passes[0][0], c.passes[-1][1]
+        f = np.full(t.shape, f_first)
+        a = np.ones(t.shape)
+        idx = np.full(t.shape, -1)
+        a = np.where(t < c.ramp_ticks, 0.5 - 0.5 * np.cos(np.pi * np.clip(t, 0, None)
+                                                          / c.ramp_ticks), a)
+        a = np.where(t < 0, 0.0, a)
+        t_pass = t - c.ramp_ticks - c.settle_ticks
+        for i, (f0, f1) in enumerate(c.passes):
+            u = (t_pass - i * c.pass_ticks) / c.pass_ticks
+            inside = (u >= 0) & (u < 1)
+            fi = f0 * (f1 / f0) ** u if c.log else f0 + (f1 - f0) * u
+            f = np.where(inside, fi, f)
+            idx = np.where(inside, i, idx)
+        t_end = t_pass - len(c.passes) * c.pass_ticks
+        down = t_end >= 0
+        f = np.where(down, f_last, f)
+        a = np.where(down, np.where(t_end < c.ramp_ticks, 0.5 + 0.5 * np.cos(
+            np.pi * np.clip(t_end, 0, None) / c.ramp_ticks), 0.0), a)
+        return f, a, idx
+
+    def timeline(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """As nominal, with an abort's freeze and ramp down applied."""
+        f, a, idx = self.nominal(k)
+        cn = self._cancel
+        if cn is not None:
+            after = k >= cn.k
+            t = np.clip(k - cn.k, 0, cn.ticks)
+            f = np.where(after, cn.f_hz, f)
+            a = np.where(after, cn.a * (0.5 + 0.5 * np.cos(np.pi * t / cn.ticks)), a)
+            a = np.where(k >= cn.k + cn.ticks, 0.0, a)
+            idx = np.where(after, -1, idx)
+        return f, a, idx
+
+    # --- Source ------------------------------------------------------------------------
+    def begin(self, k: int) -> None:
+        self.kb, self.k_synth = k, k
+
+    def cancel(self, k: int, ramp_ticks: int) -> None:
+        if self.kb < 0 or self.idle(k):
+            return
+        f, a, _ = self.timeline(np.array([k]))
+        end = k + max(1, ramp_ticks)
+        if self._cancel is not None and self._cancel.k + self._cancel.ticks <= end:
+            return  # already ramping down at least as fast
+        self._cancel = _Cancel(k, max(1, ramp_ticks), float(f[0]), float(a[0]))
+
+    def idle(self, k: int) -> bool:
+        if self.kb < 0:
+            return False
+        if self._cancel is not None:
+            return k >= self._cancel.k + self._cancel.ticks
+        return k >= self.kb + self.cfg.total_ticks
+
+    def command(self, f_hz: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """(leg phasors C (6,) N, reference n r (6,) SI, notch n, scale s (6,) SI) at f
+        with the present correction (ramp not applied)."""
+        r = self.cfg.reference(np.array([f_hz]))[0]
+        s = scale_of(r, self.cfg.scale_radius_m)
+        lf = math.log(f_hz)
+        i = int(np.clip(np.searchsorted(self._log_grid, lf) - 1, 0, len(self._log_grid) - 2))
+        w = float(np.clip((lf - self._log_grid[i]) / (self._log_grid[i + 1]
+                                                      - self._log_grid[i]), 0.0, 1.0))
+        h_inv = (1 - w) * self.cfg.h_inv[i] + w * self.cfg.h_inv[i + 1]
+        legs = h_inv @ (r + s * self.c)
+        notch = 1.0
+        if self.cfg.force_limit is not None:
+            lim = float(self.cfg.force_limit(np.array([f_hz]))[0])
+            peak = float(np.abs(legs).max())
+            notch = min(1.0, lim / peak) if peak > 0 else 1.0
+        return legs * notch, r * notch, notch, s
+
+    def add(self, k0: int, out: np.ndarray) -> float:
+        n = out.shape[0]
+        if self.kb < 0 or self.idle(k0):
+            return float(np.abs(out).max()) if n else 0.0
+        k = np.arange(k0, k0 + n)
+        f, a, idx = self.timeline(k)
+        if k0 != self.k_synth:  # blocks come in order; a jump keeps the phase continuous
+            self.k_synth = k0
+        dphi = 2 * np.pi * f / self.cfg.fs
+        phi = self.phase + np.concatenate([[0.0], np.cumsum(dphi[:-1])])
+        self.phase = float((phi[-1] + dphi[-1]) % (2 * np.pi))
+        self.k_synth = k0 + n
+        legs, ref, notch, s = self.command(float(f[-1]))
+        frac = (np.arange(1, n + 1) / n)[:, None]
+        c_t = self._c_end[None, :] + frac * (legs - self._c_end)[None, :]
+        self._c_end = legs
+        cos, sin = np.cos(phi), np.sin(phi)
+        on = k >= self.kb
+        force = a[:, None] * (c_t.real * cos[:, None] - c_t.imag * sin[:, None])
+        out += np.where(on[:, None], force, 0.0)
+        mid = int(idx[n // 2])
+        am = float(a.mean())
+        self._blocks[k0] = _Block(k0, cos, sin, float(f.mean()), float(a.min()), am * ref,
+                                  am * notch * s, self.version, mid, np.abs(legs) * am, notch)
+        return float(np.abs(out).max())
+
+    def missing(self, k0: int, n_ticks: int) -> None:
+        self._blocks.pop(k0, None)
+        self.tracker.reset()
+
+    def feed(self, k0: int, accel: np.ndarray) -> None:
+        rec = self._blocks.pop(k0, None)
+        for old in [k for k in self._blocks if k < k0]:  # never fed: lost on the way
+            del self._blocks[old]
+        if rec is None:
+            return
+        self.fed_to = k0 + accel.shape[0]
+        self.tracker.push(block_stats(k0, rec.cos, rec.sin, accel, rec))
+        win = self._window_ticks(rec.f_hz)
+        est = self.tracker.estimate(win)
+        if est is None:
+            return
+        blocks = [b.tag for b in est.blocks]
+        assert all(isinstance(b, _Block) for b in blocks)
+        self._use(est, blocks, win)  # type: ignore[arg-type]
+
+    def _window_ticks(self, f_hz: float) -> int:
+        c = self.cfg
+        want = max(c.tracking_cycles / f_hz * c.fs, c.tracking_min_ticks)
+        return int(min(want, c.tracking_max_ticks))
+
+    # --- control and safety on one estimate ----------------------------------------------
+    def _use(self, est: Estimate, blocks: list[_Block], win: int) -> None:
+        n_t = np.array([len(b.cos) for b in blocks], float)
+        ref = np.average(np.array([b.ref for b in blocks]), axis=0, weights=n_t)
+        scale = np.average(np.array([b.scale for b in blocks]), axis=0, weights=n_t)
+        f_hz = float(np.average([b.f_hz for b in blocks], weights=n_t))
+        full = min(b.a_min for b in blocks) >= 0.999 and self._cancel is None
+        passes = {b.pass_index for b in blocks}
+        in_pass = len(passes) == 1 and min(passes) >= 0 and full
+        if in_pass:
+            p = blocks[0].pass_index
+            notch = float(np.average([b.notch for b in blocks], weights=n_t))
+            force = np.array([b.force_n for b in blocks]).max(axis=0)
+            self._keep(Point(p, est.ka, est.kb, f_hz, est.phasor, est.u, ref, scale, notch,
+                             force))
+            self._safety(est, ref, f_hz, p)
+        if full and self._fresh(blocks, win):
+            self._correct(est, ref, scale)
+
+    def _fresh(self, blocks: list[_Block], win: int) -> bool:
+        """Every block of the window (and of the half window before it) was driven with
+        the present correction."""
+        if any(b.version != self.version for b in blocks):
+            return False
+        older = [b for b in self.tracker.blocks if b.k0 < blocks[0].k0]
+        need, got = win // 2, 0
+        for st in reversed(older):
+            tag = st.tag
+            if not isinstance(tag, _Block) or tag.version != self.version:
+                return False
+            got += st.n
+            if got >= need:
+                return True
+        return got >= need
+
+    def _correct(self, est: Estimate, ref: np.ndarray, scale: np.ndarray) -> None:
+        e = (est.phasor - ref) / scale
+        u = est.u / scale
+        mag = np.abs(e)
+        shrink = np.where(mag > 0, np.maximum(0.0, 1.0 - self.cfg.noise_k * u
+                                              / np.maximum(mag, 1e-300)), 0.0)
+        if not np.any(shrink > 0):
+            return  # inside the noise: nothing to correct
+        self.c = self.c - self.cfg.compression * e * shrink
+        big = np.abs(self.c) > self.cfg.max_correction
+        self.c = np.where(big, self.c / np.maximum(np.abs(self.c), 1e-300)
+                          * self.cfg.max_correction, self.c)
+        self.version += 1
+        self.updates += 1
+
+    def _safety(self, est: Estimate, ref: np.ndarray, f_hz: float, p: int) -> None:
+        amp, u, r = np.abs(est.phasor), est.u, np.abs(ref)
+        for a in self.cfg.axes:
+            band = band_status(amp[a], u[a], r[a], self.cfg.alarm_db, self.cfg.abort_db)
+            dev = 20 * math.log10(max(amp[a], 1e-300) / max(r[a], 1e-300))
+            text = (f"axis {AXES[a]} at {f_hz:.4g} Hz: {dev:+.2f} dB from the reference "
+                    f"(u {20 * math.log10(1 + u[a] / max(amp[a], 1e-300)):.2g} dB)")
+            if band == "abort" and not self.abort_cause:
+                self.abort_cause = f"abort band +/-{self.cfg.abort_db:g} dB: {text}"
+            elif band == "alarm" and (p, a) not in self._alarmed:
+                self._alarmed.add((p, a))
+                self.alarms.append(f"alarm band +/-{self.cfg.alarm_db:g} dB: {text}")
+        w = 2 * np.pi * f_hz
+        leg = np.abs(self.cfg.jacobian @ est.phasor) / w**2
+        for what, val, lim in (("stroke", leg, self.cfg.stroke_m),
+                               ("speed", leg * w, self.cfg.speed_m_s)):
+            j = int(np.argmax(val))
+            if val[j] > lim and not self.abort_cause:
+                unit, k = ("mm", 1e3) if what == "stroke" else ("mm/s", 1e3)
+                self.abort_cause = (f"leg {j + 1} {what} {k * val[j]:.3g} {unit} > limit "
+                                    f"{k * lim:.3g} {unit} at {f_hz:.4g} Hz")
+
+    def _keep(self, pt: Point) -> None:
+        last = self._last_kept.get(pt.pass_index)
+        step = math.log2(pt.f_hz / last) if last is not None else math.inf
+        if abs(step) >= 1.0 / self.cfg.points_per_octave:
+            self._last_kept[pt.pass_index] = pt.f_hz
+            self.points.append(pt)
+
+
+def scale_of(ref: np.ndarray, radius_m: float) -> np.ndarray:
+    """(6,) the loop's scale per axis: the largest reference of the kind (the other kind
+    through radius_m where a kind has none), SI."""
+    amp = np.abs(ref)
+    t = max(float(amp[:3].max()), float(amp[3:].max()) * radius_m)
+    return np.array([t] * 3 + [t / radius_m] * 3)
+
+
+def band_status(amp: float, u: float, ref: float, alarm_db: float, abort_db: float) -> str:
+    """pass / uncertain / alarm / abort of an amplitude against +/- dB bands around ref:
+    out of a band when beyond it by 5 u, pass when inside the alarm band by 2 u."""
+    def outside(db: float, k: float) -> bool:
+        return amp - k * u > ref * 10 ** (db / 20) or amp + k * u < ref * 10 ** (-db / 20)
+
+    if outside(abort_db, 5.0):
+        return "abort"
+    if outside(alarm_db, 5.0):
+        return "alarm"
+    return "uncertain" if outside(alarm_db, -2.0) else "pass"
