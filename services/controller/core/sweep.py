@@ -82,9 +82,26 @@ class SweepConfig:
         return 2 * self.ramp_ticks + self.settle_ticks + len(self.passes) * self.pass_ticks
 
 
-def inverse_table(freqs_hz: np.ndarray, h: np.ndarray, cond_max: float) -> np.ndarray:
-    """H^-1 (n, 6, 6) from H (n, 6, 6), regularised above cond_max (drive.py)."""
-    return regularised_inverse(h, cond_max).h_inv
+def inverse_table(lines_hz: np.ndarray, h: np.ndarray, grid_hz: np.ndarray,
+                  cond_max: float) -> np.ndarray:
+    """H^-1 (n, 6, 6) on grid_hz (n,) from H (L, 6, 6) measured at lines_hz (L,),
+    regularised above cond_max (drive.py). The inverse is interpolated, not H: w^2 H^-1
+    of a rigid body on springs is -(K + j w C - w^2 M) J^-T, a quadratic in w without
+    resonances, so linear interpolation of it in f is good where H itself, peaking at
+    a lightly damped mode between two lines, is not."""
+    order = np.argsort(lines_hz)
+    f = np.asarray(lines_hz, float)[order]
+    g = regularised_inverse(np.asarray(h)[order], cond_max).h_inv * ((2 * np.pi * f) ** 2
+                                                                    )[:, None, None]
+    grid = np.asarray(grid_hz, float)
+    flat = g.reshape(len(f), 36)
+    out = np.empty((len(grid), 36), complex)
+    for j in range(36):
+        out[:, j] = (np.interp(grid, f, flat[:, j].real)
+                     + 1j * np.interp(grid, f, flat[:, j].imag))
+    result: np.ndarray = out.reshape(len(grid), 6, 6) / ((2 * np.pi * grid) ** 2)[:, None,
+                                                                                  None]
+    return result
 
 
 @dataclass
@@ -198,6 +215,8 @@ class Sweep:
     # --- Source ------------------------------------------------------------------------
     def begin(self, k: int) -> None:
         self.kb, self.k_synth = k, k
+        # the amplitude ramp starts the drive: C itself starts where it is, not from zero
+        self._c_end = self.command(self.cfg.passes[0][0])[0]
 
     def cancel(self, k: int, ramp_ticks: int) -> None:
         if self.kb < 0 or self.idle(k):

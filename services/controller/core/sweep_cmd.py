@@ -39,6 +39,7 @@ from microvib.proto.testspec import MG_M_S2, MRAD, SpecIssue
 if TYPE_CHECKING:
     from microvib.controller.core.commands import CommandsMixin
 
+MAX_SETTLE_UPDATES = 12  # a slow loop (small compression) is not waited for beyond this
 CHUNK_S = 0.1  # the plan looks at the sweep's alarms, aborts and passes this often
 
 
@@ -53,16 +54,16 @@ def sweep_issues(plc: CommandsMixin, spec: SweepSpec) -> tuple[list[SpecIssue], 
     grid = spec.grid_hz()
     model = rig_model(info, plc.jacobian)
     frf = plc.frf
+    cond_max = plc.settings.reg_cond_max
     if frf is not None and not frf.covers(spec.freqs_hz()):
-        h, source = frf.at(grid), f"identified FRF ({frf.method})"
+        h_inv = inverse_table(frf.freqs_hz, frf.h, grid, cond_max)
+        source = f"identified FRF ({frf.method})"
     elif model is not None:
-        h, source = model.frf(grid), "model FRF"
+        h_inv, source = inverse_table(grid, model.frf(grid), grid, cond_max), "model FRF"
     else:
         return issues, {}
-    more, pred = check_sweep_drive(spec, grid, inverse_table(grid, h,
-                                                             plc.settings.reg_cond_max),
-                                   plc.jacobian, info.limits, plc.settings.force_margin,
-                                   source)
+    more, pred = check_sweep_drive(spec, grid, h_inv, plc.jacobian, info.limits,
+                                   plc.settings.force_margin, source)
     return issues + more, pred
 
 
@@ -87,7 +88,8 @@ def converge_ticks(spec: SweepSpec, f_hz: float, fs: int, delay_ticks: int) -> i
     and removes `compression` of the error."""
     win = max(spec.tracking_cycles / f_hz, spec.tracking_min_s) * fs
     kappa = spec.compression
-    n = 2 if kappa >= 1.0 else math.ceil(math.log(0.01) / math.log(1.0 - kappa))
+    n = 2 if kappa >= 1.0 else min(MAX_SETTLE_UPDATES, math.ceil(math.log(0.01)
+                                                                 / math.log(1.0 - kappa)))
     return round(n * (1.5 * win + delay_ticks))
 
 
@@ -101,7 +103,7 @@ def sweep_config(plc: CommandsMixin, spec: SweepSpec, settle_ticks: int) -> Swee
         fs=fs, passes=spec.passes(), pass_ticks=round(spec.pass_s() * fs),
         log=spec.spacing == "log", ramp_ticks=round(spec.ramp_s * fs),
         settle_ticks=settle_ticks, grid_hz=grid,
-        h_inv=inverse_table(grid, plc.frf.at(grid), s.reg_cond_max),
+        h_inv=inverse_table(plc.frf.freqs_hz, plc.frf.h, grid, s.reg_cond_max),
         reference=spec.reference_si, force_limit=_limit_of(spec), jacobian=plc.jacobian,
         stroke_m=lim.stroke_m, speed_m_s=lim.max_speed_m_s, axes=spec.axis_index(),
         compression=spec.compression,
