@@ -327,3 +327,36 @@ def check_ticks(f: h5py.File, stream: str) -> dict[str, int]:
     ok = int(strictly_increasing and covered == span)
     return {"rows": len(k), "first": int(k[0]), "last": int(k[-1]), "gap_ticks": gap_ticks,
             "ok": ok}
+
+
+def read_sweep(f: h5py.File) -> list[dict[str, Any]]:
+    """A sweep run's measured profile, one dict per pass (the /results rows of that pass,
+    `iteration` = pass index, and its "sweep_pass" event): "pass", "from_hz", "to_hz",
+    "freq_hz" (n,), "target", "actual", "uncertainty" (n, 6) SI (axes x..rz; target: the
+    notched reference), "phase_rad" (n, 6) rad (the response relative to the drive's
+    sine), "status" (n, 6) str, "window_k0" (n,) tick, "window_s" (n,) s, "summary" (the
+    event's figures). [] for a run that is not a sweep."""
+    if "results" not in f or f["results"].shape[0] == 0:
+        return []
+    rows = f["results"][:]
+    summaries = {e["data"].get("pass"): e["data"] for e in read_events(f)
+                 if e["kind"] == "sweep_pass" and e["source"] == "controller"}
+    if not summaries:
+        return []
+    axes = [a.encode() for a in ("x", "y", "z", "rx", "ry", "rz")]
+    out = []
+    for p in sorted(int(i) for i in np.unique(rows["iteration"])):
+        sel = rows[rows["iteration"] == p]
+        n = len(sel) // 6
+        if n * 6 != len(sel) or not all(sel["axis"][i] == axes[i % 6] for i in range(len(sel))):
+            raise RunFileError(f"/results of sweep pass {p}: rows are not 6 axes per point")
+        grid = sel.reshape(n, 6)
+        summary = summaries.get(p, {})
+        out.append({"pass": p, "from_hz": summary.get("from_hz"), "to_hz": summary.get("to_hz"),
+                    "freq_hz": grid["freq_hz"][:, 0].astype(float),
+                    **{key: grid[key].astype(float) for key in
+                       ("target", "actual", "uncertainty", "phase_rad")},
+                    "status": np.char.decode(grid["status"].astype("S")),
+                    "window_k0": grid["window_k0"][:, 0].astype(int),
+                    "window_s": grid["window_s"][:, 0].astype(float), "summary": summary})
+    return out

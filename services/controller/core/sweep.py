@@ -310,10 +310,12 @@ class Sweep:
         scale = np.average(np.array([b.scale for b in blocks]), axis=0, weights=n_t)
         f_hz = float(np.average([b.f_hz for b in blocks], weights=n_t))
         full = min(b.a_min for b in blocks) >= 0.999 and self._cancel is None
-        passes = {b.pass_index for b in blocks}
-        in_pass = len(passes) == 1 and min(passes) >= 0 and full
+        # a point belongs to the pass of its newest block; its window may reach back into
+        # the settle (at the first pass's start frequency) or the pass before (the same
+        # frequency at a turn), so that the profile begins at the band's edge
+        p = blocks[-1].pass_index
+        in_pass = full and p >= 0 and all(b.pass_index in (-1, p, p - 1) for b in blocks)
         if in_pass:
-            p = blocks[0].pass_index
             notch = float(np.average([b.notch for b in blocks], weights=n_t))
             force = np.array([b.force_n for b in blocks]).max(axis=0)
             self._keep(Point(p, est.ka, est.kb, f_hz, est.phasor, est.u, ref, scale, notch,
