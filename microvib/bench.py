@@ -23,6 +23,7 @@ SUITES: dict[str, str] = {
     "transport": "microvib.bench_transport",
     "pipeline": "microvib.bench_pipeline",
     "ads": "microvib.bench_ads",
+    "sweep": "microvib.bench_sweep",
     "soak": "microvib.bench_soak",
 }
 

@@ -40,6 +40,7 @@ from microvib.controller.core.drive import regularised_inverse
 from microvib.controller.core.tracking import Estimate, Tracker, block_stats
 from microvib.proto.messages import AXES
 
+ESTIMATE_TICKS = 250  # 50 ms
 Reference = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n, 6) complex SI
 Limit = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n,) N
 
@@ -171,32 +172,46 @@ class Sweep:
 
     def __post_init__(self) -> None:
         self.tracker = Tracker(self.cfg.tracking_max_ticks)
-        self._log_grid = np.log(self.cfg.grid_hz)
+        c = self.cfg
+        self._log_grid = np.log(c.grid_hz)
+        # the reference and the limit tabulated once on the inverse's grid (0.4 % steps
+        # in the PLC): a block then costs a few interpolations, not the spec's profile
+        self._ref_tab = np.asarray(c.reference(c.grid_hz), complex)
+        self._lim_tab = None if c.force_limit is None else np.asarray(
+            c.force_limit(c.grid_hz), float)
+        t = c.ramp_ticks + c.settle_ticks + np.arange(len(c.passes) + 1) * c.pass_ticks
+        self._edges = np.concatenate([[0, c.ramp_ticks], t, [t[-1] + c.ramp_ticks]])
+        self._since_estimate = 0
 
     # --- timeline ----------------------------------------------------------------------
     def nominal(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(f Hz, ramp a, pass index (-1 outside)) at ticks k (n,), before any cancel."""
         c = self.cfg
         t = np.asarray(k, np.int64) - self.kb
-        f_first, f_last = c.passes[0][0], c.passes[-1][1]
-        f = np.full(t.shape, f_first)
+        # segments: 0 before, 1 ramp up, 2 settle, 3.. passes, then ramp down, then after
+        seg = np.searchsorted(self._edges, t, side="right")
+        f = np.full(t.shape, float(c.passes[0][0]))
         a = np.ones(t.shape)
         idx = np.full(t.shape, -1)
-        a = np.where(t < c.ramp_ticks, 0.5 - 0.5 * np.cos(np.pi * np.clip(t, 0, None)
-                                                          / c.ramp_ticks), a)
-        a = np.where(t < 0, 0.0, a)
-        t_pass = t - c.ramp_ticks - c.settle_ticks
-        for i, (f0, f1) in enumerate(c.passes):
-            u = (t_pass - i * c.pass_ticks) / c.pass_ticks
-            inside = (u >= 0) & (u < 1)
-            fi = f0 * (f1 / f0) ** u if c.log else f0 + (f1 - f0) * u
-            f = np.where(inside, fi, f)
-            idx = np.where(inside, i, idx)
-        t_end = t_pass - len(c.passes) * c.pass_ticks
-        down = t_end >= 0
-        f = np.where(down, f_last, f)
-        a = np.where(down, np.where(t_end < c.ramp_ticks, 0.5 + 0.5 * np.cos(
-            np.pi * np.clip(t_end, 0, None) / c.ramp_ticks), 0.0), a)
+        n_pass = len(c.passes)
+        for sg in np.unique(seg):
+            m = seg == sg
+            ts = t[m]
+            if sg == 0:
+                a[m] = 0.0
+            elif sg == 1:
+                a[m] = 0.5 - 0.5 * np.cos(np.pi * ts / c.ramp_ticks)
+            elif 3 <= sg < 3 + n_pass:
+                i = int(sg - 3)
+                f0, f1 = c.passes[i]
+                u = (ts - self._edges[sg - 1]) / c.pass_ticks
+                f[m] = f0 * (f1 / f0) ** u if c.log else f0 + (f1 - f0) * u
+                idx[m] = i
+            elif sg >= 3 + n_pass:
+                f[m] = c.passes[-1][1]
+                td = ts - self._edges[-2]
+                a[m] = np.where(td < c.ramp_ticks, 0.5 + 0.5 * np.cos(
+                    np.pi * np.minimum(td, c.ramp_ticks) / c.ramp_ticks), 0.0)
         return f, a, idx
 
     def timeline(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -237,17 +252,17 @@ class Sweep:
     def command(self, f_hz: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """(leg phasors C (6,) N, reference n r (6,) SI, notch n, scale s (6,) SI) at f
         with the present correction (ramp not applied)."""
-        r = self.cfg.reference(np.array([f_hz]))[0]
-        s = scale_of(r, self.cfg.scale_radius_m)
         lf = math.log(f_hz)
-        i = int(np.clip(np.searchsorted(self._log_grid, lf) - 1, 0, len(self._log_grid) - 2))
-        w = float(np.clip((lf - self._log_grid[i]) / (self._log_grid[i + 1]
-                                                      - self._log_grid[i]), 0.0, 1.0))
+        g = self._log_grid
+        i = min(max(int(np.searchsorted(g, lf)) - 1, 0), len(g) - 2)
+        w = min(max((lf - g[i]) / (g[i + 1] - g[i]), 0.0), 1.0)
+        r = (1 - w) * self._ref_tab[i] + w * self._ref_tab[i + 1]
+        s = scale_of(r, self.cfg.scale_radius_m)
         h_inv = (1 - w) * self.cfg.h_inv[i] + w * self.cfg.h_inv[i + 1]
         legs = h_inv @ (r + s * self.c)
         notch = 1.0
-        if self.cfg.force_limit is not None:
-            lim = float(self.cfg.force_limit(np.array([f_hz]))[0])
+        if self._lim_tab is not None:
+            lim = (1 - w) * self._lim_tab[i] + w * self._lim_tab[i + 1]
             peak = float(np.abs(legs).max())
             notch = min(1.0, lim / peak) if peak > 0 else 1.0
         return legs * notch, r * notch, notch, s
@@ -290,6 +305,12 @@ class Sweep:
             return
         self.fed_to = k0 + accel.shape[0]
         self.tracker.push(block_stats(k0, rec.cos, rec.sin, accel, rec))
+        # an estimate at most every ESTIMATE_TICKS: small realtime blocks would otherwise
+        # solve (and judge) the same window dozens of times
+        self._since_estimate += accel.shape[0]
+        if self._since_estimate < ESTIMATE_TICKS:
+            return
+        self._since_estimate = 0
         win = self._window_ticks(rec.f_hz)
         est = self.tracker.estimate(win)
         if est is None:

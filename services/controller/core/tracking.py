@@ -55,7 +55,12 @@ def solve(blocks: list[BlockStats]) -> Estimate:
     gram = sum((b.gram for b in blocks), np.zeros((3, 3)))
     xty = sum((b.xty for b in blocks), np.zeros_like(blocks[0].xty))
     xx = sum((b.xx for b in blocks), np.zeros_like(blocks[0].xx))
-    n = sum(b.n for b in blocks)
+    return solve_sums(gram, xty, xx, sum(b.n for b in blocks), blocks)
+
+
+def solve_sums(gram: np.ndarray, xty: np.ndarray, xx: np.ndarray, n: int,
+               blocks: list[BlockStats]) -> Estimate:
+    """The fit from summed statistics (gram (3, 3), xty (3, C), xx (C,), n ticks)."""
     ginv = np.linalg.pinv(gram)
     coef = ginv @ xty  # (3, C)
     rss = np.maximum(xx - np.einsum("ic,ic->c", coef, xty), 0.0)
@@ -66,31 +71,51 @@ def solve(blocks: list[BlockStats]) -> Estimate:
 
 
 class Tracker:
-    """The last blocks' statistics (at most max_ticks) and the estimate over a window."""
+    """The last blocks' statistics (at most max_ticks) and the estimate over a window.
+
+    Running sums beside every block make a window's sum two subtractions, whatever its
+    number of blocks (a 2 ms task's 10-tick blocks: 150 in a 6-cycle window at 20 Hz)."""
 
     def __init__(self, max_ticks: int) -> None:
         self.max_ticks = max_ticks
         self.blocks: deque[BlockStats] = deque()
+        self._cum: deque[tuple[np.ndarray, np.ndarray, np.ndarray, int]] = deque()
+        self._base: tuple[np.ndarray, np.ndarray, np.ndarray, int] | None = None
         self._ticks = 0
 
     def push(self, stats: BlockStats) -> None:
         if self.blocks and stats.k0 != self.blocks[-1].k0 + self.blocks[-1].n:
             self.reset()  # a gap: a window never spans missing ticks
+        prev = self._cum[-1] if self._cum else self._base
+        if prev is None:
+            prev = (np.zeros((3, 3)), np.zeros_like(stats.xty), np.zeros_like(stats.xx), 0)
         self.blocks.append(stats)
+        self._cum.append((prev[0] + stats.gram, prev[1] + stats.xty, prev[2] + stats.xx,
+                          prev[3] + stats.n))
         self._ticks += stats.n
         while self.blocks and self._ticks - self.blocks[0].n >= self.max_ticks:
             self._ticks -= self.blocks.popleft().n
+            self._base = self._cum.popleft()
 
     def reset(self) -> None:
         self.blocks.clear()
+        self._cum.clear()
+        self._base = None
         self._ticks = 0
 
     def estimate(self, window_ticks: int) -> Estimate | None:
         """The fit over the newest blocks covering window_ticks (None: not enough yet)."""
-        got, ticks = [], 0
-        for b in reversed(self.blocks):
-            got.append(b)
-            ticks += b.n
+        ticks = 0
+        for j in range(len(self.blocks) - 1, -1, -1):
+            ticks += self.blocks[j].n
             if ticks >= window_ticks:
-                return solve(got[::-1])
+                last = self._cum[-1]
+                before = self._cum[j - 1] if j > 0 else self._base
+                if before is None:
+                    sums = last
+                else:
+                    sums = (last[0] - before[0], last[1] - before[1], last[2] - before[2],
+                            last[3] - before[3])
+                blocks = [self.blocks[i] for i in range(j, len(self.blocks))]
+                return solve_sums(*sums, blocks)
         return None

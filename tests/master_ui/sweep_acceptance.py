@@ -1,0 +1,149 @@
+"""Issue 17's acceptance runs (minutes, not CI): `python -m tests.master_ui.sweep_acceptance
+[--out DIR] [--only paper,light,notch,6axis]`.
+
+Each case runs `microvib run ... --pace fast --json` on a private lab and checks the
+recording with the test's own reduction and tracking filter (tests/master_ui/sweep_check):
+- paper: sweep-5-300-log on the paper rig: |dev| <= 1 dB over the band, <= 0.5 dB away
+  from the suspension modes (the zones the controller states in its sweep_pass events);
+- light: sweep-5-300-log on the light payload (modes 5.5-11.7 Hz, 2 %): <= 1.5 dB
+  through the modes, compression 0.5 (the presets' value);
+- notch: z 10 mg 5-40 Hz on the light payload with a 0.15 N leg-force limit, which caps
+  the drive through the 5.5-8 Hz modes and again above 17 Hz: the applied leg forces
+  (/applied/force_n) within 5 % of the limit, the notched bands reported;
+- 6axis: sweep-6axis on the paper rig.
+Prints one line per figure and writes DIR/acceptance.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from microvib.proto.sweepspec import SweepSpec, interpolate, load_any
+from tests.master_ui.sweep_check import check_recording
+
+NOTCH = """
+mode = "sweep"
+name = "notch-z"
+start_hz = 5.0
+end_hz = 40.0
+rate_oct_min = 2.0
+compression = 0.5
+profile = [{ axis = "z", breakpoints = [{ freq_hz = 5.0, amp = 10.0 }] }]
+notching = { leg_force_n = [{ freq_hz = 5.0, amp = 0.15 }] }
+"""
+
+CASES: dict[str, tuple[str, str, float, float | None]] = {
+    # name: (spec, rig, limit over the band dB, limit off the modes dB)
+    "paper": ("sweep-5-300-log", "paper", 1.0, 0.5),
+    "light": ("sweep-5-300-log", "light-payload", 1.5, None),
+    "notch": ("notch.toml", "light-payload", 1.5, None),
+    "6axis": ("sweep-6axis", "paper", 1.0, 0.5),
+}
+
+
+def _in_zones(f: np.ndarray, zones: list[list[float]]) -> np.ndarray:
+    near = np.zeros(len(f), bool)
+    for lo, hi in zones:
+        near |= (f >= lo) & (f <= hi)
+    return near
+
+
+def _applied_over_limit(path: Path, spec: SweepSpec, freq: np.ndarray, k0: np.ndarray,
+                        n: int) -> float:
+    """The largest applied leg force over the limit, in each profile window (the
+    window's frequency from the independent estimate), as a ratio."""
+    with h5py.File(path, "r") as f:
+        force, k = np.asarray(f["applied/force_n"]), np.asarray(f["applied/k"])
+    worst = 0.0
+    for fc, ka in zip(freq, k0, strict=True):
+        i = int(np.searchsorted(k, ka))
+        seg = force[i:i + n]
+        seg = seg[np.isfinite(seg).all(axis=1)]
+        lim = float(interpolate(spec.notching.leg_force_n, np.array([fc]))[0])  # type: ignore[union-attr]
+        if len(seg):
+            worst = max(worst, float(np.abs(seg).max()) / lim)
+    return worst
+
+
+def run_case(name: str, out: Path) -> dict[str, Any]:
+    spec_ref, rig, band_db, off_db = CASES[name]
+    work = out / name
+    work.mkdir(parents=True, exist_ok=True)
+    if spec_ref == "notch.toml":
+        (work / spec_ref).write_text(NOTCH)
+    cmd = [sys.executable, "-m", "microvib.cli", "run", spec_ref, "--rig", rig, "--pace",
+           "fast", "--json", "r.json", "--quiet"]
+    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=3600)
+    doc = json.loads((work / "r.json").read_text())
+    specs = {s.name: s for s in load_any(spec_ref if spec_ref != "notch.toml"
+                                         else work / spec_ref)}
+    figures: dict[str, Any] = {"exit": proc.returncode, "status": doc["status"],
+                               "sweep": doc.get("sweep", {}), "axes": {}}
+    ok = proc.returncode == 0
+    for r in doc["runs"]:
+        spec = specs[r["test"]]
+        assert isinstance(spec, SweepSpec)
+        path = work / r["recording"]
+        with h5py.File(path, "r") as f:
+            events = [json.loads(e["data_json"]) for e in f["events"][:]
+                      if e["kind"] == b"sweep_pass"]
+        zones = events[0].get("mode_zones_hz", []) if events else []
+        notched = [(b["lo_hz"], b["hi_hz"]) for e in events for b in e["notched_bands"]]
+        for p in spec.profile:
+            c = check_recording(path, spec, p.axis)
+            dev = c.dev_db()
+            # notched where the controller lowered the reference (target / reference)
+            in_notch = 20 * np.log10(c.notched_target / c.reference) < -0.1
+            vs_target = 20 * np.log10(c.independent / c.notched_target)
+            off = ~_in_zones(c.freq_hz, zones) & ~in_notch
+            fig = {"test": spec.name, "points": len(dev),
+                   "f_range_hz": [float(c.freq_hz.min()), float(c.freq_hz.max())],
+                   "max_abs_dev_db": float(np.abs(dev[~in_notch]).max()),
+                   "max_abs_dev_db_off_modes": float(np.abs(dev[off]).max()) if off.any()
+                   else None,
+                   "max_abs_dev_from_notched_reference_db": float(np.abs(vs_target).max()),
+                   "max_abs_agreement_db": float(np.abs(c.agreement_db()).max()),
+                   "median_abs_agreement_db": float(np.median(np.abs(c.agreement_db())))}
+            ok &= fig["max_abs_dev_from_notched_reference_db"] <= band_db
+            if off_db is not None and fig["max_abs_dev_db_off_modes"] is not None:
+                ok &= fig["max_abs_dev_db_off_modes"] <= off_db
+            if spec.notching is not None:
+                with h5py.File(path, "r") as f:
+                    rows = np.asarray(f["results"])
+                n = round(float(rows["window_s"].max()) * 5000)
+                rows = rows[rows["axis"] == p.axis.encode()]
+                ratio = _applied_over_limit(path, spec, c.freq_hz,
+                                            rows["window_k0"].astype(int), n)
+                fig["max_applied_force_over_limit"] = ratio
+                fig["notched_bands"] = notched
+                ok &= ratio <= 1.05 and bool(notched)
+            figures["axes"][f"{spec.name}:{p.axis}"] = fig
+    figures["ok"] = bool(ok)
+    return figures
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="sweep_acceptance")
+    p.add_argument("--out", type=Path, default=Path("sweep-acceptance"))
+    p.add_argument("--only", default=",".join(CASES))
+    args = p.parse_args(argv)
+    results = {}
+    for name in args.only.split(","):
+        results[name] = run_case(name, args.out)
+        for key, fig in results[name]["axes"].items():
+            print(name, key, json.dumps(fig))
+        print(name, "ok" if results[name]["ok"] else "FAILED", flush=True)
+    (args.out / "acceptance.json").write_text(json.dumps(results, indent=2) + "\n")
+    return 0 if all(r["ok"] for r in results.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
