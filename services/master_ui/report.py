@@ -51,6 +51,7 @@ class RunData:
     kind: str = ""  # "test", "identification", "jog" (the run document's), "" unknown
     frf_fill: list[dict[str, Any]] = field(default_factory=list)  # per line: how H was got
     coherence: np.ndarray | None = None  # (F, 6, 6) like frf.h, when the method gives one
+    sweep: list[dict[str, Any]] = field(default_factory=list)  # proto.runfile.read_sweep's
 
     @property
     def freqs_hz(self) -> list[float]:
@@ -225,6 +226,11 @@ def run_section(run: RunData, index: int) -> str:
             f"{': ' + _e(run.reason) if run.reason else ''}; source {_e(run.source)}</p>")
     if run.kind == "identification":
         return ident_section(run, index, head)
+    if run.sweep:  # a sweep: its profile, not line rows or dwell figures
+        from microvib.master_ui.report_sweep import sweep_section
+
+        return "\n".join([head, *sweep_section(run.sweep, run.spec, run.test),
+                          _frf_note(run)])
     body = [head, rows_table(run.rows) if run.rows else "<p class=note>No results.</p>"]
     if notes := fill_notes(run):
         body.append(notes)

@@ -84,7 +84,8 @@ def load_recording(path: str | Path) -> RunData:
         fs = float(a.get("tick_rate_hz", m.TICK_RATE_HZ))
         spec_json = rf.text(a.get("spec_json", ""))
         spec = json.loads(spec_json) if spec_json else None
-        rows, k_res = _results(f, run_uid, test)
+        sweep = rf.read_sweep(f)
+        rows, k_res = _results(f, run_uid, test) if not sweep else ([], None)
         dwell = float((spec or {}).get("dwell_s", 2.0))
         k_end = rf.dwell_end_k(f)
         accel, t0 = _accel(f, k_end if k_end is not None else k_res, dwell, fs)
@@ -96,7 +97,7 @@ def load_recording(path: str | Path) -> RunData:
         if coh is not None:
             coh = coh[np.argsort(f["frf/freqs_hz"][:])] \
                 if frf is not None and coh.shape == frf.h.shape else None
-        return RunData(kind=str(meta.get("kind", "")), coherence=coh,
+        return RunData(kind=str(meta.get("kind", "")), coherence=coh, sweep=sweep,
                        frf_fill=list(meta.get("frf_fill", []) or []),
                        test=test, run_uid=run_uid, spec=spec, rows=rows, exit_status=status,
                        reason=reason, frf=frf, frf_method=method, cond=cond, accel_si=accel,

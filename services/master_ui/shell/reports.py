@@ -23,9 +23,10 @@ log = logging.getLogger("microvib.ui")
 
 def _live_data(test: str, run_uid: str, spec_json: str, results: m.ResultsMsg | None,
                frf: m.FrfMsg | None, info: m.PlantInfo | None) -> RunData:
-    run = RunData(test=test, run_uid=run_uid,
-                  spec=json.loads(spec_json) if spec_json else None,
-                  rows=res.rows_from_results(results) if results else [],
+    spec = json.loads(spec_json) if spec_json else None
+    sweep = (spec or {}).get("mode") == "sweep"  # its profile is in the recording only
+    run = RunData(test=test, run_uid=run_uid, spec=spec,
+                  rows=res.rows_from_results(results) if results and not sweep else [],
                   source="live (no recording found)")
     if frf is not None and frf.freqs_hz:
         run.frf, run.frf_method = frf_table(frf), frf.method
@@ -68,7 +69,8 @@ def report_for_outcomes(outcomes: Sequence[Any], info: m.PlantInfo | None,
         run.reason = run.reason or o.reason
         run.frf_fill = run.frf_fill or list(o.frf_fill)
         run.kind = run.kind or "test"
-        if o.results is not None and not run.rows:
+        if o.results is not None and not run.rows and not run.sweep \
+                and (run.spec or {}).get("mode") != "sweep":
             run.rows = res.rows_from_results(o.results)
         runs.append(run)
     title = (f"microvib run {summary.test}: emulated {summary.emulated_s:.1f} s in "
