@@ -2,6 +2,7 @@
 
     microvib recordings [--dir DIR] [--json]
     microvib export RUN [--dir DIR] [--uff58 FILE [--ascii]] [--csv FILE]
+                        [--sweep-uff58 FILE [--axis AXIS]]
 
 RUN is a file path, a file name in DIR, or a (prefix of a) run uid. DIR defaults to
 MICROVIB_DAQ_RECORDINGS_DIR or ./runs. Exit codes: 0 ok, 1 nothing to export (no FRF or
@@ -16,6 +17,7 @@ import os
 import sys
 
 from microvib.daq.shell.export import ExportError, export_csv, export_uff58
+from microvib.daq.shell.sweep_export import export_sweep_uff58
 from microvib.proto.runfile import RunFileError, find_run, list_runs
 
 
@@ -50,8 +52,12 @@ def export(argv: list[str]) -> int:
     p.add_argument("--uff58", metavar="FILE", help="write the identified FRF as UFF58")
     p.add_argument("--ascii", action="store_true", help="ASCII UFF instead of binary")
     p.add_argument("--csv", metavar="FILE", help="write the line results as CSV")
+    p.add_argument("--sweep-uff58", metavar="FILE", help="a sweep: write the transfer from "
+                   "the platform's axis to every channel as UFF58")
+    p.add_argument("--axis", help="with --sweep-uff58: the platform axis (default: the "
+                   "sweep's first)")
     args = p.parse_args(argv)
-    if not (args.uff58 or args.csv):
+    if not (args.uff58 or args.csv or args.sweep_uff58):
         p.error("nothing to do: give --uff58 FILE and/or --csv FILE")
     try:
         path = find_run(args.run, args.dir)
@@ -60,7 +66,9 @@ def export(argv: list[str]) -> int:
         return 2
     status = 0
     for flag, fn in (("uff58", lambda out: export_uff58(path, out, binary=not args.ascii)),
-                     ("csv", lambda out: export_csv(path, out))):
+                     ("csv", lambda out: export_csv(path, out)),
+                     ("sweep_uff58", lambda out: export_sweep_uff58(
+                         path, out, args.axis, binary=not args.ascii))):
         out = getattr(args, flag)
         if not out:
             continue
@@ -70,7 +78,7 @@ def export(argv: list[str]) -> int:
             print(f"microvib export: {exc}", file=sys.stderr)
             status = 1
             continue
-        print(f"{out}: {n} {'datasets' if flag == 'uff58' else 'rows'} from {path}")
+        print(f"{out}: {n} {'rows' if flag == 'csv' else 'datasets'} from {path}")
     return status
 
 

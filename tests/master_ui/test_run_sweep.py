@@ -15,6 +15,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+import pyuff
 
 from microvib.proto.runfile import read_events, read_sweep
 from microvib.proto.sweepspec import SweepSpec, load_any
@@ -45,7 +46,7 @@ def test_sweep_json_recording_and_an_independent_estimate(tmp_path: Path) -> Non
     own reduction and tracking filter: within +/-1 dB of the reference everywhere and
     +/-0.5 dB away from the modes, the same as recorded to 0.1 dB."""
     (tmp_path / "s.toml").write_text(NEAR_MODES)
-    out = _run(["s.toml", "--json", "r.json"], tmp_path)
+    out = _run(["s.toml", "--json", "r.json", "--html", "r.html"], tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
     doc = json.loads((tmp_path / "r.json").read_text())
     assert doc["status"] == "pass" and doc["lines"] == []
@@ -71,6 +72,19 @@ def test_sweep_json_recording_and_an_independent_estimate(tmp_path: Path) -> Non
     assert prof["freq_hz"].shape == (len(check.freq_hz),)
     np.testing.assert_allclose(prof["actual"][:, 0], check.recorded)
     assert prof["from_hz"] == 5.0 and prof["to_hz"] == 8.0
+    # the platform-to-channel transfer as UFF58: the x channels see x at about 1
+    exp = subprocess.run([sys.executable, "-m", "microvib.cli", "export", str(path),
+                          "--sweep-uff58", "t.uff"], cwd=tmp_path, capture_output=True,
+                         text=True, timeout=120)
+    assert exp.returncode == 0, exp.stdout + exp.stderr
+    sets = pyuff.UFF(str(tmp_path / "t.uff")).read_sets()
+    assert len(sets) == 12 and all(s["ref_dir"] == 1 for s in sets)
+    xs = [s for s in sets if s["rsp_dir"] == 1]
+    assert xs and all(np.allclose(np.abs(s["data"]), 1.0, atol=0.03) for s in xs)
+    np.testing.assert_allclose(xs[0]["x"], np.sort(prof["freq_hz"]))
+    # the HTML report draws the profile
+    html = (tmp_path / "r.html").read_text()
+    assert 'alt="sweep profile"' in html and "off modes dB" in html
 
 
 def test_a_reference_beyond_the_actuators_is_refused_before_motion(tmp_path: Path) -> None:
