@@ -1,12 +1,14 @@
 """The closed-loop sine sweep as an engine Source (pure core).
 
 Timeline (ticks from the sweep's first tick): a cosine ramp up at the first frequency,
-a settle there (the loop converges, no bands yet), the passes (proto.sweepspec), a cosine
-ramp down at the last frequency. The frequency f[k] follows the pass law (log:
-f0 (f1 / f0)^u, lin: f0 + (f1 - f0) u, u the pass's elapsed fraction) and the phase is
-its running sum, phi[k + 1] = phi[k] + 2 pi f[k] / fs, carried from block to block (kept
-modulo 2 pi), so frequency and phase are continuous across passes and ramps; an abort
-freezes the frequency where it is and ramps the amplitude down.
+a settle there (the loop converges, no bands yet), the passes (proto.sweepspec), a tail
+at the last frequency (part of the last pass: its tracking windows reach the band's
+edge as the settle's do at the start), a cosine ramp down there. The frequency f[k]
+follows the pass law (log: f0 (f1 / f0)^u, lin: f0 + (f1 - f0) u, u the pass's elapsed
+fraction) and the phase is its running sum, phi[k + 1] = phi[k] + 2 pi f[k] / fs,
+carried from block to block (kept modulo 2 pi), so frequency and phase are continuous
+across passes and ramps; an abort freezes the frequency where it is and ramps the
+amplitude down.
 
 Drive, per leg: F[k] = a[k] Re(C[k] e^{j phi[k]}) with a the ramp and
 C = n H^-1(f) (r(f) + s(f) c): r the reference phasors (6,) SI, H^-1 the regularised
@@ -77,10 +79,12 @@ class SweepConfig:
     scale_radius_m: float = 0.15
     points_per_octave: int = 48
     max_correction: float = 1.0  # |c| per axis, in units of s (a runaway is an abort)
+    tail_ticks: int = 0  # held at the last frequency after the last pass (part of it)
 
     @property
     def total_ticks(self) -> int:
-        return 2 * self.ramp_ticks + self.settle_ticks + len(self.passes) * self.pass_ticks
+        return (2 * self.ramp_ticks + self.settle_ticks + len(self.passes) * self.pass_ticks
+                + self.tail_ticks)
 
 
 def inverse_table(lines_hz: np.ndarray, h: np.ndarray, grid_hz: np.ndarray,
@@ -180,6 +184,7 @@ class Sweep:
         self._lim_tab = None if c.force_limit is None else np.asarray(
             c.force_limit(c.grid_hz), float)
         t = c.ramp_ticks + c.settle_ticks + np.arange(len(c.passes) + 1) * c.pass_ticks
+        t[-1] += c.tail_ticks
         self._edges = np.concatenate([[0, c.ramp_ticks], t, [t[-1] + c.ramp_ticks]])
         self._since_estimate = 0
 
@@ -204,7 +209,8 @@ class Sweep:
             elif 3 <= sg < 3 + n_pass:
                 i = int(sg - 3)
                 f0, f1 = c.passes[i]
-                u = (ts - self._edges[sg - 1]) / c.pass_ticks
+                # u > 1 only in the tail after the last pass: held at its end
+                u = np.minimum((ts - self._edges[sg - 1]) / c.pass_ticks, 1.0)
                 f[m] = f0 * (f1 / f0) ** u if c.log else f0 + (f1 - f0) * u
                 idx[m] = i
             elif sg >= 3 + n_pass:

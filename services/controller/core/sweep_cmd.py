@@ -111,7 +111,9 @@ def sweep_config(plc: CommandsMixin, spec: SweepSpec, settle_ticks: int) -> Swee
         tracking_min_ticks=round(spec.tracking_min_s * fs),
         tracking_max_ticks=round(max(s.max_window_s, spec.tracking_min_s) * fs),
         alarm_db=spec.alarm_db, abort_db=spec.abort_db,
-        cross_alarm_db=spec.cross_axis_alarm_db, scale_radius_m=s.offaxis_ref_radius_m)
+        cross_alarm_db=spec.cross_axis_alarm_db, scale_radius_m=s.offaxis_ref_radius_m,
+        tail_ticks=round(max(spec.tracking_cycles / spec.passes()[-1][1],
+                             spec.tracking_min_s) * fs))
 
 
 def _limit_of(spec: SweepSpec) -> Callable[[np.ndarray], np.ndarray] | None:

@@ -144,8 +144,8 @@ def _label(sw: Sweep, t: int) -> tuple[str, Seq | None]:
     t -= c.ramp_ticks
     if t < c.settle_ticks:
         return "settle", Seq.RUNNING
-    i = (t - c.settle_ticks) // c.pass_ticks
-    if i >= len(c.passes):
+    i = min((t - c.settle_ticks) // c.pass_ticks, len(c.passes) - 1)
+    if t - c.settle_ticks >= len(c.passes) * c.pass_ticks + c.tail_ticks:
         return "ramp down", Seq.RAMP_DOWN
     f0, f1 = c.passes[i]
     return f"sweep {i + 1}/{len(c.passes)} {f0:g}->{f1:g} Hz", None
@@ -189,7 +189,8 @@ def _publish(sw: Sweep, hooks: SweepHooks, done: int, at_end: bool,
             hooks.profile(i, [p for p in sw.points if p.pass_index == i], j == len(todo) - 1)
         return n_pass
     while done < n_pass:  # a pass is over once feedback has passed its last tick
-        end_k = sw.kb + c.ramp_ticks + c.settle_ticks + (done + 1) * c.pass_ticks
+        end_k = sw.kb + c.ramp_ticks + c.settle_ticks + (done + 1) * c.pass_ticks + (
+            c.tail_ticks if done == n_pass - 1 else 0)
         if not at_end and sw.fed_to < end_k:
             break
         hooks.profile(done, [p for p in sw.points if p.pass_index == done],
