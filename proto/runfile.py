@@ -330,8 +330,8 @@ def check_ticks(f: h5py.File, stream: str) -> dict[str, int]:
 
 
 def read_sweep(f: h5py.File) -> list[dict[str, Any]]:
-    """A sweep run's measured profile, one dict per pass (the /results rows of that pass,
-    `iteration` = pass index, and its "sweep_pass" event): "pass", "from_hz", "to_hz",
+    """A sweep run's measured profile, one dict per pass (the /results rows of that pass's
+    last message, `iteration` = pass index, and its "sweep_pass" event): "pass", "from_hz", "to_hz",
     "freq_hz" (n,), "target", "actual", "uncertainty" (n, 6) SI (axes x..rz; target: the
     notched reference), "phase_rad" (n, 6) rad (the response relative to the drive's
     sine), "status" (n, 6) str, "window_k0" (n,) tick, "window_s" (n,) s, "summary" (the
@@ -347,6 +347,8 @@ def read_sweep(f: h5py.File) -> list[dict[str, Any]]:
     out = []
     for p in sorted(int(i) for i in np.unique(rows["iteration"])):
         sel = rows[rows["iteration"] == p]
+        sel = sel[sel["k"] == sel["k"].max()]  # the pass's complete profile, not the live
+        # increments before it
         n = len(sel) // 6
         if n * 6 != len(sel) or not all(sel["axis"][i] == axes[i % 6] for i in range(len(sel))):
             raise RunFileError(f"/results of sweep pass {p}: rows are not 6 axes per point")

@@ -158,7 +158,12 @@ def test_deterministic() -> None:
         out = run(plc, loop, sweep(direction="up-down", rate_oct_min=30.0),
                   model_frf(LinearPlant(paper_rig()), 1.1))
         res = [x for x in out if isinstance(x, m.ResultsMsg)]
-        assert len(res) == 2 and res[-1].final and res[0].iteration == 0
+        full = [r for r in res if not r.estimator.startswith("sweep live:")]
+        assert len(full) == 2 and full[-1].final and full[0].iteration == 0
+        # the live increments hold every point of the passes once, in order
+        for p in (0, 1):
+            live = [ln for r in res if r.iteration == p and r not in full for ln in r.lines]
+            assert live and live == full[p].lines[:len(live)]
         return b"".join(Codec(m.ResultsMsg).encode(r) for r in res)
 
     assert once() == once()

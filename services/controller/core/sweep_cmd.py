@@ -126,8 +126,9 @@ def _limit_of(spec: SweepSpec) -> Callable[[np.ndarray], np.ndarray] | None:
 
 def profile_msg(run: Run, spec: SweepSpec, cfg: SweepConfig, index: int,
                 points: list[Point], final: bool, k: int, fs: int,
-                ident: dict[str, object]) -> ResultsMsg:
-    """One pass's profile as a ResultsMsg (sweep_profile's module text)."""
+                ident: dict[str, object], live: bool = False) -> ResultsMsg:
+    """One pass's profile (or, live, its new points) as a ResultsMsg (sweep_profile's
+    module text)."""
     f0, f1 = cfg.passes[index]
     return ResultsMsg(
         run_uid=run.uid, test_name=run.name, k=k, iteration=index,
@@ -135,7 +136,8 @@ def profile_msg(run: Run, spec: SweepSpec, cfg: SweepConfig, index: int,
         identification=ident, emulated_s=(k - run.k_start) / fs, final=final,
         status=pass_status(points, cfg.axes, cfg.alarm_db, cfg.abort_db) if points
         else "abort",
-        estimator=(f"sweep tracking filter: least squares (cos, sin, DC) at the drive's "
+        estimator=("sweep live: " if live else "") + (
+                   f"sweep tracking filter: least squares (cos, sin, DC) at the drive's "
                    f"phase, window max({spec.tracking_cycles:g} cycles, "
                    f"{spec.tracking_min_s:g} s); pass {index + 1}/{len(cfg.passes)} "
                    f"{f0:g}->{f1:g} Hz"))
@@ -176,7 +178,12 @@ def start_sweep(plc: CommandsMixin, spec: SweepSpec, k: int) -> dict[str, Any]:
             plc.counters["alarms"] += 1
         plc._event(plc.k_next, kind, text, severity, **data)  # type: ignore[arg-type]
 
-    hooks = SweepHooks(profile, event)
+    def live(index: int, points: list[Point]) -> None:
+        if plc.run is not None:
+            plc._emit(profile_msg(plc.run, spec, cfg, index, points, False, plc.k_next,
+                                  plc.fs, ident, live=True))
+
+    hooks = SweepHooks(profile, event, live)
     plc.engine.start(sweep_plan(sw, hooks, round(CHUNK_S * plc.fs)), plc.k_next)
     plc.peak_limit = sweep_peak_limits(spec, plc.settings.offaxis_ref_radius_m,
                                        plc.settings.peak_abort_factor,

@@ -10,7 +10,10 @@ Cross axes: their largest response in dB of the loop's scale.
 The profile travels as a ResultsMsg per pass (`iteration` = pass index, `final` on the
 last): one LineResult per point and axis (target = the notched reference, actual, phase
 relative to the drive's sine, status from the dB bands), so the recording's /results
-holds it beside the line tests'; the summary as an Event "sweep_pass".
+holds it beside the line tests'; the summary as an Event "sweep_pass". While a pass
+runs, its new points go out every second (emulated) as ResultsMsg increments (not final,
+estimator "sweep live: ..."), for the UI's live view; the pass's complete profile is its
+last message (the largest k of that iteration, proto.runfile.read_sweep).
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from microvib.controller.core.sweep import Point, Sweep, band_status
 from microvib.proto.messages import AXES, LineResult
 
 NOTCHED_DB = 0.1  # a point is notched when its reference was lowered by more than this
+LIVE_CHUNKS = 10  # the live view's increments every 10 plan chunks (1 s emulated)
 
 
 @dataclass(frozen=True)
@@ -124,11 +128,13 @@ def line_results(points: list[Point], axes: list[int], alarm_db: float, abort_db
 
 @dataclass
 class SweepHooks:
-    """What the plan tells the PLC: a pass's profile (pass index, its points, final) and
-    an event (kind, message, severity, data)."""
+    """What the plan tells the PLC: a pass's profile (pass index, its points, final), an
+    event (kind, message, severity, data) and, while a pass runs, its new points (pass
+    index, the points since the last call: the live view's)."""
 
     profile: Callable[[int, list[Point], bool], None]
     event: Callable[[str, str, str, dict[str, object]], None]
+    live: Callable[[int, list[Point]], None] | None = None
 
 
 def _segment(ticks: int, label: str, state: Seq | None, progress: float,
@@ -157,12 +163,15 @@ def sweep_plan(sw: Sweep, hooks: SweepHooks, chunk_ticks: int) -> Plan:
     waits for the feedback of the last tick; returns the number of passes published."""
     total, t, done = sw.cfg.total_ticks, 0, 0
     finished = False
+    sent = 0  # points handed to the live view
     try:
         while t < total:
             n = min(chunk_ticks, total - t)
             label, state = _label(sw, t)
             yield _segment(n, label, state, t / total, sw if t == 0 else None)
             t += n
+            if hooks.live is not None and (t // chunk_ticks) % LIVE_CHUNKS == 0:
+                sent = _live(sw, hooks.live, sent)
             done = _publish(sw, hooks, done, False)
         end = _segment(1, "sweep end", None, 1.0, windows=[
             Window(0, 1, np.array([sw.cfg.passes[-1][1]]), "sweep_end")])
@@ -173,6 +182,14 @@ def sweep_plan(sw: Sweep, hooks: SweepHooks, chunk_ticks: int) -> Plan:
     finally:
         if not finished:  # aborted: what was measured still goes out (and is recorded)
             _publish(sw, hooks, done, True, raise_abort=False)
+
+
+def _live(sw: Sweep, live: Callable[[int, list[Point]], None], sent: int) -> int:
+    """The points since `sent` (in order), pass by pass; returns the new count."""
+    new = sw.points[sent:]
+    for p in sorted({pt.pass_index for pt in new}):
+        live(p, [pt for pt in new if pt.pass_index == p])
+    return len(sw.points)
 
 
 def _publish(sw: Sweep, hooks: SweepHooks, done: int, at_end: bool,

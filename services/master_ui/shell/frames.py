@@ -171,6 +171,12 @@ def frf_json(view: LabView) -> dict[str, Any] | None:
     return out
 
 
+def sweep_json(view: LabView) -> dict[str, Any] | None:
+    """The followed sweep's profile so far (core.sweep_live), None when none."""
+    with view.lock:
+        return view.sweep_live.frame()
+
+
 def results_json(view: LabView) -> dict[str, Any] | None:
     with view.lock:
         r = view.results

@@ -18,6 +18,7 @@ import msgspec
 import zenoh
 
 from microvib.master_ui.core.live import DwellView, StreamRing
+from microvib.master_ui.core.sweep_live import SweepLive
 from microvib.master_ui.core.validation import FrfTable, frf_table
 from microvib.master_ui.report_data import load_dwell
 from microvib.master_ui.shell.client import ControllerClient, Follower
@@ -60,7 +61,9 @@ class LabView:
         self.recordings_dir = Path(recordings_dir)
         self.recording_paths: dict[str, str] = {}  # run uid -> file, from DAQ events
         self.closed_recordings: deque[str] = deque(maxlen=MAX_HISTORY)
-        self.versions = {"plant_info": 0, "frf": 0, "results": 0, "runs": 0, "loaded": 0}
+        self.versions = {"plant_info": 0, "frf": 0, "results": 0, "runs": 0, "loaded": 0,
+                         "sweep": 0}
+        self.sweep_live = SweepLive()  # the sweep being run (or last run), for its plot
         self.received: dict[str, int] = {}
         self.loaded_spec_json = ""  # the controller's loaded test (GetStatus), "" when none
         self.current_run: dict[str, Any] | None = None  # the run in progress (start doc)
@@ -167,6 +170,12 @@ class LabView:
                     self.versions["frf"] += 1
             case m.ResultsMsg():
                 with self.lock:
+                    if self.sweep_live.on_results(msg):  # a sweep's profile: its own view
+                        self.versions["sweep"] += 1
+                        if msg.final and msg.run_uid in self.runs:
+                            self.runs[msg.run_uid]["results"] = msg
+                            self.versions["runs"] += 1
+                        return
                     self.results = msg
                     self.versions["results"] += 1
                     run = self.runs.get(msg.run_uid)
@@ -181,6 +190,8 @@ class LabView:
 
     def _on_run_doc(self, doc: m.RunDoc) -> None:
         with self.lock:
+            if self.sweep_live.on_run_doc(doc):
+                self.versions["sweep"] += 1
             if doc.kind == "start":
                 self.current_run = {"run_uid": doc.run_uid, "test": doc.test_name,
                                     "kind": str(doc.metadata.get("kind", "")),

@@ -76,6 +76,7 @@ class UiApp:
             Route("/api/plant", self.plant),
             Route("/api/frf", self.frf),
             Route("/api/results", self.results),
+            Route("/api/sweep", self.sweep),
             Route("/api/presets", self.presets),
             Route("/api/validate", self.validate, methods=["POST"]),
             Route("/api/cmd/{name}", self.cmd, methods=["POST"]),
@@ -153,6 +154,9 @@ class UiApp:
 
     async def results(self, request: Request) -> Response:
         return _json(frames.results_json(self.view))
+
+    async def sweep(self, request: Request) -> Response:
+        return _json(frames.sweep_json(self.view))
 
     async def presets(self, request: Request) -> Response:
         out = {}

@@ -179,6 +179,7 @@
     if (what === "loaded") loadLoaded();
     if (what === "frf") loadFrf();
     if (what === "results") loadResults();
+    if (what === "sweep") loadSweep();
     if (what === "runs" || what === "results") loadHistory();
   }
 
@@ -291,6 +292,36 @@
     body.innerHTML = r.rows.map(x => `<tr><td class=l>${esc(x.test)}</td><td class=l>${esc(x.axis)}</td><td>${x.freq_hz}</td>
       <td>${acc(x.target, conv(x)[0])}</td><td>${acc(x.actual, conv(x)[0])}</td><td class=l>${esc(conv(x)[1])}</td><td class="error-pct">${num(x.error_pct, 2)}</td>
       <td>${num(x.offaxis_pct, 2)}</td><td class="${x.passed ? "pass" : x.status === "uncertain" ? "uncertain" : "fail"}" title="u ${num(x.uncertainty, 3)} ${esc(x.unit)}, window ${x.window_s} s">${esc(x.status.toUpperCase())}</td></tr>`).join("");
+  }
+
+  // the sweep being run: per axis, measured vs reference with the alarm and abort bands and
+  // the notched reference, log frequency; the phase below (core/sweep_live.py's frame)
+  async function loadSweep() {
+    const {data: s} = await api("/api/sweep");
+    const plot = $("sweep-plot"), sel = $("sweep-pass");
+    if (!s) { $("sweep-info").textContent = "no sweep yet"; MVPlot.stack(plot, [], "", "no sweep yet"); return; }
+    const have = s.axes.length ? s.axes[0].passes.map(p => p.pass) : [];
+    const keep = sel.value;
+    sel.innerHTML = have.map(n => `<option value="${n}">${n + 1}: ${s.passes[n].from_hz} -> ${s.passes[n].to_hz} Hz</option>`).join("");
+    sel.value = have.includes(+keep) && sel.dataset.user ? keep : (have.length ? String(have[have.length - 1]) : "");
+    const n = +sel.value;
+    const panels = [];
+    let notched = 0, points = 0;
+    for (const ax of s.axes) {
+      const p = ax.passes.find(q => q.pass === n);
+      if (!p || !p.freq_hz.length) continue;
+      points = p.freq_hz.length;
+      notched = Math.max(notched, p.notched.filter(Boolean).length);
+      panels.push({x: p.freq_hz, ys: [p.actual, p.reference, p.target, p.alarm[0], p.alarm[1], p.abort[0], p.abort[1]],
+        names: ["measured", "reference", "notched ref.", "alarm", "alarm", "abort", "abort"],
+        colors: ["#1f4e79", "#404040", "#999999", "#bf8700", "#bf8700", "#cf222e", "#cf222e"],
+        label: `${ax.axis} (${ax.unit})`, logx: true, logy: true});
+      panels.push({x: p.freq_hz, ys: [p.phase_deg], names: ["phase"], colors: ["#1f4e79"],
+        label: `${ax.axis} phase (deg)`, logx: true});
+    }
+    $("sweep-info").textContent = `${s.test} (run ${s.run_uid}), ${s.passes.length} pass(es), bands ±${s.alarm_db} / ±${s.abort_db} dB` +
+      (s.exit_status ? `, ended ${s.exit_status}` : ", running") + (points ? `; pass ${n + 1}: ${points} points, ${notched} notched` : "");
+    MVPlot.stack(plot, panels, "frequency (Hz)", "waiting for the first profile points");
   }
 
   async function loadHistory() {
@@ -453,6 +484,7 @@
     [1, 2, 3, 4, 5, 6].forEach(j => $("frf-leg").append(new Option("leg " + j, j - 1)));
     $("frf-out").addEventListener("change", drawFrf);
     $("frf-leg").addEventListener("change", drawFrf);
+    $("sweep-pass").addEventListener("change", () => { $("sweep-pass").dataset.user = "1"; loadSweep(); });
     $("window").addEventListener("change", sendWindow);
     $("hold").addEventListener("change", sendWindow);
     $("preset").addEventListener("change", presetChanged);
