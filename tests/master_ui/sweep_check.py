@@ -95,7 +95,10 @@ def check_recording(path: str | Path, spec: SweepSpec, axis: str, stride: int = 
         fs = float(f.attrs["tick_rate_hz"])
         ticks, acc = reduce_raw(f)
         res = np.asarray(f["results"])
-    rows = res[res["axis"] == axis.encode()][::stride]
+    # each pass's complete profile: its last message (the live increments come before it)
+    last = np.array([r["k"] == res["k"][res["iteration"] == r["iteration"]].max() for r in res],
+                    bool) if len(res) else np.zeros(0, bool)
+    rows = res[last & (res["axis"] == axis.encode())][::stride]
     fi, ind = [], []
     for r in rows:
         k0, n = int(r["window_k0"]), round(float(r["window_s"]) * fs)

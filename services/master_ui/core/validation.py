@@ -16,6 +16,7 @@ from pydantic import ValidationError
 from pydantic_core import ErrorDetails
 
 from microvib.proto import messages as m
+from microvib.proto.sweepspec import SweepSpec, check_sweep_for_rig
 from microvib.proto.testspec import (
     TARGET_FIELDS,
     SpecError,
@@ -135,12 +136,30 @@ def rig_issues(spec: TestSpec, info: m.PlantInfo | None, frf: FrfTable | None,
     return issues, notes
 
 
+def sweep_issues(data: dict[str, object], info: m.PlantInfo | None
+                 ) -> tuple[SweepSpec | None, list[FieldIssue], list[str]]:
+    """A sweep's validation: the model's every error, then the band and the notching
+    limit on the rig (its drive over the band the controller predicts at load)."""
+    try:
+        spec = SweepSpec.model_validate(data)
+    except ValidationError as exc:
+        return None, [_issue(err) for err in exc.errors()], []
+    if info is None:
+        return spec, [], []
+    rig = [FieldIssue(i.field, i.message) for i in
+           check_sweep_for_rig(spec, info.band_hz, info.limits)]
+    return (None if rig else spec), rig, []
+
+
 def validate(data: object, info: m.PlantInfo | None, frf: FrfTable | None,
              max_lines: int | None = None
-             ) -> tuple[TestSpec | None, list[FieldIssue], list[str]]:
+             ) -> tuple[TestSpec | SweepSpec | None, list[FieldIssue], list[str]]:
     """Static, then rig-dependent validation, every problem at once: when some fields are
     bad, the checks that need a whole spec (bands, duplicates, band of the rig, predicted
-    forces) still run on what remains of it (`salvage`). The spec is None on any issue."""
+    forces) still run on what remains of it (`salvage`). The spec is None on any issue.
+    A sweep (mode = "sweep") goes to sweep_issues."""
+    if isinstance(data, dict) and data.get("mode") == "sweep":
+        return sweep_issues(data, info)
     spec, issues = static_issues(data)
     if spec is None:
         part, more, lines = salvage(data, issues)

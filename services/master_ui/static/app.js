@@ -315,9 +315,10 @@
       panels.push({x: p.freq_hz, ys: [p.actual, p.reference, p.target, p.alarm[0], p.alarm[1], p.abort[0], p.abort[1]],
         names: ["measured", "reference", "notched ref.", "alarm", "alarm", "abort", "abort"],
         colors: ["#1f4e79", "#404040", "#999999", "#bf8700", "#bf8700", "#cf222e", "#cf222e"],
-        label: `${ax.axis} (${ax.unit})`, logx: true, logy: true});
+        label: `${ax.axis} (${ax.unit})`, logx: true, logy: true, xrange: [s.start_hz, s.end_hz],
+        yrange: [0.7 * Math.min(...p.abort[0], ...p.actual), 1.4 * Math.max(...p.abort[1], ...p.actual)]});
       panels.push({x: p.freq_hz, ys: [p.phase_deg], names: ["phase"], colors: ["#1f4e79"],
-        label: `${ax.axis} phase (deg)`, logx: true});
+        label: `${ax.axis} phase (deg)`, logx: true, xrange: [s.start_hz, s.end_hz]});
     }
     $("sweep-info").textContent = `${s.test} (run ${s.run_uid}), ${s.passes.length} pass(es), bands ±${s.alarm_db} / ±${s.abort_db} dB` +
       (s.exit_status ? `, ended ${s.exit_status}` : ", running") + (points ? `; pass ${n + 1}: ${points} points, ${notched} notched` : "");
@@ -380,6 +381,14 @@
     const changed = data.loaded_spec !== state.loaded;
     const wasClean = !state.loaded || editorJson() === state.clean;
     state.loaded = data.loaded_spec || "";
+    if (spec && spec.mode === "sweep") {  // the line editor cannot show a sweep: say so
+      if (changed || force) {
+        $("editor-message").textContent = `the controller holds the sweep ${spec.name} (${spec.start_hz}-${spec.end_hz} Hz); the editor edits line tests (its profile: the Sweep panel)`;
+        $("editor-message").className = "message";
+      }
+      draftState();
+      return;
+    }
     if (spec && (force || (changed && wasClean))) {
       MVEditor.fill(spec);
       state.clean = editorJson();

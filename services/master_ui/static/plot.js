@@ -68,7 +68,8 @@ const MVPlot = (() => {
     const opts = {
       width, height, series, legend: {show: true, live: true},
       cursor: {drag: {x: true, y: false}, sync: {key: st.syncKey}},
-      scales: {x: {time: false, distr: p.logx ? 3 : 1}, y: {distr: p.logy ? 3 : 1, range: yRange(p)}},
+      scales: {x: {time: false, distr: p.logx ? 3 : 1, ...(p.xrange ? {range: () => p.xrange} : {})},
+        y: {distr: p.logy ? 3 : 1, range: yRange(p)}},
       axes: [{show: last, label: last ? xlabel : undefined, size: last ? 40 : 0, labelSize: 16,
         font: "10px sans-serif", labelFont: "11px sans-serif", grid: {stroke: "#e5e5e5"}},
       {label: p.label, labelSize: 14, size: 58, font: "10px sans-serif", labelFont: "bold 10px sans-serif",
@@ -107,7 +108,7 @@ const MVPlot = (() => {
   }
 
   // Stacked panels filling the element (its data-height, its width); the last carries the x label.
-  // panel: {x, ys: [array...], colors?, names?, label, logx?, logy?, markers?, yrange?, marks?}
+  // panel: {x, ys: [array...], colors?, names?, label, logx?, logy?, markers?, xrange?, yrange?, marks?}
   function stack(el, panels, xlabel, empty) {
     let st = stacks.get(el);
     if (!panels.length) {
