@@ -96,8 +96,8 @@ def check_recording(path: str | Path, spec: SweepSpec, axis: str, stride: int = 
         ticks, acc = reduce_raw(f)
         res = np.asarray(f["results"])
     # each pass's complete profile: its last message (the live increments come before it)
-    last = np.array([r["k"] == res["k"][res["iteration"] == r["iteration"]].max() for r in res],
-                    bool) if len(res) else np.zeros(0, bool)
+    k_last = {int(i): res["k"][res["iteration"] == i].max() for i in np.unique(res["iteration"])}
+    last = res["k"] == np.array([k_last[int(i)] for i in res["iteration"]])
     rows = res[last & (res["axis"] == axis.encode())][::stride]
     fi, ind = [], []
     for r in rows:
