@@ -164,6 +164,8 @@ def test_deterministic() -> None:
         for p in (0, 1):
             live = [ln for r in res if r.iteration == p and r not in full for ln in r.lines]
             assert live and live == full[p].lines[:len(live)]
+            # and the complete message is the pass's last (proto.runfile.read_sweep)
+            assert all(r.k < full[p].k for r in res if r.iteration == p and r is not full[p])
         return b"".join(Codec(m.ResultsMsg).encode(r) for r in res)
 
     assert once() == once()

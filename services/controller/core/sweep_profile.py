@@ -170,9 +170,9 @@ def sweep_plan(sw: Sweep, hooks: SweepHooks, chunk_ticks: int) -> Plan:
             label, state = _label(sw, t)
             yield _segment(n, label, state, t / total, sw if t == 0 else None)
             t += n
-            if hooks.live is not None and (t // chunk_ticks) % LIVE_CHUNKS == 0:
-                sent = _live(sw, hooks.live, sent)
             done = _publish(sw, hooks, done, False)
+            if hooks.live is not None and (t // chunk_ticks) % LIVE_CHUNKS == 0:
+                sent = _live(sw, hooks.live, sent, done)
         end = _segment(1, "sweep end", None, 1.0, windows=[
             Window(0, 1, np.array([sw.cfg.passes[-1][1]]), "sweep_end")])
         hs = yield end
@@ -184,9 +184,11 @@ def sweep_plan(sw: Sweep, hooks: SweepHooks, chunk_ticks: int) -> Plan:
             _publish(sw, hooks, done, True, raise_abort=False)
 
 
-def _live(sw: Sweep, live: Callable[[int, list[Point]], None], sent: int) -> int:
-    """The points since `sent` (in order), pass by pass; returns the new count."""
-    new = sw.points[sent:]
+def _live(sw: Sweep, live: Callable[[int, list[Point]], None], sent: int, done: int
+          ) -> int:
+    """The points since `sent` (in order), pass by pass, of the passes not yet published
+    whole (`done`: a pass's complete message is its last); returns the new count."""
+    new = [pt for pt in sw.points[sent:] if pt.pass_index >= done]
     for p in sorted({pt.pass_index for pt in new}):
         live(p, [pt for pt in new if pt.pass_index == p])
     return len(sw.points)
