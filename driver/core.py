@@ -92,6 +92,7 @@ class PlantCore:
         self.sat = self.endstop = 0
         self._tripped = False
         self._refused_epoch = -1
+        self.session = ""  # this plant's session id (the shell's zenoh zid), in every block
 
     # --- drive blocks --------------------------------------------------------------------
     def on_drive(self, block: m.DriveBlock) -> Served:
@@ -166,7 +167,7 @@ class PlantCore:
             saturated_legs=sat, endstop_legs=res.endstop_legs,
             watchdog_tripped=self.watchdog.tripped or self.latch.latched,
             free_running=not fresh, drive_epoch=self.keeper.epoch or 0,
-            drive_session=self.keeper.session or 0)
+            drive_session=self.keeper.session or 0, plant_session=self.session)
         self.seq += 1
         return [block, *self._flag_events(sat, res.endstop_legs, k0)]
 
@@ -208,12 +209,14 @@ class PlantCore:
         return self.drive_seen and idle_s > self.cfg.grace_s and (
             self.last_realtime or not controller_alive)
 
-    def status(self, decode_errors: dict[str, int], session: str = "") -> m.PlantStatus:
-        """The plant's status now; `session` is the shell's session id. A device with a
-        `meters()` (dict of PlantStatus's leg_* fields) adds its drive meters."""
+    def status(self, decode_errors: dict[str, int], session: str = "",
+               loop: m.TaskInfo | None = None) -> m.PlantStatus:
+        """The plant's status now; `session` is the shell's session id, `loop` its drive
+        handler's statistics. A device with a `meters()` (dict of PlantStatus's leg_*
+        fields) adds its drive meters."""
         meters = getattr(self.device, "meters", None)
         return m.PlantStatus(**(meters() if meters is not None else {}),
             k=self.keeper.k_next, free_running=self.free_running,
             watchdog_tripped=self.watchdog.tripped, blocks_in=self.blocks_in,
             stale_dropped=self.keeper.stale, decode_errors=decode_errors,
-            saturated_legs=self.sat, endstop_legs=self.endstop, session=session)
+            saturated_legs=self.sat, endstop_legs=self.endstop, session=session, loop=loop)
