@@ -336,7 +336,7 @@ def read_sweep(f: h5py.File) -> list[dict[str, Any]]:
     notched reference), "phase_rad" (n, 6) rad (the response relative to the drive's
     sine), "status" (n, 6) str, "window_k0" (n,) tick, "window_s" (n,) s, "summary" (the
     event's figures). [] for a run that is not a sweep."""
-    if "results" not in f or f["results"].shape[0] == 0:
+    if "results" not in f or f["results"].shape[0] == 0 or "events" not in f:
         return []
     rows = f["results"][:]
     summaries = {e["data"].get("pass"): e["data"] for e in read_events(f)
