@@ -182,3 +182,18 @@ def test_closed_loop_on_a_wrong_gain_converges_and_stays_out_of_the_noise() -> N
     assert sw.points and max(abs(d) for d in dev) < 0.05
     assert 3 <= sw.updates < 200
     assert sw.c[0].real == pytest.approx(1 / gain - 1, abs=0.01)
+
+
+def test_a_cross_axis_beyond_its_stated_level_is_an_alarm_once_per_pass() -> None:
+    """A plant that puts 20 % of x into y (-14 dB) against a -20 dB stated level."""
+    cfg = config(cross_alarm_db=-20.0)
+    sw = Sweep(cfg)
+    sw.begin(0)
+    mix = np.eye(6)
+    mix[1, 0] = 0.2
+    for k0 in range(0, cfg.total_ticks, 250):
+        out = np.zeros((250, 6))
+        sw.add(k0, out)
+        sw.feed(k0, out @ mix.T)
+    assert len(sw.alarms) == 1 and sw.alarms[0].startswith("cross axis y")
+    assert "-14.0 dB" in sw.alarms[0] and not sw.abort_cause

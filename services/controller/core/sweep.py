@@ -25,7 +25,8 @@ noise_k standard uncertainties (no correction inside the noise). The window's
 reference is the mean of its blocks' (a n r).
 
 Safety on every estimate over a pass: the dB bands around n r (beyond by 5 u: as the
-line tests), the legs' stroke and speed from the measured motion (J A / w^2, J A / w).
+line tests), the cross axes (no reference) against their stated level in dB of s (an
+alarm), the legs' stroke and speed from the measured motion (J A / w^2, J A / w).
 The profile keeps an estimate per 1 / points_per_octave octave of each pass
 (profile.py reduces it).
 """
@@ -394,6 +395,17 @@ class Sweep:
             elif band == "alarm" and (p, a) not in self._alarmed:
                 self._alarmed.add((p, a))
                 self.alarms.append(f"alarm band +/-{self.cfg.alarm_db:g} dB: {text}")
+        scale = scale_of(ref, self.cfg.scale_radius_m) if np.any(ref) else None
+        for a in (a for a in range(6) if a not in self.cfg.axes and scale is not None):
+            # a cross axis beyond its stated level (in dB of the loop's scale) by 5 u
+            assert scale is not None
+            level = scale[a] * 10 ** (self.cfg.cross_alarm_db / 20)
+            if amp[a] - 5.0 * u[a] > level and (p, a) not in self._alarmed:
+                self._alarmed.add((p, a))
+                self.alarms.append(
+                    f"cross axis {AXES[a]} at {f_hz:.4g} Hz: "
+                    f"{20 * math.log10(amp[a] / scale[a]):+.1f} dB of the reference "
+                    f"(stated level {self.cfg.cross_alarm_db:g} dB)")
         w = 2 * np.pi * f_hz
         leg = np.abs(self.cfg.jacobian @ est.phasor) / w**2
         for what, val, lim in (("stroke", leg, self.cfg.stroke_m),
