@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from microvib.controller.core.sweep import Sweep, SweepConfig, band_status
+from microvib.controller.core.sweep import Sweep, SweepConfig
+from microvib.controller.core.sweep_math import band_status
 from microvib.controller.core.sweep_profile import ModeZones, notched_bands
 from microvib.controller.core.tracking import Tracker, block_stats
 

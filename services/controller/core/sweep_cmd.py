@@ -18,7 +18,8 @@ import numpy as np
 from microvib.controller.core.premotion import rig_model, rig_modes
 from microvib.controller.core.run_records import Run
 from microvib.controller.core.states import Seq
-from microvib.controller.core.sweep import Point, Sweep, SweepConfig, inverse_table
+from microvib.controller.core.sweep import Point, Sweep, SweepConfig
+from microvib.controller.core.sweep_math import inverse_table
 from microvib.controller.core.sweep_profile import (
     ModeZones,
     SweepHooks,

@@ -27,7 +27,8 @@ import numpy as np
 from microvib.controller.core.drive import worst_status
 from microvib.controller.core.engine import Plan, PlanAbort, Segment, Wait, Window
 from microvib.controller.core.states import Seq
-from microvib.controller.core.sweep import Point, Sweep, band_status
+from microvib.controller.core.sweep import Point, Sweep
+from microvib.controller.core.sweep_math import band_status
 from microvib.proto.messages import AXES, LineResult
 
 NOTCHED_DB = 0.1  # a point is notched when its reference was lowered by more than this
