@@ -41,7 +41,6 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from microvib.proto.messages import AXES, LegLimits
 from microvib.proto.testspec import (
     AXIS_SCALE,
-    AXIS_UNIT,
     IdentSpec,
     SpecError,
     SpecIssue,
@@ -311,17 +310,6 @@ def check_sweep_drive(spec: SweepSpec, freqs_hz: np.ndarray, h_inv: np.ndarray,
             "speed_m_s": (disp * w[:, None]).max(axis=0).tolist(),
             "notched_hz": [float(notched.min()), float(notched.max())] if notched.size else []}
     return issues, pred
-
-
-def reference_text(spec: SweepSpec) -> str:
-    """One line per profile axis: "x: 1 mg (5-300 Hz)"."""
-    out = []
-    for p in spec.profile:
-        unit = AXIS_UNIT[AXES.index(p.axis)]
-        amps = sorted({b.amp for b in p.breakpoints})
-        amp = f"{amps[0]:g}" if len(amps) == 1 else f"{amps[0]:g}-{amps[-1]:g}"
-        out.append(f"{p.axis}: {amp} {unit}")
-    return "; ".join(out)
 
 
 def load_any(spec: str | Path) -> list[AnySpec]:
