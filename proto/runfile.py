@@ -336,6 +336,9 @@ def read_sweep(f: h5py.File) -> list[dict[str, Any]]:
     notched reference), "phase_rad" (n, 6) rad (the response relative to the drive's
     sine), "status" (n, 6) str, "window_k0" (n,) tick, "window_s" (n,) s, "summary" (the
     event's figures). [] for a run that is not a sweep."""
+    # only a sweep's file is read further (its spec says so)
+    if '"mode":"sweep"' not in text(f.attrs.get("spec_json", "")).replace(" ", ""):
+        return []
     if "results" not in f or f["results"].shape[0] == 0 or "events" not in f:
         return []
     rows = f["results"][:]
