@@ -189,6 +189,7 @@
     if (what === "loaded") loadLoaded();
     if (what === "frf") loadFrf();
     if (what === "results") loadResults();
+    if (what === "sweep") loadSweep();
     if (what === "runs" || what === "results") loadHistory();
   }
 
@@ -303,6 +304,37 @@
       <td>${num(x.offaxis_pct, 2)}</td><td class="${x.passed ? "pass" : x.status === "uncertain" ? "uncertain" : "fail"}" title="u ${num(x.uncertainty, 3)} ${esc(x.unit)}, window ${x.window_s} s">${esc(x.status.toUpperCase())}</td></tr>`).join("");
   }
 
+  // the sweep being run: per axis, measured vs reference with the alarm and abort bands and
+  // the notched reference, log frequency; the phase below (core/sweep_live.py's frame)
+  async function loadSweep() {
+    const {data: s} = await api("/api/sweep");
+    const plot = $("sweep-plot"), sel = $("sweep-pass");
+    if (!s) { $("sweep-info").textContent = "no sweep yet"; MVPlot.stack(plot, [], "", "no sweep yet"); return; }
+    const have = s.axes.length ? s.axes[0].passes.map(p => p.pass) : [];
+    const keep = sel.value;
+    sel.innerHTML = have.map(n => `<option value="${n}">${n + 1}: ${s.passes[n].from_hz} -> ${s.passes[n].to_hz} Hz</option>`).join("");
+    sel.value = have.includes(+keep) && sel.dataset.user ? keep : (have.length ? String(have[have.length - 1]) : "");
+    const n = +sel.value;
+    const panels = [];
+    let notched = 0, points = 0;
+    for (const ax of s.axes) {
+      const p = ax.passes.find(q => q.pass === n);
+      if (!p || !p.freq_hz.length) continue;
+      points = p.freq_hz.length;
+      notched = Math.max(notched, p.notched.filter(Boolean).length);
+      panels.push({x: p.freq_hz, ys: [p.actual, p.reference, p.target, p.alarm[0], p.alarm[1], p.abort[0], p.abort[1]],
+        names: ["measured", "reference", "notched ref.", "alarm", "alarm", "abort", "abort"],
+        colors: ["#1f4e79", "#404040", "#999999", "#bf8700", "#bf8700", "#cf222e", "#cf222e"],
+        label: `${ax.axis} (${ax.unit})`, logx: true, logy: true, xrange: [s.start_hz, s.end_hz],
+        yrange: [0.7 * Math.min(...p.abort[0], ...p.actual), 1.4 * Math.max(...p.abort[1], ...p.actual)]});
+      panels.push({x: p.freq_hz, ys: [p.phase_deg], names: ["phase"], colors: ["#1f4e79"],
+        label: `${ax.axis} phase (deg)`, logx: true, xrange: [s.start_hz, s.end_hz]});
+    }
+    $("sweep-info").textContent = `${s.test} (run ${s.run_uid}), ${s.passes.length} pass(es), bands ±${s.alarm_db} / ±${s.abort_db} dB` +
+      (s.exit_status ? `, ended ${s.exit_status}` : ", running") + (points ? `; pass ${n + 1}: ${points} points, ${notched} notched` : "");
+    MVPlot.stack(plot, panels, "frequency (Hz)", "waiting for the first profile points");
+  }
+
   async function loadHistory() {
     const {data: h} = await api("/api/history");
     if (!h) return;
@@ -359,6 +391,14 @@
     const changed = data.loaded_spec !== state.loaded;
     const wasClean = !state.loaded || editorJson() === state.clean;
     state.loaded = data.loaded_spec || "";
+    if (spec && spec.mode === "sweep") {  // the line editor cannot show a sweep: say so
+      if (changed || force) {
+        $("editor-message").textContent = `the controller holds the sweep ${spec.name} (${spec.start_hz}-${spec.end_hz} Hz); the editor edits line tests (its profile: the Sweep panel)`;
+        $("editor-message").className = "message";
+      }
+      draftState();
+      return;
+    }
     if (spec && (force || (changed && wasClean))) {
       MVEditor.fill(spec);
       state.clean = editorJson();
@@ -463,6 +503,7 @@
     [1, 2, 3, 4, 5, 6].forEach(j => $("frf-leg").append(new Option("leg " + j, j - 1)));
     $("frf-out").addEventListener("change", drawFrf);
     $("frf-leg").addEventListener("change", drawFrf);
+    $("sweep-pass").addEventListener("change", () => { $("sweep-pass").dataset.user = "1"; loadSweep(); });
     $("window").addEventListener("change", sendWindow);
     $("hold").addEventListener("change", sendWindow);
     $("preset").addEventListener("change", presetChanged);
