@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -95,4 +97,21 @@ def write_recording(path: Path, spec: dict, fs: int = 5000, dwell_s: float = 2.0
                          ("count", "<i8")])
         fr.create_dataset("info", data=np.array([(b"ident", b"stepped", 3.0, 1)], dtype=info))
         f.create_dataset("results", data=np.array(rows, dtype=result_dtype))
+    return path
+
+
+PAPER_TOML = Path(__file__).parents[2] / "services" / "plant_sim" / "rigs" / "paper.toml"
+
+
+def heavy_rig_frf(folder: Path, freqs_hz: str) -> Path:
+    """The model FRF (JSON, `microvib frf-model`) of the paper rig made 50 kg instead of
+    39 kg, at freqs_hz ("30,40,50"): a wrong FRF for the 39 kg rig. Writes heavy.toml and
+    heavy-frf.json into folder; returns the FRF's path."""
+    (folder / "heavy.toml").write_text(PAPER_TOML.read_text().replace("mass_kg = 39.0",
+                                                                      "mass_kg = 50.0"))
+    frf = subprocess.run([sys.executable, "-m", "microvib.cli", "frf-model", "--rig",
+                          "heavy.toml", "--freqs", freqs_hz, "--json"], cwd=folder,
+                         capture_output=True, text=True, timeout=120, check=True)
+    path = folder / "heavy-frf.json"
+    path.write_text(frf.stdout)
     return path

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from microvib.master_ui.shell import run_cli
+from tests.master_ui.helpers import heavy_rig_frf
 
 
 @pytest.mark.parametrize("argv", [
@@ -56,13 +57,7 @@ def test_alarm_then_abort_rows(tmp_path) -> None:
     """A drive from a model FRF of a 50 kg rig on the 39 kg one misses 40 Hz by ~28 %:
     row 1 ends DONE outside its alarm band (ALARM), row 2 crosses its abort band: exit 3,
     the JSON still holds row 1 with its status and the run's."""
-    paper = (Path(run_cli.__file__).parents[2] / "plant_sim" / "rigs" / "paper.toml")
-    (tmp_path / "heavy.toml").write_text(paper.read_text().replace("mass_kg = 39.0",
-                                                                   "mass_kg = 50.0"))
-    frf = subprocess.run([sys.executable, "-m", "microvib.cli", "frf-model", "--rig",
-                          "heavy.toml", "--freqs", "40", "--json"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120, check=True)
-    (tmp_path / "heavy-frf.json").write_text(frf.stdout)
+    heavy_rig_frf(tmp_path, "40")
     (tmp_path / "two.toml").write_text("""
 [defaults]
 ramp_s = 0.2

@@ -19,6 +19,7 @@ import pyuff
 
 from microvib.proto.runfile import read_events, read_sweep
 from microvib.proto.sweepspec import SweepSpec, load_any
+from tests.master_ui.helpers import heavy_rig_frf
 from tests.master_ui.sweep_check import check_recording
 
 pytestmark = pytest.mark.integration
@@ -100,13 +101,7 @@ def test_abort_band_ramps_down_and_the_recording_reads(tmp_path: Path) -> None:
     """A drive from the model FRF of a 50 kg rig on the 39 kg one is ~2 dB high at 40 Hz;
     a loop too slow to remove it (compression 0.01) and a 1 dB abort band: ABORTED with
     the cause, exit 3, the recording closed with the partial profile."""
-    paper = Path(__file__).parents[2] / "services" / "plant_sim" / "rigs" / "paper.toml"
-    (tmp_path / "heavy.toml").write_text(paper.read_text().replace("mass_kg = 39.0",
-                                                                   "mass_kg = 50.0"))
-    frf = subprocess.run([sys.executable, "-m", "microvib.cli", "frf-model", "--rig",
-                          "heavy.toml", "--freqs", "30,40,50", "--json"], cwd=tmp_path,
-                         capture_output=True, text=True, timeout=120, check=True)
-    (tmp_path / "heavy-frf.json").write_text(frf.stdout)
+    heavy_rig_frf(tmp_path, "30,40,50")
     (tmp_path / "s.toml").write_text("""
 mode = "sweep"
 name = "abort"
