@@ -85,6 +85,26 @@ def lines_from(doc: m.RunDoc) -> tuple[float, ...]:
     return tuple(dict.fromkeys(out))
 
 
+def _release(reserve: Path | None) -> None:
+    """Give a recording's reserve file back to the disk."""
+    if reserve is not None:
+        try:
+            reserve.unlink()
+        except OSError:
+            log.warning("could not remove %s", reserve)
+
+
+@dataclass
+class Closing:
+    """A recording taken off for closing (Recording.detach), with how it ended."""
+
+    rec: RunFileWriter
+    reserve: Path | None
+    status: str
+    reason: str
+    stop_k: int
+
+
 @dataclass
 class Prepared:
     """A run's file made ahead of `Recording.open` (or why not: short of space, an error)."""
@@ -233,11 +253,7 @@ class Recording:
 
     def _drop_reserve(self) -> None:
         reserve, self._reserve = self._reserve, None
-        if reserve is not None:
-            try:
-                reserve.unlink()
-            except OSError:
-                log.warning("could not remove %s", reserve)
+        _release(reserve)
 
     def _report(self, cause: str, detail: str, path: str) -> None:
         self.failures += 1
@@ -380,6 +396,13 @@ class Recording:
             self.close(status, reason, stop_k)
 
     def close(self, status: str, reason: str, stop_k: int) -> None:
+        closing = self.detach(status, reason, stop_k)
+        if closing is not None:
+            self.finish_close(closing)
+
+    def detach(self, status: str, reason: str, stop_k: int) -> Closing | None:
+        """The recording state half of close (under the service lock): its events written,
+        the writer and its reserve taken from the recording (None: nothing open)."""
         if self.pending is not None:  # the run had ended: that is how it ended
             status, reason, stop_k, _ = self.pending
             self.pending = None
@@ -387,17 +410,35 @@ class Recording:
             self._write_events(None)  # cut at the stop tick when a stop document came
         rec, self.rec = self.rec, None
         if rec is None:
-            return
+            return None
+        reserve, self._reserve = self._reserve, None
+        return Closing(rec, reserve, status, reason, stop_k)
+
+    def finish_close(self, c: Closing) -> None:
+        """The HDF5 half of close: touches no recording state, so a realtime DAQ runs it
+        outside its lock (a close is tens of ms: the file reopened to stamp its status)."""
+        rec = c.rec
         try:
             counters = rec.counters()
             short = self.space_short(rec.pending_bytes())
             if short:
                 raise OSError(errno.ENOSPC, f"No space left: {short}")
-            rec.close(status or "stopped", reason, stop_k, wall_time_iso())
+            rec.close(c.status or "stopped", c.reason, c.stop_k, wall_time_iso())
         except Exception as exc:
-            self.rec = rec
-            self._failed("close", exc)
+            _release(c.reserve)  # room for the cut-back and the status
+            no_space = (isinstance(exc, OSError) and exc.errno == errno.ENOSPC) or \
+                "No space left" in str(exc)
+            cause = NO_SPACE if no_space else "close failed"
+            try:
+                rec.stop(f"recording failed: {cause}", c.stop_k, wall_time_iso())
+            except Exception:
+                log.exception("stopping %s after a failure", rec.path)
+            if not rec.released:
+                self._retire(rec)
+            log.error("recording %s stopped: %s (%s)", rec.path, cause, exc)
+            self._report(cause, str(exc), str(rec.path))
             return
-        self._drop_reserve()
-        self.emit("recording_closed", f"recording {rec.path} closed: {status} {reason}".strip(),
-                  "info", {"path": str(rec.path), "status": status, **counters})
+        _release(c.reserve)
+        self.emit("recording_closed", f"recording {rec.path} closed: {c.status} "
+                  f"{c.reason}".strip(), "info",
+                  {"path": str(rec.path), "status": c.status, **counters})

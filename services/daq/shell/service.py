@@ -383,6 +383,14 @@ class DaqService:
             # for it (100-300 ms: the controller's feedback watchdog is 100 ms); the blocks
             # meanwhile are in the history and recorded below. Fast pacing makes it under
             # the lock: emulated time moves only as the DAQ answers, the history stays short.
+            # A run still open (the identification before a test, waiting for its last
+            # blocks) is closed outside the lock too: 70-80 ms of HDF5 held the sensor
+            # path past the watchdog at every test's start.
+            with self.lock:
+                closing = self.recording.detach("superseded",
+                                                f"new run {doc.run_uid} started", doc.k)
+            if closing is not None:
+                self.recording.finish_close(closing)
             red = self.pipe.reduction
             prepared = self.recording.prepare(doc, red.matrix_v, red.cond)
         with self.lock:
