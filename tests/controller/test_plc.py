@@ -222,3 +222,56 @@ def test_io_goes_op_only_on_fresh_feedback():
         k += b
     plc.feedback(fb, np.zeros((b, 6)), True)
     assert plc.io.value == "OP" and k - (fb + b) <= 125
+
+
+def _op_at_rest(b: int, w: int) -> tuple[Plc, np.ndarray, int]:
+    plc = Plc(PlcSettings(credit_window_blocks=w), b)
+    plc.configure(plant_info())
+    out = np.zeros((b, 6))
+    k = 0
+    for _ in range(4):
+        plc.drive(k, out)
+        plc.feedback(k, np.zeros((b, 6)), True)
+        k += b
+    assert plc.io.value == "OP"
+    plc.take_outbox()
+    return plc, out, k
+
+
+def test_outputs_wait_for_fresh_feedback_when_blocks_were_lost_at_rest():
+    """Fast pacing, B = 50, W = 8 (the chaos suite's lab): a link cut lost four feedback
+    blocks (200 ticks) just before the task stood idle. A motion started on that lags
+    200 + 400 ticks (its credit window) and trips the 500-tick watchdog before its first
+    feedback: so at rest the outputs go SAFEOP and come back OP on fresh feedback."""
+    b, w = 50, 8
+    plc, out, k = _op_at_rest(b, w)
+    for _ in range(4):  # made, but their feedback never comes
+        plc.drive(k, out)
+        k += b
+    plc.rest_check(k)
+    assert plc.io.value == "SAFEOP"
+    (ev,) = plc.take_outbox()
+    assert "at rest" in ev.message and "waiting for fresh feedback" in ev.message
+    r = plc.command(m.Jog(leg=1, amplitude_n=1.0, freq_hz=7.0, duration_s=0.5), k)
+    assert not r.ok and "SAFEOP" in r.error
+    plc.drive(k, out)
+    plc.feedback(k, np.zeros((b, 6)), True)
+    assert plc.io.value == "OP"
+
+
+def test_rest_check_keeps_op_within_the_slack_and_during_motion():
+    """100 ticks of lag are still fit (watchdog 500 less the window's 400); a lag during
+    a motion is the watchdog's business, not the rest check's."""
+    b, w = 50, 8
+    plc, out, k = _op_at_rest(b, w)
+    for _ in range(2):
+        plc.drive(k, out)
+        k += b
+    plc.rest_check(k)
+    assert plc.io.value == "OP" and not plc.take_outbox()
+    assert plc.command(m.Jog(leg=1, amplitude_n=1.0, freq_hz=7.0, duration_s=5.0), k).ok
+    for _ in range(3):
+        plc.drive(k, out)
+        k += b
+    plc.rest_check(k)
+    assert plc.io.value == "OP"

@@ -25,8 +25,14 @@ class CountingPlc:
         self.feedback_k: list[int] = []
         self.missing: list[int] = []
         self.faults: list[str] = []
+        self.info: Any = None
+        self.configured = 0
 
     def configure(self, info: m.PlantInfo) -> None:
+        self.info = info
+        self.configured += 1
+
+    def rest_check(self, k: int) -> None:
         pass
 
     def command(self, cmd: Any, k: int) -> m.CmdReply:
@@ -271,3 +277,20 @@ def test_feedback_of_another_plant_session_faults_the_motion_and_asks_for_it() -
     assert plc.faults and all(f.startswith("plant changed since identification: feedback "
                                            "of plant session bb") for f in plc.faults)
     assert asked == ["bb"] and task.other_plant >= 1
+
+
+def test_the_same_plant_session_describing_itself_again_changes_nothing() -> None:
+    """A link flap makes the plant's token come and go; each return asks plant/info, and a
+    late reply of the same plant process, same description, must not re-configure (the
+    chaos suite: it faulted the next run "plant re-configured during a run"). Another
+    session, or another description, does."""
+    inbox, plc = Inbox(), CountingPlc()
+    task = Task(TaskConfig(pace="fast", block_ticks=50, window_blocks=2, epoch=7),
+                plc, inbox, EchoPlant(inbox))
+    info, other = "rig-a", "rig-b"  # the stand-in PLC compares them as a PlantInfo would
+    for item, configured, epoch in (((info, "aa"), 1, 7), ((info, "aa"), 1, 7),
+                                    ((other, "aa"), 2, 8), ((other, "bb"), 3, 9),
+                                    ((other, "bb"), 3, 9)):
+        inbox.put(inbox.plant_info, item)
+        task._handle_mail()
+        assert (plc.configured, task.epoch) == (configured, epoch), item

@@ -32,6 +32,7 @@ import argparse
 import json
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -87,9 +88,10 @@ class Tally:
 
 class Chaos:
     def __init__(self, lab: Any, obs: Any, rng: random.Random, disk: Path | None,
-                 kinds: tuple[str, ...] = KINDS) -> None:
+                 kinds: tuple[str, ...] = KINDS, trace_dir: Path | None = None) -> None:
         self.lab, self.obs, self.rng, self.disk = lab, obs, rng, disk
         self.kinds = kinds
+        self.trace_dir = trace_dir  # a failure's events and recordings go here (--keep)
         self.tally = Tally()
         self.seen_files: set[str] = set()
         self.epoch_ms = time.time_ns() // 1_000_000
@@ -118,12 +120,38 @@ class Chaos:
             self.check_after(name, uid, marks, killed)
         except Exception as exc:  # recorded, then the lab is brought back for the next one
             self.tally.failures.append(f"#{i} {name}: {exc}")
+            self.trace(i, marks)
         self.recover(killed)
         try:
             self.next_run(name)
         except Exception as exc:
             self.tally.next_run_failed += 1
             self.tally.failures.append(f"#{i} {name}: next run: {exc}")
+            self.trace(i, marks)
+
+    def trace(self, i: int, marks: dict[str, int]) -> None:
+        """What a failure leaves to look at (with --keep): every event of the three
+        services and the controller's states since the injection began, in tick order,
+        and copies of the recordings made since (the disk is a tmpfs, gone at the end)."""
+        if self.trace_dir is None:
+            return
+        out = self.trace_dir / f"failure-{i:03d}"
+        out.mkdir(parents=True, exist_ok=True)
+        rows = [(e.k, f"{src:12s} k={e.k} {e.kind}: {e.message} {e.data or ''}")
+                for src in ("events", "plant_events", "daq_events")
+                for e in self.obs.since(src, marks[src])]
+        states, last = [], None
+        for st in self.obs.since("status", marks["status"]):
+            now = (st.sequencer_state, st.io_state, st.fault_cause)
+            if now != last:
+                states.append(f"status       k={st.k} {now}")
+                last = now
+        lines = [r for _, r in sorted(rows, key=lambda kr: kr[0])] + states
+        (out / "events.txt").write_text("\n".join(lines) + "\n")
+        for path in Path(self.lab.opts.recordings_dir).glob("*.h5"):
+            if str(path) not in self.seen_files:
+                with suppress(OSError):
+                    shutil.copy2(path, out / path.name)
 
     def _sigkill(self, target: str) -> str:
         kill(self.lab, target)
@@ -367,9 +395,9 @@ def _mount(tmp: Path, size_mb: int) -> Path | None:
 
 
 def run(injections: int, seed: int, tmp: Path, budget_s: float = 1e9,
-        kinds: tuple[str, ...] = KINDS) -> dict[str, Any]:
+        kinds: tuple[str, ...] = KINDS, trace: bool = False) -> dict[str, Any]:
     """Run the suite (at most budget_s of wall time; faults drawn from `kinds`); the
-    tally as a dict."""
+    tally as a dict. trace: each failure's events and recordings under tmp."""
     rng = random.Random(seed)
     disk = _mount(tmp, 256)
     env = {"MICROVIB_DAQ_RECORDING": json.dumps({"chunk_ticks": 500, "buffer_ticks": 5000,
@@ -381,7 +409,7 @@ def run(injections: int, seed: int, tmp: Path, budget_s: float = 1e9,
     try:
         with running_lab(opts) as (lab, obs):
             obs.wait_op(60)
-            chaos = Chaos(lab, obs, rng, disk, kinds)
+            chaos = Chaos(lab, obs, rng, disk, kinds, tmp if trace else None)
             for i in range(injections):
                 if time.monotonic() - t0 > budget_s:
                     break
@@ -419,7 +447,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--kinds: unknown {unknown}; choose from {', '.join(KINDS)}")
     if args.keep:
         args.keep.mkdir(parents=True, exist_ok=True)
-        out = run(args.injections, args.seed, args.keep, args.budget_s, kinds)
+        out = run(args.injections, args.seed, args.keep, args.budget_s, kinds, trace=True)
     else:
         with tempfile.TemporaryDirectory(prefix="microvib-chaos-") as tmp:
             out = run(args.injections, args.seed, Path(tmp), args.budget_s, kinds)

@@ -264,6 +264,30 @@ class Plc(CommandsMixin):
                     self._watchdog_ticks() // 4)
         return self.fb_end is not None and self.k_next - self.fb_end <= fresh
 
+    def _feedback_fit_for_motion(self) -> bool:
+        """A motion started now would get its first feedback before the watchdog trips:
+        the task runs up to W blocks ahead of its feedback by design, so the latest
+        feedback may lag by at most the watchdog less W blocks. (Fast pacing, B = 50,
+        W = 8: 20 ms. Feedback lost while the task stood idle had left a 40 ms lag, and the
+        next motion aborted 60 ms in: found by the chaos suite after a link cut.)"""
+        if self.fb_end is None:
+            return False
+        slack = self._watchdog_ticks() - self.settings.credit_window_blocks * self.block_ticks
+        return self.k_next - self.fb_end <= slack
+
+    def rest_check(self, k: int) -> None:
+        """At rest with the outputs enabled and nothing in flight (the fast or step task
+        holding, its feedback collected): if the feedback is too old for a motion to
+        start on, the outputs wait for fresh feedback (SAFEOP, then OP on the next valid
+        blocks) instead of the next motion tripping the watchdog. (A running task's lag
+        includes the blocks in flight: the watchdog's own check covers it.)"""
+        if self.io != Io.OP or is_active(self.seq) or self.pending is not None \
+                or not self.engine.idle(k) or self._feedback_fit_for_motion():
+            return
+        lag = k - (self.fb_end if self.fb_end is not None else k)
+        self._io_to(Io.SAFEOP, k, f"at rest: latest feedback {1000 * lag / self.fs:.0f} ms "
+                    "old, waiting for fresh feedback")
+
     def _watchdog(self, k0: int) -> None:
         if not self._feedback_stale(k0):
             return

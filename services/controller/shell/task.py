@@ -204,7 +204,11 @@ class Task:
             # Idle hold: collect what is in flight, then let emulated time stand still
             # until a command gives the task something to do.
             self._await_feedback(self.k)
+            # Feedback lost meanwhile: the outputs wait for fresh feedback, before a
+            # motion command is taken and after a Reset.
+            self.plc.rest_check(self.k)
             self._handle_mail()
+            self.plc.rest_check(self.k)
             if not self._busy():
                 # What the PLC said while the last feedback came in (a fault: a peer lost)
                 # must not wait for a block that an idle task will not make.
@@ -336,11 +340,18 @@ class Task:
     def _handle_mail(self) -> None:
         news = bool(self.inbox.plant_info or self.inbox.alerts or self.inbox.aborts)
         while self.inbox.plant_info:
+            info, plant_session = self.inbox.plant_info.popleft()
+            if self._configured and plant_session and plant_session == self.plant_session \
+                    and info == self.plc.info:
+                # The same plant process describing itself again (its token came back: a
+                # link to it or ours was cut and reconnected): nothing changed, its FRF
+                # holds. A reply that came late (the chaos suite: a link flap started
+                # several re-reads) faulted the next run "plant re-configured".
+                continue
             if self._configured:
                 # A plant that came back: a new session of the I/O. Blocks of the old one
                 # still on their way are stale to a plant whose watchdog tripped.
                 self.epoch += 1
-            info, plant_session = self.inbox.plant_info.popleft()
             self.plc.configure(info)
             self.plant_session = plant_session
             self._plants_flagged.discard(plant_session)
