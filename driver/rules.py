@@ -24,7 +24,7 @@ predecessor's is followed at once), but only once the master of the current sess
 (`master_gone()`: its liveliness token went away); while it is present, another session's
 block is stale (a forged or stray block cannot take the plant over). A block of a session
 the plant has left behind is stale. A new session replaces a followed one only from a
-block near its start (k0 <= NEW_SESSION_MAX_K0, 10 min: a controller counts its ticks from
+block near its start (k0 <= proto's NEW_SESSION_MAX_K0, 10 min: a controller counts its ticks from
 0) and never for session 0 (unknown): the chaos suite's forged block, session 0 and k0 10^6 s
 ahead, arriving after a spurious loss of the master's token, had moved the plant's tick
 10^6 s on, and every block of the live controller was stale from then on.
@@ -41,6 +41,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Literal, NamedTuple
 
 import numpy as np
+
+from microvib.proto.messages import may_start_session
 
 if TYPE_CHECKING:
     from microvib.proto.messages import Severity
@@ -66,7 +68,6 @@ EVENT_FIELDS: dict[str, tuple[Severity, tuple[str, ...]]] = {
     "safe_released": ("info", ("k0", "session", "motion")),
 }
 RETIRED_SESSIONS = 64  # sessions left behind that are remembered as stale
-NEW_SESSION_MAX_K0 = 600 * 5000  # ticks (10 min at 5 kHz): a new session starts near 0
 
 
 class Decision(NamedTuple):
@@ -96,8 +97,7 @@ class TickKeeper:
         tripped: the watchdog tripped since the last applied block; realtime: the block is
         paced in real time; session: the controller's session id (module docstring)."""
         if session != self.session:
-            implausible = self.session is not None and (session == 0
-                                                        or k0 > NEW_SESSION_MAX_K0)
+            implausible = self.session is not None and not may_start_session(session, k0)
             if session in self.retired or not self.open_to_new or implausible:
                 self.stale += 1
                 return Decision("stale")

@@ -38,6 +38,15 @@ NonNegInt = Annotated[int, Meta(ge=0)]
 # the receivers' arithmetic (HDF5 int64 indices) never overflow. A forged k0 near 2^63
 # (msgspec alone accepts up to 2^64 - 1) is refused at decode.
 MAX_TICK = 2**62
+# A controller counts its ticks from 0 in every session: a block of a session other than the
+# one followed may be a new controller's first only near tick 0 (10 min) and with a real
+# session id; anything else is stray or forged (the plant and the DAQ refuse it alike).
+NEW_SESSION_MAX_K0 = 600 * TICK_RATE_HZ
+
+
+def may_start_session(session: int, k0: int) -> bool:
+    """Whether a block of `session` starting at tick `k0` may begin a new controller session."""
+    return session != 0 and k0 <= NEW_SESSION_MAX_K0
 Tick = Annotated[int, Meta(ge=0, le=MAX_TICK)]
 # A controller session: a random 63-bit id drawn at process start (never 0; 0 = unknown).
 SessionId = Annotated[int, Meta(ge=0, le=2**63 - 1)]

@@ -95,7 +95,7 @@ class Chaos:
         self.tally = Tally()
         self.seen_files: set[str] = set()
         self.epoch_ms = time.time_ns() // 1_000_000
-        self._crash_counted = 0  # id of the process whose death check_after counted
+        self._crashes_counted: set[int] = set()  # pids of deaths check_after counted already
 
     # --- one injection --------------------------------------------------------------------
 
@@ -229,7 +229,7 @@ class Chaos:
         for svc, proc in list(self.lab.children.items()):
             if svc != killed and proc.poll() is not None:
                 self.tally.crashes += 1
-                self._crash_counted = id(proc)
+                self._crashes_counted.add(proc.pid)
                 raise AssertionError(f"{svc} died (exit {proc.returncode})")
 
     def _reported(self, name: str, marks: dict[str, int], uid: str) -> bool:
@@ -294,7 +294,7 @@ class Chaos:
         for svc in ("plant", "daq", "controller"):  # one that died by itself: counted (if
             proc = self.lab.children[svc]  # the checks did not get there) and restarted,
             if proc.poll() is not None:  # so that one crash does not fail every later run
-                if svc != killed and self._crash_counted != id(proc):
+                if svc != killed and proc.pid not in self._crashes_counted:
                     self.tally.crashes += 1
                     self.tally.failures.append(f"{svc} died (exit {proc.returncode})")
                 respawn(self.lab, svc)

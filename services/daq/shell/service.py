@@ -40,7 +40,6 @@ log = logging.getLogger("microvib.daq")
 # Blocks kept for a late start document: at least 64 and at least 1 s of ticks (a realtime
 # DAQ makes a run's file outside its lock, up to ~0.3 s, while the blocks go on).
 HISTORY_BLOCKS, HISTORY_TICKS = 64, m.TICK_RATE_HZ
-NEW_SESSION_MAX_K0 = 600 * m.TICK_RATE_HZ  # a new controller session starts near tick 0
 
 
 class History(deque[Any]):
@@ -230,7 +229,7 @@ class DaqService:
             self._other_plant(blk)
             return
         if self._session and blk.drive_session != self._session and \
-                (blk.drive_session == 0 or blk.k0 > NEW_SESSION_MAX_K0):
+                not m.may_start_session(blk.drive_session, blk.k0):
             # Not a controller that just started (its ticks count from 0): a stray or forged
             # block, never reduced (as the plant refuses it: driver.rules). The chaos suite's
             # forged block (session 0, k0 10^6 s ahead) had reset the DAQ's clock, and no
