@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from collections import Counter
@@ -80,6 +81,9 @@ class Link:
         self.session = zenoh.open(client_config(link))
         self.decode_errors: Counter[str] = Counter()
         self._token: Any = None
+        # in_order samples, in arrival order, for one handler thread (`subscribe`)
+        self._ordered: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self._ordered_thread: threading.Thread | None = None
         if announce:
             self.announce()
 
@@ -107,11 +111,14 @@ class Link:
                   in_order: bool = False) -> zenoh.Subscriber[None]:
         """Subscribe with decoding; invalid payloads are counted under `key` and logged.
 
-        in_order: run `handler` on Zenoh's receiving thread instead of a Python thread of
-        this subscriber's own, so that the handlers of all `in_order` subscriptions see
-        samples in the order they arrived (one publisher's messages on several keys stay
-        in the order it put them). Such a handler must not wait for anything Zenoh has yet
-        to deliver (a query's reply, another sample)."""
+        in_order: the handlers of all `in_order` subscriptions of this link run on one
+        thread of its own, fed in the order the samples arrived (one publisher's messages
+        on several keys stay in the order it put them). Zenoh's receiving thread only
+        queues them: a handler that takes long (the DAQ creating a recording's HDF5 file,
+        1.2 s on a loaded host) run there had stopped the link's keep-alives for longer than
+        the 1 s lease, and the router dropped the DAQ ("daq lost" 80 ms into the next run:
+        the chaos suite). Such a handler must still not wait for anything that another
+        `in_order` handler of the link has yet to handle."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -126,9 +133,21 @@ class Link:
                 self.decode_errors[f"{key}#handler"] += 1
 
         if in_order:
-            return self.session.declare_subscriber(
-                key, zenoh.handlers.Callback(on_sample, indirect=False))
+            self._start_ordered()
+            return self.session.declare_subscriber(key, zenoh.handlers.Callback(
+                lambda sample: self._ordered.put(lambda: on_sample(sample)),
+                indirect=False))
         return self.session.declare_subscriber(key, on_sample)
+
+    def _start_ordered(self) -> None:
+        if self._ordered_thread is None:
+            self._ordered_thread = threading.Thread(
+                target=self._run_ordered, name=f"{self.service}-in-order", daemon=True)
+            self._ordered_thread.start()
+
+    def _run_ordered(self) -> None:
+        while (work := self._ordered.get()) is not None:
+            work()
 
     def count_error(self, key: str, exc: Exception) -> None:
         self.decode_errors[key] += 1
@@ -150,6 +169,7 @@ class Link:
                 self._token.undeclare()
         finally:
             self.session.close()
+            self._ordered.put(None)  # the in-order thread ends after what is queued
 
     def __enter__(self) -> Link:
         return self

@@ -275,3 +275,22 @@ def test_rest_check_keeps_op_within_the_slack_and_during_motion():
         k += b
     plc.rest_check(k)
     assert plc.io.value == "OP"
+
+
+def test_a_held_io_stays_safeop_on_fresh_feedback_until_released():
+    """The shell holds the outputs (a peer lost or just back): SAFEOP at rest with the
+    reason, no OP on valid feedback while held, OP on the next valid block once released."""
+    b, w = 50, 8
+    plc, out, k = _op_at_rest(b, w)
+    plc.rest_check(k, "waiting for plant")
+    assert plc.io.value == "SAFEOP"
+    (ev,) = plc.take_outbox()
+    assert ev.message.endswith("at rest: waiting for plant")
+    plc.drive(k, out)
+    plc.feedback(k, np.zeros((b, 6)), True)
+    k += b
+    assert plc.io.value == "SAFEOP"
+    plc.rest_check(k)
+    plc.drive(k, out)
+    plc.feedback(k, np.zeros((b, 6)), True)
+    assert plc.io.value == "OP"

@@ -27,13 +27,16 @@ class CountingPlc:
         self.faults: list[str] = []
         self.info: Any = None
         self.configured = 0
+        self.io_hold = ""
+        self.holds: list[str] = []
 
     def configure(self, info: m.PlantInfo) -> None:
         self.info = info
         self.configured += 1
 
-    def rest_check(self, k: int) -> None:
-        pass
+    def rest_check(self, k: int, hold: str = "") -> None:
+        self.io_hold = hold
+        self.holds.append(hold)
 
     def command(self, cmd: Any, k: int) -> m.CmdReply:
         if isinstance(cmd, m.Jog):
@@ -279,18 +282,48 @@ def test_feedback_of_another_plant_session_faults_the_motion_and_asks_for_it() -
     assert asked == ["bb"] and task.other_plant >= 1
 
 
-def test_the_same_plant_session_describing_itself_again_changes_nothing() -> None:
-    """A link flap makes the plant's token come and go; each return asks plant/info, and a
-    late reply of the same plant process, same description, must not re-configure (the
-    chaos suite: it faulted the next run "plant re-configured during a run"). Another
-    session, or another description, does."""
+def test_the_same_plant_session_describing_itself_again_during_a_motion_is_a_new_epoch(
+) -> None:
+    """A link flap makes the plant's token come and go; each return asks plant/info. A
+    late reply of the same plant process, same description, arriving during the motion
+    that started after the I/O came up again must not re-configure it (the chaos suite: it
+    faulted the next run "plant re-configured during a run"), only start a new epoch. At
+    rest it is a bring-up; another session or description during a motion re-configures."""
     inbox, plc = Inbox(), CountingPlc()
     task = Task(TaskConfig(pace="fast", block_ticks=50, window_blocks=2, epoch=7),
                 plc, inbox, EchoPlant(inbox))
     info, other = "rig-a", "rig-b"  # the stand-in PLC compares them as a PlantInfo would
-    for item, configured, epoch in (((info, "aa"), 1, 7), ((info, "aa"), 1, 7),
-                                    ((other, "aa"), 2, 8), ((other, "bb"), 3, 9),
-                                    ((other, "bb"), 3, 9)):
+    for item, moving, configured, epoch in (
+            ((info, "aa"), False, 1, 7), ((info, "aa"), False, 2, 8),
+            ((info, "aa"), True, 2, 9), ((other, "aa"), True, 3, 10),
+            ((other, "bb"), True, 4, 11), ((other, "bb"), True, 4, 12)):
+        plc.busy_until = 10**9 if moving else -1
         inbox.put(inbox.plant_info, item)
         task._handle_mail()
-        assert (plc.configured, task.epoch) == (configured, epoch), item
+        assert (plc.configured, task.epoch) == (configured, epoch), (item, moving)
+
+def test_a_peer_lost_and_back_holds_the_outputs_until_its_links_settle(monkeypatch) -> None:
+    """A cut link reconnects in bursts: its token comes back, goes, comes back. The
+    outputs stay down while a peer is lost and for peer_settle_s after its last return
+    (the chaos suite: a jog started between two bursts tripped the plant's watchdog);
+    a peer seen for the first time (start-up) holds nothing."""
+    from microvib.controller.shell import task as task_module
+    now = [100.0]
+    monkeypatch.setattr(task_module.time, "monotonic", lambda: now[0])
+    inbox, plc = Inbox(), CountingPlc()
+    task = Task(TaskConfig(pace="fast", block_ticks=50, window_blocks=2, epoch=7,
+                           peer_settle_s=1.0), plc, inbox, EchoPlant(inbox))
+    inbox.put(inbox.alerts, Alert("daq", Presence.BACK))
+    task._handle_mail()
+    assert task._io_hold() == ""
+    inbox.put(inbox.alerts, Alert("plant", Presence.LOST))
+    task._handle_mail()
+    assert task._io_hold() == "waiting for plant"
+    now[0] += 5.0
+    inbox.put(inbox.alerts, Alert("plant", Presence.BACK))
+    task._handle_mail()
+    now[0] += 0.6
+    assert task._io_hold().startswith("peers back, links settling (0.4 s)")
+    now[0] += 0.5
+    assert task._io_hold() == ""
+

@@ -307,16 +307,26 @@ class Chaos:
     def ready(self) -> None:
         obs = self.obs
 
+        last: dict[str, object] = {}  # what a timeout reports: the state it stood in
+
         def settled() -> m.ControllerStatus | None:
-            st = obs.status()
+            st = last["status"] = obs.status()
             if st is None or st.sequencer_state in BUSY:
                 return None
             if st.sequencer_state in ("FAULT", "ABORTED") or st.io_state != "OP":
                 with suppress(ConnectionError, TimeoutError):  # busy: asked again
-                    command(self.lab, m.Reset())
+                    reply = command(self.lab, m.Reset())
+                    last["reset"] = reply.error if not reply.ok else "ok"
                 return None
             return st
-        wait_for(settled, 60, "the controller ready (Reset, OP)")
+        try:
+            wait_for(settled, 60, "the controller ready (Reset, OP)")
+        except TimeoutError as exc:
+            st = last.get("status")
+            seen = "no status" if not isinstance(st, m.ControllerStatus) else (
+                f"k={st.k} {st.sequencer_state}/{st.io_state} cause {st.fault_cause!r}")
+            raise TimeoutError(f"{exc}: last {seen}, Reset {last.get('reset', 'not sent')}")\
+                from None
 
     def next_run(self, name: str) -> None:
         self.ready()

@@ -108,6 +108,7 @@ class Plc(CommandsMixin):
              "aborts", "faults", "alarms", "commands", "refused", "runs"), 0)
         self.k_next = 0
         self.fb_end: int | None = None
+        self.io_hold = ""  # why the shell holds the outputs at SAFEOP (rest_check); "" none
         self.fault_cause = ""
         self.phase, self.progress = "", 0.0
         self.pending: tuple[Seq, str, str] | None = None
@@ -275,18 +276,24 @@ class Plc(CommandsMixin):
         slack = self._watchdog_ticks() - self.settings.credit_window_blocks * self.block_ticks
         return self.k_next - self.fb_end <= slack
 
-    def rest_check(self, k: int) -> None:
+    def rest_check(self, k: int, hold: str = "") -> None:
         """At rest with the outputs enabled and nothing in flight (the fast or step task
-        holding, its feedback collected): if the feedback is too old for a motion to
-        start on, the outputs wait for fresh feedback (SAFEOP, then OP on the next valid
-        blocks) instead of the next motion tripping the watchdog. (A running task's lag
-        includes the blocks in flight: the watchdog's own check covers it.)"""
+        holding, its feedback collected), the outputs wait (SAFEOP, then OP on the next
+        valid blocks once nothing holds them) when the shell holds them (`hold`: why, e.g.
+        a peer lost or just back, its links maybe not settled) or when the feedback is too
+        old for a motion to start on, instead of the next motion tripping a watchdog. (A
+        running task's lag includes the blocks in flight: the watchdog's own check covers
+        it.)"""
+        self.io_hold = hold
         if self.io != Io.OP or is_active(self.seq) or self.pending is not None \
-                or not self.engine.idle(k) or self._feedback_fit_for_motion():
+                or not self.engine.idle(k):
             return
-        lag = k - (self.fb_end if self.fb_end is not None else k)
-        self._io_to(Io.SAFEOP, k, f"at rest: latest feedback {1000 * lag / self.fs:.0f} ms "
-                    "old, waiting for fresh feedback")
+        if hold:
+            self._io_to(Io.SAFEOP, k, f"at rest: {hold}")
+        elif not self._feedback_fit_for_motion():
+            lag = k - (self.fb_end if self.fb_end is not None else k)
+            self._io_to(Io.SAFEOP, k, f"at rest: latest feedback {1000 * lag / self.fs:.0f} "
+                        "ms old, waiting for fresh feedback")
 
     def _watchdog(self, k0: int) -> None:
         if not self._feedback_stale(k0):
@@ -313,7 +320,7 @@ class Plc(CommandsMixin):
             return
         self.fb_end = k0 + accel.shape[0]
         if self.io == Io.SAFEOP and self.seq != Seq.FAULT and self.runtime == Runtime.RUN \
-                and self._feedback_fresh():
+                and not self.io_hold and self._feedback_fresh():
             self._io_to(Io.OP, k0, "valid feedback")
         run = self.run
         if is_active(self.seq) and self.pending is None and run and k0 >= run.k_start:

@@ -66,6 +66,9 @@ class ControllerSettings(Frozen):
     # (a host that takes the CPU away) the deadlines move on instead of releasing the
     # missed blocks in a burst whose feedback would trip the PLC's 100 ms watchdog.
     realtime_slip_ms: Annotated[float, Field(gt=0, le=1000)] = 20.0
+    # Fast and step pacing at rest: after a lost plant or DAQ came back, the outputs stay
+    # down this long (wall s) after its last return, while its links may still flap.
+    peer_settle_s: Annotated[float, Field(ge=0, le=10)] = 1.0
     # an outside plant (`microvib lab --plant external`) may come much later: up to a day
     plant_info_timeout_s: Annotated[float, Field(gt=0, le=86_400)] = 60.0
     stats_window_blocks: Annotated[int, Field(ge=16, le=10_000_000)] = 8192
@@ -150,7 +153,8 @@ class ControllerService:
                          feedback_timeout_s=settings.feedback_timeout_s,
                          status_period_s=settings.status_period_s,
                          slip_s=settings.realtime_slip_ms / 1e3,
-                         collect_between_runs=settings.pace == "realtime")
+                         collect_between_runs=settings.pace == "realtime",
+                         peer_settle_s=settings.peer_settle_s)
         # The PLC's feedback watchdog must allow for the blocks the shell keeps in flight.
         plc_settings = settings.plc.model_copy(update={"credit_window_blocks": cfg.window_blocks})
         plc = Plc(plc_settings, block_ticks=cfg.block_ticks, tick_rate_hz=m.TICK_RATE_HZ,

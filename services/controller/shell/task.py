@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import secrets
 import threading
 import time
@@ -48,6 +49,8 @@ class PlcCore(Protocol):
 
     io: Io
     seq: Seq
+    io_hold: str
+    info: m.PlantInfo | None
 
     def configure(self, info: m.PlantInfo) -> None: ...
     def command(self, cmd: Any, k: int) -> m.CmdReply: ...
@@ -58,6 +61,7 @@ class PlcCore(Protocol):
     def snapshot(self) -> PlcSnapshot: ...
     def take_outbox(self) -> list[Any]: ...
     def take_basis_requests(self) -> list[tuple[np.ndarray, int, str]]: ...
+    def rest_check(self, k: int, hold: str = "") -> None: ...
 
 
 class TaskOutput(Protocol):
@@ -117,6 +121,9 @@ class TaskConfig:
     # task 36 ms); one pass each time the sequencer comes to rest, between runs
     collect_between_runs: bool = False
     session: int = 0  # 0: draw a random one (new_session_id)
+    # a peer lost and back: the outputs stay down this long after the last return (wall
+    # s), its links may still flap (a cut cable plugged in again reconnects in bursts)
+    peer_settle_s: float = 1.0
 
 
 class Task:
@@ -149,6 +156,7 @@ class Task:
         self.granted_k = 0              # step pacing: ticks granted so far
         self._step_waiters: list[tuple[int, Reply]] = []
         self.lost: set[str] = set()     # services whose presence token went away
+        self._peer_back_at = -math.inf  # monotonic s of the last return of a lost service
         self._force = np.zeros((cfg.block_ticks, m.N_LEGS))
         self._stop = threading.Event()
         self._last_status = 0.0
@@ -204,11 +212,11 @@ class Task:
             # Idle hold: collect what is in flight, then let emulated time stand still
             # until a command gives the task something to do.
             self._await_feedback(self.k)
-            # Feedback lost meanwhile: the outputs wait for fresh feedback, before a
-            # motion command is taken and after a Reset.
-            self.plc.rest_check(self.k)
+            # Feedback lost meanwhile, or a peer lost or just back: the outputs wait, before
+            # a motion command is taken and after a Reset.
+            self.plc.rest_check(self.k, self._io_hold())
             self._handle_mail()
-            self.plc.rest_check(self.k)
+            self.plc.rest_check(self.k, self._io_hold())
             if not self._busy():
                 # What the PLC said while the last feedback came in (a fault: a peer lost)
                 # must not wait for a block that an idle task will not make.
@@ -342,11 +350,15 @@ class Task:
         while self.inbox.plant_info:
             info, plant_session = self.inbox.plant_info.popleft()
             if self._configured and plant_session and plant_session == self.plant_session \
-                    and info == self.plc.info:
-                # The same plant process describing itself again (its token came back: a
-                # link to it or ours was cut and reconnected): nothing changed, its FRF
-                # holds. A reply that came late (the chaos suite: a link flap started
-                # several re-reads) faulted the next run "plant re-configured".
+                    and info == self.plc.info and self.plc.seq in ACTIVE:
+                # The same plant process describing itself again during a motion (its token
+                # came back: a link flap; or a late reply to a re-read the flap started
+                # before this motion): nothing changed, so no re-configuration (it had
+                # faulted the next run "plant re-configured": the chaos suite); a new epoch
+                # all the same, which a plant whose watchdog tripped meanwhile (its tick
+                # ran on, the blocks of this epoch stale to it) follows at once, so that the
+                # motion's ramp-down gets its feedback. At rest it is a bring-up (below).
+                self.epoch += 1
                 continue
             if self._configured:
                 # A plant that came back: a new session of the I/O. Blocks of the old one
@@ -375,6 +387,8 @@ class Task:
         while self.inbox.alerts:
             alert = self.inbox.alerts.popleft()
             if alert.change is Presence.BACK:
+                if alert.service in self.lost:
+                    self._peer_back_at = time.monotonic()
                 self.lost.discard(alert.service)
                 continue
             self.lost.add(alert.service)
@@ -420,8 +434,19 @@ class Task:
     def _busy(self) -> bool:
         if self.plc.seq in ACTIVE:
             return True
-        # Bring the I/O up to OP: that needs blocks to flow once.
-        return self.plc.io not in (Io.OP, Io.INIT) and self.plc.seq != Seq.FAULT
+        # Bring the I/O up to OP: that needs blocks to flow once (not while it is held).
+        return self.plc.io not in (Io.OP, Io.INIT) and self.plc.seq != Seq.FAULT \
+            and not self.plc.io_hold
+
+    def _io_hold(self) -> str:
+        """Why the outputs may not come up now, "" if nothing holds them: a peer lost, or
+        back less than peer_settle_s ago."""
+        if self.lost:
+            return f"waiting for {', '.join(sorted(self.lost))}"
+        settled_in = self._peer_back_at + self.cfg.peer_settle_s - time.monotonic()
+        if settled_in > 0:
+            return f"peers back, links settling ({settled_in:.1f} s)"
+        return ""
 
     def status(self) -> m.ControllerStatus:
         snap = self.plc.snapshot()
