@@ -132,11 +132,13 @@ class Link:
                 log.exception("%s: handler for %s failed", self.service, key)
                 self.decode_errors[f"{key}#handler"] += 1
 
+        def queue_sample(sample: zenoh.Sample) -> None:
+            self._ordered.put(lambda: on_sample(sample))
+
         if in_order:
             self._start_ordered()
-            return self.session.declare_subscriber(key, zenoh.handlers.Callback(
-                lambda sample: self._ordered.put(lambda: on_sample(sample)),
-                indirect=False))
+            return self.session.declare_subscriber(
+                key, zenoh.handlers.Callback(queue_sample, indirect=False))
         return self.session.declare_subscriber(key, on_sample)
 
     def _start_ordered(self) -> None:

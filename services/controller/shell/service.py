@@ -22,6 +22,7 @@ from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc
+from microvib.controller.core.presence import PeerPresence
 from microvib.controller.core.sessions import PlantSessions
 from microvib.controller.core.settings import PlcSettings
 from microvib.controller.shell.pacing import TaskStats
@@ -170,6 +171,7 @@ class ControllerService:
         self._plant_lock = threading.Lock()
         self._sessions = PlantSessions()
         self._rechecking = False  # a peer check after a mislabelled token loss is running
+        self._presence = PeerPresence()
         self._declare()
         self.link.announce()  # last: present means subscribed and answering commands
 
@@ -212,7 +214,9 @@ class ControllerService:
             return
         if service not in ("plant", "daq"):
             return
-        if sample.kind == zenoh.SampleKind.DELETE:
+        present = sample.kind != zenoh.SampleKind.DELETE
+        self._presence.heard(service, present)
+        if not present:
             self._peer_lost(service)
             return
         self.inbox.put(self.inbox.alerts, Alert(service, Presence.BACK))
@@ -249,6 +253,7 @@ class ControllerService:
                 self._sessions.reread_done(plant_session, ok)
 
     def _recheck_peers(self) -> None:
+        asked = self._presence.ask()
         try:
             alive = self.link.alive_services(timeout_s=1.0)
         except Exception:  # the session is closing
@@ -257,9 +262,8 @@ class ControllerService:
         finally:
             with self._plant_lock:
                 self._rechecking = False
-        for service in ("plant", "daq"):
-            if service not in alive:
-                self._peer_lost(service)
+        for service in self._presence.answer(asked, alive):
+            self._peer_lost(service)
 
     def _peer_lost(self, service: str) -> None:
         self._plant_lost = self._plant_lost or service == "plant"
