@@ -4,8 +4,9 @@ fingerprint stored in tests/reliability/paper_table5_fingerprint.json.
 The fingerprint holds, per recorded sample dataset and for the results JSON's lines, a SHA-256
 of the bytes and a few weighted sums. On the machine that made it (same CPU model and numpy),
 the digests must match exactly: byte-identical data. Elsewhere the compiled kernels may round
-in another order (FMA, vector width), so the weighted sums must agree to 1e-9 relative, which
-still fails on any change of behaviour (a changed sample moves a sum far more than that).
+in another order (FMA, vector width), so the weighted sums must agree to 1e-9 of the
+magnitude of their terms, which still fails on any change of behaviour (a changed sample
+moves a sum far more than that).
 
 Regenerate only after a deliberate change of behaviour:
     MICROVIB_UPDATE_FINGERPRINT=1 pytest tests/reliability/test_fingerprint.py
@@ -56,29 +57,40 @@ def _sums(x: np.ndarray) -> list[float]:
     return [float(v.sum()), float((v * v).sum()), float((v * ramp).sum())]
 
 
+def _scales(x: np.ndarray) -> list[float]:
+    """What each of `_sums` is made of in magnitude (the sum of the terms' absolute
+    values): the tolerance of a sum whose terms cancel (a zero-mean signal) scales with
+    its terms, not with the sum itself."""
+    v = np.abs(np.nan_to_num(np.asarray(x, dtype=np.float64).ravel()))
+    ramp = np.linspace(1.0, 2.0, v.size) if v.size else v
+    return [float(v.sum()), float((v * v).sum()), float((v * ramp).sum())]
+
+
 def _digest(x: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(x).tobytes()).hexdigest()
 
 
 def fingerprint(results: dict[str, Any], files: list[Path]) -> dict[str, Any]:
     lines = [[line[key] for key in LINE_KEYS] for line in results["lines"]]
+    line_values = np.array([r[1:4] + r[4:6] + r[7:8] for r in lines], dtype=float)
     out: dict[str, Any] = {"machine": _machine(), "status": results["status"],
                            "lines": {"digest": hashlib.sha256(json.dumps(lines).encode())
                                      .hexdigest(),
-                                     "sums": _sums(np.array([r[1:4] + r[4:6] + r[7:8]
-                                                             for r in lines], dtype=float))},
+                                     "sums": _sums(line_values),
+                                     "scales": _scales(line_values)},
                            "files": []}
     for path in files:
         entry: dict[str, Any] = {}
         with h5py.File(path, "r") as f:
             for name in DATASETS:
                 x = f[name][()]
-                entry[name] = {"shape": list(x.shape), "digest": _digest(x), "sums": _sums(x)}
+                entry[name] = {"shape": list(x.shape), "digest": _digest(x), "sums": _sums(x),
+                               "scales": _scales(x)}
             rows = f["results"][()]
             for field in RESULT_FIELDS:
                 x = rows[field]
                 entry[f"results.{field}"] = {"shape": list(x.shape), "digest": _digest(x),
-                                             "sums": _sums(x)}
+                                             "sums": _sums(x), "scales": _scales(x)}
         out["files"].append(entry)
     return out
 
@@ -95,7 +107,11 @@ def _differences(now: dict[str, Any], stored: dict[str, Any], exact: bool) -> li
             diffs.append(f"{label}: shape {a.get('shape')} != {b.get('shape')}")
         elif exact and a["digest"] != b["digest"]:
             diffs.append(f"{label}: bytes differ")
-        elif not np.allclose(a["sums"], b["sums"], rtol=1e-9, atol=1e-300):
+        elif np.any(np.abs(np.subtract(a["sums"], b["sums"]))
+                    > 1e-9 * np.asarray(a.get("scales", np.abs(a["sums"])))):
+            # to 1e-9 of the terms' magnitude: another CPU's rounding of a closed loop moved
+            # the drive's zero-mean sum from -1.6e-13 to -3.1e-13 N (of terms summing to
+            # 2e5 N in magnitude) and its ramp-weighted sum by 9e-9 of itself
             diffs.append(f"{label}: sums {a['sums']} != stored {b['sums']}")
     return diffs
 
