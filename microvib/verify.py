@@ -23,6 +23,7 @@ import re
 import sys
 import tempfile
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,6 +31,7 @@ import h5py
 import numpy as np
 
 from microvib import verification as ver
+from microvib import verify_selfcal as vsc
 from microvib.master_ui.core import results as res
 from microvib.master_ui.shell.client import ControllerClient, Follower
 from microvib.master_ui.shell.lab import Lab, LabOptions
@@ -62,11 +64,34 @@ def rig_model(rig: Rig) -> ver.RigModel:
                         a.stroke_m, a.max_speed_m_s, 1.0 / (zeta * 2 * np.pi * f1))
 
 
-def _rig_file(name: str, seed: int, folder: Path) -> Path:
-    """The bundled rig `name` with another seed (a new instrument realisation)."""
+@dataclass(frozen=True)
+class SensorTolerances:
+    """The sensor set's calibration tolerances of the verify rigs (1-sigma): misalignment_rad
+    per tilt angle, sensitivity_rel relative; None keeps the bundled rig's (5 mrad, 0.5 %).
+    The plant draws its misalignment and sensitivity spread from them and states them in
+    its channel table, as a calibration certificate would."""
+
+    misalignment_rad: float | None = None
+    sensitivity_rel: float | None = None
+
+    def tag(self) -> str:
+        """A file-name part naming the override ('' when none)."""
+        parts = [f"a{self.misalignment_rad:g}" if self.misalignment_rad is not None else "",
+                 f"s{self.sensitivity_rel:g}" if self.sensitivity_rel is not None else ""]
+        return "".join(f"-{x}" for x in parts if x)
+
+
+def _rig_file(name: str, seed: int, folder: Path,
+              tolerances: SensorTolerances = SensorTolerances()) -> Path:
+    """The bundled rig `name` with another seed (a new instrument realisation) and, if
+    given, other sensor tolerances."""
     data = tomllib.loads((BUNDLED_DIR / f"{name}.toml").read_text())
     data["seed"] = seed
-    path = folder / f"{name}-{seed}.toml"
+    if tolerances.misalignment_rad is not None:
+        data["sensors"]["misalignment_rad"] = tolerances.misalignment_rad
+    if tolerances.sensitivity_rel is not None:
+        data["spread"]["sensitivity_rel"] = tolerances.sensitivity_rel
+    path = folder / f"{name}-{seed}{tolerances.tag()}.toml"
     path.write_text(toml_out.dumps(data))
     load_rig(path)  # fail here, not in the plant, if the file does not load
     return path
@@ -150,6 +175,8 @@ class CaseResult:
     plain: ver.RunCheck | None = None
     iterated: ver.RunCheck | None = None
     failures: list[str] = field(default_factory=list)
+    selfcal: list[ver.LineCheck] = field(default_factory=list)  # plain, sensors corrected
+    selfcal_note: str = ""
 
 
 def _check_outcome(o: Outcome, info: m.PlantInfo | None, alarm_pct: float,
@@ -165,9 +192,13 @@ def _check_outcome(o: Outcome, info: m.PlantInfo | None, alarm_pct: float,
 
 
 def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: Path,
-              iterate: int, keep: bool = False) -> list[CaseResult]:
-    """Run `specs` on one lab of rig `rig_name` with rig seed `seed`."""
-    rig_path = _rig_file(rig_name, seed, folder)
+              iterate: int, keep: bool = False,
+              tolerances: SensorTolerances = SensorTolerances(),
+              selfcal: bool = False) -> list[CaseResult]:
+    """Run `specs` on one lab of rig `rig_name` with rig seed `seed`; with `selfcal`, each
+    plain run's lines also estimated with the sensor set calibrated in situ from the case's
+    identification (verify_selfcal)."""
+    rig_path = _rig_file(rig_name, seed, folder, tolerances)
     opts = LabOptions(port=free_port(), rig_key=unique_rig_key("verify"), pace="fast",
                       rig_file=str(rig_path), log_dir=folder / f"logs-{rig_name}-{seed}",
                       recordings_dir=str(folder / f"rec-{rig_name}-{seed}"),
@@ -187,6 +218,9 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
             o0 = runner.run(spec)
             case.plain, fails = _check_outcome(o0, info, spec.alarm_pct, "plain")
             case.failures += fails
+            if selfcal and case.plain is not None:
+                _selfcal_case(case, o0.recording,
+                              case_recordings(Path(opts.recordings_dir or "."), spec.name))
             if iterate and o0.completed and o0.frf is not None:
                 it_runner = TestRunner(client, follower, iterations=iterate, frf=o0.frf,
                                        recording_of=recordings.path_of)
@@ -195,11 +229,32 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
                 case.failures += fails + _iteration_failures(case)
             out.append(case)
             if not keep and not case.failures:  # a few hundred MB a run: keep the failed
-                for path in Path(opts.recordings_dir or ".").glob(f"*_{spec.name}-*.h5"):
+                for path in case_recordings(Path(opts.recordings_dir or "."), spec.name):
                     path.unlink()
         follower.close()
         recordings.close()
     return out
+
+
+def _selfcal_case(case: CaseResult, recording: str, paths: list[Path]) -> None:
+    """case.selfcal: the plain run's lines with the sensors calibrated from the case's
+    identification recording (none when the case has none: a run from a loaded FRF)."""
+    ident = vsc.identification_of(paths)
+    if ident is None:
+        case.selfcal_note = "no identification recording"
+        return
+    cal, chans = vsc.calibrate(ident)
+    rec, lines = read_recording(recording)
+    case.selfcal = vsc.recheck(lines, rec, cal, chans)
+    case.selfcal_note = (f"calibrated from {ident.name}: {cal.determined} of "
+                         f"{len(cal.params)} parameters determined, residual RMS "
+                         f"{cal.residual_rms_before:.3g} -> {cal.residual_rms_after:.3g} m/s^2")
+
+
+def case_recordings(folder: Path, name: str) -> list[Path]:
+    """The recordings of case `name` in `folder` (the DAQ names a run's file
+    `<start>_<test name>_<run uid>.h5`), oldest first."""
+    return sorted(folder.glob(f"*_{name}_*.h5"))
 
 
 def _iteration_failures(case: CaseResult) -> list[str]:
@@ -248,7 +303,7 @@ def summarise(cases: list[CaseResult]) -> dict[str, object]:
     z = np.array([c.z for c in plain])
     it_t = [c for c in iterated if c.target > 0]
     fine = [c for c in it_t if 2 * c.u <= 0.005 * c.target]
-    return {
+    return {**_strong_figures(targets, off),
         "cases": len(cases), "runs_failed": sum(bool(k.failures) for k in cases),
         "lines": len(targets), "axes_checked": len(plain),
         "max_true_error_pct_strong": max((abs(c.true_error_pct) for c in strong), default=0),
@@ -269,6 +324,53 @@ def summarise(cases: list[CaseResult]) -> dict[str, object]:
     }
 
 
+def _reported_error_pct(c: ver.LineCheck) -> float:
+    """The reported amplitude against the target, % (off-axis: % of the reference)."""
+    return 100 * (c.reported - c.target) / (c.target if c.target > 0 else c.ref)
+
+
+def _strong_figures(targets: list[ver.LineCheck], off: list[ver.LineCheck]
+                    ) -> dict[str, object]:
+    """The acceptance's 1 % point: target lines at least 20 u above their stated u, and
+    off-axis axes whose reference is at least 20 u: the share within 1 % (reported and true)
+    and the largest errors; and how large u is there (the calibration's share of it)."""
+    strong = [c for c in targets if c.target >= 20 * c.u]
+    off_s = [c for c in off if c.ref >= 20 * c.u]
+
+    def share(xs: list[float]) -> float:
+        return float(np.mean(np.abs(xs) <= 1.0)) if xs else 0.0
+
+    rep = [_reported_error_pct(c) for c in strong]
+    true = [c.true_error_pct for c in strong]
+    rep_off = [_reported_error_pct(c) for c in off_s]
+    true_off = [c.true_error_pct for c in off_s]
+    u_pct = [100 * c.u / c.target for c in strong]
+    return {
+        "strong_lines": len(strong),
+        "strong_frac_reported_le_1pct": share(rep),
+        "strong_frac_true_le_1pct": share(true),
+        "strong_max_reported_error_pct": max(np.abs(rep), default=0.0),
+        "strong_frac_beyond_2u": float(np.mean([c.z > 2 for c in strong])) if strong else 0.0,
+        "strong_max_u_pct": max(u_pct, default=0.0),
+        "strong_frac_u_le_0p33_pct": float(np.mean(np.array(u_pct) <= 0.33)) if strong
+        else 0.0,
+        "offaxis_strong": len(off_s),
+        "offaxis_strong_frac_reported_le_1pct": share(rep_off),
+        "offaxis_strong_frac_true_le_1pct": share(true_off),
+        "offaxis_strong_max_reported_pct": max(np.abs(rep_off), default=0.0),
+        "offaxis_strong_max_true_pct": max(np.abs(true_off), default=0.0),
+    }
+
+
+def _tolerance(top: float) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        v = float(text)
+        if not 0.0 <= v <= top:
+            raise argparse.ArgumentTypeError(f"{text}: expected 0 to {top:g}")
+        return v
+    return parse
+
+
 def parse_args(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="microvib verify", description=__doc__.split("\n\n")[0])
     p.add_argument("--cases", type=int, default=50, help="cases per rig (default 50)")
@@ -280,6 +382,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--identify", choices=["stepped", "multisine", "mixed"], default="mixed")
     p.add_argument("--json", dest="json_file", type=Path, help="write every figure here")
     p.add_argument("--keep", type=Path, help="keep the recordings and logs in this folder")
+    p.add_argument("--selfcal", action="store_true",
+                   help="also estimate each plain run's lines with the sensor set calibrated "
+                   "in situ from the case's identification, checked against the truth")
+    p.add_argument("--misalignment-rad", type=_tolerance(0.1), metavar="RAD",
+                   help="the sensors' alignment tolerance, 1-sigma per tilt angle, rad "
+                   "(0 to 0.1; default: the rig's, 0.005)")
+    p.add_argument("--sensitivity-rel", type=_tolerance(0.5), metavar="REL",
+                   help="the sensors' sensitivity tolerance, 1-sigma relative (0 to 0.5; "
+                   "default: the rig's, 0.005)")
     return p.parse_args(argv)
 
 
@@ -296,23 +407,31 @@ def command(name: str, argv: list[str]) -> int:
     folder = args.keep or Path(tempfile.mkdtemp(prefix="microvib-verify-"))
     folder.mkdir(parents=True, exist_ok=True)
     cases: list[CaseResult] = []
+    tolerances = SensorTolerances(args.misalignment_rad, args.sensitivity_rel)
     for rig_name in args.rig or RIGS:
         specs = cases_for(rig_name, args.cases, args.seed, args.identify)
         for g in range(0, len(specs), args.per_seed):
             seed = 1000 * args.seed + g // args.per_seed
             got = run_group(rig_name, seed, specs[g:g + args.per_seed], folder, args.iterate,
-                            keep=args.keep is not None)
+                            keep=args.keep is not None, tolerances=tolerances,
+                            selfcal=args.selfcal)
             for c in got:
                 mark = "ok" if not c.failures else "FAIL"
                 print(f"{rig_name:13s} seed {seed} {c.name}: {mark}"
                       + "".join(f"\n    {x}" for x in c.failures), flush=True)
             cases += got
     figures = summarise(cases)
+    if args.selfcal:
+        figures["selfcal"] = vsc.figures(
+            [c for k in cases if k.selfcal and k.plain for c in k.plain.lines],
+            [c for k in cases if k.selfcal for c in k.selfcal])
     print(json.dumps(figures, indent=2, default=float))
     if args.json_file:
         args.json_file.write_text(json.dumps({"figures": figures, "cases": [
             {"name": c.name, "rig": c.rig, "spec": c.spec, "failures": c.failures,
-             "lines": [vars(x) for x in (c.plain.lines if c.plain else [])]}
+             "lines": [vars(x) for x in (c.plain.lines if c.plain else [])],
+             "iterated_lines": [vars(x) for x in (c.iterated.lines if c.iterated else [])],
+             "selfcal_lines": [vars(x) for x in c.selfcal], "selfcal_note": c.selfcal_note}
             for c in cases]}, indent=2, default=float))
     honest = 0.02 <= float(figures["frac_beyond_2u"]) <= 0.10  # type: ignore[arg-type]
     ok = not any(c.failures for c in cases) and honest

@@ -280,15 +280,17 @@ def point_matrices(position_m: np.ndarray) -> np.ndarray:
 class CalibrationBudget:
     """The calibration part of the line uncertainty as K independent error sources.
 
-    Source k is a unit-variance random number e_k times a channel error phasor
-    sources[k] . C (C the 6-DOF phasor at O); it reaches axis i of accel6 with weight
-    mixing[i, k]. For channel j: its sensitivity error (std s_j, relative) gives
-    s_j y_j, y_j = G_j C its reading; each of the two tilts of its axis (std t_j, rad)
-    gives t_j (e_m . a_P), e_m perpendicular to the axis, a_P = E_j C its point's
-    acceleration. sources (K, 6) real, mixing (6, K) real."""
+    Source k is a unit-variance random number e_k times an error of the reported 6-DOF
+    phasor, matrices[k] @ C (C the 6-DOF phasor at O): matrices (K, 6, 6) real, SI (m in
+    the rotational columns, 1/m in the rotational rows). For independent channel errors
+    (`calibration_budget`) each is one channel's: its sensitivity error (std s_j,
+    relative) gives s_j y_j, y_j = G_j C its reading; each of the two tilts of its axis
+    (std t_j, rad) gives t_j (e_m . a_P), e_m perpendicular to the axis, a_P = E_j C its
+    point's acceleration; either reaches accel6 through the reduction's column j. After an
+    in-situ calibration (proto.selfcal) the sources are the estimate's remaining error
+    modes, each spanning several channels."""
 
-    sources: np.ndarray
-    mixing: np.ndarray
+    matrices: np.ndarray
 
     def uncertainty(self, phasors: np.ndarray) -> np.ndarray:
         """(L, 6) standard uncertainty of each amplitude |C_i| for phasors (L, 6).
@@ -296,14 +298,12 @@ class CalibrationBudget:
         The amplitude moves with the part of each error in phase with C_i (radial);
         where |C_i| is itself of the order of the error (an off-axis residual), with the
         whole error: the two are blended by (u_full / |C_i|)^2."""
-        v = phasors @ self.sources.T  # (L, K) complex error phasor per source
-        w2 = self.mixing**2  # (6, K)
-        full = np.abs(v) ** 2 @ w2.T  # (L, 6)
+        err = np.einsum("kab,lb->lak", self.matrices, phasors)  # (L, 6, K) complex
+        full = np.einsum("lak->la", np.abs(err) ** 2)  # (L, 6)
         mag = np.abs(phasors)
         with np.errstate(invalid="ignore", divide="ignore"):
             unit = np.where(mag > 0, np.conj(phasors) / mag, 0.0)  # (L, 6)
-        proj = (v[:, None, :] * unit[:, :, None]).real  # (L, 6, K)
-        radial = np.einsum("lik,ik->li", proj**2, w2)
+        radial = np.einsum("lak->la", (err * unit[:, :, None]).real ** 2)
         with np.errstate(invalid="ignore", divide="ignore"):
             blend = np.where(mag > 0, np.minimum(1.0, full / mag**2), 1.0)
         result: np.ndarray = np.sqrt(np.maximum(radial + blend * (full - radial), 0.0))
@@ -333,7 +333,7 @@ def calibration_budget(reduction_m_s2: np.ndarray, position_m: np.ndarray,
     sources = np.concatenate([s * g, t * np.einsum("jk,jka->ja", e1, e),
                               t * np.einsum("jk,jka->ja", e2, e)])  # (3n, 6)
     mixing = np.concatenate([reduction_m_s2] * 3, axis=1)  # (6, 3n)
-    return CalibrationBudget(sources, mixing)
+    return CalibrationBudget(np.einsum("ak,kb->kab", mixing, sources))
 
 
 def noise_weights(noise_density_m_s2_rthz: np.ndarray) -> np.ndarray:
