@@ -382,6 +382,9 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--identify", choices=["stepped", "multisine", "mixed"], default="mixed")
     p.add_argument("--json", dest="json_file", type=Path, help="write every figure here")
     p.add_argument("--keep", type=Path, help="keep the recordings and logs in this folder")
+    p.add_argument("--only", action="append", metavar="NAME",
+                   help="run only this case (e.g. vlight039; repeatable), on the rig "
+                   "realisation it has in the full set")
     p.add_argument("--selfcal", action="store_true",
                    help="also estimate each plain run's lines with the sensor set calibrated "
                    "in situ from the case's identification, checked against the truth")
@@ -412,7 +415,11 @@ def command(name: str, argv: list[str]) -> int:
         specs = cases_for(rig_name, args.cases, args.seed, args.identify)
         for g in range(0, len(specs), args.per_seed):
             seed = 1000 * args.seed + g // args.per_seed
-            got = run_group(rig_name, seed, specs[g:g + args.per_seed], folder, args.iterate,
+            group = [x for x in specs[g:g + args.per_seed]
+                     if not args.only or x["name"] in args.only]
+            if not group:
+                continue
+            got = run_group(rig_name, seed, group, folder, args.iterate,
                             keep=args.keep is not None, tolerances=tolerances,
                             selfcal=args.selfcal)
             for c in got:
