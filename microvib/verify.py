@@ -22,6 +22,7 @@ import json
 import re
 import sys
 import tempfile
+import threading
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,7 +46,9 @@ from microvib.plant_sim.core.rig import Rig, _home_jacobian
 from microvib.plant_sim.rig_file import BUNDLED_DIR, load_rig
 from microvib.polling import wait_for
 from microvib.proto import messages as m
+from microvib.proto.codec import Codec
 from microvib.proto.testspec import parse_spec
+from microvib.proto.transport import Link
 
 RIGS = ("paper", "light-payload")
 
@@ -97,9 +100,15 @@ def _rig_file(name: str, seed: int, folder: Path,
     return path
 
 
-def read_recording(path: str) -> tuple[dict[str, np.ndarray], list[m.LineResult]]:
+def read_recording(path: str, closed_event: Callable[[str, float], bool] | None = None
+                   ) -> tuple[dict[str, np.ndarray], list[m.LineResult]]:
     """The arrays the independent check needs, and the final result rows, read from the
-    HDF5 file with h5py alone, once the DAQ has closed it (bounded: 120 s)."""
+    HDF5 file with h5py alone, once the DAQ has closed it (bounded: 120 s).
+
+    closed_event(path, timeout_s): True once the DAQ announced the file closed. Given, the
+    file is opened only after that: an open while the DAQ closes it takes a lock its
+    close then cannot (it failed 'unable to lock file' and marked the run failed). Without
+    it (or when the announcement never comes), the file is polled until it says so."""
     def closed() -> bool:
         try:
             with h5py.File(path, "r", swmr=True) as f:
@@ -107,7 +116,8 @@ def read_recording(path: str) -> tuple[dict[str, np.ndarray], list[m.LineResult]
         except OSError:  # still locked by the writer before it switched to SWMR
             return False
 
-    wait_for(closed, 120.0, f"the DAQ to close {path}", poll_s=0.1)
+    if closed_event is None or not closed_event(path, 120.0):
+        wait_for(closed, 120.0, f"the DAQ to close {path}", poll_s=0.1)
     with h5py.File(path, "r", swmr=True) as f:
         if "verification/accel6_true" not in f:
             raise ValueError(f"{path}: no verification/accel6_true (not a simulated plant?)")
@@ -179,12 +189,13 @@ class CaseResult:
     selfcal_note: str = ""
 
 
-def _check_outcome(o: Outcome, info: m.PlantInfo | None, alarm_pct: float,
-                   what: str) -> tuple[ver.RunCheck | None, list[str]]:
+def _check_outcome(o: Outcome, info: m.PlantInfo | None, alarm_pct: float, what: str,
+                   closed_event: Callable[[str, float], bool] | None = None
+                   ) -> tuple[ver.RunCheck | None, list[str]]:
     if not o.completed:
         return None, [f"{what}: ended {o.state} ({o.reason})"]
     try:
-        rec, lines = read_recording(o.recording)
+        rec, lines = read_recording(o.recording, closed_event)
     except (OSError, ValueError, TimeoutError, KeyError) as exc:
         return None, [f"{what}: recording {o.recording!r} unreadable: {exc}"]
     chk = ver.check_run(o.spec.name, lines, rec, alarm_pct)
@@ -216,16 +227,19 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
             spec = parse_spec(raw)
             case = CaseResult(spec.name, rig_name, raw)
             o0 = runner.run(spec)
-            case.plain, fails = _check_outcome(o0, info, spec.alarm_pct, "plain")
+            case.plain, fails = _check_outcome(o0, info, spec.alarm_pct, "plain",
+                                               recordings.closed)
             case.failures += fails
             if selfcal and case.plain is not None:
                 _selfcal_case(case, o0.recording,
-                              case_recordings(Path(opts.recordings_dir or "."), spec.name))
+                              case_recordings(Path(opts.recordings_dir or "."), spec.name),
+                              recordings.closed)
             if iterate and o0.completed and o0.frf is not None:
                 it_runner = TestRunner(client, follower, iterations=iterate, frf=o0.frf,
                                        recording_of=recordings.path_of)
                 o3 = it_runner.run(spec)
-                case.iterated, fails = _check_outcome(o3, info, spec.alarm_pct, "iterated")
+                case.iterated, fails = _check_outcome(o3, info, spec.alarm_pct, "iterated",
+                                                      recordings.closed)
                 case.failures += fails + _iteration_failures(case)
             out.append(case)
             if not keep and not case.failures:  # a few hundred MB a run: keep the failed
@@ -236,7 +250,8 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
     return out
 
 
-def _selfcal_case(case: CaseResult, recording: str, paths: list[Path]) -> None:
+def _selfcal_case(case: CaseResult, recording: str, paths: list[Path],
+                  closed_event: Callable[[str, float], bool]) -> None:
     """case.selfcal: the plain run's lines with the sensors calibrated from the case's
     identification recording (none when the case has none: a run from a loaded FRF)."""
     ident = vsc.identification_of(paths)
@@ -244,7 +259,7 @@ def _selfcal_case(case: CaseResult, recording: str, paths: list[Path]) -> None:
         case.selfcal_note = "no identification recording"
         return
     cal, chans = vsc.calibrate(ident)
-    rec, lines = read_recording(recording)
+    rec, lines = read_recording(recording, closed_event)
     case.selfcal = vsc.recheck(lines, rec, cal, chans)
     case.selfcal_note = (f"calibrated from {ident.name}: {cal.determined} of "
                          f"{len(cal.params)} parameters determined, residual RMS "
@@ -273,12 +288,28 @@ def _iteration_failures(case: CaseResult) -> list[str]:
 
 
 class _Recordings:
-    """The DAQ's recording events (run uid -> file) and the plant's description."""
+    """The DAQ's recording events (run uid -> file; the files it closed or gave up) and
+    the plant's description."""
 
-    def __init__(self, link: object) -> None:
+    def __init__(self, link: Link) -> None:
         from microvib.master_ui.shell.run_cli import _RecordingWatch
 
-        self._watch = _RecordingWatch(link)  # type: ignore[arg-type]
+        self._watch = _RecordingWatch(link)
+        self._ended: set[str] = set()
+        self._cond = threading.Condition()
+        self._sub = link.subscribe(link.keys.events("daq"), Codec(m.Event), self._on)
+
+    def _on(self, ev: m.Event) -> None:
+        path = ev.data.get("path")
+        if ev.kind in ("recording_closed", "recording_failed") and isinstance(path, str):
+            with self._cond:
+                self._ended.add(path)
+                self._cond.notify_all()
+
+    def closed(self, path: str, timeout_s: float) -> bool:
+        """True once the DAQ said it closed (or gave up) `path`, within timeout_s."""
+        with self._cond:
+            return self._cond.wait_for(lambda: path in self._ended, timeout_s)
 
     def path_of(self, run_uid: str) -> str:
         return self._watch.path_of(run_uid, timeout_s=5.0)
@@ -287,6 +318,7 @@ class _Recordings:
         return self._watch.plant_info()
 
     def close(self) -> None:
+        self._sub.undeclare()
         self._watch.close()
 
 
