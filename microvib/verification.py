@@ -30,6 +30,8 @@ FS = 5000
 SCALE = np.array([G0] * 3 + [MRAD] * 3)  # SI per operator unit (mg, mrad/s^2)
 OUTLIER_U = 4.0  # a single axis beyond this many stated uncertainties fails the run
 HARMONICS = 3  # the pipeline's default fit_harmonics / lines_harmonics
+INTERMOD_NEAR_HZ = 2.0  # the pipeline's (proto.estimation.INTERMOD_NEAR_HZ, _MIN_SEP_HZ)
+INTERMOD_MIN_SEP_HZ = 0.5
 UNIT = ("x_mg", "y_mg", "z_mg", "rx_mrad_s2", "ry_mrad_s2", "rz_mrad_s2")
 
 
@@ -196,17 +198,31 @@ class RunCheck:
 
 
 def _with_harmonics(freqs_hz: np.ndarray, order: int = HARMONICS) -> np.ndarray:
-    """The lines, then their harmonics 2..order below Nyquist that are not lines."""
-    extra = sorted({round(n * f, 6) for f in freqs_hz for n in range(2, order + 1)
-                    if n * f < FS / 2 and np.min(np.abs(freqs_hz - n * f)) > 1.5e-6})
-    return np.concatenate([freqs_hz, extra])
+    """The lines, then what the pipeline fits beside them: their harmonics 2..order below
+    Nyquist and the sums and differences of two lines within INTERMOD_NEAR_HZ of a line
+    but at least INTERMOD_MIN_SEP_HZ from every line, not a harmonic (at most as many as
+    lines, the nearest to a line first)."""
+    lines = [float(f) for f in freqs_hz]
+    harm = sorted({round(n * f, 6) for f in lines for n in range(2, order + 1)
+                   if n * f < FS / 2 and all(abs(n * f - g) > 1.5e-6 for g in lines)})
+    prods: dict[float, float] = {}  # product -> distance to the nearest line
+    for i, a in enumerate(lines):
+        for b in lines[i + 1:]:
+            for p in (round(a + b, 6), round(abs(a - b), 6)):
+                if 0.5 < p < FS / 2 and all(abs(p - g) > 1.5e-6 for g in harm):
+                    prods[p] = min(abs(p - f) for f in lines)
+    near = [p for p in sorted(prods, key=lambda q: (prods[q], q))
+            if INTERMOD_MIN_SEP_HZ <= prods[p] < INTERMOD_NEAR_HZ]
+    taken = near[:len(lines)] if order >= 2 else []
+    return np.concatenate([freqs_hz, sorted(harm + taken)])
 
 
 def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: int,
                 taper: str = "rect") -> tuple[np.ndarray, np.ndarray]:
     """(independent estimate from raw channels, truth), both (L, 6) complex, over the
-    window [ka, ka + n), the lines fitted with their harmonics 2 and 3 as the pipeline
-    does. rec: the recording's arrays (see `verify.read_recording`)."""
+    window [ka, ka + n), the lines fitted with their harmonics 2 and 3 and the near
+    sums and differences as the pipeline does (`_with_harmonics`). rec: the recording's
+    arrays (see `verify.read_recording`)."""
     sel = (rec["k"] >= ka) & (rec["k"] < ka + n)
     if sel.sum() != n:
         raise ValueError(f"recording holds {int(sel.sum())} of the window's {n} ticks")

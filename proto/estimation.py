@@ -63,14 +63,46 @@ def anchors(freqs_hz: np.ndarray, k: int, fs: int) -> np.ndarray:
     return np.exp(1j * np.array([phase_at(float(f), k, fs) for f in freqs_hz]))
 
 
+INTERMOD_NEAR_HZ = 2.0  # products nearer a line than this are fitted (a Hann main lobe at T >= 1 s)
+INTERMOD_MIN_SEP_HZ = 0.5  # ... unless nearer than this to a line
+
+
 def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float) -> np.ndarray:
-    """The harmonics 2..order of every line below f_max_hz that are not themselves a line
-    (to 1 uHz), sorted, distinct: frequencies to fit beside the lines and drop."""
+    """The nonlinear products to fit beside the lines and drop, Hz, sorted, distinct:
+    the harmonics 2..order of every line below f_max_hz and, for order >= 2, the
+    second-order intermodulation products |f_i +- f_j| of two lines that lie within
+    INTERMOD_NEAR_HZ of a line but no nearer than INTERMOD_MIN_SEP_HZ to any line (as
+    many as there are lines at most, the nearest to a line first); none that is itself a
+    line or a harmonic (to 1 uHz).
+
+    A product is real motion (the hexapod's geometry is not linear: a 2.4 rad/s^2 line at
+    5.73 Hz beside a 0.75 mg one at 16.77 Hz moves the platform by 0.58 mrad/s^2 at
+    11.04 Hz); left out of the model, a product 0.6 Hz from a 1.7 s window's line leaked
+    through the Hann main lobe into it as a 7 % off-axis residual that no drive could
+    remove. Farther products reach a line only through sidelobes; nearer ones cannot be
+    told from it in the PLC's windows (0.2-2 s): fitted, they made the fit degenerate (a
+    product 0.13 Hz from a line beside its harmonic: u 770 %, and a false abort)."""
     lines = quantised_hz(freqs_hz)
     cand = quantised_hz([n * f for f in lines for n in range(2, order + 1)])
     cand = np.unique(cand[cand < f_max_hz])
     keep = [f for f in cand if np.min(np.abs(lines - f)) > 1.5e-6]
-    return np.array(keep, float)
+    if order >= 2 and len(lines) > 1:
+        keep += _near_products(lines, np.array(keep), f_max_hz)
+    return np.unique(np.array(keep, float))
+
+
+def _near_products(lines: np.ndarray, harm: np.ndarray, f_max_hz: float) -> list[float]:
+    """Sums and differences of two lines as `harmonics` takes them."""
+    i, j = np.triu_indices(len(lines), 1)
+    prods = quantised_hz(np.concatenate([lines[i] + lines[j], np.abs(lines[i] - lines[j])]))
+    prods = np.unique(prods[(prods > 0.5) & (prods < f_max_hz)])
+    if not len(prods):
+        return []
+    dist = np.min(np.abs(prods[:, None] - lines[None, :]), axis=1)
+    new = np.array([np.min(np.abs(harm - f), initial=np.inf) > 1.5e-6 for f in prods])
+    ok = new & (dist >= INTERMOD_MIN_SEP_HZ) & (dist < INTERMOD_NEAR_HZ)
+    order = [k for k in np.argsort(dist, kind="stable") if ok[k]]
+    return [float(prods[k]) for k in order[:len(lines)]]
 
 
 def taper_weights(n_ticks: int, taper: str) -> np.ndarray:

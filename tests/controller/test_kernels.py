@@ -149,3 +149,41 @@ def test_a_long_windows_gram_is_summed_in_parts_to_the_same_matrix() -> None:
     aw = a * w[:, None]
     np.testing.assert_allclose(g, a.T @ aw, rtol=0, atol=1e-12 * np.abs(g).max())
     np.testing.assert_allclose(g2, aw.T @ aw, rtol=0, atol=1e-12 * np.abs(g2).max())
+
+
+def test_near_intermodulation_products_are_fitted_and_kept_out_of_the_lines():
+    """vlight039 of `microvib verify`: a large ry line at 5.7329 Hz and a z line at
+    16.768 Hz move the platform at their difference, 11.0351 Hz, 0.604 Hz from an rx line
+    at 11.639 Hz. Fitted beside the lines (as harmonics are), that product no longer reads
+    as the 11.639 Hz line's off-axis residual in a 1.7 s Hann window (it read 6.8 %)."""
+    freqs = np.array([5.7329, 11.639, 16.768])
+    nuisance = est.harmonics(freqs, 3, 2500.0)
+    assert 11.0351 in nuisance  # 0.604 Hz from 11.639 Hz
+    assert 22.5009 not in nuisance and 28.4009 not in nuisance  # sums 5.86 / 11.6 Hz away
+    k0 = 7_000_001
+    k = np.arange(k0, k0 + 8_500)
+    amp = np.zeros((3, 6), complex)
+    amp[0, 4], amp[1, 3], amp[2, 4] = 2.41, 0.01366, 5.8e-4  # ry line, rx line, ry product
+    sig = _lines(amp, np.array([5.7329, 11.639, 11.0351]), k)
+    harm_only = np.array([f for f in nuisance if f != 11.0351])
+    plain = est.fit_lines(sig, k0, np.concatenate([freqs, harm_only]), FS, "hann")
+    both = est.fit_lines(sig, k0, np.concatenate([freqs, nuisance]), FS, "hann")
+    assert abs(plain.phasors[1, 4]) > 0.02 * amp[1, 3].real  # leaked: > 2 % off-axis
+    assert abs(both.phasors[1, 4]) < 1e-9
+    np.testing.assert_allclose(both.phasors[1, 3], amp[1, 3], atol=1e-9)
+
+
+def test_intermodulation_products_taken_only_between_half_and_two_hz_from_a_line():
+    """Nearer than 0.5 Hz a product cannot be told from the line in the PLC's windows
+    (fitted, it made the fit degenerate); 2 Hz or more away it reaches a line only
+    through sidelobes; at most as many products as lines, the nearest to a line first;
+    none that is a line or a harmonic."""
+    h = set(est.harmonics(np.array([10.0, 30.0, 40.3]), 3, 2500.0))
+    assert not h & {40.0, 10.3, 70.3, 50.3}  # 0.3 Hz or >= 10 Hz from a line
+    assert list(est.harmonics(np.array([10.0, 21.0]), 3, 2500.0)) == [11.0, 20, 30, 42, 63]
+    # 16.0, 5.9, 11.9 (0.9 Hz), 6.0 (1 Hz) taken; 21.9, 3.1 (1.9 Hz) are 5th and 6th;
+    # 15 = 3 x 5 and 22 = 2 x 11 are harmonics (taken once)
+    got = est.harmonics(np.array([5.0, 11.0, 16.9, 20.0]), 3, 2500.0)
+    np.testing.assert_allclose(got, [5.9, 6.0, 10.0, 11.9, 15.0, 16.0, 22.0, 33.0, 33.8,
+                                     40.0, 50.7, 60.0])
+    assert list(est.harmonics(np.array([10.0, 21.0]), 1, 2500.0)) == []  # order 1: none

@@ -45,6 +45,23 @@ def test_independent_reduction_recovers_rigid_motion() -> None:
     np.testing.assert_allclose(got, acc6, atol=1e-12)
 
 
+
+def test_independent_fit_takes_the_pipelines_harmonics_and_products() -> None:
+    """The independent check fits what the pipeline fits beside the lines (harmonics 2-3,
+    near intermodulation products), over the suite's line sets: a product fitted on one
+    side only would read as an error of the other."""
+    n_products = 0
+    for rig_name in ("paper", "light-payload"):
+        for spec in cases_for(rig_name, 50, 1, "mixed"):
+            freqs = np.array([ln["freq_hz"] for ln in spec["lines"]])  # type: ignore[index]
+            mine = ver._with_harmonics(freqs)
+            shared = est.harmonics(freqs, ver.HARMONICS, FS / 2)
+            np.testing.assert_array_equal(mine[:len(freqs)], freqs)
+            np.testing.assert_allclose(mine[len(freqs):], shared, rtol=0, atol=1e-9)
+            n_products += sum(not any(abs(f - n * g) < 1e-6 for g in freqs for n in (2, 3))
+                              for f in shared)
+    assert n_products > 50  # the suite does have products to fit
+
 @pytest.mark.parametrize("rig_name", ["paper", "light-payload"])
 def test_random_cases_are_seeded_in_band_and_inside_the_limits(rig_name: str) -> None:
     model = rig_model(load_rig(rig_name))
