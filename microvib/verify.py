@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shutil
 import sys
 import tempfile
 import threading
@@ -437,6 +438,17 @@ def cases_for(rig_name: str, n: int, seed: int, identify: str) -> list[dict[str,
             for i in range(n)]
 
 
+def _leave_work_folder(folder: Path, failed: list[str]) -> None:
+    """The temporary work folder (rig files, logs, the recordings of failed cases):
+    removed when every case passed; else kept, and said where (a failed case's recordings
+    are a few hundred MB, in a folder nothing else names)."""
+    if not failed:
+        shutil.rmtree(folder, ignore_errors=True)
+        return
+    print(f"microvib verify: the recordings and logs of {len(failed)} failed case(s) "
+          f"({', '.join(failed)}) are kept in {folder}", file=sys.stderr)
+
+
 def command(name: str, argv: list[str]) -> int:
     args = parse_args(argv)
     folder = args.keep or Path(tempfile.mkdtemp(prefix="microvib-verify-"))
@@ -472,8 +484,11 @@ def command(name: str, argv: list[str]) -> int:
              "iterated_lines": [vars(x) for x in (c.iterated.lines if c.iterated else [])],
              "selfcal_lines": [vars(x) for x in c.selfcal], "selfcal_note": c.selfcal_note}
             for c in cases]}, indent=2, default=float))
+    failed = [c.name for c in cases if c.failures]
+    if args.keep is None:
+        _leave_work_folder(folder, failed)
     honest = 0.02 <= float(figures["frac_beyond_2u"]) <= 0.10  # type: ignore[arg-type]
-    ok = not any(c.failures for c in cases) and honest
+    ok = not failed and honest
     if not honest:
         print(f"microvib verify: stated uncertainty not honest: "
               f"{figures['frac_beyond_2u']:.3f} of the estimates beyond 2 u "

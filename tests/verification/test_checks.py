@@ -113,3 +113,36 @@ def test_checks_pass_a_true_result_and_catch_every_kind_of_lie() -> None:
     assert any("false alarm" in f for f in ver.check_run("b", rows, rec, 5.0).failures)
     rec, rows = _rec_and_results(0.97, 1.0, "pass")  # the truth is 3 % (30 u) off
     assert any("true motion" in f for f in ver.check_run("c", rows, rec, 5.0).failures)
+
+
+@pytest.mark.parametrize("fail", [False, True])
+def test_verify_removes_its_work_folder_unless_a_case_failed(
+        fail: bool, tmp_path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """`microvib verify` without --keep works in a fresh temporary folder: gone afterwards
+    when every case passed; when one failed, its recordings stay and the folder is named
+    (it was neither: each failing run left hundreds of MB in an unnamed /tmp folder)."""
+    import tempfile
+
+    from microvib import verify
+
+    def fake_group(rig_name, seed, specs, folder, iterate, **kw):  # type: ignore[no-untyped-def]
+        out = []
+        for raw in specs:
+            (folder / f"20260101T000000_{raw['name']}_uid.h5").write_bytes(b"x" * 10)
+            case = verify.CaseResult(str(raw["name"]), rig_name, raw)
+            if fail and raw["name"] == "vpaper001":
+                case.failures.append("plain: ended FAULT (test)")
+            out.append(case)
+        return out
+
+    monkeypatch.setattr(verify, "run_group", fake_group)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    assert verify.command("verify", ["--rig", "paper", "--cases", "2"]) == 1  # no lines
+    left = list(tmp_path.glob("microvib-verify-*"))
+    err = capsys.readouterr().err
+    if fail:
+        assert len(left) == 1 and len(list(left[0].glob("*.h5"))) == 2
+        assert str(left[0]) in err and "vpaper001" in err
+    else:
+        assert left == [] and "kept" not in err
