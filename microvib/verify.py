@@ -48,7 +48,7 @@ from microvib.plant_sim.rig_file import BUNDLED_DIR, load_rig
 from microvib.polling import wait_for
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
-from microvib.proto.testspec import parse_spec
+from microvib.proto.testspec import TestSpec, parse_spec
 from microvib.proto.transport import Link
 
 RIGS = ("paper", "light-payload")
@@ -221,13 +221,17 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
         follower = Follower(lab.link)
         recordings = _Recordings(lab.link)
         client = ControllerClient(lab.link.session, lab.link.keys)
-        runner = TestRunner(client, follower, iterations=0, recording_of=recordings.path_of)
+        runner = TestRunner(client, follower, iterations=0, recording_of=recordings.path_of,
+                            reset_faults=True)  # a case's FAULT is its failure, not the next's
         runner.wait_ready()
         info = recordings.plant_info()
         for raw in specs:
             spec = parse_spec(raw)
             case = CaseResult(spec.name, rig_name, raw)
-            o0 = runner.run(spec)
+            o0 = _run_case(runner, spec, case, "plain")
+            if o0 is None:
+                out.append(case)
+                continue
             case.plain, fails = _check_outcome(o0, info, spec.alarm_pct, "plain",
                                                recordings.closed)
             case.failures += fails
@@ -237,8 +241,11 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
                               recordings.closed)
             if iterate and o0.completed and o0.frf is not None:
                 it_runner = TestRunner(client, follower, iterations=iterate, frf=o0.frf,
-                                       recording_of=recordings.path_of)
-                o3 = it_runner.run(spec)
+                                       recording_of=recordings.path_of, reset_faults=True)
+                o3 = _run_case(it_runner, spec, case, "iterated")
+                if o3 is None:
+                    out.append(case)
+                    continue
                 case.iterated, fails = _check_outcome(o3, info, spec.alarm_pct, "iterated",
                                                       recordings.closed)
                 case.failures += fails + _iteration_failures(case)
@@ -249,6 +256,18 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
         follower.close()
         recordings.close()
     return out
+
+
+def _run_case(runner: TestRunner, spec: TestSpec, case: CaseResult, what: str
+              ) -> Outcome | None:
+    """runner.run(spec), or None with the reason among case.failures when the run could
+    not be made at all (the controller not ready, a lab process gone): one case's trouble
+    is that case's failure, and the suite goes on to the next."""
+    try:
+        return runner.run(spec)
+    except (RuntimeError, TimeoutError) as exc:
+        case.failures.append(f"{what}: not run: {type(exc).__name__}: {exc}")
+        return None
 
 
 def _selfcal_case(case: CaseResult, recording: str, paths: list[Path],

@@ -146,3 +146,32 @@ def test_verify_removes_its_work_folder_unless_a_case_failed(
         assert str(left[0]) in err and "vpaper001" in err
     else:
         assert left == [] and "kept" not in err
+
+
+def test_a_case_that_cannot_be_run_is_that_cases_failure() -> None:
+    """A controller left in FAULT by one case (the DAQ's liveliness lost on a loaded host)
+    made the next case's run raise FaultLatched, which ended `microvib verify` with a
+    traceback and no figures (10 light-rig cases lost, twice). Now that case fails, saying
+    why, and the suite goes on."""
+    from microvib import verify
+    from microvib.master_ui.shell.runner import FaultLatched
+
+    class Runner:
+        def __init__(self, exc: Exception | None) -> None:
+            self.exc = exc
+
+        def run(self, spec: object) -> str:
+            if self.exc:
+                raise self.exc
+            return "outcome"
+
+    spec = cases_for("paper", 1, 1, "stepped")[0]
+    case = verify.CaseResult(str(spec["name"]), "paper", spec)
+    got = verify._run_case(Runner(FaultLatched("the controller is in FAULT (daq lost)")),  # type: ignore[arg-type]
+                           spec, case, "plain")  # type: ignore[arg-type]
+    assert got is None and case.failures == [
+        "plain: not run: FaultLatched: the controller is in FAULT (daq lost)"]
+    assert verify._run_case(Runner(None), spec, case, "iterated") == "outcome"  # type: ignore[arg-type]
+    assert len(case.failures) == 1
+    with pytest.raises(KeyError):  # a defect of verify itself still ends it
+        verify._run_case(Runner(KeyError("x")), spec, case, "plain")  # type: ignore[arg-type]
