@@ -63,14 +63,46 @@ def anchors(freqs_hz: np.ndarray, k: int, fs: int) -> np.ndarray:
     return np.exp(1j * np.array([phase_at(float(f), k, fs) for f in freqs_hz]))
 
 
+INTERMOD_NEAR_HZ = 2.0  # products nearer a line than this are fitted (a Hann main lobe at T >= 1 s)
+INTERMOD_MIN_SEP_HZ = 0.5  # ... unless nearer than this to a line
+
+
 def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float) -> np.ndarray:
-    """The harmonics 2..order of every line below f_max_hz that are not themselves a line
-    (to 1 uHz), sorted, distinct: frequencies to fit beside the lines and drop."""
+    """The nonlinear products to fit beside the lines and drop, Hz, sorted, distinct:
+    the harmonics 2..order of every line below f_max_hz and, for order >= 2, the
+    second-order intermodulation products |f_i +- f_j| of two lines that lie within
+    INTERMOD_NEAR_HZ of a line but no nearer than INTERMOD_MIN_SEP_HZ to any line (as
+    many as there are lines at most, the nearest to a line first); none that is itself a
+    line or a harmonic (to 1 uHz).
+
+    A product is real motion (the hexapod's geometry is not linear: a 2.4 rad/s^2 line at
+    5.73 Hz beside a 0.75 mg one at 16.77 Hz moves the platform by 0.58 mrad/s^2 at
+    11.04 Hz); left out of the model, a product 0.6 Hz from a 1.7 s window's line leaked
+    through the Hann main lobe into it as a 7 % off-axis residual that no drive could
+    remove. Farther products reach a line only through sidelobes; nearer ones cannot be
+    told from it in the PLC's windows (0.2-2 s): fitted, they made the fit degenerate (a
+    product 0.13 Hz from a line beside its harmonic: u 770 %, and a false abort)."""
     lines = quantised_hz(freqs_hz)
     cand = quantised_hz([n * f for f in lines for n in range(2, order + 1)])
     cand = np.unique(cand[cand < f_max_hz])
     keep = [f for f in cand if np.min(np.abs(lines - f)) > 1.5e-6]
-    return np.array(keep, float)
+    if order >= 2 and len(lines) > 1:
+        keep += _near_products(lines, np.array(keep), f_max_hz)
+    return np.unique(np.array(keep, float))
+
+
+def _near_products(lines: np.ndarray, harm: np.ndarray, f_max_hz: float) -> list[float]:
+    """Sums and differences of two lines as `harmonics` takes them."""
+    i, j = np.triu_indices(len(lines), 1)
+    prods = quantised_hz(np.concatenate([lines[i] + lines[j], np.abs(lines[i] - lines[j])]))
+    prods = np.unique(prods[(prods > 0.5) & (prods < f_max_hz)])
+    if not len(prods):
+        return []
+    dist = np.min(np.abs(prods[:, None] - lines[None, :]), axis=1)
+    new = np.array([np.min(np.abs(harm - f), initial=np.inf) > 1.5e-6 for f in prods])
+    ok = new & (dist >= INTERMOD_MIN_SEP_HZ) & (dist < INTERMOD_NEAR_HZ)
+    order = [k for k in np.argsort(dist, kind="stable") if ok[k]]
+    return [float(prods[k]) for k in order[:len(lines)]]
 
 
 def taper_weights(n_ticks: int, taper: str) -> np.ndarray:
@@ -280,15 +312,17 @@ def point_matrices(position_m: np.ndarray) -> np.ndarray:
 class CalibrationBudget:
     """The calibration part of the line uncertainty as K independent error sources.
 
-    Source k is a unit-variance random number e_k times a channel error phasor
-    sources[k] . C (C the 6-DOF phasor at O); it reaches axis i of accel6 with weight
-    mixing[i, k]. For channel j: its sensitivity error (std s_j, relative) gives
-    s_j y_j, y_j = G_j C its reading; each of the two tilts of its axis (std t_j, rad)
-    gives t_j (e_m . a_P), e_m perpendicular to the axis, a_P = E_j C its point's
-    acceleration. sources (K, 6) real, mixing (6, K) real."""
+    Source k is a unit-variance random number e_k times an error of the reported 6-DOF
+    phasor, matrices[k] @ C (C the 6-DOF phasor at O): matrices (K, 6, 6) real, SI (m in
+    the rotational columns, 1/m in the rotational rows). For independent channel errors
+    (`calibration_budget`) each is one channel's: its sensitivity error (std s_j,
+    relative) gives s_j y_j, y_j = G_j C its reading; each of the two tilts of its axis
+    (std t_j, rad) gives t_j (e_m . a_P), e_m perpendicular to the axis, a_P = E_j C its
+    point's acceleration; either reaches accel6 through the reduction's column j. After an
+    in-situ calibration (proto.selfcal) the sources are the estimate's remaining error
+    modes, each spanning several channels."""
 
-    sources: np.ndarray
-    mixing: np.ndarray
+    matrices: np.ndarray
 
     def uncertainty(self, phasors: np.ndarray) -> np.ndarray:
         """(L, 6) standard uncertainty of each amplitude |C_i| for phasors (L, 6).
@@ -296,14 +330,12 @@ class CalibrationBudget:
         The amplitude moves with the part of each error in phase with C_i (radial);
         where |C_i| is itself of the order of the error (an off-axis residual), with the
         whole error: the two are blended by (u_full / |C_i|)^2."""
-        v = phasors @ self.sources.T  # (L, K) complex error phasor per source
-        w2 = self.mixing**2  # (6, K)
-        full = np.abs(v) ** 2 @ w2.T  # (L, 6)
+        err = np.einsum("kab,lb->lak", self.matrices, phasors)  # (L, 6, K) complex
+        full = np.einsum("lak->la", np.abs(err) ** 2)  # (L, 6)
         mag = np.abs(phasors)
         with np.errstate(invalid="ignore", divide="ignore"):
             unit = np.where(mag > 0, np.conj(phasors) / mag, 0.0)  # (L, 6)
-        proj = (v[:, None, :] * unit[:, :, None]).real  # (L, 6, K)
-        radial = np.einsum("lik,ik->li", proj**2, w2)
+        radial = np.einsum("lak->la", (err * unit[:, :, None]).real ** 2)
         with np.errstate(invalid="ignore", divide="ignore"):
             blend = np.where(mag > 0, np.minimum(1.0, full / mag**2), 1.0)
         result: np.ndarray = np.sqrt(np.maximum(radial + blend * (full - radial), 0.0))
@@ -333,7 +365,7 @@ def calibration_budget(reduction_m_s2: np.ndarray, position_m: np.ndarray,
     sources = np.concatenate([s * g, t * np.einsum("jk,jka->ja", e1, e),
                               t * np.einsum("jk,jka->ja", e2, e)])  # (3n, 6)
     mixing = np.concatenate([reduction_m_s2] * 3, axis=1)  # (6, 3n)
-    return CalibrationBudget(sources, mixing)
+    return CalibrationBudget(np.einsum("ak,kb->kab", mixing, sources))
 
 
 def noise_weights(noise_density_m_s2_rthz: np.ndarray) -> np.ndarray:

@@ -45,6 +45,23 @@ def test_independent_reduction_recovers_rigid_motion() -> None:
     np.testing.assert_allclose(got, acc6, atol=1e-12)
 
 
+
+def test_independent_fit_takes_the_pipelines_harmonics_and_products() -> None:
+    """The independent check fits what the pipeline fits beside the lines (harmonics 2-3,
+    near intermodulation products), over the suite's line sets: a product fitted on one
+    side only would read as an error of the other."""
+    n_products = 0
+    for rig_name in ("paper", "light-payload"):
+        for spec in cases_for(rig_name, 50, 1, "mixed"):
+            freqs = np.array([ln["freq_hz"] for ln in spec["lines"]])  # type: ignore[index]
+            mine = ver._with_harmonics(freqs)
+            shared = est.harmonics(freqs, ver.HARMONICS, FS / 2)
+            np.testing.assert_array_equal(mine[:len(freqs)], freqs)
+            np.testing.assert_allclose(mine[len(freqs):], shared, rtol=0, atol=1e-9)
+            n_products += sum(not any(abs(f - n * g) < 1e-6 for g in freqs for n in (2, 3))
+                              for f in shared)
+    assert n_products > 50  # the suite does have products to fit
+
 @pytest.mark.parametrize("rig_name", ["paper", "light-payload"])
 def test_random_cases_are_seeded_in_band_and_inside_the_limits(rig_name: str) -> None:
     model = rig_model(load_rig(rig_name))
@@ -96,3 +113,65 @@ def test_checks_pass_a_true_result_and_catch_every_kind_of_lie() -> None:
     assert any("false alarm" in f for f in ver.check_run("b", rows, rec, 5.0).failures)
     rec, rows = _rec_and_results(0.97, 1.0, "pass")  # the truth is 3 % (30 u) off
     assert any("true motion" in f for f in ver.check_run("c", rows, rec, 5.0).failures)
+
+
+@pytest.mark.parametrize("fail", [False, True])
+def test_verify_removes_its_work_folder_unless_a_case_failed(
+        fail: bool, tmp_path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """`microvib verify` without --keep works in a fresh temporary folder: gone afterwards
+    when every case passed; when one failed, its recordings stay and the folder is named
+    (it was neither: each failing run left hundreds of MB in an unnamed /tmp folder)."""
+    import tempfile
+
+    from microvib import verify
+
+    def fake_group(rig_name, seed, specs, folder, iterate, **kw):  # type: ignore[no-untyped-def]
+        out = []
+        for raw in specs:
+            (folder / f"20260101T000000_{raw['name']}_uid.h5").write_bytes(b"x" * 10)
+            case = verify.CaseResult(str(raw["name"]), rig_name, raw)
+            if fail and raw["name"] == "vpaper001":
+                case.failures.append("plain: ended FAULT (test)")
+            out.append(case)
+        return out
+
+    monkeypatch.setattr(verify, "run_group", fake_group)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    assert verify.command("verify", ["--rig", "paper", "--cases", "2"]) == 1  # no lines
+    left = list(tmp_path.glob("microvib-verify-*"))
+    err = capsys.readouterr().err
+    if fail:
+        assert len(left) == 1 and len(list(left[0].glob("*.h5"))) == 2
+        assert str(left[0]) in err and "vpaper001" in err
+    else:
+        assert left == [] and "kept" not in err
+
+
+def test_a_case_that_cannot_be_run_is_that_cases_failure() -> None:
+    """A controller left in FAULT by one case (the DAQ's liveliness lost on a loaded host)
+    made the next case's run raise FaultLatched, which ended `microvib verify` with a
+    traceback and no figures (10 light-rig cases lost, twice). Now that case fails, saying
+    why, and the suite goes on."""
+    from microvib import verify
+    from microvib.master_ui.shell.runner import FaultLatched
+
+    class Runner:
+        def __init__(self, exc: Exception | None) -> None:
+            self.exc = exc
+
+        def run(self, spec: object) -> str:
+            if self.exc:
+                raise self.exc
+            return "outcome"
+
+    spec = cases_for("paper", 1, 1, "stepped")[0]
+    case = verify.CaseResult(str(spec["name"]), "paper", spec)
+    got = verify._run_case(Runner(FaultLatched("the controller is in FAULT (daq lost)")),  # type: ignore[arg-type]
+                           spec, case, "plain")  # type: ignore[arg-type]
+    assert got is None and case.failures == [
+        "plain: not run: FaultLatched: the controller is in FAULT (daq lost)"]
+    assert verify._run_case(Runner(None), spec, case, "iterated") == "outcome"  # type: ignore[arg-type]
+    assert len(case.failures) == 1
+    with pytest.raises(KeyError):  # a defect of verify itself still ends it
+        verify._run_case(Runner(KeyError("x")), spec, case, "plain")  # type: ignore[arg-type]
