@@ -554,9 +554,55 @@ class LineResult(Struct, frozen=True, forbid_unknown_fields=True):
     window_taper: str = ""
 
 
+class SweepProfile(Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """A sweep pass's profile beyond its LineResults (which hold 6 per point, x..rz, in
+    point order): per point (n points) the spec's reference amplitude (n, 6) SI, the
+    notch factor applied (n,) (1: none; the LineResults' target is the notched reference),
+    the commanded peak force per leg (n, 6) N, and the limit channels (L: limit_names,
+    e.g. "leg_force" then response channels; limit_units their SI units): their values
+    (n, L) (leg force: the largest leg's commanded, N; a response: its tracked
+    amplitude) and their limit profiles there (n, L). live: an increment for the live
+    view (the pass's complete profile comes later); False: the pass's complete profile."""
+
+    n: NonNegInt
+    reference: bytes
+    notch: bytes
+    leg_force_n: bytes
+    limit_names: list[str] = []
+    limit_units: list[str] = []
+    limit_value: bytes = b""
+    limit: bytes = b""
+    live: bool = False
+
+    @classmethod
+    def of(cls, *, reference: np.ndarray, notch: np.ndarray, leg_force_n: np.ndarray,
+           limit_names: list[str], limit_units: list[str], limit_value: np.ndarray,
+           limit: np.ndarray, live: bool = False) -> SweepProfile:
+        """From arrays: reference (n, 6), notch (n,), leg_force_n (n, 6), limit_value and
+        limit (n, L)."""
+        n, nl = len(notch), len(limit_names)
+        return cls(n=n, reference=pack(reference, (n, N_DOF), "reference"),
+                   notch=pack(notch, (n,), "notch"),
+                   leg_force_n=pack(leg_force_n, (n, N_LEGS), "leg_force_n"),
+                   limit_names=limit_names, limit_units=limit_units,
+                   limit_value=pack(limit_value, (n, nl), "limit_value"),
+                   limit=pack(limit, (n, nl), "limit"), live=live)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """{"reference" (n, 6), "notch" (n,), "leg_force_n" (n, 6), "limit_value",
+        "limit" (n, L)} (read-only)."""
+        nl = len(self.limit_names)
+        return {"reference": view(self.reference, (self.n, N_DOF), "reference"),
+                "notch": view(self.notch, (self.n,), "notch"),
+                "leg_force_n": view(self.leg_force_n, (self.n, N_LEGS), "leg_force_n"),
+                "limit_value": view(self.limit_value, (self.n, nl), "limit_value"),
+                "limit": view(self.limit, (self.n, nl), "limit")}
+
+
 class ResultsMsg(_Msg, frozen=True, tag="results"):
     """A test's results, published by the controller on controller/results at the end of
-    the dwell (and per iteration, with `iteration` counting from 0)."""
+    the dwell (and per iteration, with `iteration` counting from 0). sweep: a sweep
+    pass's profile beyond its lines (iteration = pass index), None for a line test."""
 
     run_uid: str
     test_name: str
@@ -568,6 +614,7 @@ class ResultsMsg(_Msg, frozen=True, tag="results"):
     final: bool = True
     status: str = ""  # the worst line status (LINE_STATUSES)
     estimator: str = ""  # how the lines were estimated, e.g. "joint least squares, rect, 2 s"
+    sweep: SweepProfile | None = None
 
 
 LINE_STATUSES = ("pass", "uncertain", "alarm", "abort")  # in rising severity

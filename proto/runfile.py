@@ -36,6 +36,8 @@ proto/README.md, "Run files"), the table dtypes the writer uses, and the one rea
                            last): per axis and line target, actual, error, off-axis, the
                            controller's status, its standard uncertainty and the fit's
                            window (window_k0, window_s, window_taper)
+    /sweep/pass_NNN        a sweep's measured profile, one dataset per pass
+                           (proto/sweepfile.py)
 
 Every dataset carries `units`; sample datasets carry `columns`, tick indices
 `tick_rate_hz`. Every tick appears at most once per stream (`k` strictly increasing);
@@ -330,38 +332,8 @@ def check_ticks(f: h5py.File, stream: str) -> dict[str, int]:
 
 
 def read_sweep(f: h5py.File) -> list[dict[str, Any]]:
-    """A sweep run's measured profile, one dict per pass (the /results rows of that pass's
-    last message, `iteration` = pass index, and its "sweep_pass" event): "pass", "from_hz", "to_hz",
-    "freq_hz" (n,), "target", "actual", "uncertainty" (n, 6) SI (axes x..rz; target: the
-    notched reference), "phase_rad" (n, 6) rad (the response relative to the drive's
-    sine), "status" (n, 6) str, "window_k0" (n,) tick, "window_s" (n,) s, "summary" (the
-    event's figures). [] for a run that is not a sweep."""
-    # only a sweep's file is read further (its spec says so)
-    if '"mode":"sweep"' not in text(f.attrs.get("spec_json", "")).replace(" ", ""):
-        return []
-    if "results" not in f or f["results"].shape[0] == 0 or "events" not in f:
-        return []
-    rows = f["results"][:]
-    summaries = {e["data"].get("pass"): e["data"] for e in read_events(f)
-                 if e["kind"] == "sweep_pass" and e["source"] == "controller"}
-    if not summaries:
-        return []
-    axes = [a.encode() for a in ("x", "y", "z", "rx", "ry", "rz")]
-    out = []
-    for p in sorted(int(i) for i in np.unique(rows["iteration"])):
-        sel = rows[rows["iteration"] == p]
-        sel = sel[sel["k"] == sel["k"].max()]  # the pass's complete profile, not the live
-        # increments before it
-        n = len(sel) // 6
-        if n * 6 != len(sel) or not all(sel["axis"][i] == axes[i % 6] for i in range(len(sel))):
-            raise RunFileError(f"/results of sweep pass {p}: rows are not 6 axes per point")
-        grid = sel.reshape(n, 6)
-        summary = summaries.get(p, {})
-        out.append({"pass": p, "from_hz": summary.get("from_hz"), "to_hz": summary.get("to_hz"),
-                    "freq_hz": grid["freq_hz"][:, 0].astype(float),
-                    **{key: grid[key].astype(float) for key in
-                       ("target", "actual", "uncertainty", "phase_rad")},
-                    "status": np.char.decode(grid["status"].astype("S")),
-                    "window_k0": grid["window_k0"][:, 0].astype(int),
-                    "window_s": grid["window_s"][:, 0].astype(float), "summary": summary})
-    return out
+    """A sweep run's measured profile, one dict per pass (proto.sweepfile.read_sweep: the
+    /sweep datasets, or /results in files recorded before them); [] for other runs."""
+    from microvib.proto.sweepfile import read_sweep as read  # it imports this module
+
+    return read(f)

@@ -15,9 +15,13 @@ Bands are in dB around the (notched) reference of every axis with a reference: o
 cross axis: its response, in dB of the largest reference of its kind (the other kind
 through offaxis_ref_radius_m), should stay below cross_axis_alarm_db.
 
-Notching (`notching.leg_force_n`): a limit profile of the peak leg force (N) against
-frequency; where the drive would exceed it, the reference is lowered on every axis
-together so that no leg's commanded force exceeds it (the report marks where).
+Notching (`notching`): limit profiles against frequency, where the reference is lowered
+on every axis together (the report marks where): `leg_force_n`, the peak leg force (N),
+so that no leg's commanded force exceeds it; `response`, per response channel (an axis
+x..rz, or a DAQ channel of the rig: its acceleration along its direction at its
+position, the top plate moving rigidly), its peak amplitude in the axis's operator unit
+(mg for x, y, z and channels, mrad/s^2 for rx, ry, rz), so that the channel's tracked
+amplitude stays within it.
 
 compression: the fraction of the measured error (beyond the noise) the loop removes per
 control update (1: all of it at once, deadbeat; smaller: slower and steadier through
@@ -38,9 +42,10 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from microvib.proto.messages import AXES, LegLimits
+from microvib.proto.messages import AXES, ChannelInfo, LegLimits
 from microvib.proto.testspec import (
     AXIS_SCALE,
+    MG_M_S2,
     IdentSpec,
     SpecError,
     SpecIssue,
@@ -54,6 +59,7 @@ from microvib.proto.testspec import (
 Freq = Annotated[float, Field(gt=0.0, le=5000.0, allow_inf_nan=False)]
 Axis = Literal["x", "y", "z", "rx", "ry", "rz"]
 SWEEP_GRID_PER_OCTAVE = 48  # prediction and drive-table resolution (1.5 % steps)
+NOTCHED_DB = 0.1  # a profile point is notched where its reference was lowered by more
 
 
 class _Frozen(BaseModel):
@@ -105,16 +111,54 @@ class AxisProfile(_Frozen):
         return self
 
 
-class NotchSpec(_Frozen):
-    """Notching on the leg forces: the limit profile (peak N per leg against frequency,
-    log-log interpolated)."""
+class ResponseLimit(_Frozen):
+    """A limit profile on a response channel: `channel` an axis (x..rz) or the name of a
+    DAQ channel of the rig; `limit` breakpoints (frequency Hz, peak amplitude in mg, or
+    mrad/s^2 for rx, ry, rz), log-log interpolated."""
 
-    leg_force_n: Annotated[list[Breakpoint], Field(min_length=1, max_length=64)]
+    channel: Annotated[str, Field(min_length=1, max_length=64)]
+    limit: Annotated[list[Breakpoint], Field(min_length=1, max_length=64)]
+
+    @model_validator(mode="after")
+    def _order(self) -> ResponseLimit:
+        _ascending(self.limit, "limit")
+        return self
+
+    def unit_si(self) -> float:
+        """SI per operator unit of the limit (m/s^2 per mg, or rad/s^2 per mrad/s^2)."""
+        return AXIS_SCALE[AXES.index(self.channel)] if self.channel in AXES else MG_M_S2
+
+    def unit_name(self) -> str:
+        """The SI unit of the channel's amplitude."""
+        return "rad/s^2" if self.channel in AXES[3:] else "m/s^2"
+
+
+class NotchSpec(_Frozen):
+    """Notching: the leg-force limit profile (peak N per leg against frequency, log-log
+    interpolated) and the response limits (ResponseLimit), at least one of them."""
+
+    leg_force_n: Annotated[list[Breakpoint], Field(max_length=64)] = []
+    response: Annotated[list[ResponseLimit], Field(max_length=6)] = []
 
     @model_validator(mode="after")
     def _order(self) -> NotchSpec:
+        if not self.leg_force_n and not self.response:
+            raise SpecError("leg_force_n", "notching needs a limit: leg_force_n or response")
         _ascending(self.leg_force_n, "leg_force_n")
+        names = [r.channel for r in self.response]
+        for i, n in enumerate(names):
+            if names.index(n) != i:
+                raise SpecError(f"response.{i}.channel", f"channel {n} given twice")
         return self
+
+    def limit_names(self) -> list[str]:
+        """The limit channels in profile order: "leg_force" first when given, then the
+        response channels."""
+        return ["leg_force"] * bool(self.leg_force_n) + [r.channel for r in self.response]
+
+    def limit_units(self) -> list[str]:
+        """The SI units of limit_names's channels."""
+        return (["N"] if self.leg_force_n else []) + [r.unit_name() for r in self.response]
 
 
 class SweepSpec(_Frozen):
@@ -219,8 +263,8 @@ class SweepSpec(_Frozen):
         return self.reference_si(self.freqs_hz())
 
     def force_limit_n(self, freqs_hz: np.ndarray) -> np.ndarray | None:
-        """The notching limit (n,) N at freqs_hz, or None without notching."""
-        if self.notching is None:
+        """The leg-force limit (n,) N at freqs_hz, or None without one."""
+        if self.notching is None or not self.notching.leg_force_n:
             return None
         return interpolate(self.notching.leg_force_n, np.asarray(freqs_hz, float))
 
@@ -253,9 +297,31 @@ def parse_any(data: dict[str, Any] | str) -> AnySpec:
 # --- rig-dependent checks -----------------------------------------------------------------
 
 
-def check_sweep_for_rig(spec: SweepSpec, band_hz: Sequence[float],
-                        limits: LegLimits) -> list[SpecIssue]:
-    """The band, and a notching limit beyond the actuators' peak force."""
+def response_gain(channel: str, channels: Sequence[ChannelInfo]) -> np.ndarray | None:
+    """(6,) the response channel's amplitude per 6-DOF acceleration at O (SI): a unit
+    vector for an axis, [d, r x d] for a DAQ channel at r (m) along d (the top plate
+    moving rigidly: d . (a + alpha x r)); None for an unknown channel."""
+    out: np.ndarray | None = np.eye(6)[AXES.index(channel)] if channel in AXES else None
+    for ch in channels if out is None else []:
+        if ch.name == channel:
+            d, r = np.asarray(ch.direction, float), np.asarray(ch.position_m, float)
+            out = np.concatenate([d, np.cross(r, d)])
+    return out
+
+
+def response_gains(spec: SweepSpec, channels: Sequence[ChannelInfo]
+                   ) -> list[tuple[ResponseLimit, np.ndarray]]:
+    """The spec's response limits with their gains (response_gain; unknown ones left out:
+    check_sweep_for_rig names them)."""
+    pairs = [(r, response_gain(r.channel, channels))
+             for r in (spec.notching.response if spec.notching is not None else [])]
+    return [(r, g) for r, g in pairs if g is not None]
+
+
+def check_sweep_for_rig(spec: SweepSpec, band_hz: Sequence[float], limits: LegLimits,
+                        channels: Sequence[ChannelInfo] = ()) -> list[SpecIssue]:
+    """The band, a notching limit beyond the actuators' peak force, a response limit on
+    a channel the rig does not have."""
     lo, hi = float(band_hz[0]), float(band_hz[1])
     issues = [SpecIssue(field=name, message=f"{name} {f} Hz outside the rig's band "
                         f"[{lo}, {hi}] Hz")
@@ -268,17 +334,26 @@ def check_sweep_for_rig(spec: SweepSpec, band_hz: Sequence[float],
                     field=f"notching.leg_force_n.{i}.amp",
                     message=f"notching limit {p.amp:g} N above the legs' peak force "
                     f"{limits.peak_force_n:g} N (allowed 0 < amp <= {limits.peak_force_n:g})"))
+        names = list(AXES) + [c.name for c in channels]
+        for i, r in enumerate(spec.notching.response):
+            if r.channel not in names:
+                issues.append(SpecIssue(
+                    field=f"notching.response.{i}.channel", message=f"response channel "
+                    f"{r.channel!r} not an axis or a channel of the rig (allowed: "
+                    f"{', '.join(names)})"))
     return issues
 
 
 def check_sweep_drive(spec: SweepSpec, freqs_hz: np.ndarray, h_inv: np.ndarray,
                       jacobian: np.ndarray, limits: LegLimits, margin: float = 1.0,
-                      source: str = "") -> tuple[list[SpecIssue], dict[str, Any]]:
+                      source: str = "", channels: Sequence[ChannelInfo] = ()
+                      ) -> tuple[list[SpecIssue], dict[str, Any]]:
     """The sweep's drive F(f) = H^-1(f) A(f) over freqs_hz (n,) (h_inv (n, 6, 6)) against
     the leg limits, with notching applied where the spec has it: every leg and quantity
     (peak force, RMS force, stroke, speed) over its limit, at the frequency where it is
-    worst. Returns (issues, prediction {"source", "peak_force_n" (6,), "stroke_m" (6,),
-    "speed_m_s" (6,), "notched_hz" [lo, hi] or []})."""
+    worst (a response limit's notch predicted as the loop would hold it: the channel's
+    reference within its limit). Returns (issues, prediction {"source", "peak_force_n"
+    (6,), "stroke_m" (6,), "speed_m_s" (6,), "notched_hz" [lo, hi] or []})."""
     f = np.asarray(freqs_hz, float)
     ref = spec.reference_si(f)
     force = np.einsum("nij,nj->ni", h_inv, ref)  # (n, 6) N
@@ -286,6 +361,10 @@ def check_sweep_drive(spec: SweepSpec, freqs_hz: np.ndarray, h_inv: np.ndarray,
     lim = spec.force_limit_n(f)
     if lim is not None:
         scale = np.minimum(1.0, lim / np.maximum(np.abs(force).max(axis=1), 1e-300))
+    for r, g in response_gains(spec, channels):  # a response held to its limit
+        resp = np.abs(ref @ g)
+        rlim = interpolate(r.limit, f) * r.unit_si()
+        scale = np.minimum(scale, np.where(resp > 0, rlim / np.maximum(resp, 1e-300), 1.0))
     force = force * scale[:, None]
     w = 2 * np.pi * f
     disp = np.abs(jacobian @ (-(ref * scale[:, None]) / (w**2)[:, None]).T).T  # (n, 6) m

@@ -2,7 +2,7 @@
 
     microvib recordings [--dir DIR] [--json]
     microvib export RUN [--dir DIR] [--uff58 FILE [--ascii]] [--csv FILE]
-                        [--sweep-uff58 FILE [--axis AXIS]]
+                        [--sweep-uff58 FILE [--axis AXIS]] [--sweep-csv FILE]
 
 RUN is a file path, a file name in DIR, or a (prefix of a) run uid. DIR defaults to
 MICROVIB_DAQ_RECORDINGS_DIR or ./runs. Exit codes: 0 ok, 1 nothing to export (no FRF or
@@ -17,7 +17,7 @@ import os
 import sys
 
 from microvib.daq.shell.export import ExportError, export_csv, export_uff58
-from microvib.daq.shell.sweep_export import export_sweep_uff58
+from microvib.daq.shell.sweep_export import export_sweep_csv, export_sweep_uff58
 from microvib.proto.runfile import RunFileError, find_run, list_runs
 
 
@@ -56,9 +56,11 @@ def export(argv: list[str]) -> int:
                    "the platform's axis to every channel as UFF58")
     p.add_argument("--axis", help="with --sweep-uff58: the platform axis (default: the "
                    "sweep's first)")
+    p.add_argument("--sweep-csv", metavar="FILE", help="a sweep: write its measured profile "
+                   "(swept axes and limit channels per point) as CSV")
     args = p.parse_args(argv)
-    if not (args.uff58 or args.csv or args.sweep_uff58):
-        p.error("nothing to do: give --uff58 FILE and/or --csv FILE")
+    if not (args.uff58 or args.csv or args.sweep_uff58 or args.sweep_csv):
+        p.error("nothing to do: give --uff58, --csv, --sweep-uff58 or --sweep-csv FILE")
     try:
         path = find_run(args.run, args.dir)
     except RunFileError as exc:
@@ -67,6 +69,7 @@ def export(argv: list[str]) -> int:
     status = 0
     for flag, fn in (("uff58", lambda out: export_uff58(path, out, binary=not args.ascii)),
                      ("csv", lambda out: export_csv(path, out)),
+                     ("sweep_csv", lambda out: export_sweep_csv(path, out)),
                      ("sweep_uff58", lambda out: export_sweep_uff58(
                          path, out, args.axis, binary=not args.ascii))):
         out = getattr(args, flag)
@@ -78,7 +81,7 @@ def export(argv: list[str]) -> int:
             print(f"microvib export: {exc}", file=sys.stderr)
             status = 1
             continue
-        print(f"{out}: {n} {'rows' if flag == 'csv' else 'datasets'} from {path}")
+        print(f"{out}: {n} {'rows' if flag.endswith('csv') else 'datasets'} from {path}")
     return status
 
 

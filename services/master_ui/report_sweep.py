@@ -40,8 +40,11 @@ def profile_figure(prof: dict[str, Any], spec: SweepSpec, title: str) -> str:
     f = np.asarray(prof["freq_hz"], float)
     order = np.argsort(f)
     f = f[order]
-    fig = Figure(figsize=(10, 2.6 * len(axes) + 1.0))
-    grid = fig.subplots(len(axes), 2, squeeze=False, sharex=True)
+    limits = prof.get("limits", {})
+    fig = Figure(figsize=(10, 2.6 * (len(axes) + bool(limits)) + 1.0))
+    grid = fig.subplots(len(axes) + bool(limits), 2, squeeze=False, sharex=True)
+    if limits:
+        _limit_rows(grid[-1], f, order, limits)
     fig.suptitle(title, fontsize=11)
     f_ref = np.geomspace(spec.start_hz, spec.end_hz, 400)
     ref = np.abs(spec.reference_si(f_ref))
@@ -78,6 +81,30 @@ def profile_figure(prof: dict[str, Any], spec: SweepSpec, title: str) -> str:
     return _png(fig)
 
 
+def _limit_rows(row: Any, f: np.ndarray, order: np.ndarray, limits: dict[str, Any]) -> None:
+    """The limit channels (read_sweep's "limits"): value and limit profile per channel
+    (operator units: N, mg, mrad/s^2) and their ratio."""
+    amp_ax, ratio_ax = row
+    for name, ch in limits.items():
+        unit = ch["unit"]
+        k, op = (1.0, "N") if unit == "N" else (1e3, "mrad/s^2") if unit == "rad/s^2" \
+            else (1.0 / SCALE_SI[0], "mg")
+        v, lim = np.asarray(ch["value"])[order] * k, np.asarray(ch["limit"])[order] * k
+        line, = amp_ax.plot(f, v, lw=1.0, label=f"{name} ({op})")
+        amp_ax.plot(f, lim, "--", color=line.get_color(), lw=0.8)
+        ratio_ax.plot(f, v / np.maximum(lim, 1e-300), color=line.get_color(), lw=0.9)
+    ratio_ax.axhline(1.0, color="#c00000", lw=0.7)
+    ratio_ax.axhline(1.05, color="#c00000", lw=0.7, ls=":")
+    for axx in row:
+        axx.set_xscale("log")
+        axx.grid(True, which="both", lw=0.3)
+        axx.tick_params(labelsize=7)
+    amp_ax.set_yscale("log")
+    amp_ax.set_ylabel("limit channels (dashed: limit)", fontsize=8)
+    ratio_ax.set_ylabel("value / limit", fontsize=8)
+    amp_ax.legend(fontsize=7, loc="best")
+
+
 def summary_table(passes: list[dict[str, Any]]) -> str:
     """The controller's figures per pass and axis, with the notched bands."""
     out = ["<table><tr><th>pass</th><th>from-to Hz</th><th>axis</th><th>max |dev| dB</th>"
@@ -90,6 +117,10 @@ def summary_table(passes: list[dict[str, Any]]) -> str:
         s = p.get("summary", {})
         bands = ", ".join(f"{b['lo_hz']:.4g}-{b['hi_hz']:.4g} Hz ({b['depth_db']:.1f} dB)"
                           for b in s.get("notched_bands", [])) or "none"
+        ratios = s.get("limit_ratio", {})
+        if ratios:
+            bands += "; largest value / limit: " + ", ".join(
+                f"{n} {r:.3f}" for n, r in ratios.items())
         for axis, fig in s.get("axes", {}).items():
             out.append(f"<tr><td>{int(p['pass']) + 1}</td><td>{p.get('from_hz')}-"
                        f"{p.get('to_hz')}</td><td>{html.escape(axis)}</td>"

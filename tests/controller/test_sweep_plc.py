@@ -186,3 +186,54 @@ def test_stop_ramps_down_and_ends_done() -> None:
     plc.drive(loop.k, buf)
     assert not buf.any() and loop.max_force > 0
     assert plant_info().band_hz == [5.0, 300.0]
+
+
+class _Recording(LinearPlant):
+    """A linear plant that keeps its true output (the test's independent record)."""
+
+    def __init__(self, *a: object, **kw: object) -> None:
+        super().__init__(*a, **kw)  # type: ignore[arg-type]
+        self.blocks: list[np.ndarray] = []
+
+    def step_block(self, force: np.ndarray) -> np.ndarray:
+        out = super().step_block(force)
+        self.blocks.append(out.copy())
+        return out
+
+
+def test_notching_on_a_response_axis_holds_it_to_its_limit() -> None:
+    """A z reference rising 1 -> 30 mg over 8-14 Hz through the 10.9 Hz z mode, a 5 mg
+    limit on the z response, 2 oct/min: the reference is lowered from about 10.4 Hz on (where it
+    would pass 5 mg) and the true z motion, fitted independently in every profile window,
+    never exceeds the limit by 5 %."""
+    from tests.master_ui.sweep_check import chirp_estimate
+
+    plant = _Recording(paper_rig(stiffness_factor=10.0, zeta=0.02), noise_m_s2=1e-5)
+    plc, loop = make_loop(plant, window=2)
+    k_first = loop.k
+    spec = sweep(start_hz=8.0, end_hz=14.0, rate_oct_min=2.0, settle_s=2.0,
+                 profile=[{"axis": "z", "breakpoints": [{"freq_hz": 8.0, "amp": 1.0},
+                                                         {"freq_hz": 14.0, "amp": 30.0}]}],
+                 notching={"response": [{"channel": "z", "limit": [
+                     {"freq_hz": 8.0, "amp": 5.0}]}]})
+    out = run(plc, loop, spec, model_frf(plant), 300.0)
+    assert plc.seq.value == "DONE", plc.fault_cause
+    (ev,) = passes(out)
+    (band,) = ev.data["notched_bands"]
+    assert 10.2 < band["lo_hz"] < 10.7 and band["hi_hz"] > 13.8 and band["depth_db"] < -10
+    (final,) = [x for x in out if isinstance(x, m.ResultsMsg) and x.final
+                and x.sweep is not None and not x.sweep.live]
+    assert final.sweep is not None and final.sweep.limit_names == ["z"]
+    extra = final.sweep.arrays()
+    assert (extra["limit_value"] <= 1.05 * extra["limit"]).all()
+    assert 0.95 < ev.data["limit_ratio"]["z"] <= 1.05
+    # independently: the plant's true z in each profile point's window
+    z = np.concatenate(plant.blocks)[:, 2]
+    beta = 2.0 / 60 * math.log(2)
+    worst = 0.0
+    for ln in final.lines[2::6]:
+        i0 = ln.window_k0 - k_first
+        x = z[i0:i0 + round(ln.window_s * 5000)]
+        _f_c, ph = chirp_estimate(x, 5000.0, beta * ln.freq_hz, ln.freq_hz)
+        worst = max(worst, abs(ph) / (5.0 * 9.80665e-3))
+    assert 0.95 < worst <= 1.05

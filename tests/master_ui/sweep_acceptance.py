@@ -10,7 +10,11 @@ recording with the test's own reduction and tracking filter (tests/master_ui/swe
 - notch: z 10 mg 5-40 Hz on the light payload with a 0.15 N leg-force limit, which caps
   the drive through the 5.5-8 Hz modes and again above 17 Hz: the applied leg forces
   (/applied/force_n) within 5 % of the limit, the notched bands reported;
-- 6axis: sweep-6axis on the paper rig.
+- 6axis: sweep-6axis on the paper rig;
+- notch-response: z 10 mg 5-40 Hz on the light payload with response limits on z (10
+  mg, falling to 4 mg over 12-16 Hz) and on the DAQ channel A1z (6 mg): each channel's
+  amplitude, fitted independently (z from the checker's reduction, A1z from its raw
+  volts), within 5 % of its limit, the notched bands reported.
 Prints one line per figure and writes DIR/acceptance.json.
 """
 
@@ -27,7 +31,7 @@ import h5py
 import numpy as np
 
 from microvib.proto.sweepspec import SweepSpec, interpolate, load_any
-from tests.master_ui.sweep_check import check_recording
+from tests.master_ui.sweep_check import AXES, Check, check_recording, chirp_estimate, reduce_raw
 
 NOTCH = """
 mode = "sweep"
@@ -40,12 +44,31 @@ profile = [{ axis = "z", breakpoints = [{ freq_hz = 5.0, amp = 10.0 }] }]
 notching = { leg_force_n = [{ freq_hz = 5.0, amp = 0.15 }] }
 """
 
+NOTCH_RESPONSE = """
+mode = "sweep"
+name = "notch-response"
+start_hz = 5.0
+end_hz = 40.0
+rate_oct_min = 2.0
+compression = 0.5
+profile = [{ axis = "z", breakpoints = [{ freq_hz = 5.0, amp = 10.0 }] }]
+[[notching.response]]
+channel = "z"
+limit = [{ freq_hz = 5.0, amp = 10.0 }, { freq_hz = 12.0, amp = 10.0 },
+         { freq_hz = 16.0, amp = 4.0 }]
+[[notching.response]]
+channel = "A1z"
+limit = [{ freq_hz = 5.0, amp = 6.0 }]
+"""
+SPECS = {"notch.toml": NOTCH, "notch-response.toml": NOTCH_RESPONSE}
+
 CASES: dict[str, tuple[str, str, float, float | None]] = {
     # name: (spec, rig, limit over the band dB, limit off the modes dB)
     "paper": ("sweep-5-300-log", "paper", 1.0, 0.5),
     "light": ("sweep-5-300-log", "light-payload", 1.5, None),
     "notch": ("notch.toml", "light-payload", 1.5, None),
     "6axis": ("sweep-6axis", "paper", 1.0, 0.5),
+    "notch-response": ("notch-response.toml", "light-payload", 1.5, None),
 }
 
 
@@ -73,17 +96,46 @@ def _applied_over_limit(path: Path, spec: SweepSpec, freq: np.ndarray, k0: np.nd
     return worst
 
 
+def _response_over_limit(path: Path, spec: SweepSpec, c: Check) -> dict[str, float]:
+    """Every response limit's largest independent amplitude over its limit, over the
+    profile windows (c's: its frequencies from the independent fit): an axis from the
+    checker's own reduction, a DAQ channel from its raw volts alone."""
+    assert spec.notching is not None
+    with h5py.File(path, "r") as f:
+        fs = float(f.attrs["tick_rate_hz"])
+        names = [n.decode() for n in f["channels/name"][:]]
+        sens = np.asarray(f["channels/sensitivity_v_per_m_s2"])
+        volts, kv = np.asarray(f["sensors/volts"]), np.asarray(f["sensors/k"])
+        ticks, acc = reduce_raw(f)
+    out = {}
+    for r in spec.notching.response:
+        if r.channel in AXES:
+            x, k = acc[:, AXES.index(r.channel)], ticks
+        else:
+            keep = kv >= 0
+            x, k = volts[keep, names.index(r.channel)] / sens[names.index(r.channel)], kv[keep]
+        worst = 0.0
+        for fc, ka, n in zip(c.freq_hz, c.window_k0, c.window_n, strict=True):
+            i = int(np.searchsorted(k, ka))
+            beta = fc * np.log(2) * (spec.rate_oct_min or 0.0) / 60
+            _, ph = chirp_estimate(x[i:i + n], fs, beta, fc)
+            lim = float(interpolate(r.limit, np.array([fc]))[0]) * r.unit_si()
+            worst = max(worst, abs(ph) / lim)
+        out[r.channel] = worst
+    return out
+
+
 def run_case(name: str, out: Path) -> dict[str, Any]:
     spec_ref, rig, band_db, off_db = CASES[name]
     work = out / name
     work.mkdir(parents=True, exist_ok=True)
-    if spec_ref == "notch.toml":
-        (work / spec_ref).write_text(NOTCH)
+    if spec_ref in SPECS:
+        (work / spec_ref).write_text(SPECS[spec_ref])
     cmd = [sys.executable, "-m", "microvib.cli", "run", spec_ref, "--rig", rig, "--pace",
            "fast", "--json", "r.json", "--quiet"]
     proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, timeout=3600)
     doc = json.loads((work / "r.json").read_text())
-    specs = {s.name: s for s in load_any(spec_ref if spec_ref != "notch.toml"
+    specs = {s.name: s for s in load_any(spec_ref if spec_ref not in SPECS
                                          else work / spec_ref)}
     figures: dict[str, Any] = {"exit": proc.returncode, "status": doc["status"],
                                "sweep": doc.get("sweep", {}), "axes": {}}
@@ -106,7 +158,8 @@ def run_case(name: str, out: Path) -> dict[str, Any]:
             off = ~_in_zones(c.freq_hz, zones) & ~in_notch
             fig = {"test": spec.name, "points": len(dev),
                    "f_range_hz": [float(c.freq_hz.min()), float(c.freq_hz.max())],
-                   "max_abs_dev_db": float(np.abs(dev[~in_notch]).max()),
+                   "max_abs_dev_db": float(np.abs(dev[~in_notch]).max()) if
+                   (~in_notch).any() else None,
                    "max_abs_dev_db_off_modes": float(np.abs(dev[off]).max()) if off.any()
                    else None,
                    "max_abs_dev_from_notched_reference_db": float(np.abs(vs_target).max()),
@@ -115,13 +168,14 @@ def run_case(name: str, out: Path) -> dict[str, Any]:
             ok &= fig["max_abs_dev_from_notched_reference_db"] <= band_db
             if off_db is not None and fig["max_abs_dev_db_off_modes"] is not None:
                 ok &= fig["max_abs_dev_db_off_modes"] <= off_db
-            if spec.notching is not None:
-                with h5py.File(path, "r") as f:
-                    rows = np.asarray(f["results"])
-                n = round(float(rows["window_s"].max()) * 5000)
-                rows = rows[rows["axis"] == p.axis.encode()]
-                ratio = _applied_over_limit(path, spec, c.freq_hz,
-                                            rows["window_k0"].astype(int), n)
+            if spec.notching is not None and spec.notching.response:
+                fig["response_over_limit"] = _response_over_limit(path, spec, c)
+                fig["notched_bands"] = notched
+                ok &= max(fig["response_over_limit"].values()) <= 1.05 and bool(notched)
+            if spec.notching is not None and spec.notching.leg_force_n:
+                # from each point's window start over the longest window (conservative)
+                ratio = _applied_over_limit(path, spec, c.freq_hz, c.window_k0,
+                                            int(c.window_n.max()))
                 fig["max_applied_force_over_limit"] = ratio
                 fig["notched_bands"] = notched
                 ok &= ratio <= 1.05 and bool(notched)

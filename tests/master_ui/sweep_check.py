@@ -76,6 +76,8 @@ class Check:
     recorded: np.ndarray
     reference: np.ndarray
     notched_target: np.ndarray
+    window_k0: np.ndarray  # each point's window: first tick, ticks
+    window_n: np.ndarray
 
     def dev_db(self) -> np.ndarray:
         """The independent estimate's deviation from the spec's reference, dB."""
@@ -116,4 +118,5 @@ def check_recording(path: str | Path, spec: SweepSpec, axis: str, stride: int = 
     freq = np.array(fi)
     ref = np.abs(spec.reference_si(freq)[:, a])
     return Check(freq, np.array(ind), rows["actual"].astype(float), ref,
-                 rows["target"].astype(float))
+                 rows["target"].astype(float), rows["window_k0"].astype(int),
+                 np.round(rows["window_s"].astype(float) * fs).astype(int))

@@ -14,8 +14,8 @@ Drive, per leg: F[k] = a[k] Re(C[k] e^{j phi[k]}) with a the ramp and
 C = n H^-1(f) (r(f) + s(f) c): r the reference phasors (6,) SI, H^-1 the regularised
 inverse of the identified FRF at the instantaneous frequency (a table over the band,
 interpolated in log f), c (6,) the loop's correction in units of s (s: the largest
-reference of the kind, per axis), n <= 1 the notch factor that keeps every leg's
-commanded force within the spec's limit profile. C is computed at each block's last tick
+reference of the kind, per axis), n <= 1 the notch factor that keeps every limit
+channel within its profile (sweep_limits.py). C is computed at each block's last tick
 and interpolated linearly from the previous block's, so it has no steps.
 
 Loop (proto.sweepspec's compression): the tracking filter (tracking.py) estimates the
@@ -26,7 +26,7 @@ reference is the mean of its blocks' (a n r).
 
 Safety on every estimate over a pass: the dB bands around n r (beyond by 5 u: as the
 line tests), the cross axes (no reference) against their stated level in dB of s (an
-alarm), the legs' stroke and speed from the measured motion (J A / w^2, J A / w).
+alarm), the legs' stroke and speed from the measured motion (sweep_safety.py).
 The profile keeps an estimate per 1 / points_per_octave octave of each pass
 (profile.py reduces it).
 """
@@ -39,21 +39,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from microvib.controller.core.sweep_math import band_status, scale_of
+from microvib.controller.core.sweep_limits import Limit, Limits, ResponseChannel
+from microvib.controller.core.sweep_math import scale_of
+from microvib.controller.core.sweep_safety import judge
 from microvib.controller.core.tracking import Estimate, Tracker, block_stats
-from microvib.proto.messages import AXES
 
 ESTIMATE_TICKS = 250  # 50 ms
 Reference = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n, 6) complex SI
-Limit = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n,) N
 
 
 @dataclass(frozen=True)
 class SweepConfig:
     """Everything the sweep needs, SI. passes: (from Hz, to Hz) each, pass_ticks long;
     grid_hz (n,) / h_inv (n, 6, 6): the inverse FRF table; reference / force_limit (None:
-    no notching); jacobian (6, 6); stroke_m, speed_m_s: leg limits; axes: indices with a
-    reference; scale_radius_m converts between kinds for s; bands in dB."""
+    none) / response (the response limits); jacobian (6, 6); stroke_m, speed_m_s: leg
+    limits; axes: indices with a reference; scale_radius_m converts between kinds for s;
+    bands in dB."""
 
     fs: int
     passes: list[tuple[float, float]]
@@ -81,6 +82,7 @@ class SweepConfig:
     points_per_octave: int = 48
     max_correction: float = 1.0  # |c| per axis, in units of s (a runaway is an abort)
     tail_ticks: int = 0  # held at the last frequency after the last pass (part of it)
+    response: list[ResponseChannel] = field(default_factory=list)
 
     @property
     def total_ticks(self) -> int:
@@ -110,7 +112,8 @@ class _Block:
 @dataclass
 class Point:
     """One profile point: window [ka, kb), f Hz, phasor (6,) and u (6,) SI, reference
-    (6,) complex SI (notched: n r), scale (6,) SI, notch factor, |C| per leg (6,) N."""
+    (6,) complex SI (notched: n r), scale (6,) SI, notch factor, |C| per leg (6,) N, the
+    limit channels' values and limits (L,) SI (sweep_limits.Limits's order)."""
 
     pass_index: int
     ka: int
@@ -122,6 +125,8 @@ class Point:
     scale: np.ndarray
     notch: float
     force_n: np.ndarray
+    limit_value: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    limit: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 @dataclass
@@ -150,7 +155,7 @@ class Sweep:
     _c_end: np.ndarray = field(default_factory=lambda: np.zeros(6, complex))
     _blocks: dict[int, _Block] = field(default_factory=dict)
     _cancel: _Cancel | None = None
-    _alarmed: set[tuple[int, int]] = field(default_factory=set)
+    alarmed: set[tuple[int, int]] = field(default_factory=set)
     _last_kept: dict[int, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -160,8 +165,7 @@ class Sweep:
         # the reference and the limit tabulated once on the inverse's grid (0.4 % steps
         # in the PLC): a block then costs a few interpolations, not the spec's profile
         self._ref_tab = np.asarray(c.reference(c.grid_hz), complex)
-        self._lim_tab = None if c.force_limit is None else np.asarray(
-            c.force_limit(c.grid_hz), float)
+        self.limits = Limits(c.grid_hz, c.force_limit, c.response, c.noise_k)
         t = c.ramp_ticks + c.settle_ticks + np.arange(len(c.passes) + 1) * c.pass_ticks
         t[-1] += c.tail_ticks
         self._edges = np.concatenate([[0, c.ramp_ticks], t, [t[-1] + c.ramp_ticks]])
@@ -237,20 +241,19 @@ class Sweep:
     def command(self, f_hz: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """(leg phasors C (6,) N, reference n r (6,) SI, notch n, scale s (6,) SI) at f
         with the present correction (ramp not applied)."""
-        lf = math.log(f_hz)
-        g = self._log_grid
-        i = min(max(int(np.searchsorted(g, lf)) - 1, 0), len(g) - 2)
-        w = min(max((lf - g[i]) / (g[i + 1] - g[i]), 0.0), 1.0)
+        i, w = self._weights(f_hz)
         r = (1 - w) * self._ref_tab[i] + w * self._ref_tab[i + 1]
         s = scale_of(r, self.cfg.scale_radius_m)
         h_inv = (1 - w) * self.cfg.h_inv[i] + w * self.cfg.h_inv[i + 1]
         legs = h_inv @ (r + s * self.c)
-        notch = 1.0
-        if self._lim_tab is not None:
-            lim = (1 - w) * self._lim_tab[i] + w * self._lim_tab[i + 1]
-            peak = float(np.abs(legs).max())
-            notch = min(1.0, lim / peak) if peak > 0 else 1.0
+        notch = self.limits.notch(i, w, legs, r, s) if self.limits.any else 1.0
         return legs * notch, r * notch, notch, s
+
+    def _weights(self, f_hz: float) -> tuple[int, float]:
+        """(i, w): f_hz between grid nodes i and i + 1, log-linear weight w of i + 1."""
+        lf, g = math.log(f_hz), self._log_grid
+        i = min(max(int(np.searchsorted(g, lf)) - 1, 0), len(g) - 2)
+        return i, min(max((lf - g[i]) / (g[i + 1] - g[i]), 0.0), 1.0)
 
     def add(self, k0: int, out: np.ndarray) -> float:
         n = out.shape[0]
@@ -319,11 +322,14 @@ class Sweep:
         # frequency at a turn), so that the profile begins at the band's edge
         p = blocks[-1].pass_index
         in_pass = full and p >= 0 and all(b.pass_index in (-1, p, p - 1) for b in blocks)
+        if full and self.limits.any:
+            self.limits.observe(est.phasor, est.u, ref, scale)
         if in_pass:
             notch = float(np.average([b.notch for b in blocks], weights=n_t))
             force = np.array([b.force_n for b in blocks]).max(axis=0)
             self._keep(Point(p, est.ka, est.kb, f_hz, est.phasor, est.u, ref, scale, notch,
-                             force))
+                             force, self.limits.values(est.phasor, force),
+                             self.limits.at(*self._weights(f_hz))))
             self._safety(est, ref, f_hz, p)
         if full and self._fresh(blocks, win):
             self._correct(est, ref, scale)
@@ -360,37 +366,7 @@ class Sweep:
         self.updates += 1
 
     def _safety(self, est: Estimate, ref: np.ndarray, f_hz: float, p: int) -> None:
-        amp, u, r = np.abs(est.phasor), est.u, np.abs(ref)
-        for a in self.cfg.axes:
-            band = band_status(amp[a], u[a], r[a], self.cfg.alarm_db, self.cfg.abort_db)
-            dev = 20 * math.log10(max(amp[a], 1e-300) / max(r[a], 1e-300))
-            text = (f"axis {AXES[a]} at {f_hz:.4g} Hz: {dev:+.2f} dB from the reference "
-                    f"(u {20 * math.log10(1 + u[a] / max(amp[a], 1e-300)):.2g} dB)")
-            if band == "abort" and not self.abort_cause:
-                self.abort_cause = f"abort band +/-{self.cfg.abort_db:g} dB: {text}"
-            elif band == "alarm" and (p, a) not in self._alarmed:
-                self._alarmed.add((p, a))
-                self.alarms.append(f"alarm band +/-{self.cfg.alarm_db:g} dB: {text}")
-        scale = scale_of(ref, self.cfg.scale_radius_m) if np.any(ref) else None
-        for a in (a for a in range(6) if a not in self.cfg.axes and scale is not None):
-            # a cross axis beyond its stated level (in dB of the loop's scale) by 5 u
-            assert scale is not None
-            level = scale[a] * 10 ** (self.cfg.cross_alarm_db / 20)
-            if amp[a] - 5.0 * u[a] > level and (p, a) not in self._alarmed:
-                self._alarmed.add((p, a))
-                self.alarms.append(
-                    f"cross axis {AXES[a]} at {f_hz:.4g} Hz: "
-                    f"{20 * math.log10(amp[a] / scale[a]):+.1f} dB of the reference "
-                    f"(stated level {self.cfg.cross_alarm_db:g} dB)")
-        w = 2 * np.pi * f_hz
-        leg = np.abs(self.cfg.jacobian @ est.phasor) / w**2
-        for what, val, lim in (("stroke", leg, self.cfg.stroke_m),
-                               ("speed", leg * w, self.cfg.speed_m_s)):
-            j = int(np.argmax(val))
-            if val[j] > lim and not self.abort_cause:
-                unit, k = ("mm", 1e3) if what == "stroke" else ("mm/s", 1e3)
-                self.abort_cause = (f"leg {j + 1} {what} {k * val[j]:.3g} {unit} > limit "
-                                    f"{k * lim:.3g} {unit} at {f_hz:.4g} Hz")
+        judge(self, est, ref, f_hz, p)
 
     def _keep(self, pt: Point) -> None:
         last = self._last_kept.get(pt.pass_index)

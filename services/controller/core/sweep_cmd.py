@@ -19,6 +19,7 @@ from microvib.controller.core.premotion import rig_model, rig_modes
 from microvib.controller.core.run_records import Run
 from microvib.controller.core.states import Seq
 from microvib.controller.core.sweep import Point, Sweep, SweepConfig
+from microvib.controller.core.sweep_limits import ResponseChannel
 from microvib.controller.core.sweep_math import inverse_table
 from microvib.controller.core.sweep_profile import (
     ModeZones,
@@ -28,12 +29,14 @@ from microvib.controller.core.sweep_profile import (
     summarize,
     sweep_plan,
 )
-from microvib.proto.messages import ResultsMsg
+from microvib.proto.messages import ChannelInfo, ResultsMsg, SweepProfile
 from microvib.proto.sweepspec import (
+    ResponseLimit,
     SweepSpec,
     check_sweep_drive,
     check_sweep_for_rig,
     interpolate,
+    response_gains,
 )
 from microvib.proto.testspec import MG_M_S2, MRAD, SpecIssue
 
@@ -49,7 +52,7 @@ def sweep_issues(plc: CommandsMixin, spec: SweepSpec) -> tuple[list[SpecIssue], 
     info = plc.info
     if info is None:
         return [], {}
-    issues = check_sweep_for_rig(spec, info.band_hz, info.limits)
+    issues = check_sweep_for_rig(spec, info.band_hz, info.limits, info.channels)
     if any(i.field in ("start_hz", "end_hz") for i in issues):
         return issues, {}
     grid = spec.grid_hz()
@@ -64,7 +67,7 @@ def sweep_issues(plc: CommandsMixin, spec: SweepSpec) -> tuple[list[SpecIssue], 
     else:
         return issues, {}
     more, pred = check_sweep_drive(spec, grid, h_inv, plc.jacobian, info.limits,
-                                   plc.settings.force_margin, source)
+                                   plc.settings.force_margin, source, info.channels)
     return issues + more, pred
 
 
@@ -114,13 +117,23 @@ def sweep_config(plc: CommandsMixin, spec: SweepSpec, settle_ticks: int) -> Swee
         alarm_db=spec.alarm_db, abort_db=spec.abort_db,
         cross_alarm_db=spec.cross_axis_alarm_db, scale_radius_m=s.offaxis_ref_radius_m,
         tail_ticks=round(max(spec.tracking_cycles / spec.passes()[-1][1],
-                             spec.tracking_min_s) * fs))
+                             spec.tracking_min_s) * fs),
+        response=_response_of(spec, plc.info.channels))
+
+
+def _response_of(spec: SweepSpec, channels: list[ChannelInfo]) -> list[ResponseChannel]:
+    """The spec's response limits as the sweep's channels (limits SI)."""
+    def limit(r: ResponseLimit) -> Callable[[np.ndarray], np.ndarray]:
+        return lambda f: interpolate(r.limit, f) * r.unit_si()
+
+    return [ResponseChannel(r.channel, g, limit(r), r.unit_name())
+            for r, g in response_gains(spec, channels)]
 
 
 def _limit_of(spec: SweepSpec) -> Callable[[np.ndarray], np.ndarray] | None:
     """The notching limit as a function of frequency (N), None without notching."""
     notching = spec.notching
-    if notching is None:
+    if notching is None or not notching.leg_force_n:
         return None
     return lambda f: interpolate(notching.leg_force_n, f)
 
@@ -134,6 +147,7 @@ def profile_msg(run: Run, spec: SweepSpec, cfg: SweepConfig, index: int,
     return ResultsMsg(
         run_uid=run.uid, test_name=run.name, k=k, iteration=index,
         lines=line_results(points, cfg.axes, cfg.alarm_db, cfg.abort_db, fs),
+        sweep=profile_extra(spec, points, live),
         identification=ident, emulated_s=(k - run.k_start) / fs, final=final,
         status=pass_status(points, cfg.axes, cfg.alarm_db, cfg.abort_db) if points
         else "abort",
@@ -142,6 +156,20 @@ def profile_msg(run: Run, spec: SweepSpec, cfg: SweepConfig, index: int,
                    f"phase, window max({spec.tracking_cycles:g} cycles, "
                    f"{spec.tracking_min_s:g} s); pass {index + 1}/{len(cfg.passes)} "
                    f"{f0:g}->{f1:g} Hz"))
+
+
+def profile_extra(spec: SweepSpec, points: list[Point], live: bool) -> SweepProfile:
+    """The points' reference, notch, leg forces and limit channels (proto.messages)."""
+    n, nl = len(points), len(spec.notching.limit_names()) if spec.notching else 0
+    f = np.array([p.f_hz for p in points], float)
+    return SweepProfile.of(
+        reference=np.abs(spec.reference_si(f)) if n else np.zeros((0, 6)),
+        notch=np.array([p.notch for p in points], float),
+        leg_force_n=np.array([p.force_n for p in points], float).reshape(n, 6),
+        limit_names=spec.notching.limit_names() if spec.notching else [],
+        limit_units=spec.notching.limit_units() if spec.notching else [],
+        limit_value=np.array([p.limit_value for p in points], float).reshape(n, nl),
+        limit=np.array([p.limit for p in points], float).reshape(n, nl), live=live)
 
 
 def start_sweep(plc: CommandsMixin, spec: SweepSpec, k: int) -> dict[str, Any]:
@@ -168,7 +196,7 @@ def start_sweep(plc: CommandsMixin, spec: SweepSpec, k: int) -> dict[str, Any]:
         plc._emit(profile_msg(run, spec, cfg, index, points, final, plc.k_next, plc.fs, ident))
         f0, f1 = cfg.passes[index]
         summary = {"pass": index, "from_hz": f0, "to_hz": f1, "final": final,
-                   **summarize(points, cfg.axes, zones)} if points else {
+                   **summarize(points, cfg.axes, zones, sw.limits.names)} if points else {
                        "pass": index, "from_hz": f0, "to_hz": f1, "final": final}
         plc._event(plc.k_next, "sweep_pass", f"sweep pass {index + 1}/{len(cfg.passes)} "
                       f"{f0:g}->{f1:g} Hz: {len(points)} profile points", "info",

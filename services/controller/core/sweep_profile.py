@@ -5,7 +5,8 @@ reference in dB over the pass (notched points excluded: there the reference was 
 on purpose), the same away from the rig's modes (outside |f - f_m| <= max(rel f_m, zetas
 zeta_m f_m) of every mode), the deviation from the notched reference inside the notched
 bands, and the notched bands (contiguous notched points, their deepest notch in dB).
-Cross axes: their largest response in dB of the loop's scale.
+Cross axes: their largest response in dB of the loop's scale. Limit channels (leg
+force, response channels): their largest value over the limit ("limit_ratio").
 
 The profile travels as a ResultsMsg per pass (`iteration` = pass index, `final` on the
 last): one LineResult per point and axis (target = the notched reference, actual, phase
@@ -30,8 +31,8 @@ from microvib.controller.core.states import Seq
 from microvib.controller.core.sweep import Point, Sweep
 from microvib.controller.core.sweep_math import band_status
 from microvib.proto.messages import AXES, LineResult
+from microvib.proto.sweepspec import NOTCHED_DB
 
-NOTCHED_DB = 0.1  # a point is notched when its reference was lowered by more than this
 LIVE_CHUNKS = 10  # the live view's increments every 10 plan chunks (1 s emulated)
 
 
@@ -78,8 +79,21 @@ def notched_bands(f_hz: np.ndarray, notch: np.ndarray) -> list[dict[str, float]]
     return out
 
 
-def summarize(points: list[Point], axes: list[int], modes: ModeZones) -> dict[str, object]:
-    """One pass's summary (see the module text); points of that pass in sweep order."""
+def limit_ratios(points: list[Point], names: list[str]) -> dict[str, float]:
+    """{limit channel: its largest value / limit over the points} (notching's figure)."""
+    if not points or not names:
+        return {}
+    v = np.array([p.limit_value for p in points]).reshape(len(points), len(names))
+    lim = np.array([p.limit for p in points]).reshape(len(points), len(names))
+    return {n: float(np.max(v[:, j] / np.maximum(lim[:, j], 1e-300)))
+            for j, n in enumerate(names)}
+
+
+def summarize(points: list[Point], axes: list[int], modes: ModeZones,
+              limit_names: list[str] | None = None) -> dict[str, object]:
+    """One pass's summary (see the module text); points of that pass in sweep order;
+    limit_names: the limit channels of the points' limit_value (their largest ratio to
+    the limit, "limit_ratio")."""
     f = np.array([p.f_hz for p in points])
     amp = np.array([np.abs(p.phasor) for p in points]).reshape(len(points), 6)
     ref = np.array([np.abs(p.ref) for p in points]).reshape(len(points), 6)
@@ -104,6 +118,7 @@ def summarize(points: list[Point], axes: list[int], modes: ModeZones) -> dict[st
             "cross_axis_db": cross_db,
             "max_leg_force_n": force.max(axis=0).tolist() if len(f) else [],
             "f_range_hz": [float(f.min()), float(f.max())] if len(f) else [],
+            "limit_ratio": limit_ratios(points, limit_names or []),
             "mode_zones_hz": modes.zones()}
 
 

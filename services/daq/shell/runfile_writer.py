@@ -32,6 +32,7 @@ from microvib.daq.core.ticks import TickTracker
 from microvib.daq.shell.settings import RecordingSettings
 from microvib.proto import messages as m
 from microvib.proto import runfile as rf
+from microvib.proto import sweepfile
 
 log = logging.getLogger("microvib.daq.runfile_writer")
 TABLE_BUFFER = 256
@@ -204,6 +205,9 @@ class RunFileWriter:
         self.events = _Table(self.f, "events", rf.EVENT, "1")
         self.results = _Table(self.f, "results", rf.RESULT, "SI (m/s^2, rad/s^2), %, rad")
         self._create_frf()
+        # a sweep's profile, one dataset per pass, made now: SWMR mode allows no new ones
+        self._sweep = sweepfile.layout(meta.spec_json)
+        self._sweep_sets = sweepfile.create(self.f, self._sweep) if self._sweep else []
         self.f.swmr_mode = True
         self.f.flush()
         self._good = self._lengths()
@@ -328,6 +332,14 @@ class RunFileWriter:
                              msg.emulated_s, count)
 
     def add_results(self, msg: m.ResultsMsg) -> None:
+        if msg.sweep is not None and not msg.sweep.live and self._sweep is not None \
+                and 0 <= msg.iteration < len(self._sweep_sets):
+            # a pass's complete profile replaces what its dataset held (rewritten whole:
+            # once per pass, a few hundred rows)
+            rows = sweepfile.pass_rows(msg, self._sweep_sets[msg.iteration].dtype)
+            ds = self._sweep_sets[msg.iteration]
+            ds.resize(len(rows), axis=0)
+            ds[:] = rows
         for r in msg.lines:
             self.results.add((msg.iteration, msg.final, msg.k, rf.fixed(r.axis, 4), r.freq_hz,
                               r.target, r.actual, r.phase_rad, r.error_pct, r.offaxis_pct,

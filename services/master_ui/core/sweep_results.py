@@ -20,7 +20,8 @@ def _worst(values: Sequence[object]) -> float | None:
 
 def sweep_json(passes: Sequence[tuple[str, dict[str, Any]]]) -> dict[str, dict[str, Any]]:
     """{axis: {"max_abs_dev_db", "max_abs_dev_db_off_modes", "max_abs_dev_db_notched",
-    "notched_bands" [{test, pass, lo_hz, hi_hz, depth_db}], "tests", "passes"}} from
+    "notched_bands" [{test, pass, lo_hz, hi_hz, depth_db}], "tests", "passes" and, with
+    notching, "max_limit_ratio" {limit channel: largest value / limit}}} from
     (test name, sweep_pass event data) pairs."""
     out: dict[str, dict[str, Any]] = {}
     for test, data in passes:
@@ -37,13 +38,17 @@ def sweep_json(passes: Sequence[tuple[str, dict[str, Any]]]) -> dict[str, dict[s
             for key in ("max_abs_dev_db", "max_abs_dev_db_off_modes", "max_abs_dev_db_notched"):
                 entry[key] = _worst([entry[key], fig.get(key)])
             entry["notched_bands"].extend(bands)
+            for name, ratio in dict(data.get("limit_ratio", {})).items():
+                worst = entry.setdefault("max_limit_ratio", {})
+                worst[name] = _worst([worst.get(name), ratio])
             if test not in entry["tests"]:
                 entry["tests"].append(test)
             entry["passes"].append({
                 "test": test, "pass": data.get("pass"), "from_hz": data.get("from_hz"),
                 "to_hz": data.get("to_hz"), **fig,
                 "cross_axis_db": data.get("cross_axis_db", {}),
-                "max_leg_force_n": data.get("max_leg_force_n", [])})
+                "max_leg_force_n": data.get("max_leg_force_n", []),
+                "limit_ratio": data.get("limit_ratio", {})})
     return out
 
 

@@ -147,7 +147,7 @@ def sweep_issues(data: dict[str, object], info: m.PlantInfo | None
     if info is None:
         return spec, [], []
     rig = [FieldIssue(i.field, i.message) for i in
-           check_sweep_for_rig(spec, info.band_hz, info.limits)]
+           check_sweep_for_rig(spec, info.band_hz, info.limits, info.channels)]
     return (None if rig else spec), rig, []
 
 
