@@ -237,3 +237,18 @@ def test_notching_on_a_response_axis_holds_it_to_its_limit() -> None:
         _f_c, ph = chirp_estimate(x, 5000.0, beta * ln.freq_hz, ln.freq_hz)
         worst = max(worst, abs(ph) / (5.0 * 9.80665e-3))
     assert 0.95 < worst <= 1.05
+
+
+def test_the_profile_covers_the_band_to_its_ends() -> None:
+    """Up and down: the up pass starts at start_hz (its first window reaches back into
+    the settle), the down pass starts at the turn (its first window straddles it) and
+    ends at start_hz exactly (the tail's estimate)."""
+    plc, loop = make_loop(LinearPlant(paper_rig(), noise_m_s2=1e-5, seed=3), window=2)
+    out = run(plc, loop, sweep(direction="up-down", rate_oct_min=4.0),
+              model_frf(LinearPlant(paper_rig())))
+    assert plc.seq.value == "DONE", plc.fault_cause
+    up, down = (ev.data["f_range_hz"] for ev in passes(out))
+    octave = 1.0 / 48
+    assert abs(math.log2(up[0] / 20.0)) < octave / 4  # type: ignore[index]
+    assert abs(math.log2(down[1] / 40.0)) < octave / 4  # type: ignore[index]
+    assert down[0] == 20.0  # type: ignore[index]

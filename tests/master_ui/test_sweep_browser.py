@@ -25,7 +25,11 @@ pytestmark = [
 
 SPEC = {"mode": "sweep", "name": "ui-sweep", "start_hz": 20.0, "end_hz": 40.0,
         "rate_oct_min": 12.0, "settle_s": 0.5,
-        "profile": [{"axis": "y", "breakpoints": [{"freq_hz": 20.0, "amp": 1.0}]}]}
+        "profile": [{"axis": "y", "breakpoints": [{"freq_hz": 20.0, "amp": 1.0}]}],
+        # limit channels far above the motion: drawn beside the axis, nothing notched
+        "notching": {"leg_force_n": [{"freq_hz": 20.0, "amp": 40.0}],
+                     "response": [{"channel": "rx", "limit": [{"freq_hz": 20.0,
+                                                                "amp": 100.0}]}]}}
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +72,9 @@ def test_a_sweep_from_the_page_draws_its_profile(page) -> None:  # type: ignore[
     assert "ui-sweep" in info and "0 notched" in info, info
     points = int(info.split("pass 1: ")[1].split(" points")[0])
     assert points > 30, info
+    ratios = dict(x.split() for x in info.split("largest value / limit: ")[1].split(", "))
+    assert sorted(ratios) == ["leg_force", "rx"] and all(0 < float(r) < 0.5
+                                                         for r in ratios.values()), info
     png = page.locator("#sweep-plot").screenshot()
     # the measured amplitude and phase curves (#1f4e79): flat lines of 1.2 px on each panel
     n_pixels, n_rows = _curve_pixels(png)

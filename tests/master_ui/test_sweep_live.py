@@ -54,3 +54,29 @@ def test_increments_then_the_complete_pass() -> None:
     assert live.frame() is not None
     line = '{"name": "t", "lines": [{"freq_hz": 10.0, "x_mg": 1.0}]}'
     assert live.on_run_doc(_start("test", line)) and live.frame() is None
+
+
+def test_limit_channels_beside_the_axes() -> None:
+    import numpy as np
+
+    spec = SweepSpec.model_validate({
+        **SPEC.model_dump(), "notching": {
+            "leg_force_n": [{"freq_hz": 10.0, "amp": 0.5}],
+            "response": [{"channel": "rx", "limit": [{"freq_hz": 10.0, "amp": 2.0}]}]}})
+    live = SweepLive()
+    assert live.on_run_doc(_start(spec_json=spec.model_dump_json()))
+    msg = _results(0, [10.0, 11.0], True)
+    extra = m.SweepProfile.of(
+        reference=np.zeros((2, 6)), notch=np.ones(2), leg_force_n=np.full((2, 6), 0.2),
+        limit_names=["leg_force", "rx"], limit_units=["N", "rad/s^2"],
+        limit_value=np.array([[0.25, 1e-3], [0.5, 2.1e-3]]), limit=np.array([[0.5, 2e-3]] * 2),
+        live=True)
+    assert live.on_results(m.ResultsMsg(**{**{f: getattr(msg, f) for f in
+                                             msg.__struct_fields__}, "sweep": extra}))
+    force, rx = live.frame()["limits"]  # type: ignore[index]
+    assert (force["name"], force["unit"], rx["name"], rx["unit"]) == (
+        "leg_force", "N", "rx", "mrad/s^2")
+    (p,) = rx["passes"]
+    assert p["freq_hz"] == [10.0, 11.0] and p["value"] == pytest.approx([1.0, 2.1])
+    assert p["limit"] == pytest.approx([2.0, 2.0]) and p["ratio"][1] == pytest.approx(1.05)
+    assert force["passes"][0]["ratio"] == pytest.approx([0.5, 1.0])

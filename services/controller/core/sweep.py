@@ -28,7 +28,11 @@ Safety on every estimate over a pass: the dB bands around n r (beyond by 5 u: as
 line tests), the cross axes (no reference) against their stated level in dB of s (an
 alarm), the legs' stroke and speed from the measured motion (sweep_safety.py).
 The profile keeps an estimate per 1 / points_per_octave octave of each pass
-(profile.py reduces it).
+(profile.py reduces it), and the first one wholly in the tail, at the last pass's end
+frequency: a pass's first point sits at its start frequency (its window reaches back
+into the settle, or the pass before at a turn), the last pass's last point at its end;
+an up-down sweep's up pass ends within 1 / points_per_octave octave of the turn, which
+the down pass's first point covers.
 """
 
 from __future__ import annotations
@@ -371,6 +375,11 @@ class Sweep:
     def _keep(self, pt: Point) -> None:
         last = self._last_kept.get(pt.pass_index)
         step = math.log2(pt.f_hz / last) if last is not None else math.inf
-        if abs(step) >= 1.0 / self.cfg.points_per_octave:
+        # the first estimate wholly in the tail (at the last pass's end frequency) is
+        # kept whatever the spacing: the profile ends at the band's edge
+        end = len(self.cfg.passes) - 1
+        at_end = pt.pass_index == end and pt.f_hz == self.cfg.passes[end][1] and \
+            last != pt.f_hz
+        if abs(step) >= 1.0 / self.cfg.points_per_octave or at_end:
             self._last_kept[pt.pass_index] = pt.f_hz
             self.points.append(pt)

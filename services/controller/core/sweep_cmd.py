@@ -18,7 +18,7 @@ import numpy as np
 from microvib.controller.core.premotion import rig_model, rig_modes
 from microvib.controller.core.run_records import Run
 from microvib.controller.core.states import Seq
-from microvib.controller.core.sweep import Point, Sweep, SweepConfig
+from microvib.controller.core.sweep import ESTIMATE_TICKS, Point, Sweep, SweepConfig
 from microvib.controller.core.sweep_limits import ResponseChannel
 from microvib.controller.core.sweep_math import inverse_table
 from microvib.controller.core.sweep_profile import (
@@ -116,8 +116,9 @@ def sweep_config(plc: CommandsMixin, spec: SweepSpec, settle_ticks: int) -> Swee
         tracking_max_ticks=round(max(s.max_window_s, spec.tracking_min_s) * fs),
         alarm_db=spec.alarm_db, abort_db=spec.abort_db,
         cross_alarm_db=spec.cross_axis_alarm_db, scale_radius_m=s.offaxis_ref_radius_m,
+        # a window at the end frequency, and room for one estimate to fall wholly in it
         tail_ticks=round(max(spec.tracking_cycles / spec.passes()[-1][1],
-                             spec.tracking_min_s) * fs),
+                             spec.tracking_min_s) * fs) + 2 * ESTIMATE_TICKS,
         response=_response_of(spec, plc.info.channels))
 
 

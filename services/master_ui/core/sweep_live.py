@@ -6,7 +6,9 @@ document's spec is a sweep (proto.sweepspec) is followed; its ResultsMsg increme
 replaces what the increments gave. `frame()` is JSON-ready, operator units (mg,
 mrad/s^2): per axis with a reference and per pass, at the measured points, the measured
 amplitude and phase, the spec's reference with its alarm and abort bands, the notched
-reference the controller held and which points are notched.
+reference the controller held and which points are notched; per limit channel (leg
+force, response channels: ResultsMsg.sweep) and pass, its value and its limit profile at
+the points (N, mg or mrad/s^2) and their ratio.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ class _Pass:
     actual: list[list[float]] = field(default_factory=list)  # per point (6,) SI
     target: list[list[float]] = field(default_factory=list)
     phase_rad: list[list[float]] = field(default_factory=list)
+    limit_value: list[list[float]] = field(default_factory=list)  # per point (L,) SI
+    limit: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -40,6 +44,8 @@ class SweepLive:
     spec: SweepSpec | None = None
     passes: dict[int, _Pass] = field(default_factory=dict)
     exit_status: str = ""
+    limit_names: list[str] = field(default_factory=list)
+    limit_units: list[str] = field(default_factory=list)
 
     def on_run_doc(self, doc: m.RunDoc) -> bool:
         """A run document; True when the view changed."""
@@ -56,6 +62,9 @@ class SweepLive:
             self.run_uid, self.test, self.spec = (doc.run_uid, doc.test_name, spec) \
                 if spec is not None else ("", "", None)
             self.passes, self.exit_status = {}, ""
+            n = spec.notching if spec is not None else None
+            self.limit_names = n.limit_names() if n else []
+            self.limit_units = n.limit_units() if n else []
             return changed
         if doc.run_uid == self.run_uid and self.spec is not None:
             self.exit_status = doc.exit_status
@@ -75,6 +84,11 @@ class SweepLive:
             p.actual.append([ln.actual for ln in pt])
             p.target.append([ln.target for ln in pt])
             p.phase_rad.append([ln.phase_rad for ln in pt])
+        sw = msg.sweep
+        if sw is not None and sw.limit_names == self.limit_names and self.limit_names:
+            extra = sw.arrays()
+            p.limit_value.extend(extra["limit_value"].tolist())
+            p.limit.extend(extra["limit"].tolist())
         return True
 
     def frame(self) -> dict[str, Any] | None:
@@ -89,7 +103,28 @@ class SweepLive:
                 "start_hz": spec.start_hz, "end_hz": spec.end_hz,
                 "alarm_db": spec.alarm_db, "abort_db": spec.abort_db,
                 "passes": [{"pass": n, "from_hz": f0, "to_hz": f1}
-                           for n, (f0, f1) in enumerate(spec.passes())], "axes": axes}
+                           for n, (f0, f1) in enumerate(spec.passes())], "axes": axes,
+                "limits": self._limits_json()}
+
+    def _limits_json(self) -> list[dict[str, Any]]:
+        """Per limit channel, per pass: its value and limit at the points (operator
+        units) and their ratio."""
+        out = []
+        for j, (name, unit) in enumerate(zip(self.limit_names, self.limit_units,
+                                             strict=True)):
+            k, op = (1.0, "N") if unit == "N" else (1e3, "mrad/s^2") \
+                if unit == "rad/s^2" else (1.0 / AXIS_SCALE[0], "mg")
+            passes = []
+            for n, p in sorted(self.passes.items()):
+                if len(p.limit) != len(p.freq_hz):  # a pass without them (older controller)
+                    continue
+                v = np.array([x[j] for x in p.limit_value]) * k
+                lim = np.array([x[j] for x in p.limit]) * k
+                passes.append({"pass": n, "freq_hz": list(p.freq_hz), "value": v.tolist(),
+                               "limit": lim.tolist(),
+                               "ratio": (v / np.maximum(lim, 1e-300)).tolist()})
+            out.append({"name": name, "unit": op, "passes": passes})
+        return out
 
     @staticmethod
     def _pass_json(n: int, p: _Pass, a: int, spec: SweepSpec) -> dict[str, Any]:

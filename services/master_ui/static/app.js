@@ -330,8 +330,20 @@
       panels.push({x: p.freq_hz, ys: [p.phase_deg], names: ["phase"], colors: ["#1f4e79"],
         label: `${ax.axis} phase (deg)`, logx: true, xrange: [s.start_hz, s.end_hz]});
     }
+    // the limit channels (leg force, response channels) beside the axes: value and limit
+    const worst = [];
+    for (const lc of s.limits || []) {
+      const p = lc.passes.find(q => q.pass === n);
+      if (!p || !p.freq_hz.length) continue;
+      worst.push(`${lc.name} ${Math.max(...p.ratio).toFixed(3)}`);
+      panels.push({x: p.freq_hz, ys: [p.value, p.limit], names: ["value", "limit"],
+        colors: ["#6f42c1", "#cf222e"], label: `limit ${lc.name} (${lc.unit})`, logx: true, logy: true,
+        xrange: [s.start_hz, s.end_hz],
+        yrange: [0.7 * Math.min(...p.value, ...p.limit), 1.4 * Math.max(...p.value, ...p.limit)]});
+    }
     $("sweep-info").textContent = `${s.test} (run ${s.run_uid}), ${s.passes.length} pass(es), bands ±${s.alarm_db} / ±${s.abort_db} dB` +
-      (s.exit_status ? `, ended ${s.exit_status}` : ", running") + (points ? `; pass ${n + 1}: ${points} points, ${notched} notched` : "");
+      (s.exit_status ? `, ended ${s.exit_status}` : ", running") + (points ? `; pass ${n + 1}: ${points} points, ${notched} notched` : "") +
+      (worst.length ? `; largest value / limit: ${worst.join(", ")}` : "");
     MVPlot.stack(plot, panels, "frequency (Hz)", "waiting for the first profile points");
   }
 
