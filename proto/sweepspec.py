@@ -23,6 +23,8 @@ position, the top plate moving rigidly), its peak amplitude in the axis's operat
 (mg for x, y, z and channels, mrad/s^2 for rx, ry, rz), so that the channel's tracked
 amplitude stays within it.
 
+refine_frf: refine the inverse FRF online, per frequency, from the loop's estimates, for
+the passes after the first (controller core sweep_refine.py, with its guard).
 compression: the fraction of the measured error (beyond the noise) the loop removes per
 control update (1: all of it at once, deadbeat; smaller: slower and steadier through
 lightly damped modes, where the identified FRF is least accurate).
@@ -191,6 +193,7 @@ class SweepSpec(_Frozen):
     cross_axis_alarm_db: Annotated[float, Field(ge=-80.0, le=20.0)] = -20.0
     notching: NotchSpec | None = None
     compression: Annotated[float, Field(gt=0.0, le=1.0)] = 0.5
+    refine_frf: bool = False  # keep what the loop learns per frequency for later passes
     ramp_s: Annotated[float, Field(ge=0.01, le=60.0)] = 1.0
     settle_s: Annotated[float, Field(ge=0.0, le=60.0)] = 2.0
     tracking_cycles: Annotated[float, Field(ge=1.0, le=100.0)] = 6.0

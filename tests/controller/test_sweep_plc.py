@@ -252,3 +252,29 @@ def test_the_profile_covers_the_band_to_its_ends() -> None:
     assert abs(math.log2(up[0] / 20.0)) < octave / 4  # type: ignore[index]
     assert abs(math.log2(down[1] / 40.0)) < octave / 4  # type: ignore[index]
     assert down[0] == 20.0  # type: ignore[index]
+
+
+def test_online_refinement_lowers_the_deviation_of_the_later_passes() -> None:
+    """Modes at 5.2-11.6 Hz (2 %), the drive from an FRF 1 % too stiff, z up and down
+    through the 10.9 Hz mode: the plain loop lags the FRF's error there by a window and a
+    feedback delay in every pass; with refine_frf the first pass drives exactly as the
+    plain loop (the table ahead of the estimates is its carried correction) and the down
+    pass starts each frequency from what the up pass learned there."""
+    def once(refine: bool) -> list[float]:
+        plant = LinearPlant(paper_rig(stiffness_factor=10.0, zeta=0.02), noise_m_s2=1e-5,
+                            seed=5)
+        plc, loop = make_loop(plant, window=2)
+        spec = sweep(start_hz=5.0, end_hz=20.0, rate_oct_min=2.0, settle_s=2.0,
+                     direction="up-down", refine_frf=refine, alarm_db=3.0, abort_db=10.0,
+                     profile=[{"axis": "z", "breakpoints": [{"freq_hz": 5.0, "amp": 2.0}]}])
+        wrong = model_frf(LinearPlant(paper_rig(stiffness_factor=10.1, zeta=0.02)))
+        out = run(plc, loop, spec, wrong, 600.0)
+        assert plc.seq.value == "DONE", plc.fault_cause
+        evs = passes(out)
+        assert ("refine" in evs[-1].data) == refine
+        return [float(ev.data["axes"]["z"]["max_abs_dev_db"]) for ev in evs]
+
+    plain, refined = once(False), once(True)
+    assert plain[0] > 1.0 and plain[1] > 1.0  # the FRF's error shows through the mode
+    assert refined[0] == pytest.approx(plain[0], rel=1e-9)  # the first pass: the plain loop
+    assert refined[1] < 0.5 * plain[1]

@@ -14,7 +14,10 @@ recording with the test's own reduction and tracking filter (tests/master_ui/swe
 - notch-response: z 10 mg 5-40 Hz on the light payload with response limits on z (10
   mg, falling to 4 mg over 12-16 Hz) and on the DAQ channel A1z (6 mg): each channel's
   amplitude, fitted independently (z from the checker's reduction, A1z from its raw
-  volts), within 5 % of its limit, the notched bands reported.
+  volts), within 5 % of its limit, the notched bands reported;
+- refine: the light payload driven from its model FRF with the legs 2 % too stiff, z
+  1 mg 5-40 Hz up and down, without and with refine_frf: the first pass unchanged
+  (0.05 dB), the second's largest |deviation| lower.
 Prints one line per figure and writes DIR/acceptance.json.
 """
 
@@ -59,6 +62,19 @@ limit = [{ freq_hz = 5.0, amp = 10.0 }, { freq_hz = 12.0, amp = 10.0 },
 [[notching.response]]
 channel = "A1z"
 limit = [{ freq_hz = 5.0, amp = 6.0 }]
+"""
+REFINE = """
+mode = "sweep"
+name = "refine-{on}"
+start_hz = 5.0
+end_hz = 40.0
+rate_oct_min = 2.0
+direction = "up-down"
+compression = 0.5
+alarm_db = 3.0
+abort_db = 10.0
+refine_frf = {on}
+profile = [{{ axis = "z", breakpoints = [{{ freq_hz = 5.0, amp = 1.0 }}] }}]
 """
 SPECS = {"notch.toml": NOTCH, "notch-response.toml": NOTCH_RESPONSE}
 
@@ -184,13 +200,65 @@ def run_case(name: str, out: Path) -> dict[str, Any]:
     return figures
 
 
+def _stiff_frf(work: Path, factor: float) -> Path:
+    """The light payload's model FRF with its legs `factor` too stiff (a deliberately
+    wrong FRF), over the refine case's band (1/48 octave)."""
+    rig = (Path(__file__).parents[2] / "services/plant_sim/rigs/light-payload.toml"
+           ).read_text()
+    assert "stiffness_n_m = 15000.0" in rig
+    (work / "stiff.toml").write_text(rig.replace("stiffness_n_m = 15000.0",
+                                                 f"stiffness_n_m = {15000.0 * factor}"))
+    freqs = ",".join(f"{f:.6g}" for f in np.geomspace(5.0, 40.0, 145))
+    out = subprocess.run([sys.executable, "-m", "microvib.cli", "frf-model", "--rig",
+                          "stiff.toml", "--freqs", freqs, "--json"], cwd=work,
+                         capture_output=True, text=True, check=True, timeout=600)
+    (work / "frf.json").write_text(out.stdout)
+    return work / "frf.json"
+
+
+def refine_case(out: Path) -> dict[str, Any]:
+    """The light payload driven from an FRF 2 % too stiff, z 1 mg 5-40 Hz up and down,
+    without and with refine_frf: per pass, the largest |deviation| of the independent
+    estimate from the reference (dB). Refinement must leave the first pass as it is
+    (within 0.05 dB) and lower the second."""
+    work = out / "refine"
+    work.mkdir(parents=True, exist_ok=True)
+    frf = _stiff_frf(work, 1.02)
+    figures: dict[str, Any] = {}
+    for on in ("false", "true"):
+        (work / f"refine-{on}.toml").write_text(REFINE.format(on=on))
+        proc = subprocess.run(
+            [sys.executable, "-m", "microvib.cli", "run", f"refine-{on}.toml", "--rig",
+             "light-payload", "--frf", str(frf), "--pace", "fast", "--json",
+             f"r-{on}.json", "--quiet"], cwd=work, capture_output=True, text=True,
+            timeout=3600)
+        doc = json.loads((work / f"r-{on}.json").read_text())
+        (spec,) = load_any(work / f"refine-{on}.toml")
+        assert isinstance(spec, SweepSpec)
+        c = check_recording(work / doc["runs"][0]["recording"], spec, "z")
+        dev = np.abs(c.dev_db())
+        figures[on] = {"exit": proc.returncode, "status": doc["status"],
+                       "max_abs_dev_db_per_pass": [float(dev[c.pass_index == p].max())
+                                                   for p in np.unique(c.pass_index)],
+                       "controller": [p["max_abs_dev_db"] for p in
+                                      doc["sweep"]["z"]["passes"]],
+                       "refine": doc["sweep"]["z"]["passes"][-1].get("refine")}
+    plain, refined = (figures[k]["max_abs_dev_db_per_pass"] for k in ("false", "true"))
+    figures["ok"] = bool(abs(refined[0] - plain[0]) <= 0.05 and refined[1] < plain[1])
+    print("refine", json.dumps(figures), flush=True)
+    return figures
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="sweep_acceptance")
     p.add_argument("--out", type=Path, default=Path("sweep-acceptance"))
-    p.add_argument("--only", default=",".join(CASES))
+    p.add_argument("--only", default=",".join([*CASES, "refine"]))
     args = p.parse_args(argv)
     results = {}
     for name in args.only.split(","):
+        if name == "refine":
+            results[name] = refine_case(args.out)
+            continue
         results[name] = run_case(name, args.out)
         for key, fig in results[name]["axes"].items():
             print(name, key, json.dumps(fig))

@@ -78,6 +78,7 @@ class Check:
     notched_target: np.ndarray
     window_k0: np.ndarray  # each point's window: first tick, ticks
     window_n: np.ndarray
+    pass_index: np.ndarray
 
     def dev_db(self) -> np.ndarray:
         """The independent estimate's deviation from the spec's reference, dB."""
@@ -119,4 +120,5 @@ def check_recording(path: str | Path, spec: SweepSpec, axis: str, stride: int = 
     ref = np.abs(spec.reference_si(freq)[:, a])
     return Check(freq, np.array(ind), rows["actual"].astype(float), ref,
                  rows["target"].astype(float), rows["window_k0"].astype(int),
-                 np.round(rows["window_s"].astype(float) * fs).astype(int))
+                 np.round(rows["window_s"].astype(float) * fs).astype(int),
+                 rows["iteration"].astype(int))

@@ -45,6 +45,8 @@ import numpy as np
 
 from microvib.controller.core.sweep_limits import Limit, Limits, ResponseChannel
 from microvib.controller.core.sweep_math import scale_of
+from microvib.controller.core.sweep_points import Block, Cancel, Point
+from microvib.controller.core.sweep_refine import Refiner
 from microvib.controller.core.sweep_safety import judge
 from microvib.controller.core.tracking import Estimate, Tracker, block_stats
 
@@ -87,58 +89,12 @@ class SweepConfig:
     max_correction: float = 1.0  # |c| per axis, in units of s (a runaway is an abort)
     tail_ticks: int = 0  # held at the last frequency after the last pass (part of it)
     response: list[ResponseChannel] = field(default_factory=list)
+    refine: bool = False  # online refinement of the inverse FRF (sweep_refine.py)
 
     @property
     def total_ticks(self) -> int:
         return (2 * self.ramp_ticks + self.settle_ticks + len(self.passes) * self.pass_ticks
                 + self.tail_ticks)
-
-
-@dataclass
-class _Block:
-    """What a drive block was, for its feedback: phase (cos, sin) per tick, the mean
-    frequency (Hz), ramp (min), reference (a n r) and scale (a n s) means, the
-    correction's version, the pass (-1: ramp or settle), the commanded |C| per leg."""
-
-    k0: int
-    cos: np.ndarray
-    sin: np.ndarray
-    f_hz: float
-    a_min: float
-    ref: np.ndarray
-    scale: np.ndarray
-    version: int
-    pass_index: int
-    force_n: np.ndarray
-    notch: float
-
-
-@dataclass
-class Point:
-    """One profile point: window [ka, kb), f Hz, phasor (6,) and u (6,) SI, reference
-    (6,) complex SI (notched: n r), scale (6,) SI, notch factor, |C| per leg (6,) N, the
-    limit channels' values and limits (L,) SI (sweep_limits.Limits's order)."""
-
-    pass_index: int
-    ka: int
-    kb: int
-    f_hz: float
-    phasor: np.ndarray
-    u: np.ndarray
-    ref: np.ndarray
-    scale: np.ndarray
-    notch: float
-    force_n: np.ndarray
-    limit_value: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    limit: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-
-@dataclass
-class _Cancel:
-    k: int
-    ticks: int
-    f_hz: float
-    a: float
 
 
 @dataclass
@@ -157,8 +113,8 @@ class Sweep:
     points: list[Point] = field(default_factory=list)
     fed_to: int = -1  # the last feedback tick + 1
     _c_end: np.ndarray = field(default_factory=lambda: np.zeros(6, complex))
-    _blocks: dict[int, _Block] = field(default_factory=dict)
-    _cancel: _Cancel | None = None
+    _blocks: dict[int, Block] = field(default_factory=dict)
+    _cancel: Cancel | None = None
     alarmed: set[tuple[int, int]] = field(default_factory=set)
     _last_kept: dict[int, float] = field(default_factory=dict)
 
@@ -170,6 +126,8 @@ class Sweep:
         # in the PLC): a block then costs a few interpolations, not the spec's profile
         self._ref_tab = np.asarray(c.reference(c.grid_hz), complex)
         self.limits = Limits(c.grid_hz, c.force_limit, c.response, c.noise_k)
+        self.refiner = Refiner(self._log_grid, c.compression) if c.refine else None
+        self._corr = np.zeros(6, complex)
         t = c.ramp_ticks + c.settle_ticks + np.arange(len(c.passes) + 1) * c.pass_ticks
         t[-1] += c.tail_ticks
         self._edges = np.concatenate([[0, c.ramp_ticks], t, [t[-1] + c.ramp_ticks]])
@@ -233,7 +191,7 @@ class Sweep:
         end = k + max(1, ramp_ticks)
         if self._cancel is not None and self._cancel.k + self._cancel.ticks <= end:
             return  # already ramping down at least as fast
-        self._cancel = _Cancel(k, max(1, ramp_ticks), float(f[0]), float(a[0]))
+        self._cancel = Cancel(k, max(1, ramp_ticks), float(f[0]), float(a[0]))
 
     def idle(self, k: int) -> bool:
         if self.kb < 0:
@@ -249,7 +207,9 @@ class Sweep:
         r = (1 - w) * self._ref_tab[i] + w * self._ref_tab[i + 1]
         s = scale_of(r, self.cfg.scale_radius_m)
         h_inv = (1 - w) * self.cfg.h_inv[i] + w * self.cfg.h_inv[i + 1]
-        legs = h_inv @ (r + s * self.c)
+        corr = self.c if self.refiner is None else self.c + self.refiner.at(i, w)
+        self._corr = corr
+        legs = h_inv @ (r + s * corr)
         notch = self.limits.notch(i, w, legs, r, s) if self.limits.any else 1.0
         return legs * notch, r * notch, notch, s
 
@@ -279,8 +239,9 @@ class Sweep:
         out += np.where(on[:, None], force, 0.0)
         mid = int(idx[n // 2])
         am = float(a.mean())
-        self._blocks[k0] = _Block(k0, cos, sin, float(f.mean()), float(a.min()), am * ref,
-                                  am * notch * s, self.version, mid, np.abs(legs) * am, notch)
+        self._blocks[k0] = Block(k0, cos, sin, float(f.mean()), float(a.min()), am * ref,
+                                  am * notch * s, self.version, mid, np.abs(legs) * am, notch,
+                                  self._corr)
         return float(np.abs(out).max())
 
     def missing(self, k0: int, n_ticks: int) -> None:
@@ -306,7 +267,7 @@ class Sweep:
         if est is None:
             return
         blocks = [b.tag for b in est.blocks]
-        assert all(isinstance(b, _Block) for b in blocks)
+        assert all(isinstance(b, Block) for b in blocks)
         self._use(est, blocks, win)  # type: ignore[arg-type]
 
     def _window_ticks(self, f_hz: float) -> int:
@@ -315,7 +276,7 @@ class Sweep:
         return int(min(want, c.tracking_max_ticks))
 
     # --- control and safety on one estimate ----------------------------------------------
-    def _use(self, est: Estimate, blocks: list[_Block], win: int) -> None:
+    def _use(self, est: Estimate, blocks: list[Block], win: int) -> None:
         n_t = np.array([len(b.cos) for b in blocks], float)
         ref = np.average(np.array([b.ref for b in blocks]), axis=0, weights=n_t)
         scale = np.average(np.array([b.scale for b in blocks]), axis=0, weights=n_t)
@@ -336,9 +297,9 @@ class Sweep:
                              self.limits.at(*self._weights(f_hz))))
             self._safety(est, ref, f_hz, p)
         if full and self._fresh(blocks, win):
-            self._correct(est, ref, scale)
+            self._correct(est, ref, scale, blocks, f_hz)
 
-    def _fresh(self, blocks: list[_Block], win: int) -> bool:
+    def _fresh(self, blocks: list[Block], win: int) -> bool:
         """Every block of the window (and of the half window before it) was driven with
         the present correction."""
         if any(b.version != self.version for b in blocks):
@@ -347,27 +308,56 @@ class Sweep:
         need, got = win // 2, 0
         for st in reversed(older):
             tag = st.tag
-            if not isinstance(tag, _Block) or tag.version != self.version:
+            if not isinstance(tag, Block) or tag.version != self.version:
                 return False
             got += st.n
             if got >= need:
                 return True
         return got >= need
 
-    def _correct(self, est: Estimate, ref: np.ndarray, scale: np.ndarray) -> None:
+    def _correct(self, est: Estimate, ref: np.ndarray, scale: np.ndarray,
+                 blocks: list[Block], f_hz: float) -> None:
         e = (est.phasor - ref) / scale
         u = est.u / scale
         mag = np.abs(e)
         shrink = np.where(mag > 0, np.maximum(0.0, 1.0 - self.cfg.noise_k * u
                                               / np.maximum(mag, 1e-300)), 0.0)
+        if self.refiner is not None and not self._refine(blocks, f_hz, float(np.max(
+                mag * shrink)), float(np.max(u))):
+            return  # the guard flattened the table: the next window judges it anew
         if not np.any(shrink > 0):
             return  # inside the noise: nothing to correct
-        self.c = self.c - self.cfg.compression * e * shrink
+        if self.refiner is not None and blocks[-1].pass_index >= 0:
+            p = blocks[-1].pass_index
+            n_t = np.array([len(b.cos) for b in blocks], float)
+            # the table's part of the correction the window had (c: the settle's, fixed)
+            used = np.average(np.array([b.corr for b in blocks]), axis=0, weights=n_t) - self.c
+            self.refiner.update(p, self._up(p), math.log(f_hz), used, -e * shrink,
+                                self.cfg.max_correction)
+        else:
+            step = -self.cfg.compression * e * shrink
+            self.c = self.c + step
         big = np.abs(self.c) > self.cfg.max_correction
         self.c = np.where(big, self.c / np.maximum(np.abs(self.c), 1e-300)
                           * self.cfg.max_correction, self.c)
         self.version += 1
         self.updates += 1
+
+    def _up(self, p: int) -> bool:
+        f0, f1 = self.cfg.passes[max(p, 0)]
+        return f1 >= f0
+
+    def _refine(self, blocks: list[Block], f_hz: float, err: float, noise: float) -> bool:
+        """The refiner's guard on this window (sweep_refine.py); False when it tripped."""
+        assert self.refiner is not None
+        p = blocks[-1].pass_index
+        lo, hi = (self._weights(min(b.f_hz for b in blocks)),
+                  self._weights(max(b.f_hz for b in blocks)))
+        if self.refiner.observe(slice(lo[0], hi[0] + 2), err, noise, p):
+            return True
+        self.refiner.flatten(math.log(f_hz), self._up(p))
+        self.version += 1  # the table changed: wait for windows driven with it
+        return False
 
     def _safety(self, est: Estimate, ref: np.ndarray, f_hz: float, p: int) -> None:
         judge(self, est, ref, f_hz, p)

@@ -18,9 +18,10 @@ import numpy as np
 from microvib.controller.core.premotion import rig_model, rig_modes
 from microvib.controller.core.run_records import Run
 from microvib.controller.core.states import Seq
-from microvib.controller.core.sweep import ESTIMATE_TICKS, Point, Sweep, SweepConfig
+from microvib.controller.core.sweep import ESTIMATE_TICKS, Sweep, SweepConfig
 from microvib.controller.core.sweep_limits import ResponseChannel
 from microvib.controller.core.sweep_math import inverse_table
+from microvib.controller.core.sweep_points import Point
 from microvib.controller.core.sweep_profile import (
     ModeZones,
     SweepHooks,
@@ -119,7 +120,7 @@ def sweep_config(plc: CommandsMixin, spec: SweepSpec, settle_ticks: int) -> Swee
         # a window at the end frequency, and room for one estimate to fall wholly in it
         tail_ticks=round(max(spec.tracking_cycles / spec.passes()[-1][1],
                              spec.tracking_min_s) * fs) + 2 * ESTIMATE_TICKS,
-        response=_response_of(spec, plc.info.channels))
+        response=_response_of(spec, plc.info.channels), refine=spec.refine_frf)
 
 
 def _response_of(spec: SweepSpec, channels: list[ChannelInfo]) -> list[ResponseChannel]:
@@ -196,9 +197,14 @@ def start_sweep(plc: CommandsMixin, spec: SweepSpec, k: int) -> dict[str, Any]:
             return
         plc._emit(profile_msg(run, spec, cfg, index, points, final, plc.k_next, plc.fs, ident))
         f0, f1 = cfg.passes[index]
-        summary = {"pass": index, "from_hz": f0, "to_hz": f1, "final": final,
-                   **summarize(points, cfg.axes, zones, sw.limits.names)} if points else {
-                       "pass": index, "from_hz": f0, "to_hz": f1, "final": final}
+        summary: dict[str, Any] = {"pass": index, "from_hz": f0, "to_hz": f1,
+                                   "final": final}
+        if points:
+            summary["status"] = pass_status(points, cfg.axes, cfg.alarm_db, cfg.abort_db)
+            summary.update(summarize(points, cfg.axes, zones, sw.limits.names))
+        if sw.refiner is not None:  # how much the online refinement did so far
+            summary["refine"] = {"updates": sw.refiner.updates,
+                                 "rejected": sw.refiner.rejected}
         plc._event(plc.k_next, "sweep_pass", f"sweep pass {index + 1}/{len(cfg.passes)} "
                       f"{f0:g}->{f1:g} Hz: {len(points)} profile points", "info",
                       **summary)

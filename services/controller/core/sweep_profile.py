@@ -28,8 +28,9 @@ import numpy as np
 from microvib.controller.core.drive import worst_status
 from microvib.controller.core.engine import Plan, PlanAbort, Segment, Wait, Window
 from microvib.controller.core.states import Seq
-from microvib.controller.core.sweep import Point, Sweep
+from microvib.controller.core.sweep import Sweep
 from microvib.controller.core.sweep_math import band_status
+from microvib.controller.core.sweep_points import Point
 from microvib.proto.messages import AXES, LineResult
 from microvib.proto.sweepspec import NOTCHED_DB
 

@@ -48,8 +48,15 @@ def sweep_json(passes: Sequence[tuple[str, dict[str, Any]]]) -> dict[str, dict[s
                 "to_hz": data.get("to_hz"), **fig,
                 "cross_axis_db": data.get("cross_axis_db", {}),
                 "max_leg_force_n": data.get("max_leg_force_n", []),
-                "limit_ratio": data.get("limit_ratio", {})})
+                "limit_ratio": data.get("limit_ratio", {}), "status": data.get("status"),
+                **({"refine": data["refine"]} if "refine" in data else {})})
     return out
+
+
+def sweep_statuses(sweep: dict[str, dict[str, Any]]) -> list[str]:
+    """Every pass's verdict (the controller's, from its dB bands) over sweep_json's axes."""
+    return [str(p["status"]) for e in sweep.values() for p in e["passes"]
+            if isinstance(p.get("status"), str)]
 
 
 def sweep_table(sweep: dict[str, dict[str, Any]]) -> str:

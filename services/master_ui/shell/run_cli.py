@@ -32,7 +32,7 @@ from pathlib import Path
 import zenoh
 
 from microvib.master_ui.core import results as res
-from microvib.master_ui.core.sweep_results import sweep_json, sweep_table
+from microvib.master_ui.core.sweep_results import sweep_json, sweep_statuses, sweep_table
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions, realtime_precheck
 from microvib.master_ui.shell.net import free_port, unique_rig_key
@@ -274,6 +274,8 @@ def _report(args: argparse.Namespace, specs: list[AnySpec], outcomes: list[Outco
     if len(outcomes) < len(specs):
         ended.append("not run")
     status = res.run_status([o.results for o in outcomes if o.results], ended)
+    if not ended and sweep:  # a sweep's final results are its last pass's: every pass's
+        status = res.worst([status, *sweep_statuses(sweep)])
     if args.json_file:
         doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes),
                "units": args.units, **({"sweep": sweep} if sweep else {}),
