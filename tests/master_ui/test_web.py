@@ -8,6 +8,7 @@ import pytest
 
 from microvib.master_ui.shell.broadcast import Broadcaster, ClientQueue
 from microvib.master_ui.shell.settings import UiSettings
+from microvib.master_ui.shell.station import parse_upload
 from microvib.master_ui.shell.web import UiApp
 from microvib.proto import messages as m
 from tests.master_ui.helpers import TABLE5, diagonal_frf, plant_info
@@ -143,6 +144,58 @@ def test_profiles_round_trip_through_toml(app_and_client, tmp_path):
     assert listed["my-table5"][0]["lines"][2]["freq_hz"] == 300.0
     status, bad = app.profiles.save({**TABLE5, "name": "a b", "dwell_s": -1})
     assert status == 422 and {i["field"] for i in bad["issues"]} == {"name", "dwell_s"}
+
+
+SWEEP = {"mode": "sweep", "name": "my-sweep", "start_hz": 20.0, "end_hz": 40.0,
+         "spacing": "lin", "rate_hz_s": 2.0, "direction": "up-down", "refine_frf": True,
+         "identification": {"method": "multisine", "level": 0.1},
+         "profile": [{"axis": "z", "breakpoints": [{"freq_hz": 20.0, "amp": 1.0},
+                                                   {"freq_hz": 30.0, "amp": 2.0}],
+                      "interpolation": "step", "phase_deg": 30.0}],
+         "notching": {"leg_force_n": [{"freq_hz": 20.0, "amp": 5.0}],
+                      "response": [{"channel": "x", "limit": [{"freq_hz": 20.0,
+                                                               "amp": 3.0}]}]}}
+
+
+def test_a_sweep_profile_saves_lists_downloads_and_uploads(app_and_client):
+    """Every field of a sweep survives the TOML profile; a bad nested field is named."""
+    from microvib.proto.sweepspec import parse_any
+    app, _ = app_and_client
+    status, reply = app.profiles.save(SWEEP)
+    assert status == 200, reply
+    listed = app.profiles.listing()["my-sweep"]
+    assert listed == [parse_any(SWEEP).model_dump(mode="json")]
+    text, issues = app.profiles.toml_of(SWEEP)
+    assert text is not None and issues == []
+    status, up = parse_upload(text)
+    assert status == 200 and up["specs"] == listed
+    bad = copy.deepcopy(SWEEP)
+    bad["profile"][0]["breakpoints"][1]["amp"] = "-1"
+    status, reply = app.profiles.save(bad)
+    assert status == 422 and [i["field"] for i in reply["issues"]] == [
+        "profile.0.breakpoints.1.amp"]
+
+
+def test_the_sweep_presets_are_offered_to_the_editor(app_and_client):
+    app, _ = app_and_client
+    presets = json.loads(asyncio.run(app.presets(None)).body)  # type: ignore[arg-type]
+    assert [s["name"] for s in presets["sweep-5-300-log"]] == ["sweep-x", "sweep-y",
+                                                               "sweep-z"]
+    (six,) = presets["sweep-6axis"]
+    assert six["mode"] == "sweep" and [p["axis"] for p in six["profile"]] == [
+        "x", "y", "z", "rx", "ry", "rz"]
+
+
+def test_a_sweep_loads_through_the_same_command_path(app_and_client):
+    app, client = app_and_client
+    status, body = _call(app, "load", {"spec": SWEEP})
+    assert status == 200 and body["ok"], body
+    assert json.loads(client.commands[-1].spec_json)["mode"] == "sweep"
+    n = len(client.commands)
+    bad = {**SWEEP, "end_hz": "400"}
+    status, body = _call(app, "load", {"spec": bad})
+    assert status == 422 and not body["sent"] and len(client.commands) == n
+    assert [i["field"] for i in body["issues"]] == ["end_hz"]
 
 
 def test_controller_refusal_is_passed_on_with_its_field(tmp_path):

@@ -16,7 +16,12 @@ from pydantic import ValidationError
 from pydantic_core import ErrorDetails
 
 from microvib.proto import messages as m
-from microvib.proto.sweepspec import SweepSpec, check_sweep_for_rig
+from microvib.proto.sweepspec import (
+    AnySpec,
+    SweepSpec,
+    check_sweep_drive,
+    check_sweep_for_rig,
+)
 from microvib.proto.testspec import (
     TARGET_FIELDS,
     SpecError,
@@ -53,11 +58,22 @@ def static_issues(data: object) -> tuple[TestSpec | None, list[FieldIssue]]:
         return None, [_issue(err) for err in exc.errors()]
 
 
+def static_any(data: object) -> tuple[AnySpec | None, list[FieldIssue]]:
+    """static_issues for a line test or (mode = "sweep") a SweepSpec: every error of the
+    model named by its dotted path (profile.0.breakpoints.1.amp, notching.response.0...)."""
+    if not (isinstance(data, dict) and data.get("mode") == "sweep"):
+        return static_issues(data)
+    try:
+        return SweepSpec.model_validate(data), []
+    except ValidationError as exc:
+        return None, [_issue(err) for err in exc.errors()]
+
+
 def _issue(err: ErrorDetails) -> FieldIssue:
     ctx = err.get("ctx", {}).get("error")
-    if isinstance(ctx, SpecError):
-        return FieldIssue(ctx.field, ctx.message)
     loc = ".".join(str(p) for p in err["loc"])
+    if isinstance(ctx, SpecError):  # a nested model's rule names its field inside it
+        return FieldIssue(".".join(p for p in (loc, ctx.field) if p), ctx.message)
     msg = str(err["msg"])
     if isinstance(ctx, ValueError) and msg.startswith("Value error, "):
         msg = msg.removeprefix("Value error, ")
@@ -136,18 +152,32 @@ def rig_issues(spec: TestSpec, info: m.PlantInfo | None, frf: FrfTable | None,
     return issues, notes
 
 
-def sweep_issues(data: dict[str, object], info: m.PlantInfo | None
+def sweep_issues(data: dict[str, object], info: m.PlantInfo | None,
+                 frf: FrfTable | None = None
                  ) -> tuple[SweepSpec | None, list[FieldIssue], list[str]]:
     """A sweep's validation: the model's every error, then the band and the notching
-    limit on the rig (its drive over the band the controller predicts at load)."""
-    try:
-        spec = SweepSpec.model_validate(data)
-    except ValidationError as exc:
-        return None, [_issue(err) for err in exc.errors()], []
+    limits on the rig, then the drive over the band against the leg limits when the FRF
+    the UI holds covers the band (the controller checks it again at Load, from its FRF
+    or the rig's model)."""
+    spec, issues = static_any(data)
+    if not isinstance(spec, SweepSpec):
+        return None, issues, []
     if info is None:
-        return spec, [], []
+        return spec, [], ["no plant description yet: band and force limits not checked"]
     rig = [FieldIssue(i.field, i.message) for i in
            check_sweep_for_rig(spec, info.band_hz, info.limits, info.channels)]
+    if any(i.field in ("start_hz", "end_hz") for i in rig):
+        return None, rig, []
+    grid = spec.grid_hz()
+    if frf is None or frf.freqs_hz.size == 0 or frf.freqs_hz[0] > grid[0] * (1 + REL_MATCH) \
+            or frf.freqs_hz[-1] < grid[-1] * (1 - REL_MATCH):
+        return (None if rig else spec), rig, [
+            "the FRF here does not cover the band: the drive is checked at Load"]
+    h_inv = np.stack([np.linalg.pinv(frf_at(frf, f), rcond=RCOND)  # type: ignore[arg-type]
+                      for f in np.clip(grid, frf.freqs_hz[0], frf.freqs_hz[-1])])
+    more, _ = check_sweep_drive(spec, grid, h_inv, info.jacobian_array(), info.limits,
+                                source="identified FRF", channels=info.channels)
+    rig += [FieldIssue(i.field, i.message) for i in more]
     return (None if rig else spec), rig, []
 
 
@@ -159,7 +189,7 @@ def validate(data: object, info: m.PlantInfo | None, frf: FrfTable | None,
     forces) still run on what remains of it (`salvage`). The spec is None on any issue.
     A sweep (mode = "sweep") goes to sweep_issues."""
     if isinstance(data, dict) and data.get("mode") == "sweep":
-        return sweep_issues(data, info)
+        return sweep_issues(data, info, frf)
     spec, issues = static_issues(data)
     if spec is None:
         part, more, lines = salvage(data, issues)

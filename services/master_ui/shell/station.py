@@ -23,9 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from microvib.master_ui.core.profiles import spec_toml
-from microvib.master_ui.core.validation import issues_json, static_issues
+from microvib.master_ui.core.validation import issues_json, static_any
 from microvib.proto import messages as m
-from microvib.proto.testspec import SpecError, tests_from_toml
+from microvib.proto.sweepspec import AnySpec, parse_any
+from microvib.proto.testspec import SpecError, specs_from_toml
 
 log = logging.getLogger("microvib.ui")
 STATION_HEADER = "x-microvib-station"
@@ -136,14 +137,14 @@ class Profiles:
         for path in sorted(self.dir.glob("*.toml")) if self.dir.is_dir() else []:
             try:
                 out[path.stem] = [s.model_dump(mode="json")
-                                  for s in tests_from_toml(path.read_text(), str(path))]
+                                  for s in specs_of(path.read_text(), str(path))]
             except (SpecError, OSError) as exc:
                 log.warning("profile %s: %s", path, exc)
         return out
 
     def save(self, data: Any) -> tuple[int, dict[str, Any]]:
         """Validate (every static problem at once) and write; (HTTP status, reply)."""
-        spec, issues = static_issues(data)
+        spec, issues = static_any(data)
         if spec is None:
             return 422, {"ok": False, "issues": issues_json(issues)}
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -152,14 +153,19 @@ class Profiles:
         return 200, {"ok": True, "name": spec.name, "path": str(path)}
 
     def toml_of(self, data: Any) -> tuple[str | None, list[dict[str, str]]]:
-        spec, issues = static_issues(data)
+        spec, issues = static_any(data)
         return (spec_toml(spec) if spec is not None else None), issues_json(issues)
+
+
+def specs_of(text: str, where: str) -> list[AnySpec]:
+    """Line tests or sweeps from TOML text (one spec or a preset)."""
+    return specs_from_toml(text, where, parse_any)
 
 
 def parse_upload(text: str) -> tuple[int, dict[str, Any]]:
     """An uploaded profile (one test or a preset file): its specs, or the problem."""
     try:
-        specs = tests_from_toml(text, "uploaded file")
+        specs = specs_of(text, "uploaded file")
     except SpecError as exc:
         return 422, {"ok": False, "issues": [{"field": exc.field, "message": exc.message}]}
     return 200, {"ok": True, "specs": [s.model_dump(mode="json") for s in specs]}

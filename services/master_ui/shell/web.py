@@ -43,7 +43,8 @@ from microvib.master_ui.shell.station import (
 )
 from microvib.proto import messages as m
 from microvib.proto.messages import to_builtins
-from microvib.proto.testspec import SpecError, load_tests, preset_names
+from microvib.proto.sweepspec import load_any
+from microvib.proto.testspec import SpecError, preset_names
 from microvib.proto.transport import Link
 
 log = logging.getLogger("microvib.ui")
@@ -162,7 +163,7 @@ class UiApp:
         out = {}
         for name in preset_names():
             try:
-                out[name] = [spec.model_dump(mode="json") for spec in load_tests(name)]
+                out[name] = [spec.model_dump(mode="json") for spec in load_any(name)]
             except SpecError as exc:
                 log.warning("preset %s: %s", name, exc)
         return _json(out)

@@ -403,14 +403,6 @@
     const changed = data.loaded_spec !== state.loaded;
     const wasClean = !state.loaded || editorJson() === state.clean;
     state.loaded = data.loaded_spec || "";
-    if (spec && spec.mode === "sweep") {  // the line editor cannot show a sweep: say so
-      if (changed || force) {
-        $("editor-message").textContent = `the controller holds the sweep ${spec.name} (${spec.start_hz}-${spec.end_hz} Hz); the editor edits line tests (its profile: the Sweep panel)`;
-        $("editor-message").className = "message";
-      }
-      draftState();
-      return;
-    }
     if (spec && (force || (changed && wasClean))) {
       MVEditor.fill(spec);
       state.clean = editorJson();

@@ -110,13 +110,30 @@ const MVEditor = (() => {
     box.querySelectorAll("[data-serr]").forEach(e => { if (on) e.dataset.errFor = e.dataset.serr; else delete e.dataset.errFor; });
   }
 
-  function mode() { return $("editor-mode").value; }
+  // The editor shown: the select's value is already the new one when its change event
+  // runs, so the mode whose fields are on the page is kept here (setMode).
+  let shownMode = "multi";
+  function mode() { return shownMode; }
 
+  // A sweep's fields live in their own editor (sweep_editor.js); only the visible
+  // editor's fields are collected, and a line test's become a sweep's (or back) empty.
+  const SWEEP_START = {mode: "sweep", profile: [{axis: "x", breakpoints: [{freq_hz: 5, amp: 1}]}]};
   function setMode(m, spec) {
+    const was = mode();
     spec = spec || collect();
     $("editor-mode").value = m;
+    shownMode = m;
     $("single-editor").hidden = m !== "single";
     $("multi-editor").hidden = m !== "multi";
+    $("sweep-editor").hidden = m !== "sweep";
+    $("spec-fields").hidden = m === "sweep";
+    if (m === "sweep") {
+      activateSingle(false); setLines([]);
+      MVSweepEditor.fill(spec.mode === "sweep" ? spec : {...SWEEP_START, name: spec.name});
+      return;
+    }
+    if (spec.mode === "sweep" || was === "sweep") spec = {...spec, lines: spec.lines || []};
+    spec.lines = spec.lines || [];
     if (m === "single") { setLines([]); setSingle(spec.lines[0]); }
     else { activateSingle(false); setLines(spec.lines.length ? spec.lines : [{}]); }
   }
@@ -139,6 +156,10 @@ const MVEditor = (() => {
 
   // The spec as the operator typed it: text of number fields unparsed, empty fields left out.
   function collect() {
+    if (mode() === "sweep") {
+      const name = $("f-name").value.trim(), description = $("f-description").value.trim();
+      return {...(name ? {name} : {}), ...(description ? {description} : {}), ...MVSweepEditor.collect()};
+    }
     const spec = {lines: []};
     const scope = [$("f-name"), $("f-description"), ...$("spec-fields").querySelectorAll("[data-field]"),
       ...(mode() === "single" ? $("single-editor") : $("multi-editor")).querySelectorAll("[data-field]")];
@@ -157,6 +178,8 @@ const MVEditor = (() => {
   function fill(spec) {
     $("f-name").value = spec.name || "";
     $("f-description").value = spec.description || "";
+    if (spec.mode === "sweep") { setMode("sweep", spec); clearIssues(); return; }
+    if (mode() === "sweep") shownMode = $("editor-mode").value = "multi";
     for (const [, path, , kind] of FIELDS) {
       const input = document.querySelector(`#spec-fields [data-field="${path}"]`);
       let v = getPath(spec, path);
@@ -173,6 +196,10 @@ const MVEditor = (() => {
     document.querySelectorAll("input.invalid, select.invalid").forEach(e => e.classList.remove("invalid"));
   }
 
+  // The first match outside a hidden editor: the line and the sweep editors share names
+  // (ramp_s, settle_s, identification.level...), and only the visible one is the spec's.
+  const shown = sel => [...document.querySelectorAll(sel)].find(e => !e.closest("[hidden]")) || null;
+
   // Show each issue beside the field it names (or its nearest named parent); several
   // issues of one field show the first and how many more there are.
   function showIssues(issues) {
@@ -185,12 +212,14 @@ const MVEditor = (() => {
     }
     for (const [field, messages] of byField) {
       let path = field, span = null;
-      while (path && !(span = document.querySelector(`[data-err-for="${path}"]`))) {
+      while (path && !(span = shown(`[data-err-for="${path}"]`))) {
         path = path.includes(".") ? path.slice(0, path.lastIndexOf(".")) : "";
       }
-      const input = document.querySelector(`[data-field="${field}"]`);
+      const input = shown(`[data-field="${field}"]`) || (path && shown(`[data-field="${path}"]`));
       if (input) input.classList.add("invalid");
-      const text = messages[0] + (messages.length > 1 ? ` (and ${messages.length - 1} more)` : "");
+      // shown beside a parent (a sweep's breakpoint beside its list): say which part
+      const part = path && path !== field ? field.slice(path.length + 1) + ": " : "";
+      const text = part + messages[0] + (messages.length > 1 ? ` (and ${messages.length - 1} more)` : "");
       if (span) {
         span.textContent = (span.textContent ? span.textContent + "; " : "") + text;
         span.title = messages.join("\n");
@@ -201,7 +230,8 @@ const MVEditor = (() => {
 
   function init() {
     buildFields();
-    $("editor-mode").addEventListener("change", () => setMode(mode()));
+    MVSweepEditor.build();
+    $("editor-mode").addEventListener("change", () => setMode($("editor-mode").value));
     $("single-axis").addEventListener("change", singleAxisChanged);
     $("show-phases").addEventListener("change", () => { if (mode() === "multi") setLines(collect().lines); });
     $("btn-add-line").addEventListener("click", () => { const s = collect(); s.lines.push({}); setLines(s.lines); });
