@@ -7,10 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from microvib.controller.core.frf import Frf
 from microvib.controller.core.sweep import Sweep, SweepConfig
-from microvib.controller.core.sweep_math import band_status
+from microvib.controller.core.sweep_math import band_status, inverse_table, scaled_inverse
+from microvib.controller.core.sweep_points import Block, BlockRing
 from microvib.controller.core.sweep_profile import ModeZones, notched_bands
-from microvib.controller.core.tracking import Tracker, block_stats
+from microvib.controller.core.tracking import Tracker, block_stats, solve_sums
 
 FS = 5000
 
@@ -146,6 +148,96 @@ def test_a_gap_restarts_the_window() -> None:
     tr.push(block_stats(0, ones, 0 * ones, np.ones((250, 1))))
     tr.push(block_stats(500, ones, 0 * ones, np.ones((250, 1))))
     assert tr.estimate(400) is None
+
+
+def test_the_ring_tracker_fits_the_newest_window_of_blocks_of_any_size() -> None:
+    """Blocks of 1 to 37 ticks through a ring that wraps many times, with a gap: every
+    estimate is the direct fit of the newest blocks covering the window (after the gap,
+    of the blocks since it), and the ring never holds more than max_ticks of them."""
+    rng = np.random.default_rng(3)
+    tr = Tracker(400)
+    k0, blocks, since_gap = 0, [], 0
+    for i in range(3000):
+        n = int(rng.integers(1, 38))
+        if i == 1700:
+            k0 += 50  # lost ticks: the window starts again after them
+            since_gap = len(blocks)
+        phi = rng.uniform(0, 2 * np.pi, n)
+        x = rng.standard_normal((n, 2))
+        st = block_stats(k0, np.cos(phi), np.sin(phi), x)
+        assert tr.push(st) == i and tr.slot(i) == i % tr.cap
+        blocks.append(st)
+        k0 += n
+        held = sum(b.n for b in blocks[tr.lo:])
+        assert held - blocks[tr.lo].n < 400 and tr.hi - tr.lo <= tr.cap - 1
+        if i % 7:
+            continue
+        est = tr.estimate(300)
+        newest = blocks[since_gap:]
+        covered = np.cumsum([b.n for b in reversed(newest)])
+        if covered[-1] < 300:
+            assert est is None
+            continue
+        j = len(newest) - 1 - int(np.searchsorted(covered, 300))
+        win = newest[j:]
+        assert est is not None and (est.first, est.end) == (since_gap + j, i + 1)
+        assert (est.ka, est.kb) == (win[0].k0, k0)
+        want = solve_sums(sum(b.gram for b in win), sum(b.xty for b in win),
+                          sum(b.xx for b in win), sum(b.n for b in win))
+        np.testing.assert_allclose(est.phasor, want[0], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(est.u, want[1], rtol=1e-7)
+
+
+def test_the_drive_table_interpolates_as_np_interp_and_is_kept_per_frf() -> None:
+    """The table on a grid, all 36 terms at once, equals np.interp of each term of
+    w^2 H^-1 (end values beyond the lines); the FRF keeps the SVDs for the next Start."""
+    rng = np.random.default_rng(5)
+    lines = np.sort(rng.uniform(5.0, 300.0, 40))
+    h = rng.standard_normal((40, 6, 6)) + 1j * rng.standard_normal((40, 6, 6)) + 4 * np.eye(6)
+    grid = np.geomspace(3.0, 400.0, 500)  # beyond both ends too
+    f, g = scaled_inverse(lines[::-1], h[::-1], 1e3)  # any order in
+    want = np.empty((len(grid), 36), complex)
+    for j in range(36):
+        col = g.reshape(40, 36)[:, j]
+        want[:, j] = np.interp(grid, f, col.real) + 1j * np.interp(grid, f, col.imag)
+    want = want.reshape(-1, 6, 6) / ((2 * np.pi * grid) ** 2)[:, None, None]
+    np.testing.assert_allclose(inverse_table(lines, h, grid, 1e3), want, rtol=1e-12,
+                               atol=1e-15)
+    frf = Frf(lines, h, "multisine")
+    first = frf.scaled_inverse(1e3)
+    assert frf.scaled_inverse(1e3) is first and frf.scaled_inverse(10.0) is not first
+    np.testing.assert_array_equal(first[1], g)
+
+
+PASSES = [-1, -1, 0, 0, 1, 1, 0, 1, 1, 2, 2, 2]
+
+
+def test_a_windows_records_reduce_as_their_blocks_weighted_by_ticks() -> None:
+    rng = np.random.default_rng(4)
+    ring = BlockRing(8)
+    recs = []
+    for i in range(12):  # wraps: slots 4..11 hold the last eight
+        n = int(rng.integers(5, 50))
+        c6 = rng.standard_normal(6) + 1j * rng.standard_normal(6)
+        b = Block(i, np.ones(n), np.zeros(n), float(rng.uniform(5, 9)), float(rng.uniform()),
+                  c6, rng.uniform(1, 2, 6), i, PASSES[i], rng.uniform(0, 9, 6),
+                  float(rng.uniform()), 2 * c6)
+        ring.put(i % 8, b)
+        recs.append(b)
+    win = recs[6:12]
+    v = ring.view(np.arange(6, 12) % 8)
+    w = np.array([len(b.cos) for b in win], float)
+    assert v.n == w.sum() and v.oldest_version == 6 and v.last_pass == 2
+    assert v.f_hz == pytest.approx(np.average([b.f_hz for b in win], weights=w))
+    assert (v.f_lo_hz, v.f_hi_hz) == (min(b.f_hz for b in win), max(b.f_hz for b in win))
+    assert v.a_min == min(b.a_min for b in win)
+    for got, key in ((v.ref, "ref"), (v.scale, "scale"), (v.corr, "corr")):
+        np.testing.assert_allclose(got, np.average([getattr(b, key) for b in win], axis=0,
+                                                   weights=w))
+    assert v.notch == pytest.approx(np.average([b.notch for b in win], weights=w))
+    np.testing.assert_array_equal(v.force_n, np.max([b.force_n for b in win], axis=0))
+    assert not v.passes_ok  # passes 0, 1, 1, 2, 2, 2: pass 0 is two before the newest's
+    assert ring.view(np.arange(7, 12) % 8).passes_ok is True
 
 
 @pytest.mark.parametrize(("amp", "u", "status"), [

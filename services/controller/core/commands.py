@@ -343,6 +343,12 @@ class CommandsMixin(PlcState):
         return ident_prediction(cfg, method, h, self._plant_info().limits,
                                 self.settings.force_margin, source)
 
+    def _warm_sweep_table(self) -> None:
+        """A new FRF under a loaded sweep: its inverse now, while nothing moves, so that
+        Start (in the realtime task, at the sweep's first block) only interpolates."""
+        if isinstance(self.spec, SweepSpec) and self.frf is not None:
+            self.frf.scaled_inverse(self.settings.reg_cond_max)
+
     def _ident_config(self, method: str, spec: AnySpec | None = None) -> IdentConfig:
         """The plan's configuration for `spec` (default: the loaded test; none: the band)."""
         spec = spec if spec is not None else self.spec
@@ -457,6 +463,7 @@ class CommandsMixin(PlcState):
         # an FRF of no particular plant (a model) is bound to the plant present now
         self.frf = dataclasses.replace(frf, plant_id=self.plant_id)
         self.frf_invalidated = ""
+        self._warm_sweep_table()
         if self.seq in (Seq.IDLE, Seq.READY, Seq.DONE):
             self._seq_to(self._idle_state(), k, "FRF loaded")
         self._event(k, "frf_loaded", f"FRF loaded ({frf.method}, {len(frf.freqs_hz)} lines)")

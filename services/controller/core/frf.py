@@ -74,6 +74,18 @@ class Frf:
             object.__setattr__(self, "coherence", np.asarray(self.coherence)[order])
         object.__setattr__(self, "cond", np.linalg.cond(self.h))
 
+    def scaled_inverse(self, cond_max: float) -> tuple[np.ndarray, np.ndarray]:
+        """sweep_math.scaled_inverse of this FRF, computed once per cond_max (the PLC asks
+        for it when the FRF is set, so that a sweep's Start in the realtime task only
+        interpolates: the SVDs took 50-120 ms there, most of the 100 ms watchdog)."""
+        from microvib.controller.core.sweep_math import scaled_inverse
+
+        cache: dict[float, tuple[np.ndarray, np.ndarray]] = self.__dict__.setdefault(
+            "_scaled_inverse", {})
+        if cond_max not in cache:
+            cache[cond_max] = scaled_inverse(self.freqs_hz, self.h, cond_max)
+        return cache[cond_max]
+
     def covers(self, freqs_hz: np.ndarray) -> list[int]:
         """Indices of the freqs this FRF cannot give (outside its range)."""
         lo, hi = self.freqs_hz[0] - 1e-9, self.freqs_hz[-1] + 1e-9

@@ -379,6 +379,7 @@ class Plc(CommandsMixin):
                 return
             self.frf = dataclasses.replace(result, plant_id=self.plant_id)
             self.frf_invalidated = ""
+            self._warm_sweep_table()
             self._emit(self.frf.to_msg(run.uid))
             self._event(k, "frf", f"FRF identified ({result.method}, {len(result.freqs_hz)} "
                         f"lines, {result.emulated_s:.2f} s emulated, max cond "

@@ -38,6 +38,7 @@ the down pass's first point covers.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -45,7 +46,7 @@ import numpy as np
 
 from microvib.controller.core.sweep_limits import Limit, Limits, ResponseChannel
 from microvib.controller.core.sweep_math import scale_of
-from microvib.controller.core.sweep_points import Block, Cancel, Point
+from microvib.controller.core.sweep_points import Block, BlockRing, Cancel, Point, WindowView
 from microvib.controller.core.sweep_refine import Refiner
 from microvib.controller.core.sweep_safety import judge
 from microvib.controller.core.tracking import Estimate, Tracker, block_stats
@@ -113,13 +114,14 @@ class Sweep:
     points: list[Point] = field(default_factory=list)
     fed_to: int = -1  # the last feedback tick + 1
     _c_end: np.ndarray = field(default_factory=lambda: np.zeros(6, complex))
-    _blocks: dict[int, Block] = field(default_factory=dict)
+    _blocks: deque[Block] = field(default_factory=deque)  # in flight, oldest first
     _cancel: Cancel | None = None
     alarmed: set[tuple[int, int]] = field(default_factory=set)
     _last_kept: dict[int, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.tracker = Tracker(self.cfg.tracking_max_ticks)
+        self.ring = BlockRing(self.tracker.cap)  # the fed blocks' records, at its slots
         c = self.cfg
         self._log_grid = np.log(c.grid_hz)
         # the reference and the limit tabulated once on the inverse's grid (0.4 % steps
@@ -239,23 +241,26 @@ class Sweep:
         out += np.where(on[:, None], force, 0.0)
         mid = int(idx[n // 2])
         am = float(a.mean())
-        self._blocks[k0] = Block(k0, cos, sin, float(f.mean()), float(a.min()), am * ref,
-                                  am * notch * s, self.version, mid, np.abs(legs) * am, notch,
-                                  self._corr)
+        self._blocks.append(Block(k0, cos, sin, float(f.mean()), float(a.min()), am * ref,
+                                  am * notch * s, self.version, mid, np.abs(legs) * am,
+                                  notch, self._corr))
         return float(np.abs(out).max())
 
     def missing(self, k0: int, n_ticks: int) -> None:
-        self._blocks.pop(k0, None)
+        while self._blocks and self._blocks[0].k0 <= k0:
+            self._blocks.popleft()
         self.tracker.reset()
 
     def feed(self, k0: int, accel: np.ndarray) -> None:
-        rec = self._blocks.pop(k0, None)
-        for old in [k for k in self._blocks if k < k0]:  # never fed: lost on the way
-            del self._blocks[old]
-        if rec is None:
+        q = self._blocks
+        while q and q[0].k0 < k0:  # never fed: lost on the way
+            q.popleft()
+        if not q or q[0].k0 != k0:
             return
+        rec = q.popleft()
         self.fed_to = k0 + accel.shape[0]
-        self.tracker.push(block_stats(k0, rec.cos, rec.sin, accel, rec))
+        seq = self.tracker.push(block_stats(k0, rec.cos, rec.sin, accel))
+        self.ring.put(self.tracker.slot(seq), rec)
         # an estimate at most every ESTIMATE_TICKS: small realtime blocks would otherwise
         # solve (and judge) the same window dozens of times
         self._since_estimate += accel.shape[0]
@@ -266,9 +271,7 @@ class Sweep:
         est = self.tracker.estimate(win)
         if est is None:
             return
-        blocks = [b.tag for b in est.blocks]
-        assert all(isinstance(b, Block) for b in blocks)
-        self._use(est, blocks, win)  # type: ignore[arg-type]
+        self._use(est, self.ring.view(self.tracker.slots(est.first, est.end)), win)
 
     def _window_ticks(self, f_hz: float) -> int:
         c = self.cfg
@@ -276,62 +279,48 @@ class Sweep:
         return int(min(want, c.tracking_max_ticks))
 
     # --- control and safety on one estimate ----------------------------------------------
-    def _use(self, est: Estimate, blocks: list[Block], win: int) -> None:
-        n_t = np.array([len(b.cos) for b in blocks], float)
-        ref = np.average(np.array([b.ref for b in blocks]), axis=0, weights=n_t)
-        scale = np.average(np.array([b.scale for b in blocks]), axis=0, weights=n_t)
-        f_hz = float(np.average([b.f_hz for b in blocks], weights=n_t))
-        full = min(b.a_min for b in blocks) >= 0.999 and self._cancel is None
+    def _use(self, est: Estimate, v: WindowView, win: int) -> None:
+        ref, scale, f_hz = v.ref, v.scale, v.f_hz
+        full = v.a_min >= 0.999 and self._cancel is None
         # a point belongs to the pass of its newest block; its window may reach back into
         # the settle (at the first pass's start frequency) or the pass before (the same
         # frequency at a turn), so that the profile begins at the band's edge
-        p = blocks[-1].pass_index
-        in_pass = full and p >= 0 and all(b.pass_index in (-1, p, p - 1) for b in blocks)
+        p = v.last_pass
+        in_pass = full and p >= 0 and v.passes_ok
         if full and self.limits.any:
             self.limits.observe(est.phasor, est.u, ref, scale)
         if in_pass:
-            notch = float(np.average([b.notch for b in blocks], weights=n_t))
-            force = np.array([b.force_n for b in blocks]).max(axis=0)
-            self._keep(Point(p, est.ka, est.kb, f_hz, est.phasor, est.u, ref, scale, notch,
-                             force, self.limits.values(est.phasor, force),
+            self._keep(Point(p, est.ka, est.kb, f_hz, est.phasor, est.u, ref, scale, v.notch,
+                             v.force_n, self.limits.values(est.phasor, v.force_n),
                              self.limits.at(*self._weights(f_hz))))
             self._safety(est, ref, f_hz, p)
-        if full and self._fresh(blocks, win):
-            self._correct(est, ref, scale, blocks, f_hz)
+        if full and self._fresh(est, v, win):
+            self._correct(est, v)
 
-    def _fresh(self, blocks: list[Block], win: int) -> bool:
+    def _fresh(self, est: Estimate, v: WindowView, win: int) -> bool:
         """Every block of the window (and of the half window before it) was driven with
-        the present correction."""
-        if any(b.version != self.version for b in blocks):
+        the present correction (versions only grow: the oldest block of the two says)."""
+        if v.oldest_version != self.version:
             return False
-        older = [b for b in self.tracker.blocks if b.k0 < blocks[0].k0]
-        need, got = win // 2, 0
-        for st in reversed(older):
-            tag = st.tag
-            if not isinstance(tag, Block) or tag.version != self.version:
-                return False
-            got += st.n
-            if got >= need:
-                return True
-        return got >= need
+        s0 = self.tracker.first_covering(est.first, win // 2)
+        return s0 is not None and int(self.ring.version[self.tracker.slot(s0)]) == self.version
 
-    def _correct(self, est: Estimate, ref: np.ndarray, scale: np.ndarray,
-                 blocks: list[Block], f_hz: float) -> None:
+    def _correct(self, est: Estimate, v: WindowView) -> None:
+        ref, scale, f_hz = v.ref, v.scale, v.f_hz
         e = (est.phasor - ref) / scale
         u = est.u / scale
         mag = np.abs(e)
         shrink = np.where(mag > 0, np.maximum(0.0, 1.0 - self.cfg.noise_k * u
                                               / np.maximum(mag, 1e-300)), 0.0)
-        if self.refiner is not None and not self._refine(blocks, f_hz, float(np.max(
+        if self.refiner is not None and not self._refine(v, float(np.max(
                 mag * shrink)), float(np.max(u))):
             return  # the guard flattened the table: the next window judges it anew
         if not np.any(shrink > 0):
             return  # inside the noise: nothing to correct
-        if self.refiner is not None and blocks[-1].pass_index >= 0:
-            p = blocks[-1].pass_index
-            n_t = np.array([len(b.cos) for b in blocks], float)
+        if self.refiner is not None and v.last_pass >= 0:
+            p = v.last_pass
             # the table's part of the correction the window had (c: the settle's, fixed)
-            used = np.average(np.array([b.corr for b in blocks]), axis=0, weights=n_t) - self.c
+            used = v.corr - self.c
             self.refiner.update(p, self._up(p), math.log(f_hz), used, -e * shrink,
                                 self.cfg.max_correction)
         else:
@@ -347,15 +336,14 @@ class Sweep:
         f0, f1 = self.cfg.passes[max(p, 0)]
         return f1 >= f0
 
-    def _refine(self, blocks: list[Block], f_hz: float, err: float, noise: float) -> bool:
+    def _refine(self, v: WindowView, err: float, noise: float) -> bool:
         """The refiner's guard on this window (sweep_refine.py); False when it tripped."""
         assert self.refiner is not None
-        p = blocks[-1].pass_index
-        lo, hi = (self._weights(min(b.f_hz for b in blocks)),
-                  self._weights(max(b.f_hz for b in blocks)))
+        p = v.last_pass
+        lo, hi = self._weights(v.f_lo_hz), self._weights(v.f_hi_hz)
         if self.refiner.observe(slice(lo[0], hi[0] + 2), err, noise, p):
             return True
-        self.refiner.flatten(math.log(f_hz), self._up(p))
+        self.refiner.flatten(math.log(v.f_hz), self._up(p))
         self.version += 1  # the table changed: wait for windows driven with it
         return False
 

@@ -20,7 +20,7 @@ from microvib.controller.core.run_records import Run
 from microvib.controller.core.states import Seq
 from microvib.controller.core.sweep import ESTIMATE_TICKS, Sweep, SweepConfig
 from microvib.controller.core.sweep_limits import ResponseChannel
-from microvib.controller.core.sweep_math import inverse_table
+from microvib.controller.core.sweep_math import inverse_table, table_on_grid
 from microvib.controller.core.sweep_points import Point
 from microvib.controller.core.sweep_profile import (
     ModeZones,
@@ -61,7 +61,7 @@ def sweep_issues(plc: CommandsMixin, spec: SweepSpec) -> tuple[list[SpecIssue], 
     frf = plc.frf
     cond_max = plc.settings.reg_cond_max
     if frf is not None and not frf.covers(spec.freqs_hz()):
-        h_inv = inverse_table(frf.freqs_hz, frf.h, grid, cond_max)
+        h_inv = table_on_grid(*frf.scaled_inverse(cond_max), grid)
         source = f"identified FRF ({frf.method})"
     elif model is not None:
         h_inv, source = inverse_table(grid, model.frf(grid), grid, cond_max), "model FRF"
@@ -108,7 +108,7 @@ def sweep_config(plc: CommandsMixin, spec: SweepSpec, settle_ticks: int) -> Swee
         fs=fs, passes=spec.passes(), pass_ticks=round(spec.pass_s() * fs),
         log=spec.spacing == "log", ramp_ticks=round(spec.ramp_s * fs),
         settle_ticks=settle_ticks, grid_hz=grid,
-        h_inv=inverse_table(plc.frf.freqs_hz, plc.frf.h, grid, s.reg_cond_max),
+        h_inv=table_on_grid(*plc.frf.scaled_inverse(s.reg_cond_max), grid),
         reference=spec.reference_si, force_limit=_limit_of(spec), jacobian=plc.jacobian,
         stroke_m=lim.stroke_m, speed_m_s=lim.max_speed_m_s, axes=spec.axis_index(),
         compression=spec.compression,
