@@ -3,8 +3,9 @@ or a hand-started service gets it too), as TwinCAT isolates its task.
 
 Where the host permits it, a block process (the controller's task highest, then the
 plant, the DAQ and the router; the UI never) runs under SCHED_FIFO at its role's
-priority, with its memory locked (no page faults on the block path) and a 1 ns timer
-slack (the kernel's default 50 us slack is most of the lateness budget). Where it does
+priority, with its memory locked (no page faults on the block path), a 1 ns timer
+slack (the kernel's default 50 us slack is most of the lateness budget) and one BLAS
+thread (`blas_threads`: waking OpenBLAS's workers cost a block milliseconds). Where it does
 not (no privilege, or switched off), the process says so in one warning and runs under
 normal scheduling.
 
@@ -59,6 +60,8 @@ class RealtimeSettings(BaseModel):
     # how long a Python thread may hold the interpreter before another that waits gets it,
     # s (CPython's default 5 ms is five of the controller's 1 ms blocks)
     gil_switch_s: Annotated[float, Field(ge=1e-5, le=0.1)] = 5e-4
+    # BLAS worker threads (None: leave the library's own count; see blas_threads)
+    blas_threads: Annotated[int, Field(ge=1, le=256)] | None = 1
 
 
 @dataclass
@@ -72,6 +75,7 @@ class RealtimeReport:
     timer_slack_ns: int = 0
     cpus: list[int] = field(default_factory=list)
     gil_switch_s: float = 0.0
+    blas_threads: int = 0  # 0: unchanged
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -86,6 +90,7 @@ class RealtimeReport:
                 f"{'locked' if self.memory_locked else 'not locked'}, timer slack "
                 f"{self.timer_slack_ns} ns, GIL switch {1e6 * self.gil_switch_s:.0f} us"
                 + (f", CPUs {self.cpus}" if self.cpus else "")
+                + (f", BLAS threads {self.blas_threads}" if self.blas_threads else "")
                 + (f" ({'; '.join(self.warnings)})" if self.warnings else ""))
 
 
@@ -136,6 +141,47 @@ def set_fifo(priority: int, policy: str = "fifo") -> str:
     return ""
 
 
+_BLAS_CALLS = {"set": ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
+                       "openblas_set_num_threads64_", "openblas_set_num_threads"),
+               "get": ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
+                       "openblas_get_num_threads64_", "openblas_get_num_threads")}
+
+
+def _blas_call(kind: str) -> Any:
+    """The OpenBLAS function numpy loaded for kind ("set", "get"), or None."""
+    maps = Path("/proc/self/maps")
+    paths = sorted({ln.split()[-1] for ln in maps.read_text().splitlines()
+                    if "openblas" in ln.lower() and ln.split()[-1].startswith("/")}) \
+        if maps.exists() else []
+    for path in paths:
+        lib = ctypes.CDLL(path)  # already loaded by numpy: the same handle
+        for name in _BLAS_CALLS[kind]:
+            if hasattr(lib, name):
+                return getattr(lib, name)
+    return None
+
+
+def blas_thread_count() -> int | None:
+    """The OpenBLAS thread count of this process (None: no OpenBLAS found)."""
+    get = _blas_call("get")
+    return None if get is None else int(get())
+
+
+def blas_threads(n: int) -> str:
+    """Set the OpenBLAS that numpy loaded to n threads ('' when done, else why not).
+
+    Why: on a small shared host a BLAS call of the realtime task that wakes OpenBLAS's
+    worker threads ((1200,) @ (1200, 6) complex: a sweep's tracking window at 5 Hz) took
+    7-20 ms instead of 40-100 us on one thread, and the workers run at normal priority
+    under a SCHED_FIFO task. At runtime (not OPENBLAS_NUM_THREADS) so that a hand-started
+    service gets it too, and in realtime runs only (fast runs keep their BLAS as it is)."""
+    set_ = _blas_call("set")
+    if set_ is None:
+        return "no OpenBLAS thread setter in this process"
+    set_(ctypes.c_int(n))
+    return ""
+
+
 def set_normal() -> None:
     """Back to SCHED_OTHER (the calling thread)."""
     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -166,6 +212,11 @@ def apply(settings: RealtimeSettings, role: str) -> RealtimeReport:
         report.memory_locked = not why
         if why:
             report.warnings.append(f"memory not locked ({why})")
+    if settings.blas_threads is not None:
+        why = blas_threads(settings.blas_threads)
+        report.blas_threads = 0 if why else settings.blas_threads
+        if why:
+            report.warnings.append(f"BLAS threads unchanged ({why})")
     priority = settings.priority or ROLE_PRIORITY.get(role, 10)
     why = set_fifo(priority, settings.policy)
     if why:

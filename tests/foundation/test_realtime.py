@@ -33,6 +33,26 @@ def test_switched_off_applies_nothing_and_says_so(monkeypatch: pytest.MonkeyPatc
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
+def test_realtime_runs_use_one_blas_thread_and_fast_runs_keep_theirs(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    before = rt.blas_thread_count()
+    if before is None:
+        pytest.skip("numpy here is not linked against OpenBLAS")
+    monkeypatch.delenv(rt.ENV_SWITCH, raising=False)
+    monkeypatch.setattr(rt, "set_fifo", lambda *a: "not in this test")  # scheduling stays
+    monkeypatch.setattr(rt, "lock_memory", lambda: "not in this test")
+    interval = sys.getswitchinterval()
+    try:
+        report = rt.apply(rt.RealtimeSettings(blas_threads=None), "daq")
+        assert report.blas_threads == 0 and rt.blas_thread_count() == before
+        report = rt.apply(rt.RealtimeSettings(), "daq")
+        assert report.blas_threads == 1 and rt.blas_thread_count() == 1
+        assert rt.blas_threads(2) == "" and rt.blas_thread_count() == 2
+    finally:
+        rt.blas_threads(before)
+        sys.setswitchinterval(interval)
+
+
 @pytest.mark.skipif(os.geteuid() != 0, reason="SCHED_FIFO needs root or CAP_SYS_NICE")
 def test_apply_sets_fifo_on_the_calling_thread_only() -> None:
     seen: dict[str, object] = {}
