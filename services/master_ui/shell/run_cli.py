@@ -44,6 +44,7 @@ from microvib.proto.arguments import add_rig_file, add_rig_key
 from microvib.proto.codec import Codec
 from microvib.proto.credentials import CredentialsError
 from microvib.proto.credentials import load as load_credentials
+from microvib.proto.messages import to_builtins
 from microvib.proto.settings import link_settings
 from microvib.proto.states import Seq
 from microvib.proto.sweepspec import AnySpec, SweepSpec, load_any
@@ -280,7 +281,9 @@ def _report(args: argparse.Namespace, specs: list[AnySpec], outcomes: list[Outco
         doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes),
                "units": args.units, **({"sweep": sweep} if sweep else {}),
                "runs": [{"test": o.spec.name, "run_uid": o.run_uid,
-                         "recording": o.recording} for o in outcomes]}
+                         "recording": o.recording, "pace": o.pace,
+                         "task": to_builtins(o.task) if o.task else None}
+                        for o in outcomes]}
         args.json_file.write_text(json.dumps(doc, indent=2) + "\n")
     if args.csv_file:
         args.csv_file.write_text(res.csv_text(rows))

@@ -49,6 +49,8 @@ class Outcome:
     events: list[m.Event] = field(default_factory=list)
     violations: list[dict[str, Any]] = field(default_factory=list)  # a refusal's, each
     frf_fill: list[dict[str, Any]] = field(default_factory=list)  # per test line (Start)
+    task: m.TaskInfo | None = None  # the controller's task statistics at the run's end
+    pace: str = ""  # the controller's pacing
 
     @property
     def completed(self) -> bool:
@@ -167,6 +169,9 @@ class TestRunner:
         out.reason = doc.reason
         out.emulated_s = (doc.k - k_start) * m.TICK_S
         out.events = self.follower.events_after(mark)
+        st = self.follower.status
+        if st is not None:  # whether realtime held: exec times, exceeds, slips of the run
+            out.task, out.pace = st.task, st.pace
         if self.recording_of is not None and out.run_uid:
             out.recording = self.recording_of(out.run_uid)
         return out
