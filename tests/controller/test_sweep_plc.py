@@ -186,3 +186,95 @@ def test_stop_ramps_down_and_ends_done() -> None:
     plc.drive(loop.k, buf)
     assert not buf.any() and loop.max_force > 0
     assert plant_info().band_hz == [5.0, 300.0]
+
+
+class _Recording(LinearPlant):
+    """A linear plant that keeps its true output (the test's independent record)."""
+
+    def __init__(self, *a: object, **kw: object) -> None:
+        super().__init__(*a, **kw)  # type: ignore[arg-type]
+        self.blocks: list[np.ndarray] = []
+
+    def step_block(self, force: np.ndarray) -> np.ndarray:
+        out = super().step_block(force)
+        self.blocks.append(out.copy())
+        return out
+
+
+def test_notching_on_a_response_axis_holds_it_to_its_limit() -> None:
+    """A z reference rising 1 -> 30 mg over 8-14 Hz through the 10.9 Hz z mode, a 5 mg
+    limit on the z response, 2 oct/min: the reference is lowered from about 10.4 Hz on (where it
+    would pass 5 mg) and the true z motion, fitted independently in every profile window,
+    never exceeds the limit by 5 %."""
+    from tests.master_ui.sweep_check import chirp_estimate
+
+    plant = _Recording(paper_rig(stiffness_factor=10.0, zeta=0.02), noise_m_s2=1e-5)
+    plc, loop = make_loop(plant, window=2)
+    k_first = loop.k
+    spec = sweep(start_hz=8.0, end_hz=14.0, rate_oct_min=2.0, settle_s=2.0,
+                 profile=[{"axis": "z", "breakpoints": [{"freq_hz": 8.0, "amp": 1.0},
+                                                         {"freq_hz": 14.0, "amp": 30.0}]}],
+                 notching={"response": [{"channel": "z", "limit": [
+                     {"freq_hz": 8.0, "amp": 5.0}]}]})
+    out = run(plc, loop, spec, model_frf(plant), 300.0)
+    assert plc.seq.value == "DONE", plc.fault_cause
+    (ev,) = passes(out)
+    (band,) = ev.data["notched_bands"]
+    assert 10.2 < band["lo_hz"] < 10.7 and band["hi_hz"] > 13.8 and band["depth_db"] < -10
+    (final,) = [x for x in out if isinstance(x, m.ResultsMsg) and x.final
+                and x.sweep is not None and not x.sweep.live]
+    assert final.sweep is not None and final.sweep.limit_names == ["z"]
+    extra = final.sweep.arrays()
+    assert (extra["limit_value"] <= 1.05 * extra["limit"]).all()
+    assert 0.95 < ev.data["limit_ratio"]["z"] <= 1.05
+    # independently: the plant's true z in each profile point's window
+    z = np.concatenate(plant.blocks)[:, 2]
+    beta = 2.0 / 60 * math.log(2)
+    worst = 0.0
+    for ln in final.lines[2::6]:
+        i0 = ln.window_k0 - k_first
+        x = z[i0:i0 + round(ln.window_s * 5000)]
+        _f_c, ph = chirp_estimate(x, 5000.0, beta * ln.freq_hz, ln.freq_hz)
+        worst = max(worst, abs(ph) / (5.0 * 9.80665e-3))
+    assert 0.95 < worst <= 1.05
+
+
+def test_the_profile_covers_the_band_to_its_ends() -> None:
+    """Up and down: the up pass starts at start_hz (its first window reaches back into
+    the settle), the down pass starts at the turn (its first window straddles it) and
+    ends at start_hz exactly (the tail's estimate)."""
+    plc, loop = make_loop(LinearPlant(paper_rig(), noise_m_s2=1e-5, seed=3), window=2)
+    out = run(plc, loop, sweep(direction="up-down", rate_oct_min=4.0),
+              model_frf(LinearPlant(paper_rig())))
+    assert plc.seq.value == "DONE", plc.fault_cause
+    up, down = (ev.data["f_range_hz"] for ev in passes(out))
+    octave = 1.0 / 48
+    assert abs(math.log2(up[0] / 20.0)) < octave / 4  # type: ignore[index]
+    assert abs(math.log2(down[1] / 40.0)) < octave / 4  # type: ignore[index]
+    assert down[0] == 20.0  # type: ignore[index]
+
+
+def test_online_refinement_lowers_the_deviation_of_the_later_passes() -> None:
+    """Modes at 5.2-11.6 Hz (2 %), the drive from an FRF 1 % too stiff, z up and down
+    through the 10.9 Hz mode: the plain loop lags the FRF's error there by a window and a
+    feedback delay in every pass; with refine_frf the first pass drives exactly as the
+    plain loop (the table ahead of the estimates is its carried correction) and the down
+    pass starts each frequency from what the up pass learned there."""
+    def once(refine: bool) -> list[float]:
+        plant = LinearPlant(paper_rig(stiffness_factor=10.0, zeta=0.02), noise_m_s2=1e-5,
+                            seed=5)
+        plc, loop = make_loop(plant, window=2)
+        spec = sweep(start_hz=5.0, end_hz=20.0, rate_oct_min=2.0, settle_s=2.0,
+                     direction="up-down", refine_frf=refine, alarm_db=3.0, abort_db=10.0,
+                     profile=[{"axis": "z", "breakpoints": [{"freq_hz": 5.0, "amp": 2.0}]}])
+        wrong = model_frf(LinearPlant(paper_rig(stiffness_factor=10.1, zeta=0.02)))
+        out = run(plc, loop, spec, wrong, 600.0)
+        assert plc.seq.value == "DONE", plc.fault_cause
+        evs = passes(out)
+        assert ("refine" in evs[-1].data) == refine
+        return [float(ev.data["axes"]["z"]["max_abs_dev_db"]) for ev in evs]
+
+    plain, refined = once(False), once(True)
+    assert plain[0] > 1.0 and plain[1] > 1.0  # the FRF's error shows through the mode
+    assert refined[0] == pytest.approx(plain[0], rel=1e-9)  # the first pass: the plain loop
+    assert refined[1] < 0.5 * plain[1]

@@ -14,8 +14,8 @@ Drive, per leg: F[k] = a[k] Re(C[k] e^{j phi[k]}) with a the ramp and
 C = n H^-1(f) (r(f) + s(f) c): r the reference phasors (6,) SI, H^-1 the regularised
 inverse of the identified FRF at the instantaneous frequency (a table over the band,
 interpolated in log f), c (6,) the loop's correction in units of s (s: the largest
-reference of the kind, per axis), n <= 1 the notch factor that keeps every leg's
-commanded force within the spec's limit profile. C is computed at each block's last tick
+reference of the kind, per axis), n <= 1 the notch factor that keeps every limit
+channel within its profile (sweep_limits.py). C is computed at each block's last tick
 and interpolated linearly from the previous block's, so it has no steps.
 
 Loop (proto.sweepspec's compression): the tracking filter (tracking.py) estimates the
@@ -26,34 +26,42 @@ reference is the mean of its blocks' (a n r).
 
 Safety on every estimate over a pass: the dB bands around n r (beyond by 5 u: as the
 line tests), the cross axes (no reference) against their stated level in dB of s (an
-alarm), the legs' stroke and speed from the measured motion (J A / w^2, J A / w).
+alarm), the legs' stroke and speed from the measured motion (sweep_safety.py).
 The profile keeps an estimate per 1 / points_per_octave octave of each pass
-(profile.py reduces it).
+(profile.py reduces it), and the first one wholly in the tail, at the last pass's end
+frequency: a pass's first point sits at its start frequency (its window reaches back
+into the settle, or the pass before at a turn), the last pass's last point at its end;
+an up-down sweep's up pass ends within 1 / points_per_octave octave of the turn, which
+the down pass's first point covers.
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from microvib.controller.core.sweep_math import band_status, scale_of
+from microvib.controller.core.sweep_limits import Limit, Limits, ResponseChannel
+from microvib.controller.core.sweep_math import scale_of
+from microvib.controller.core.sweep_points import Block, BlockRing, Cancel, Point, WindowView
+from microvib.controller.core.sweep_refine import Refiner
+from microvib.controller.core.sweep_safety import judge
 from microvib.controller.core.tracking import Estimate, Tracker, block_stats
-from microvib.proto.messages import AXES
 
 ESTIMATE_TICKS = 250  # 50 ms
 Reference = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n, 6) complex SI
-Limit = Callable[[np.ndarray], np.ndarray]  # freqs (n,) Hz -> (n,) N
 
 
 @dataclass(frozen=True)
 class SweepConfig:
     """Everything the sweep needs, SI. passes: (from Hz, to Hz) each, pass_ticks long;
     grid_hz (n,) / h_inv (n, 6, 6): the inverse FRF table; reference / force_limit (None:
-    no notching); jacobian (6, 6); stroke_m, speed_m_s: leg limits; axes: indices with a
-    reference; scale_radius_m converts between kinds for s; bands in dB."""
+    none) / response (the response limits); jacobian (6, 6); stroke_m, speed_m_s: leg
+    limits; axes: indices with a reference; scale_radius_m converts between kinds for s;
+    bands in dB."""
 
     fs: int
     passes: list[tuple[float, float]]
@@ -81,55 +89,13 @@ class SweepConfig:
     points_per_octave: int = 48
     max_correction: float = 1.0  # |c| per axis, in units of s (a runaway is an abort)
     tail_ticks: int = 0  # held at the last frequency after the last pass (part of it)
+    response: list[ResponseChannel] = field(default_factory=list)
+    refine: bool = False  # online refinement of the inverse FRF (sweep_refine.py)
 
     @property
     def total_ticks(self) -> int:
         return (2 * self.ramp_ticks + self.settle_ticks + len(self.passes) * self.pass_ticks
                 + self.tail_ticks)
-
-
-@dataclass
-class _Block:
-    """What a drive block was, for its feedback: phase (cos, sin) per tick, the mean
-    frequency (Hz), ramp (min), reference (a n r) and scale (a n s) means, the
-    correction's version, the pass (-1: ramp or settle), the commanded |C| per leg."""
-
-    k0: int
-    cos: np.ndarray
-    sin: np.ndarray
-    f_hz: float
-    a_min: float
-    ref: np.ndarray
-    scale: np.ndarray
-    version: int
-    pass_index: int
-    force_n: np.ndarray
-    notch: float
-
-
-@dataclass
-class Point:
-    """One profile point: window [ka, kb), f Hz, phasor (6,) and u (6,) SI, reference
-    (6,) complex SI (notched: n r), scale (6,) SI, notch factor, |C| per leg (6,) N."""
-
-    pass_index: int
-    ka: int
-    kb: int
-    f_hz: float
-    phasor: np.ndarray
-    u: np.ndarray
-    ref: np.ndarray
-    scale: np.ndarray
-    notch: float
-    force_n: np.ndarray
-
-
-@dataclass
-class _Cancel:
-    k: int
-    ticks: int
-    f_hz: float
-    a: float
 
 
 @dataclass
@@ -148,20 +114,22 @@ class Sweep:
     points: list[Point] = field(default_factory=list)
     fed_to: int = -1  # the last feedback tick + 1
     _c_end: np.ndarray = field(default_factory=lambda: np.zeros(6, complex))
-    _blocks: dict[int, _Block] = field(default_factory=dict)
-    _cancel: _Cancel | None = None
-    _alarmed: set[tuple[int, int]] = field(default_factory=set)
+    _blocks: deque[Block] = field(default_factory=deque)  # in flight, oldest first
+    _cancel: Cancel | None = None
+    alarmed: set[tuple[int, int]] = field(default_factory=set)
     _last_kept: dict[int, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.tracker = Tracker(self.cfg.tracking_max_ticks)
+        self.ring = BlockRing(self.tracker.cap)  # the fed blocks' records, at its slots
         c = self.cfg
         self._log_grid = np.log(c.grid_hz)
         # the reference and the limit tabulated once on the inverse's grid (0.4 % steps
         # in the PLC): a block then costs a few interpolations, not the spec's profile
         self._ref_tab = np.asarray(c.reference(c.grid_hz), complex)
-        self._lim_tab = None if c.force_limit is None else np.asarray(
-            c.force_limit(c.grid_hz), float)
+        self.limits = Limits(c.grid_hz, c.force_limit, c.response, c.noise_k)
+        self.refiner = Refiner(self._log_grid, c.compression) if c.refine else None
+        self._corr = np.zeros(6, complex)
         t = c.ramp_ticks + c.settle_ticks + np.arange(len(c.passes) + 1) * c.pass_ticks
         t[-1] += c.tail_ticks
         self._edges = np.concatenate([[0, c.ramp_ticks], t, [t[-1] + c.ramp_ticks]])
@@ -225,7 +193,7 @@ class Sweep:
         end = k + max(1, ramp_ticks)
         if self._cancel is not None and self._cancel.k + self._cancel.ticks <= end:
             return  # already ramping down at least as fast
-        self._cancel = _Cancel(k, max(1, ramp_ticks), float(f[0]), float(a[0]))
+        self._cancel = Cancel(k, max(1, ramp_ticks), float(f[0]), float(a[0]))
 
     def idle(self, k: int) -> bool:
         if self.kb < 0:
@@ -237,20 +205,21 @@ class Sweep:
     def command(self, f_hz: float) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
         """(leg phasors C (6,) N, reference n r (6,) SI, notch n, scale s (6,) SI) at f
         with the present correction (ramp not applied)."""
-        lf = math.log(f_hz)
-        g = self._log_grid
-        i = min(max(int(np.searchsorted(g, lf)) - 1, 0), len(g) - 2)
-        w = min(max((lf - g[i]) / (g[i + 1] - g[i]), 0.0), 1.0)
+        i, w = self._weights(f_hz)
         r = (1 - w) * self._ref_tab[i] + w * self._ref_tab[i + 1]
         s = scale_of(r, self.cfg.scale_radius_m)
         h_inv = (1 - w) * self.cfg.h_inv[i] + w * self.cfg.h_inv[i + 1]
-        legs = h_inv @ (r + s * self.c)
-        notch = 1.0
-        if self._lim_tab is not None:
-            lim = (1 - w) * self._lim_tab[i] + w * self._lim_tab[i + 1]
-            peak = float(np.abs(legs).max())
-            notch = min(1.0, lim / peak) if peak > 0 else 1.0
+        corr = self.c if self.refiner is None else self.c + self.refiner.at(i, w)
+        self._corr = corr
+        legs = h_inv @ (r + s * corr)
+        notch = self.limits.notch(i, w, legs, r, s) if self.limits.any else 1.0
         return legs * notch, r * notch, notch, s
+
+    def _weights(self, f_hz: float) -> tuple[int, float]:
+        """(i, w): f_hz between grid nodes i and i + 1, log-linear weight w of i + 1."""
+        lf, g = math.log(f_hz), self._log_grid
+        i = min(max(int(np.searchsorted(g, lf)) - 1, 0), len(g) - 2)
+        return i, min(max((lf - g[i]) / (g[i + 1] - g[i]), 0.0), 1.0)
 
     def add(self, k0: int, out: np.ndarray) -> float:
         n = out.shape[0]
@@ -272,22 +241,26 @@ class Sweep:
         out += np.where(on[:, None], force, 0.0)
         mid = int(idx[n // 2])
         am = float(a.mean())
-        self._blocks[k0] = _Block(k0, cos, sin, float(f.mean()), float(a.min()), am * ref,
-                                  am * notch * s, self.version, mid, np.abs(legs) * am, notch)
+        self._blocks.append(Block(k0, cos, sin, float(f.mean()), float(a.min()), am * ref,
+                                  am * notch * s, self.version, mid, np.abs(legs) * am,
+                                  notch, self._corr))
         return float(np.abs(out).max())
 
     def missing(self, k0: int, n_ticks: int) -> None:
-        self._blocks.pop(k0, None)
+        while self._blocks and self._blocks[0].k0 <= k0:
+            self._blocks.popleft()
         self.tracker.reset()
 
     def feed(self, k0: int, accel: np.ndarray) -> None:
-        rec = self._blocks.pop(k0, None)
-        for old in [k for k in self._blocks if k < k0]:  # never fed: lost on the way
-            del self._blocks[old]
-        if rec is None:
+        q = self._blocks
+        while q and q[0].k0 < k0:  # never fed: lost on the way
+            q.popleft()
+        if not q or q[0].k0 != k0:
             return
+        rec = q.popleft()
         self.fed_to = k0 + accel.shape[0]
-        self.tracker.push(block_stats(k0, rec.cos, rec.sin, accel, rec))
+        seq = self.tracker.push(block_stats(k0, rec.cos, rec.sin, accel))
+        self.ring.put(self.tracker.slot(seq), rec)
         # an estimate at most every ESTIMATE_TICKS: small realtime blocks would otherwise
         # solve (and judge) the same window dozens of times
         self._since_estimate += accel.shape[0]
@@ -298,9 +271,7 @@ class Sweep:
         est = self.tracker.estimate(win)
         if est is None:
             return
-        blocks = [b.tag for b in est.blocks]
-        assert all(isinstance(b, _Block) for b in blocks)
-        self._use(est, blocks, win)  # type: ignore[arg-type]
+        self._use(est, self.ring.view(self.tracker.slots(est.first, est.end)), win)
 
     def _window_ticks(self, f_hz: float) -> int:
         c = self.cfg
@@ -308,93 +279,85 @@ class Sweep:
         return int(min(want, c.tracking_max_ticks))
 
     # --- control and safety on one estimate ----------------------------------------------
-    def _use(self, est: Estimate, blocks: list[_Block], win: int) -> None:
-        n_t = np.array([len(b.cos) for b in blocks], float)
-        ref = np.average(np.array([b.ref for b in blocks]), axis=0, weights=n_t)
-        scale = np.average(np.array([b.scale for b in blocks]), axis=0, weights=n_t)
-        f_hz = float(np.average([b.f_hz for b in blocks], weights=n_t))
-        full = min(b.a_min for b in blocks) >= 0.999 and self._cancel is None
+    def _use(self, est: Estimate, v: WindowView, win: int) -> None:
+        ref, scale, f_hz = v.ref, v.scale, v.f_hz
+        full = v.a_min >= 0.999 and self._cancel is None
         # a point belongs to the pass of its newest block; its window may reach back into
         # the settle (at the first pass's start frequency) or the pass before (the same
         # frequency at a turn), so that the profile begins at the band's edge
-        p = blocks[-1].pass_index
-        in_pass = full and p >= 0 and all(b.pass_index in (-1, p, p - 1) for b in blocks)
+        p = v.last_pass
+        in_pass = full and p >= 0 and v.passes_ok
+        if full and self.limits.any:
+            self.limits.observe(est.phasor, est.u, ref, scale)
         if in_pass:
-            notch = float(np.average([b.notch for b in blocks], weights=n_t))
-            force = np.array([b.force_n for b in blocks]).max(axis=0)
-            self._keep(Point(p, est.ka, est.kb, f_hz, est.phasor, est.u, ref, scale, notch,
-                             force))
+            self._keep(Point(p, est.ka, est.kb, f_hz, est.phasor, est.u, ref, scale, v.notch,
+                             v.force_n, self.limits.values(est.phasor, v.force_n),
+                             self.limits.at(*self._weights(f_hz))))
             self._safety(est, ref, f_hz, p)
-        if full and self._fresh(blocks, win):
-            self._correct(est, ref, scale)
+        if full and self._fresh(est, v, win):
+            self._correct(est, v)
 
-    def _fresh(self, blocks: list[_Block], win: int) -> bool:
+    def _fresh(self, est: Estimate, v: WindowView, win: int) -> bool:
         """Every block of the window (and of the half window before it) was driven with
-        the present correction."""
-        if any(b.version != self.version for b in blocks):
+        the present correction (versions only grow: the oldest block of the two says)."""
+        if v.oldest_version != self.version:
             return False
-        older = [b for b in self.tracker.blocks if b.k0 < blocks[0].k0]
-        need, got = win // 2, 0
-        for st in reversed(older):
-            tag = st.tag
-            if not isinstance(tag, _Block) or tag.version != self.version:
-                return False
-            got += st.n
-            if got >= need:
-                return True
-        return got >= need
+        s0 = self.tracker.first_covering(est.first, win // 2)
+        return s0 is not None and int(self.ring.version[self.tracker.slot(s0)]) == self.version
 
-    def _correct(self, est: Estimate, ref: np.ndarray, scale: np.ndarray) -> None:
+    def _correct(self, est: Estimate, v: WindowView) -> None:
+        ref, scale, f_hz = v.ref, v.scale, v.f_hz
         e = (est.phasor - ref) / scale
         u = est.u / scale
         mag = np.abs(e)
         shrink = np.where(mag > 0, np.maximum(0.0, 1.0 - self.cfg.noise_k * u
                                               / np.maximum(mag, 1e-300)), 0.0)
+        if self.refiner is not None and not self._refine(v, float(np.max(
+                mag * shrink)), float(np.max(u))):
+            return  # the guard flattened the table: the next window judges it anew
         if not np.any(shrink > 0):
             return  # inside the noise: nothing to correct
-        self.c = self.c - self.cfg.compression * e * shrink
+        if self.refiner is not None and v.last_pass >= 0:
+            p = v.last_pass
+            # the table's part of the correction the window had (c: the settle's, fixed)
+            used = v.corr - self.c
+            self.refiner.update(p, self._up(p), math.log(f_hz), used, -e * shrink,
+                                self.cfg.max_correction)
+        else:
+            step = -self.cfg.compression * e * shrink
+            self.c = self.c + step
         big = np.abs(self.c) > self.cfg.max_correction
         self.c = np.where(big, self.c / np.maximum(np.abs(self.c), 1e-300)
                           * self.cfg.max_correction, self.c)
         self.version += 1
         self.updates += 1
 
+    def _up(self, p: int) -> bool:
+        f0, f1 = self.cfg.passes[max(p, 0)]
+        return f1 >= f0
+
+    def _refine(self, v: WindowView, err: float, noise: float) -> bool:
+        """The refiner's guard on this window (sweep_refine.py); False when it tripped."""
+        assert self.refiner is not None
+        p = v.last_pass
+        lo, hi = self._weights(v.f_lo_hz), self._weights(v.f_hi_hz)
+        if self.refiner.observe(slice(lo[0], hi[0] + 2), err, noise, p):
+            return True
+        self.refiner.flatten(math.log(v.f_hz), self._up(p))
+        self.version += 1  # the table changed: wait for windows driven with it
+        return False
+
     def _safety(self, est: Estimate, ref: np.ndarray, f_hz: float, p: int) -> None:
-        amp, u, r = np.abs(est.phasor), est.u, np.abs(ref)
-        for a in self.cfg.axes:
-            band = band_status(amp[a], u[a], r[a], self.cfg.alarm_db, self.cfg.abort_db)
-            dev = 20 * math.log10(max(amp[a], 1e-300) / max(r[a], 1e-300))
-            text = (f"axis {AXES[a]} at {f_hz:.4g} Hz: {dev:+.2f} dB from the reference "
-                    f"(u {20 * math.log10(1 + u[a] / max(amp[a], 1e-300)):.2g} dB)")
-            if band == "abort" and not self.abort_cause:
-                self.abort_cause = f"abort band +/-{self.cfg.abort_db:g} dB: {text}"
-            elif band == "alarm" and (p, a) not in self._alarmed:
-                self._alarmed.add((p, a))
-                self.alarms.append(f"alarm band +/-{self.cfg.alarm_db:g} dB: {text}")
-        scale = scale_of(ref, self.cfg.scale_radius_m) if np.any(ref) else None
-        for a in (a for a in range(6) if a not in self.cfg.axes and scale is not None):
-            # a cross axis beyond its stated level (in dB of the loop's scale) by 5 u
-            assert scale is not None
-            level = scale[a] * 10 ** (self.cfg.cross_alarm_db / 20)
-            if amp[a] - 5.0 * u[a] > level and (p, a) not in self._alarmed:
-                self._alarmed.add((p, a))
-                self.alarms.append(
-                    f"cross axis {AXES[a]} at {f_hz:.4g} Hz: "
-                    f"{20 * math.log10(amp[a] / scale[a]):+.1f} dB of the reference "
-                    f"(stated level {self.cfg.cross_alarm_db:g} dB)")
-        w = 2 * np.pi * f_hz
-        leg = np.abs(self.cfg.jacobian @ est.phasor) / w**2
-        for what, val, lim in (("stroke", leg, self.cfg.stroke_m),
-                               ("speed", leg * w, self.cfg.speed_m_s)):
-            j = int(np.argmax(val))
-            if val[j] > lim and not self.abort_cause:
-                unit, k = ("mm", 1e3) if what == "stroke" else ("mm/s", 1e3)
-                self.abort_cause = (f"leg {j + 1} {what} {k * val[j]:.3g} {unit} > limit "
-                                    f"{k * lim:.3g} {unit} at {f_hz:.4g} Hz")
+        judge(self, est, ref, f_hz, p)
 
     def _keep(self, pt: Point) -> None:
         last = self._last_kept.get(pt.pass_index)
         step = math.log2(pt.f_hz / last) if last is not None else math.inf
-        if abs(step) >= 1.0 / self.cfg.points_per_octave:
+        # the first estimate wholly in the tail (at the last pass's end frequency) is
+        # kept whatever the spacing: the profile ends at the band's edge
+        end = len(self.cfg.passes) - 1
+        at_end = pt.pass_index == end and pt.f_hz == self.cfg.passes[end][1] and \
+            last != pt.f_hz
+        if abs(step) >= 1.0 / self.cfg.points_per_octave or at_end:
             self._last_kept[pt.pass_index] = pt.f_hz
             self.points.append(pt)

@@ -32,7 +32,7 @@ from pathlib import Path
 import zenoh
 
 from microvib.master_ui.core import results as res
-from microvib.master_ui.core.sweep_results import sweep_json, sweep_table
+from microvib.master_ui.core.sweep_results import sweep_json, sweep_statuses, sweep_table
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
 from microvib.master_ui.shell.lab import ChildDied, Lab, LabOptions, realtime_precheck
 from microvib.master_ui.shell.net import free_port, unique_rig_key
@@ -44,6 +44,7 @@ from microvib.proto.arguments import add_rig_file, add_rig_key
 from microvib.proto.codec import Codec
 from microvib.proto.credentials import CredentialsError
 from microvib.proto.credentials import load as load_credentials
+from microvib.proto.messages import to_builtins
 from microvib.proto.settings import link_settings
 from microvib.proto.states import Seq
 from microvib.proto.sweepspec import AnySpec, SweepSpec, load_any
@@ -274,11 +275,15 @@ def _report(args: argparse.Namespace, specs: list[AnySpec], outcomes: list[Outco
     if len(outcomes) < len(specs):
         ended.append("not run")
     status = res.run_status([o.results for o in outcomes if o.results], ended)
+    if not ended and sweep:  # a sweep's final results are its last pass's: every pass's
+        status = res.worst([status, *sweep_statuses(sweep)])
     if args.json_file:
         doc = {**res.run_json(summary, rows, status), "frf_fill": _frf_fill_json(outcomes),
                "units": args.units, **({"sweep": sweep} if sweep else {}),
                "runs": [{"test": o.spec.name, "run_uid": o.run_uid,
-                         "recording": o.recording} for o in outcomes]}
+                         "recording": o.recording, "pace": o.pace,
+                         "task": to_builtins(o.task) if o.task else None}
+                        for o in outcomes]}
         args.json_file.write_text(json.dumps(doc, indent=2) + "\n")
     if args.csv_file:
         args.csv_file.write_text(res.csv_text(rows))
