@@ -1,6 +1,6 @@
 """The controller's peer presence: a check's late answer never overrides newer news."""
 
-from microvib.controller.core.presence import PeerPresence
+from microvib.controller.shell.presence import PeerPresence
 
 
 def test_a_check_finds_lost_only_what_was_present_and_unheard_of_since() -> None:

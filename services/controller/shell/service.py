@@ -22,10 +22,10 @@ from pydantic import Field, model_validator
 
 from microvib.controller.core import kernels
 from microvib.controller.core.plc import Plc
-from microvib.controller.core.presence import PeerPresence
 from microvib.controller.core.sessions import PlantSessions
 from microvib.controller.core.settings import PlcSettings
 from microvib.controller.shell.pacing import TaskStats
+from microvib.controller.shell.presence import PeerPresence
 from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
 from microvib.proto import realtime as rt

@@ -1,4 +1,4 @@
-"""The controller's view of its peers' liveliness tokens (pure: no Zenoh, no clock).
+"""The controller's view of its peers' liveliness tokens (no Zenoh, no clock; thread-safe).
 
 Zenoh reports a token's loss now and then under the wrong key (as this process's own):
 the shell then asks who is there. The answer takes up to a second; news heard meanwhile
