@@ -80,6 +80,10 @@ def test_line_status_takes_the_uncertainty_into_account():
     assert line_status(40.0, 2.4, 5.0, 30.0) == "alarm"  # could be 28 %: not an abort
     assert line_status(40.0, 1.0, 5.0, 30.0) == "abort"
     assert line_status(float("nan"), 0.0, 5.0, 30.0) == "abort"
+    # u over two abort bands: the window did not separate the line (vlight001's monitor
+    # fit, a harmonic 0.15 Hz away): uncertain, not the abort it was
+    assert line_status(616.5, 110.0, 5.0, 30.0) == "uncertain"
+    assert line_status(400.0, 59.0, 5.0, 30.0) == "abort"
     assert worst_status(["pass", "uncertain", "pass"]) == "uncertain"
 
 

@@ -54,6 +54,11 @@ _RANK = {s: i for i, s in enumerate(STATUSES)}
 # false abort on a 0.2 mg line's off-axis residual, measured), 4e-6 at k = 5.
 COVERAGE_K = 2.0
 COVERAGE_FAIL = 5.0
+# An estimate whose standard uncertainty exceeds this many abort bands decides nothing:
+# its line is not separated from its neighbours in the window (a harmonic 0.15 Hz from a
+# line in a 1 s monitor fit: error 616 % with u 110 % aborted a run whose true error was
+# 5.6 %). Uncertain, never alarm or abort; the peak-acceleration and leg limits still hold.
+UNDECIDABLE_U_BANDS = 2.0
 
 
 def worst_status(statuses: list[str]) -> str:
@@ -65,10 +70,13 @@ def line_status(dev_pct: float, u_pct: float, alarm_pct: float, abort_pct: float
     """The verdict of one axis at one line from its deviation and standard uncertainty
     (both in % of the reference): abort / alarm when the deviation exceeds the band by
     more than COVERAGE_FAIL u, pass when it stays below the alarm band by COVERAGE_K u,
-    uncertain in between (the measurement cannot decide)."""
+    uncertain in between (the measurement cannot decide), and uncertain whatever the
+    deviation when u exceeds UNDECIDABLE_U_BANDS abort bands."""
     if not np.isfinite(dev_pct):
         return "abort"
     u = u_pct if np.isfinite(u_pct) else np.inf
+    if u > UNDECIDABLE_U_BANDS * abort_pct:
+        return "uncertain"
     lo, hi = dev_pct - COVERAGE_FAIL * u, dev_pct + COVERAGE_K * u
     if lo > abort_pct:
         return "abort"
@@ -151,6 +159,7 @@ def verdict(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
     lo, hi = dev - COVERAGE_FAIL * u, dev + COVERAGE_K * u
     rank = np.where(lo > bands.abort_pct, 3, np.where(lo > bands.alarm_pct, 2,
                                                       np.where(hi <= bands.alarm_pct, 0, 1)))
+    rank = np.where(u > UNDECIDABLE_U_BANDS * bands.abort_pct, 1, rank)
     rank = np.where(np.isfinite(dev), rank, 3)
     first = int(np.argmax(rank))  # row-major: the first line and axis at the worst
     i, a = divmod(first, 6)
