@@ -125,10 +125,20 @@ def test_a_c_d_the_loaded_test_runs_after_a_reload_with_the_run_view(page, lab) 
     page.wait_for_function(f"JSON.stringify([...document.querySelectorAll('#leg-meters "
                            f".meter')].map(m => m.title)) !== {json.dumps(json.dumps(first))}",
                            timeout=30_000)
-    run_view = page.locator("#leg-meters").screenshot()  # the bars, while they move
-    bars = sum(_colour_pixels(run_view, rgb) for rgb in ((0x2D, 0xA4, 0x4E), (0xBF, 0x87, 0x00),
-                                                         (0xCF, 0x22, 0x2E)))
-    assert bars > 10, bars  # (the bars are as long as the drive is against its limits)
+    # The bars, while they show a drive (as long as it is against its limits): the meters
+    # refresh a few times a second and the run may be ramping down by now, so a shot is
+    # taken right after a bar is drawn, a bounded number of times (one shot taken while
+    # the bars read 0 failed CI once).
+    bars = 0
+    for _ in range(20):
+        page.wait_for_function("[...document.querySelectorAll('#leg-meters .meter span')]"
+                               ".some(s => parseFloat(s.style.width) >= 2)", timeout=30_000)
+        run_view = page.locator("#leg-meters").screenshot()
+        bars = sum(_colour_pixels(run_view, rgb) for rgb in (
+            (0x2D, 0xA4, 0x4E), (0xBF, 0x87, 0x00), (0xCF, 0x22, 0x2E)))
+        if bars > 10:
+            break
+    assert bars > 10, bars
     page.wait_for_function(f"{SEQ} === 'DONE'", timeout=120_000)
     shot = page.locator("#spectrum-plot").screenshot()
     assert _colour_pixels(shot, (0xD0, 0x00, 0x6F)) > 50  # the target diamonds
