@@ -225,16 +225,23 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
                             reset_faults=True)  # a case's FAULT is its failure, not the next's
         runner.wait_ready()
         info = recordings.plant_info()
+        def checked(run_with: TestRunner, spec: TestSpec, case: CaseResult, what: str
+                    ) -> tuple[Outcome | None, ver.RunCheck | None]:
+            """One run of a case and its check; its failures go to case.failures."""
+            o = _run_case(run_with, spec, case, what)
+            if o is None:
+                return None, None
+            check, fails = _check_outcome(o, info, spec.alarm_pct, what, recordings.closed)
+            case.failures += fails
+            return o, check
+
         for raw in specs:
             spec = parse_spec(raw)
             case = CaseResult(spec.name, rig_name, raw)
-            o0 = _run_case(runner, spec, case, "plain")
+            o0, case.plain = checked(runner, spec, case, "plain")
             if o0 is None:
                 out.append(case)
                 continue
-            case.plain, fails = _check_outcome(o0, info, spec.alarm_pct, "plain",
-                                               recordings.closed)
-            case.failures += fails
             if selfcal and case.plain is not None:
                 _selfcal_case(case, o0.recording,
                               case_recordings(Path(opts.recordings_dir or "."), spec.name),
@@ -242,13 +249,11 @@ def run_group(rig_name: str, seed: int, specs: list[dict[str, object]], folder: 
             if iterate and o0.completed and o0.frf is not None:
                 it_runner = TestRunner(client, follower, iterations=iterate, frf=o0.frf,
                                        recording_of=recordings.path_of, reset_faults=True)
-                o3 = _run_case(it_runner, spec, case, "iterated")
+                o3, case.iterated = checked(it_runner, spec, case, "iterated")
                 if o3 is None:
                     out.append(case)
                     continue
-                case.iterated, fails = _check_outcome(o3, info, spec.alarm_pct, "iterated",
-                                                      recordings.closed)
-                case.failures += fails + _iteration_failures(case)
+                case.failures += _iteration_failures(case)
             out.append(case)
             if not keep and not case.failures:  # a few hundred MB a run: keep the failed
                 for path in case_recordings(Path(opts.recordings_dir or "."), spec.name):
