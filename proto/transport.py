@@ -141,6 +141,31 @@ class Link:
                 key, zenoh.handlers.Callback(queue_sample, indirect=False))
         return self.session.declare_subscriber(key, on_sample)
 
+    def watch_presence(self, key: str, handler: Callable[[zenoh.Sample], None], *,
+                       in_order: bool = False) -> zenoh.Subscriber[None]:
+        """Follow the liveliness tokens under `key` (with their history).
+
+        in_order: the handler runs on the link's in-order thread, after every `in_order`
+        sample that arrived before the token's change. A peer's last messages then come
+        before the news that it is gone: the DAQ had taken a controller that stopped
+        right after its run's stop document for lost, and closed that run's recording as
+        a fault, when the document still waited in the queue."""
+        if not in_order:
+            return self.session.liveliness().declare_subscriber(key, handler, history=True)
+        self._start_ordered()
+
+        def on_change(sample: zenoh.Sample) -> None:
+            try:
+                handler(sample)
+            except Exception:  # a handler bug must not end the in-order thread
+                log.exception("%s: presence handler for %s failed", self.service, key)
+
+        def queue_change(sample: zenoh.Sample) -> None:
+            self._ordered.put(lambda: on_change(sample))
+
+        return self.session.liveliness().declare_subscriber(
+            key, zenoh.handlers.Callback(queue_change, indirect=False), history=True)
+
     def _start_ordered(self) -> None:
         if self._ordered_thread is None:
             self._ordered_thread = threading.Thread(

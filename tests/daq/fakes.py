@@ -62,6 +62,10 @@ class FakeLink:
         self.handlers[key] = (codec, handler)
         return _Sub()
 
+    def watch_presence(self, key: str, handler: Any, *, in_order: bool = False) -> _Sub:
+        self.presence.append(handler)
+        return _Sub()
+
     def count_error(self, key: str, exc: Exception) -> None:
         self.decode_errors[key] += 1
 

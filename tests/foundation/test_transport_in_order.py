@@ -56,3 +56,33 @@ def test_a_slow_in_order_handler_keeps_the_link_and_the_order(router: str,
         assert seen == sent
         assert not lost, "the slow handler's link was dropped"
         assert "daq" in ctl.alive_services()
+
+
+def test_a_peer_gone_is_handled_after_its_last_in_order_messages(router: str,
+                                                                  rig_name: str) -> None:
+    """The DAQ closed a run's recording as a fault ("controller lost") when the controller
+    stopped right after its stop document, which still waited on the in-order thread."""
+    order: list[str] = []
+    handling, released = threading.Event(), threading.Event()
+    with Link(link_settings("daq", rig_name, [router]), "daq") as daq:
+        codec = Codec(m.Event)
+
+        def on_stop(msg: m.Event) -> None:
+            handling.set()
+            released.wait(HOLD_S)  # still handling the stop document when the peer leaves
+            order.append("stop")
+
+        def on_presence(sample: zenoh.Sample) -> None:
+            order.append("gone" if sample.kind == zenoh.SampleKind.DELETE else "here")
+
+        daq.subscribe(daq.keys.controller_run, codec, on_stop, in_order=True)
+        daq.watch_presence(daq.keys.alive("controller"), on_presence, in_order=True)
+        with Link(link_settings("controller", rig_name, [router]), "controller") as ctl:
+            wait_for(lambda: order == ["here"], 10, "the controller's token")
+            pub = ctl.publisher(ctl.keys.controller_run)
+            wait_for(lambda: pub.matching_status.matching, 10, "the subscription")
+            pub.put(codec.encode(m.Event(k=1, source="controller", kind="stop",
+                                         severity="info", message="")))
+            wait_for(handling.is_set, 10, "the stop document")
+        wait_for(lambda: len(order) == 3, 10 + HOLD_S, "the stop and the token's end")
+        assert order == ["here", "stop", "gone"]

@@ -172,8 +172,7 @@ class DaqService:
             link.subscribe(keys.controller_results, Codec(m.ResultsMsg), self.on_results,
                            in_order=True),
             link.subscribe(keys.events("*"), Codec(m.Event), self.on_event, in_order=True),
-            link.session.liveliness().declare_subscriber(keys.alive("controller"),
-                                                         self._on_presence, history=True),
+            link.watch_presence(keys.alive("controller"), self._on_presence, in_order=True),
             link.session.liveliness().declare_subscriber(keys.alive("plant"),
                                                          self._on_plant_presence, history=True),
         ]
