@@ -11,7 +11,7 @@ bench's and the doctor's business).
   test of 32 lines and a 3000 s dwell (LoadTest, LoadFrf, Start), over its ramp, settle
   and the dwell's first seconds: the scheduling of the dwell and the first completed
   windows included; task_blocks_over_period_b5_lines32_dwell3000 counts blocks longer than
-  their 1 ms; the same keys with b10 for the realtime default, 10-tick (2 ms) blocks.
+  their 1 ms; the same keys with b10 and b25 (the realtime default, 5 ms blocks).
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def run_bench(quick: bool = False) -> dict[str, float]:
     for lines in (1, 8, 64):
         t = _timed_blocks(lines, 250, dwell_s=seconds + 5.0, n_blocks=n)
         out[f"task_us_per_block_b250_lines{lines}"] = float(np.mean(t[n // 5:]))
-    for block in (5, 10):  # B = 10 (a 2 ms task) is the realtime default
+    for block in (5, 10, 25):  # B = 25 (a 5 ms task) is the realtime default
         t = _line_test_blocks(32, dwell_s=3000.0, run_s=5.0 if quick else 15.0, block=block)
         period_us = block / FS * 1e6
         out[f"task_max_block_us_b{block}_lines32_dwell3000"] = float(t.max())

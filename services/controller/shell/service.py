@@ -35,12 +35,14 @@ from microvib.proto.states import Presence
 from microvib.proto.transport import Link, fetch_plant_info_from
 
 log = logging.getLogger("microvib.controller")
-# Realtime: a 2 ms task with 10-times oversampled I/O (as a TwinCAT task with oversampling
-# terminals). Measured on this 2-core host, an idle realtime lab costs 155-175 % of the
-# two cores at B = 5 (1000 blocks/s through four processes and the router: the cost is
-# per message, not per tick) and every paper-table5 run aborted on the feedback watchdog;
-# at B = 10 it costs about 108 % and the runs complete. B = 5 remains a setting.
-DEFAULT_BLOCK = {"fast": 250, "realtime": 10, "step": 250}
+# Realtime: a 5 ms task with 25-times oversampled I/O (as a TwinCAT task with oversampling
+# terminals; the control loop closes per line window, seconds, so 5 ms of I/O latency is
+# immaterial, and the PLC's 100 ms feedback watchdog is 20 blocks). The cost is per
+# message, not per tick: an idle realtime lab on the 2-core AMD host costs 138 % of one
+# core at B = 10, 83 % at B = 25, 49 % at B = 50. At B = 10 the DAQ, recording, ran with a
+# 20-30 ms backlog of sensor blocks and every paper-table5 run aborted on the feedback
+# watchdog (0.2-33 s in); at B = 25 they complete (README). B = 5 and 10 remain settings.
+DEFAULT_BLOCK = {"fast": 250, "realtime": 25, "step": 250}
 # Fast pacing keeps at most this much emulated time in flight ahead of the feedback: the PLC
 # then always acts on feedback at most 100 ms old, and a lost plant or DAQ is noticed within
 # 100 ms emulated of its last block (as a 100 ms EtherCAT watchdog would). The pipeline is
