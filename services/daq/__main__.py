@@ -83,11 +83,14 @@ def serve(settings) -> int:  # DaqSettings, imported lazily
         except (SpanError, ChannelTableError) as exc:
             log.error("plant %s refused: %s", info.rig, exc)
             return 4
-        service.start(handoff)
+        # Collected before the sensor path connects: a full pass here (tens of ms, the
+        # GIL held) once ran while the controller's first run was already starting and
+        # stalled accel6 past its 100 ms watchdog 0.2 s into a realtime run.
         gc.collect()
         gc.freeze()  # start-up objects leave the collector's view: shorter GC pauses
         if realtime:
             gc.disable()  # collected between recordings instead (below): no pass mid-run
+        service.start(handoff)
         recording_was = False
         log.info("daq ready: %d channels, cond %.3g, recordings in %s",
                  service.table.n_channels, service.pipe.reduction.cond,
