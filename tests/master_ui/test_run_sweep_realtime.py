@@ -11,11 +11,9 @@ time kept to the wall clock, and the task's stalls (slips: the deadlines moved o
 run may abort on the 100 ms feedback watchdog: the failure message carries the probe's
 verdict.
 
-The DAQ records nothing here: on this 2-core shared host its recording (the HDF5 flush
-every 0.5 s, under the lock the sensor path takes) stalled accel6 past the watchdog in
-line tests and sweeps alike (a 7 Hz line test aborted 0.3-1.6 s in, and passed with the
-recording off), which is the DAQ's to fix, not the sweep's; this test is the sweep's
-realtime path.
+The DAQ records, as in a user's run: at the former 10-tick realtime block its recording
+stalled accel6 past the watchdog on this 2-core host and this test ran with the recording
+off; at the 25-tick default it holds.
 """
 
 from __future__ import annotations
@@ -30,6 +28,8 @@ import numpy as np
 import pytest
 
 from microvib.proto import realtime as rt
+from microvib.proto.sweepspec import SweepSpec, load_any
+from tests.master_ui.sweep_check import check_recording
 
 pytestmark = pytest.mark.integration
 
@@ -63,8 +63,7 @@ def test_a_short_sweep_runs_in_realtime_pacing(tmp_path: Path) -> None:
     assert model.returncode == 0, model.stderr
     (tmp_path / "frf.json").write_text(model.stdout)
     out = _cli(["run", "s.toml", "--pace", "realtime", "--frf", "frf.json", "--json",
-                "r.json", "--quiet", "--log-dir", "logs"], tmp_path, 240,
-               {"MICROVIB_DAQ_RECORDING": '{"enabled": false}'})  # see the module text
+                "r.json", "--quiet", "--log-dir", "logs"], tmp_path, 240)
     host = rt.examine(0.5)
     why = f"host realtime_ready={host['realtime_ready']} {host.get('reasons', [])}"
     assert out.returncode == 0, f"{why}\n{out.stdout}{out.stderr}"
@@ -78,6 +77,12 @@ def test_a_short_sweep_runs_in_realtime_pacing(tmp_path: Path) -> None:
     # a stall on a busy host moves the deadlines on (a slip, no burst): a few are
     # tolerated, not a drift of the emulated clock behind the wall clock
     assert task["slipped_ms"] < 0.02 * 1e3 * doc["timing"]["emulated_s"], (why, task)
+    # the recording is whole, and an estimate from its raw channels agrees with it
+    (spec,) = load_any(tmp_path / "s.toml")
+    assert isinstance(spec, SweepSpec)
+    check = check_recording(tmp_path / run["recording"], spec, "x")
+    assert len(check.freq_hz) > 5 and np.abs(check.dev_db()).max() < 1.0
+    assert np.median(np.abs(check.agreement_db())) < 2e-3
     # realtime pacing: emulated time follows the wall clock (the lab's start-up aside)
     timing = doc["timing"]
     assert 0.8 < timing["emulated_s"] / timing["wall_s"] < 1.05, timing
