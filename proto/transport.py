@@ -132,13 +132,8 @@ class Link:
                 log.exception("%s: handler for %s failed", self.service, key)
                 self.decode_errors[f"{key}#handler"] += 1
 
-        def queue_sample(sample: zenoh.Sample) -> None:
-            self._ordered.put(lambda: on_sample(sample))
-
         if in_order:
-            self._start_ordered()
-            return self.session.declare_subscriber(
-                key, zenoh.handlers.Callback(queue_sample, indirect=False))
+            return self.session.declare_subscriber(key, self._queued(on_sample))
         return self.session.declare_subscriber(key, on_sample)
 
     def watch_presence(self, key: str, handler: Callable[[zenoh.Sample], None], *,
@@ -150,27 +145,27 @@ class Link:
         before the news that it is gone: the DAQ had taken a controller that stopped
         right after its run's stop document for lost, and closed that run's recording as
         a fault, when the document still waited in the queue."""
-        if not in_order:
-            return self.session.liveliness().declare_subscriber(key, handler, history=True)
-        self._start_ordered()
-
         def on_change(sample: zenoh.Sample) -> None:
             try:
                 handler(sample)
-            except Exception:  # a handler bug must not end the in-order thread
+            except Exception:  # a handler bug must not kill the thread that calls it
                 log.exception("%s: presence handler for %s failed", self.service, key)
 
-        def queue_change(sample: zenoh.Sample) -> None:
-            self._ordered.put(lambda: on_change(sample))
-
         return self.session.liveliness().declare_subscriber(
-            key, zenoh.handlers.Callback(queue_change, indirect=False), history=True)
+            key, self._queued(on_change) if in_order else on_change, history=True)
 
-    def _start_ordered(self) -> None:
+    def _queued(self, call: Callable[[zenoh.Sample], None]
+                ) -> zenoh.handlers.Callback[zenoh.Sample]:
+        """A Zenoh callback that only queues `call` for the link's in-order thread."""
         if self._ordered_thread is None:
             self._ordered_thread = threading.Thread(
                 target=self._run_ordered, name=f"{self.service}-in-order", daemon=True)
             self._ordered_thread.start()
+
+        def queue(sample: zenoh.Sample) -> None:
+            self._ordered.put(lambda: call(sample))
+
+        return zenoh.handlers.Callback(queue, indirect=False)
 
     def _run_ordered(self) -> None:
         while (work := self._ordered.get()) is not None:

@@ -173,8 +173,7 @@ class DaqService:
                            in_order=True),
             link.subscribe(keys.events("*"), Codec(m.Event), self.on_event, in_order=True),
             link.watch_presence(keys.alive("controller"), self._on_presence, in_order=True),
-            link.session.liveliness().declare_subscriber(keys.alive("plant"),
-                                                         self._on_plant_presence, history=True),
+            link.watch_presence(keys.alive("plant"), self._on_plant_presence),
         ]
         handoff.connect(self.on_sensors)
         if handoff.dropped:
