@@ -170,6 +170,36 @@ def test_recording_lifecycle_with_frf_results_and_events(tmp_path: Path) -> None
         assert "applied" not in f
 
 
+def test_blocks_past_the_stop_that_come_before_its_document_are_not_kept(
+        tmp_path: Path) -> None:
+    # The streams and the stop document come on different threads: a block past the stop
+    # can be taken, even written by a flush, before the document says where the run ended.
+    # The file still holds exactly the run's ticks [start, stop), in every stream.
+    svc, link = make_service(tmp_path)
+    link.deliver(link.keys.controller_run, run_doc("start", 0))
+    stop_k = 6 * B + 100  # inside block 6
+    for i in range(9):
+        feed(svc, link, i, i * B, volts_for(svc, i * B))
+        link.deliver(link.keys.drive, ENC.encode(m.DriveBlock(
+            seq=i, epoch=1, k0=i * B, n_ticks=B, force_n=pack(np.ones((B, 6))))))
+        if i == 7:
+            svc.tick(now_s=time.monotonic() + 2)  # a flush: block 7 is on disk
+    link.deliver(link.keys.controller_run, run_doc("stop", stop_k, exit_status="success"))
+    svc.tick(now_s=time.monotonic() + 5)
+    (summary,) = runfile.list_runs(tmp_path / "runs")
+    assert (summary.status, summary.ticks) == ("success", stop_k)
+    with runfile.open_run(summary.path) as f:
+        for stream in ("sensors", "accel6", "drive"):
+            k, x = runfile.read_stream(f, stream)
+            assert (k[0], k[-1], len(k), len(x)) == (0, stop_k - 1, stop_k, stop_k), stream
+            blocks = f[f"{stream}/blocks"][()]
+            assert len(blocks) == 7 and blocks[-1]["n_rows"] == 100, stream
+            assert runfile.check_ticks(f, stream)["ok"], stream
+        assert len(f["accel6/excluded"]) == 7
+        _, x = runfile.read_stream(f, "sensors")
+        assert_allclose(x[-100:], volts_for(svc, 6 * B)[:100])
+
+
 def test_close_on_sigterm_and_on_lost_controller(tmp_path: Path) -> None:
     svc, link = make_service(tmp_path)
     link.deliver(link.keys.controller_run, run_doc("start", 0))

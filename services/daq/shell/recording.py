@@ -103,6 +103,7 @@ class Closing:
     status: str
     reason: str
     stop_k: int
+    cut_k: int | None = None  # the stop document's tick: nothing at or past it is kept
 
 
 @dataclass
@@ -412,18 +413,18 @@ class Recording:
         if rec is None:
             return None
         reserve, self._reserve = self._reserve, None
-        return Closing(rec, reserve, status, reason, stop_k)
+        return Closing(rec, reserve, status, reason, stop_k, self.k_stop)
 
     def finish_close(self, c: Closing) -> None:
         """The HDF5 half of close: touches no recording state, so a realtime DAQ runs it
         outside its lock (a close is tens of ms: the file reopened to stamp its status)."""
         rec = c.rec
         try:
-            counters = rec.counters()
             short = self.space_short(rec.pending_bytes())
             if short:
                 raise OSError(errno.ENOSPC, f"No space left: {short}")
-            rec.close(c.status or "stopped", c.reason, c.stop_k, wall_time_iso())
+            rec.close(c.status or "stopped", c.reason, c.stop_k, wall_time_iso(), c.cut_k)
+            counters = rec.counters()  # after the cut at the stop
         except Exception as exc:
             _release(c.reserve)  # room for the cut-back and the status
             no_space = (isinstance(exc, OSError) and exc.errno == errno.ENOSPC) or \

@@ -134,6 +134,36 @@ class _Rows:
     def datasets(self) -> list[h5py.Dataset]:
         return [self.data, self.k, self.blocks.ds]
 
+    def cut(self, stop_k: int) -> int:
+        """Drop the rows at ticks >= stop_k (written or buffered) and trim the block table
+        to match; return how many blocks remain. A block past the stop can arrive before the
+        stop document (the streams and the document come on different threads)."""
+        self.write()
+        blocks = self.blocks.ds[()]  # one row per block: small
+        if not len(blocks):
+            return 0
+        end = blocks["k0"] + blocks["n_ticks"]
+        if end[-1] <= stop_k:
+            return len(blocks)
+        first = end - blocks["n_rows"]  # ascending: the tracker admits ticks in order
+        kept = int(np.searchsorted(first, stop_k))
+        if kept:
+            last = blocks[kept - 1]
+            over = int(end[kept - 1]) - stop_k
+            if over > 0:
+                last["n_ticks"] -= over
+                last["n_rows"] -= over
+            n_rows = int(last["row"]) + int(last["n_rows"])
+        else:
+            n_rows = int(blocks[0]["row"])
+        for ds in (self.data, self.k):
+            ds.resize(n_rows, axis=0)
+        self.blocks.ds.resize(kept, axis=0)
+        if kept:
+            self.blocks.ds[kept - 1] = last
+        self.rows = n_rows
+        return kept
+
 
 class _Table:
     """A resizable compound dataset with a small row buffer."""
@@ -160,6 +190,12 @@ class _Table:
 
     def discard(self) -> None:
         self._rows.clear()
+
+    def keep(self, n: int) -> None:
+        """Keep the first n rows (after writing the buffered ones)."""
+        self.write()
+        if self.ds.shape[0] > n:
+            self.ds.resize(n, axis=0)
 
 
 def _json(obj: Any) -> str:
@@ -411,11 +447,30 @@ class RunFileWriter:
                 "dropped_ticks": sum(r.tracker.dropped_ticks for r in main),
                 "ticks": self.accel6.rows}
 
-    def close(self, status: str, reason: str, stop_k: int, wall_time: str) -> None:
-        """Flush, write the final status, close; then stamp the root attributes."""
+    def cut(self, stop_k: int) -> None:
+        """End every stream at stop_k: the file holds the run's ticks [k_start, stop_k)."""
+        for rows in self._streams():
+            kept = rows.cut(stop_k)
+            if rows is self.accel6:
+                self._excluded.keep(kept)  # one row per accel6 block
+        self.gaps.write()
+        gaps = self.gaps.ds[()]
+        inside = gaps["k_start"] < stop_k
+        if not inside.all():
+            gaps = gaps[inside]
+            gaps["k_end"] = np.minimum(gaps["k_end"], stop_k)
+            self.gaps.ds.resize(len(gaps), axis=0)
+            self.gaps.ds[:] = gaps
+
+    def close(self, status: str, reason: str, stop_k: int, wall_time: str,
+              cut_k: int | None = None) -> None:
+        """Flush, write the final status, close; then stamp the root attributes. cut_k: the
+        run's stop tick from its stop document (rows at or past it are dropped first)."""
         if self.closed:
             return
         self.closed = True
+        if cut_k is not None:
+            self.cut(cut_k)
         self.flush()  # on failure left open, as in stop()
         self.f["run/status"][0] = (rf.fixed(status, 16), rf.fixed(reason, 256), stop_k,
                                    rf.fixed(wall_time, 32))
