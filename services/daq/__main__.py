@@ -52,11 +52,13 @@ def main(argv: list[str] | None = None) -> int:
 def serve(settings) -> int:  # DaqSettings, imported lazily
     """Run the DAQ until SIGTERM or SIGINT."""
     from microvib.daq.core.channels import ChannelTableError
+    from microvib.daq.core.pipeline import warm_up
     from microvib.daq.core.reduction import SpanError
     from microvib.daq.shell.service import DaqService, SensorHandoff
     from microvib.proto import realtime as rt
     from microvib.proto.transport import Link, fetch_plant_info_from
 
+    warm_up()  # compiled at normal priority (pipeline.warm_up says why)
     realtime = rt.wanted(settings.realtime, realtime_run=False)
     if realtime:  # before the session's threads
         log.info("%s", rt.apply(settings.realtime, "daq").summary())

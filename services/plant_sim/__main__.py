@@ -68,8 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     except (SettingsError, RigError) as exc:
         print(f"microvib-plant: {exc}", file=sys.stderr)
         return 2
+    from microvib.plant_sim.shell.service import warm_up
     from microvib.proto import realtime as rt
 
+    warm_up(rig, settings.model)  # at normal priority (warm_up says why)
     if rt.wanted(settings.realtime, realtime_run=False):  # before the session's threads
         logging.getLogger("microvib.plant").info("%s", rt.apply(settings.realtime, "plant")
                                                  .summary())

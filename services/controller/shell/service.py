@@ -336,6 +336,10 @@ class ControllerService:
 
 
 def serve(settings: ControllerSettings) -> int:
+    # Compiled before the real-time priority: a compile at SCHED_FIFO holds a core for
+    # seconds and can exhaust the real-time budget, after which the kernel stalls every
+    # real-time task for the rest of the second (it tripped a realtime lab at start).
+    kernels.warm_up()
     if rt.wanted(settings.realtime, settings.pace == "realtime"):
         # before the session opens: its threads (the feedback callbacks) inherit it
         log.info("%s", rt.apply(settings.realtime, "controller").summary())

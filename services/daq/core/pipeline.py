@@ -22,6 +22,7 @@ from microvib.daq.core.reduction import (
     reduce_block,
     require_span,
 )
+from microvib.proto import messages as m
 
 
 @dataclass(frozen=True)
@@ -101,3 +102,23 @@ class Accel6Pipeline:
         if changes:
             return out, BlockReport(red.spans, red.cond, red.excluded, changes, switched)
         return out, self._steady
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the block kernels before the process takes its
+    real-time priority: a compile at SCHED_FIFO holds a core for seconds, and with the other
+    processes' start-up work can exhaust the real-time budget (`sched_rt_runtime_us`): the
+    kernel then stalls every real-time task for the rest of the second. Numba compiles per
+    argument type, so a synthetic table (four triaxial sensors) stands in for the plant's;
+    volts come read-only (as a message gives them) or writable."""
+    corners = [(0.1, 0.1), (-0.1, 0.1), (-0.1, -0.1), (0.1, -0.1)]
+    axes = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
+    table = ChannelTable.from_channels([
+        m.ChannelInfo(name=f"w{i}{j}", position_m=(x, y, 0.0), direction=d,
+                      sensitivity_v_per_m_s2=0.1, range_v=10.0, bits=24,
+                      noise_density_m_s2_rthz=5e-6)
+        for i, (x, y) in enumerate(corners) for j, d in enumerate(axes)])
+    read_only = np.zeros((2, table.n_channels))
+    read_only.flags.writeable = False
+    for volts in (read_only, np.zeros((2, table.n_channels))):
+        Accel6Pipeline(table).process(0, volts)

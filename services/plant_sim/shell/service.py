@@ -122,9 +122,7 @@ class PlantService:
 
     def warm_up(self) -> None:
         """Compile the kernels (numba) on a throwaway plant, so the first block is fast."""
-        scratch = Plant(self.rig, self.settings.model, max_block=2)
-        scratch.step_block(0, np.zeros((2, 6)), np.zeros((2, self.plant.n_channels)),
-                           np.zeros((2, 6)))
+        warm_up(self.rig, self.settings.model)
 
     def run(self) -> None:
         """Free-run and status loop (the kit's); returns after stop()."""
@@ -141,3 +139,14 @@ class PlantService:
                  dict(self.link.decode_errors))
         self.driver.close()
         self.link.close()
+
+
+def warm_up(rig: Rig, model: str) -> None:
+    """Compile (or load from numba's cache) the model's kernels on a throwaway plant. Called
+    before the process takes its real-time priority too: a compile at SCHED_FIFO holds a core
+    for seconds, and with the other processes' start-up work can exhaust the real-time
+    budget (`sched_rt_runtime_us`), after which the kernel stalls every real-time task for
+    the rest of the second (it tripped a realtime lab's watchdogs at start)."""
+    scratch = Plant(rig, model, max_block=2)
+    scratch.step_block(0, np.zeros((2, 6)), np.zeros((2, scratch.n_channels)),
+                       np.zeros((2, 6)))
