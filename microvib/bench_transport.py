@@ -37,6 +37,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import zenoh
+
 from microvib.bench_pipeline import _free_port
 from microvib.master_ui.shell.lab import Lab, LabOptions
 
@@ -71,7 +73,7 @@ def _cpu_s(pid: int | None = None) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _peer_listener_config(endpoint: str, shm: bool) -> object:
+def _peer_listener_config(endpoint: str, shm: bool) -> zenoh.Config:
     """A subscriber that others connect to directly: the router's ACL and dictionary on a
     peer session listening on `endpoint`."""
     from microvib.router import DEFAULT_CONFIG, router_config
@@ -84,8 +86,6 @@ def _peer_listener_config(endpoint: str, shm: bool) -> object:
 
 def _worker(role: str, endpoints: str, rig: str, n: int, opts: str) -> None:
     """One side of the hop, in its own process: prints 'ready', then its CPU as JSON."""
-    import zenoh
-
     from microvib.proto.keys import Keys
     from microvib.proto.settings import link_settings
     from microvib.proto.transport import client_config

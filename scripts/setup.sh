@@ -18,4 +18,5 @@ fi
 # Compile the numba kernels once (about 20 s cold), so no service pays it at its first block.
 .venv/bin/python -m microvib.plant_sim --warmup >/dev/null
 .venv/bin/python -c "from microvib.controller.core.kernels import warm_up; warm_up()"
+.venv/bin/python -c "from microvib.daq.core.pipeline import warm_up; warm_up()"
 echo "setup: done (.venv)"

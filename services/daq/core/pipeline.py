@@ -112,9 +112,9 @@ def warm_up() -> None:
     argument type, so a synthetic table (four triaxial sensors) stands in for the plant's;
     volts come read-only (as a message gives them) or writable."""
     corners = [(0.1, 0.1), (-0.1, 0.1), (-0.1, -0.1), (0.1, -0.1)]
-    axes = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
+    axes = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
     table = ChannelTable.from_channels([
-        m.ChannelInfo(name=f"w{i}{j}", position_m=(x, y, 0.0), direction=d,
+        m.ChannelInfo(name=f"w{i}{j}", position_m=[x, y, 0.0], direction=d,
                       sensitivity_v_per_m_s2=0.1, range_v=10.0, bits=24,
                       noise_density_m_s2_rthz=5e-6)
         for i, (x, y) in enumerate(corners) for j, d in enumerate(axes)])

@@ -26,7 +26,7 @@ from pydantic import Field
 
 from microvib.driver import Driver, DriverConfig, Step
 from microvib.plant_sim.core.info import plant_info
-from microvib.plant_sim.core.plant import Plant
+from microvib.plant_sim.core.plant import Plant, PlantKind
 from microvib.plant_sim.core.rig import Rig
 from microvib.proto import messages as m
 from microvib.proto import realtime as rt
@@ -141,7 +141,7 @@ class PlantService:
         self.link.close()
 
 
-def warm_up(rig: Rig, model: str) -> None:
+def warm_up(rig: Rig, model: PlantKind) -> None:
     """Compile (or load from numba's cache) the model's kernels on a throwaway plant. Called
     before the process takes its real-time priority too: a compile at SCHED_FIFO holds a core
     for seconds, and with the other processes' start-up work can exhaust the real-time
