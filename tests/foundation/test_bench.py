@@ -20,3 +20,11 @@ def test_the_transport_floor_measures_a_real_hop_through_the_lab_router() -> Non
     assert all(us > 0 for us in per_msg)
     assert got["transport_floor_us_per_block"] == pytest.approx(
         3 * per_msg[0] + 4 * (per_msg[1] + per_msg[2]))
+    # every lever measured in the same run, and every message of each crossed
+    for v in bench_transport.VARIANTS:
+        assert got[f"transport_lost_msgs{v.suffix}"] == 0, v
+        assert got[f"transport_us_per_msg_sub{v.suffix}"] > 0, v
+        assert (got[f"transport_us_per_msg_router{v.suffix}"] == 0) == v.peer, v
+    assert got["transport_floor_us_per_block_peer"] == pytest.approx(
+        got["transport_us_per_msg_pub_peer2"] + 2 * got["transport_us_per_msg_pub_peer"]
+        + 4 * got["transport_us_per_msg_sub_peer"])

@@ -27,6 +27,7 @@ import logging
 import os
 import re
 import shutil
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ GRACE_S = 0.2  # wall s a finished run stays open for stragglers on other topics
 HOLD_TICKS = 5000  # events are written once the sensor stream is 1 s (emulated) past them
 NO_SPACE = "no space left"
 DATA_CALLS = frozenset({"sensors", "accel6", "drive", "flush", "results", "frf"})
+HEADROOM_TTL_S = 0.1  # the disk's free space is asked at most this often (s)
 # Writers whose stop failed, for the process's life: not the recording's, which may itself
 # be freed (a test's service; a DAQ re-made), and freeing them would call into HDF5.
 RETIRED: list[RunFileWriter] = []
@@ -141,6 +143,8 @@ class Recording:
         self.pending: tuple[str, str, int, float] | None = None  # status, reason, k, t_stop
         self.recent_events: deque[m.Event] = deque(maxlen=64)
         self._held: list[m.Event] = []  # events of this run not written yet
+        # (when, headroom, the writer's pending bytes then): the last answer of the disk
+        self._room_asked: tuple[float, int, int] | None = None
         software_version()  # looked up now, not at the start of the first run
 
     @property
@@ -233,6 +237,18 @@ class Recording:
             return -1
         return free - self._mb(self.settings.recording.min_free_mb)
 
+    def _room(self, need: int) -> int:
+        """The headroom now, bytes, for a writer with `need` pending bytes: the disk is
+        asked at most every HEADROOM_TTL_S and after every flush (statvfs on every block
+        was a tenth of the DAQ's CPU); in between, the last answer less what this
+        recording may have put on disk since (the growth of its pending bytes). A disk
+        that others fill meanwhile is caught at the next answer, or by the failed write."""
+        now = time.monotonic()
+        asked = self._room_asked
+        if asked is None or now - asked[0] > HEADROOM_TTL_S or need < asked[2]:
+            asked = self._room_asked = (now, self.headroom(), need)
+        return asked[1] - max(0, need - asked[2])
+
     def space_short(self, extra_bytes: int = 0) -> str:
         """'' when the recordings folder keeps min_free_mb after writing extra_bytes, else
         what is missing."""
@@ -304,7 +320,8 @@ class Recording:
         if rec is None:
             return
         if what in DATA_CALLS:
-            need, room = rec.pending_bytes(), self.headroom()
+            need = rec.pending_bytes()
+            room = self._room(need)
             if need > room:
                 self._stop(NO_SPACE, self.space_short(need))
                 return
@@ -318,6 +335,8 @@ class Recording:
             fn(*args)
         except Exception as exc:
             self._failed(what, exc)
+        if what == "flush":
+            self._room_asked = None  # what was pending is on the disk now
 
     def frf(self, msg: m.FrfMsg) -> None:
         self.last_frf = msg

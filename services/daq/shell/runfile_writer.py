@@ -83,6 +83,9 @@ class _Rows:
                             shuffle=True, compression="gzip", compression_opts=1)
         self.k.attrs["tick_rate_hz"] = m.TICK_RATE_HZ
         self.blocks = _Table(g, "blocks", block_dtype, "1")
+        # what a new chunk of the stream takes (data and tick index), bytes: kept here, as
+        # h5py's properties cost ~10 us each and the space check runs on every block
+        self.chunk_bytes = s.chunk_ticks * (width + 1) * 8
         self._buf = np.empty((s.buffer_ticks, width))
         self._kbuf = np.empty(s.buffer_ticks, np.int64)
         self._n = 0
@@ -171,6 +174,7 @@ class _Table:
     def __init__(self, g: h5py.Group, name: str, dtype: np.dtype, units: str,
                  chunk: int = 256) -> None:
         self.ds = _resizable(g, name, (), dtype, chunk, units)
+        self._itemsize = np.dtype(dtype).itemsize
         self._rows: list[tuple[Any, ...]] = []
 
     def add(self, row: tuple[Any, ...]) -> None:
@@ -186,7 +190,7 @@ class _Table:
             self._rows.clear()
 
     def pending_bytes(self) -> int:
-        return len(self._rows) * self.ds.dtype.itemsize
+        return len(self._rows) * self._itemsize
 
     def discard(self) -> None:
         self._rows.clear()
@@ -410,7 +414,7 @@ class RunFileWriter:
     def pending_bytes(self) -> int:
         """What the next flush() may add to the file, bytes: the buffered rows, a new chunk
         of every stream (HDF5 allocates chunks whole) and 64 kB of metadata."""
-        chunks = sum(r.data.chunks[0] * (r.data.shape[1] + 1) * 8 for r in self._streams())
+        chunks = sum(r.chunk_bytes for r in self._streams())
         return sum(r.pending_bytes() for r in self._streams()) + \
             sum(t.pending_bytes() for t in self._tables()) + chunks + 65536
 
