@@ -3,7 +3,8 @@
 - pipeline_rtf_b50 / pipeline_rtf_b250: emulated seconds per wall second in `fast` pacing
   with pass-through physics (the transport and the services' per-block work, not the
   dynamics), start-up excluded: a Jog of a few emulated seconds timed from the command's
-  reply to the controller's return to idle.
+  reply to the controller's return to idle; pipeline_cpu_us_per_block_b250_<process>: the
+  CPU each lab process (router, plant, DAQ, controller, UI) spent per block over that jog.
 - realtime_*: a realtime run (the default B = 10, a 2 ms task) of 60 emulated seconds with
   the nonlinear plant; lateness percentiles over every block, overruns per block, the slips
   (host stalls over 20 ms after which the deadlines moved on) and whether the jog ran to
@@ -16,6 +17,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import tempfile
 import threading
@@ -37,11 +39,19 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU time of process pid (all its threads), s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float,
-                  peers: dict[str, LatestValue] | None = None
+                  peers: dict[str, LatestValue] | None = None,
+                  cpu_s: dict[str, float] | None = None
                   ) -> tuple[float, m.ControllerStatus]:
     """Run a Jog; returns (emulated s / wall s, last status); `peers` (name -> holder)
-    receive the latest plant and DAQ status meanwhile."""
+    receive the latest plant and DAQ status meanwhile; `cpu_s` gets each lab process's CPU
+    time over the jog, s."""
     assert lab.link is not None
     status = LatestValue()
     done = threading.Event()
@@ -69,11 +79,15 @@ def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float,
     if not reply.ok:
         raise RuntimeError(f"jog refused: {reply.error}")
     t0 = time.perf_counter()
+    pids = {name: child.pid for name, child in lab.children.items() if child.pid}
+    cpu0 = {name: _cpu_s(pid) for name, pid in pids.items()}
     k_start = int(reply.data.get("k", 0))
     time.sleep(0.3)
     done.clear()
     done.wait(timeout_s)
     wall = time.perf_counter() - t0
+    if cpu_s is not None:
+        cpu_s.update({name: _cpu_s(pid) - cpu0[name] for name, pid in pids.items()})
     st = status.get()
     sub.undeclare()
     time.sleep(0.5)  # the peers' next status covers the whole jog
@@ -82,14 +96,17 @@ def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float,
     return (st.k - k_start) / m.TICK_RATE_HZ / wall, st
 
 
-def pipeline_rtf(block_ticks: int, duration_s: float) -> float:
+def pipeline_rtf(block_ticks: int, duration_s: float,
+                 cpu_s: dict[str, float] | None = None) -> float:
+    """The pass-through pipeline's RTF at this block size; `cpu_s` gets each process's
+    CPU time over the jog, s."""
     with tempfile.TemporaryDirectory() as tmp:
         opts = LabOptions(port=_free_port(), rig_key=f"bench{block_ticks}", pace="fast",
                           plant_model="passthrough", ui_port=_free_port(),
                           log_dir=Path(tmp) / "logs", recordings_dir=str(Path(tmp) / "runs"),
                           extra_env={"MICROVIB_CONTROLLER_BLOCK_TICKS": str(block_ticks)})
         with Lab(opts) as lab:
-            rtf, _ = _jog_and_time(lab, duration_s, timeout_s=600)
+            rtf, _ = _jog_and_time(lab, duration_s, timeout_s=600, cpu_s=cpu_s)
     return rtf
 
 
@@ -159,10 +176,16 @@ def host_stalls(duration_s: float, slot_s: float = 1e-3, late_us: float = 100.0
 
 
 def run_bench(quick: bool = False) -> dict[str, float]:
+    cpu: dict[str, float] = {}
+    b250_s = 10.0 if quick else 120.0
     out = {
         "pipeline_rtf_b50": pipeline_rtf(50, 5.0 if quick else 20.0),
-        "pipeline_rtf_b250": pipeline_rtf(250, 10.0 if quick else 60.0),
+        "pipeline_rtf_b250": pipeline_rtf(250, b250_s, cpu),
     }
+    # where the fast block's time goes: each process's CPU per 250-tick block, us
+    blocks = b250_s * m.TICK_RATE_HZ / 250
+    out |= {f"pipeline_cpu_us_per_block_b250_{name}": 1e6 * s / blocks
+            for name, s in cpu.items()}
     jog_s = 10.0 if quick else 60.0
     out.update(realtime_lateness(jog_s))
     out.update(realtime_lateness(jog_s, "_hogs", hogs=2))
