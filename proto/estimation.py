@@ -160,7 +160,12 @@ def _grams(freqs_hz: np.ndarray, n_ticks: int, fs: int, w: np.ndarray
     return g, g2
 
 
-NUISANCE_VIF_MAX = 2.0  # a line's variance may grow this much by the nuisances fitted
+# A line's variance may grow this much (its uncertainty tenfold) by the nuisances fitted:
+# a harmonic 0.07 Hz from a line in a 1.8 s window (variance x 20-50) must stay in the
+# model, or its motion reads as the line's (5 % off-axis, and iteration drove it to 10 %,
+# vlight001); a fit made degenerate by products 0.5 Hz from lines in a 0.5 s window
+# (x 780) must not (vlight018).
+NUISANCE_VIF_MAX = 100.0
 
 
 @dataclass(frozen=True, eq=False)

@@ -134,6 +134,12 @@ def test_harmonics_fitted_beside_the_lines_keep_them_out():
     both = est.fit_lines(sig, k0, np.concatenate([freqs, nuisance]), FS, "hann")
     assert abs(plain.phasors[1, 2]) > 1e-4  # the harmonic read as an off-axis residual
     assert abs(both.phasors[1, 2]) < 1e-9
+    # the pipeline's fit keeps it (it raises the line's variance, but not beyond the
+    # limit), down to the 1.78 s result window of vlight001 (left out there, it read as
+    # 5 % off-axis motion at the line, and iteration drove that to 10 %)
+    for n in (20_000, 8_910):
+        chosen = est.fit_lines(sig[:n], k0, np.concatenate([freqs, nuisance]), FS, "hann", 2)
+        assert abs(chosen.phasors[1, 2]) < 1e-9, n
 
 
 def test_a_long_windows_gram_is_summed_in_parts_to_the_same_matrix() -> None:
@@ -182,8 +188,8 @@ def test_a_nuisance_the_window_cannot_separate_is_not_fitted():
     11.3527 Hz (0.51 Hz from a line) and four more near 17.66-22.2 Hz made the fit
     degenerate (a line's variance x 780): it amplified motion the model does not hold (a
     product nearer a line than any fit can take) into 9.7e-3 m/s^2 of off-axis residual
-    where 2.6e-4 was true. Such nuisances are left out: no line's variance grows beyond
-    NUISANCE_VIF_MAX; in a 4 s window every one of them is fitted."""
+    where 2.6e-4 was true. Such nuisances are left out until no line's variance grows
+    beyond NUISANCE_VIF_MAX; in a 4 s window every one of them is fitted."""
     freqs = np.array([9.804, 10.845, 12.1854, 17.661, 22.1977, 180.94, 200.386])
     fitted = np.concatenate([freqs, est.harmonics(freqs, 3, 2500.0)])
     n_lines = len(freqs)
@@ -191,7 +197,7 @@ def test_a_nuisance_the_window_cannot_separate_is_not_fitted():
     basis = est.fit_basis(fitted, n, FS, "hann", n_lines=n_lines)
     alone = est.fit_basis(freqs, n, FS, "hann")
     left_out = set(np.round(fitted[~basis.fitted], 4))
-    assert 11.3527 in left_out and len(left_out) == 5, left_out
+    assert 11.3527 in left_out and len(left_out) <= 5, left_out
     vif = np.diag(basis.cov)[:2 * n_lines] / np.diag(alone.cov)[:2 * n_lines]
     assert vif.max() <= est.NUISANCE_VIF_MAX
     assert est.fit_basis(fitted, 20_000, FS, "hann", n_lines=n_lines).fitted.all()
