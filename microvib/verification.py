@@ -32,7 +32,7 @@ OUTLIER_U = 4.0  # a single axis beyond this many stated uncertainties fails the
 HARMONICS = 3  # the pipeline's default fit_harmonics / lines_harmonics
 INTERMOD_NEAR_HZ = 2.0  # the pipeline's (proto.estimation.INTERMOD_NEAR_HZ, _MIN_SEP_HZ)
 INTERMOD_MIN_SEP_HZ = 0.5
-VIF_MAX = 100.0  # the pipeline's proto.estimation.NUISANCE_VIF_MAX
+VIF_MAX = 1000.0  # the pipeline's proto.estimation.NUISANCE_VIF_MAX
 UNIT = ("x_mg", "y_mg", "z_mg", "rx_mrad_s2", "ry_mrad_s2", "rz_mrad_s2")
 
 

@@ -160,12 +160,15 @@ def _grams(freqs_hz: np.ndarray, n_ticks: int, fs: int, w: np.ndarray
     return g, g2
 
 
-# A line's variance may grow this much (its uncertainty tenfold) by the nuisances fitted:
-# a harmonic 0.07 Hz from a line in a 1.8 s window (variance x 20-50) must stay in the
-# model, or its motion reads as the line's (5 % off-axis, and iteration drove it to 10 %,
-# vlight001); a fit made degenerate by products 0.5 Hz from lines in a 0.5 s window
-# (x 780) must not (vlight018).
-NUISANCE_VIF_MAX = 100.0
+# How much the nuisances may raise a line's variance (its uncertainty ~30x) before the
+# fit counts as degenerate. Measured on `microvib verify` cases: a harmonic 0.07-0.17 Hz
+# from a line must stay in the model even where it raises the variance 20-600 times, or
+# its motion reads as the line's (vlight001: 5 % off-axis, doubled by iteration;
+# vlight039: a false abort at 292 %, both at a limit of 100); the products 0.5-1.6 Hz
+# from the lines of a 0.51 s window raised it 1e6 times and made a false abort
+# (vlight018). A heuristic between those: the stated uncertainty covers white noise,
+# not the unmodelled motion a degenerate fit amplifies.
+NUISANCE_VIF_MAX = 1000.0
 
 
 @dataclass(frozen=True, eq=False)

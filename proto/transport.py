@@ -273,6 +273,10 @@ def fetch_plant_info_from(link: Link, timeout_s: float, stop: threading.Event | 
             stop.wait(retry_s)
         else:
             time.sleep(retry_s)
+    waited = timeout_s - max(0.0, deadline - time.monotonic())
+    if stop is not None and stop.is_set():
+        raise TimeoutError(f"{key}: stopped after {waited:.3g} s without a valid plant "
+                           f"description ({last})")
     raise TimeoutError(f"{key}: no valid plant description within {timeout_s:g} s ({last})")
 
 

@@ -186,7 +186,7 @@ def test_a_nuisance_the_window_cannot_separate_is_not_fitted():
     """vlight018 of `microvib verify`, aborted: seven lines, 9.804-200.386 Hz, in the
     PLC's 0.51 s monitor window. Fitted beside them, the product 22.1977 - 10.845 =
     11.3527 Hz (0.51 Hz from a line) and four more near 17.66-22.2 Hz made the fit
-    degenerate (a line's variance x 780): it amplified motion the model does not hold (a
+    degenerate (a line's variance x 1e6): it amplified motion the model does not hold (a
     product nearer a line than any fit can take) into 9.7e-3 m/s^2 of off-axis residual
     where 2.6e-4 was true. Such nuisances are left out until no line's variance grows
     beyond NUISANCE_VIF_MAX; in a 4 s window every one of them is fitted."""
