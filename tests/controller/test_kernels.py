@@ -182,6 +182,25 @@ def test_near_intermodulation_products_are_fitted_and_kept_out_of_the_lines():
     assert abs(chosen.phasors[1, 4]) < 1e-9
 
 
+def test_a_harmonic_near_a_line_stays_fitted_in_a_short_monitor_window():
+    """vlight039 of `microvib verify`, its 0.87 s monitor window: the 2nd harmonic of a
+    2.41 rad/s^2 ry line at 5.7329 Hz, 11.4658 Hz, is 0.17 Hz from the 11.639 Hz line. With
+    every nuisance fitted a line's variance grows 575 times; left out (as at a limit of
+    100), the harmonic's motion read as the line's off-axis residual (292 %, a false
+    abort). Under NUISANCE_VIF_MAX every nuisance stays, and the line reads none of it."""
+    freqs = np.array([5.7329, 11.639, 16.768, 18.473, 46.0451, 106.8438, 216.96])
+    fitted = np.concatenate([freqs, est.harmonics(freqs, 3, 2500.0)])
+    k0, n = 4_000_017, 4361
+    assert est.fit_basis(fitted, n, FS, "hann", n_lines=len(freqs)).fitted.all()
+    k = np.arange(k0, k0 + n)
+    amp = np.zeros((3, 6), complex)
+    amp[0, 4], amp[1, 3], amp[2, 2] = 2.41, 0.01366, 6e-3  # ry line, rx line, z harmonic
+    sig = _lines(amp, np.array([5.7329, 11.639, 11.4658]), k)
+    chosen = est.fit_lines(sig, k0, fitted, FS, "hann", len(freqs))
+    assert abs(chosen.phasors[1, 2]) < 1e-8
+    np.testing.assert_allclose(chosen.phasors[1, 3], 0.01366, atol=1e-8)
+
+
 def test_a_nuisance_the_window_cannot_separate_is_not_fitted():
     """vlight018 of `microvib verify`, aborted: seven lines, 9.804-200.386 Hz, in the
     PLC's 0.51 s monitor window. Fitted beside them, the product 22.1977 - 10.845 =
