@@ -32,7 +32,6 @@ OUTLIER_U = 4.0  # a single axis beyond this many stated uncertainties fails the
 HARMONICS = 3  # the pipeline's default fit_harmonics / lines_harmonics
 INTERMOD_NEAR_HZ = 2.0  # the pipeline's (proto.estimation.INTERMOD_NEAR_HZ, _MIN_SEP_HZ)
 INTERMOD_MIN_SEP_HZ = 0.5
-VIF_MAX = 1000.0  # the pipeline's proto.estimation.NUISANCE_VIF_MAX
 UNIT = ("x_mg", "y_mg", "z_mg", "rx_mrad_s2", "ry_mrad_s2", "rz_mrad_s2")
 
 
@@ -137,11 +136,11 @@ def reduce_channels(volts: np.ndarray, position_m: np.ndarray, direction: np.nda
     return sol.T
 
 
-def _design(k: np.ndarray, freqs_hz: np.ndarray, taper: str
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """(the design matrix (n, 2F + 2): cos, -sin per frequency, then DC and drift; the
-    square roots of the taper's weights (n,)). Phases in exact integer arithmetic on the
-    micro-hertz grid."""
+def fit_phasors(x: np.ndarray, k: np.ndarray, freqs_hz: np.ndarray, taper: str = "rect"
+                ) -> np.ndarray:
+    """(L, C) complex phasors (cosine reference at t = k / fs) of lines freqs_hz in x (n, C)
+    at ticks k (n,), fitted with DC and a linear drift by numpy's (weighted: taper "hann")
+    least squares. Phases in exact integer arithmetic on the micro-hertz grid."""
     f_uhz = np.round(np.asarray(freqs_hz) * 1e6).astype(np.int64)
     fs_uhz = FS * 1_000_000
     kk = k.astype(np.int64)
@@ -150,51 +149,12 @@ def _design(k: np.ndarray, freqs_hz: np.ndarray, taper: str
         ph = 2 * np.pi * ((int(f) * (kk % fs_uhz)) % fs_uhz) / fs_uhz
         cols += [np.cos(ph), -np.sin(ph)]
     t = (kk - kk[0]) / max(1, len(kk))
+    a = np.column_stack([*cols, np.ones(len(kk)), t])
     n = len(kk)
     w = np.sqrt(0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n) / n)) if taper == "hann" \
         else np.ones(n)
-    return np.column_stack([*cols, np.ones(n), t]), w
-
-
-def fit_phasors(x: np.ndarray, k: np.ndarray, freqs_hz: np.ndarray, taper: str = "rect"
-                ) -> np.ndarray:
-    """(F, C) complex phasors (cosine reference at t = k / fs) of frequencies freqs_hz in x
-    (n, C) at ticks k (n,), fitted with DC and a linear drift by numpy's (weighted: taper
-    "hann") least squares."""
-    a, w = _design(k, freqs_hz, taper)
     theta, *_ = np.linalg.lstsq(a * w[:, None], x * w[:, None], rcond=None)
     return theta[0:-2:2] + 1j * theta[1:-2:2]
-
-
-def _line_variances(a: np.ndarray, w: np.ndarray, freq_idx: list[int], n_lines: int
-                    ) -> np.ndarray:
-    """(2 n_lines,) variance per unit white noise of the lines' cosine and sine terms in
-    the fit of frequencies freq_idx (the lines first): the rows of the estimator
-    M = pinv(sqrt(W) A) sqrt(W), squared and summed."""
-    cols = [c for i in freq_idx for c in (2 * i, 2 * i + 1)] + [a.shape[1] - 2, a.shape[1] - 1]
-    est = np.linalg.pinv(a[:, cols] * w[:, None])[:2 * n_lines] * w[None, :]
-    result: np.ndarray = np.einsum("pn,pn->p", est, est)
-    return result
-
-
-def separable(k: np.ndarray, fitted_hz: np.ndarray, n_lines: int, taper: str) -> np.ndarray:
-    """The frequencies the pipeline fits in this window: the lines (the first n_lines) and
-    the nuisances, less, round by round, the one nearest each line whose variance (cosine
-    or sine term) the nuisances still raise beyond VIF_MAX times its variance without
-    them."""
-    a, w = _design(k, fitted_hz, taper)
-    kept = list(range(len(fitted_hz)))
-    alone = _line_variances(a, w, kept[:n_lines], n_lines)
-    while len(kept) > n_lines:
-        ratio = _line_variances(a, w, kept, n_lines) / alone
-        crowded = [fitted_hz[i] for i in range(n_lines)
-                   if max(ratio[2 * i], ratio[2 * i + 1]) > VIF_MAX]
-        if not crowded:
-            break
-        nuisances = kept[n_lines:]
-        drop = {min(nuisances, key=lambda j: (abs(fitted_hz[j] - f), j)) for f in crowded}
-        kept = [i for i in kept if i not in drop]
-    return np.asarray(fitted_hz)[kept]
 
 
 # --- the checks ------------------------------------------------------------------------------
@@ -261,7 +221,7 @@ def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: in
                 taper: str = "rect") -> tuple[np.ndarray, np.ndarray]:
     """(independent estimate from raw channels, truth), both (L, 6) complex, over the
     window [ka, ka + n), the lines fitted with their harmonics 2 and 3 and the near
-    sums and differences as the pipeline does (`_with_harmonics`, `separable`). rec: the recording's
+    sums and differences as the pipeline does (`_with_harmonics`). rec: the recording's
     arrays (see `verify.read_recording`)."""
     sel = (rec["k"] >= ka) & (rec["k"] < ka + n)
     if sel.sum() != n:
@@ -269,8 +229,7 @@ def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: in
     acc = reduce_channels(rec["volts"][sel], rec["position_m"], rec["direction"],
                           rec["sensitivity"], rec["noise_density"])
     tsel = (rec["k_true"] >= ka) & (rec["k_true"] < ka + n)
-    lines = len(freqs_hz)
-    fitted = separable(rec["k"][sel], _with_harmonics(freqs_hz), lines, taper)
+    fitted, lines = _with_harmonics(freqs_hz), len(freqs_hz)
     return (fit_phasors(acc, rec["k"][sel], fitted, taper)[:lines],
             fit_phasors(rec["truth"][tsel], rec["k_true"][tsel], fitted, taper)[:lines])
 

@@ -31,15 +31,6 @@ Uncertainty (standard, GUM type A + B), per line and channel:
 The total is their root sum of squares. The calibration part of an amplitude is the part of
 each error in phase with the line (radial), blended into the whole error where the line
 is itself of the order of the error (an off-axis residual).
-
-Nuisances (harmonics and intermodulation products fitted beside the lines and dropped,
-`harmonics`) are fitted only where the window can tell them from the lines: while some
-line's variance exceeds NUISANCE_VIF_MAX times its variance in the fit of the lines alone,
-the nuisance nearest that line is left out (`fit_basis(..., n_lines=L)`). A nuisance the
-window cannot separate makes the fit degenerate: it amplifies whatever motion the model
-does not hold, not only the white noise that the stated uncertainty covers (a 0.51 s
-window with a product 0.51 Hz from a line read 9.7e-3 m/s^2 of off-axis motion where
-2.6e-4 was true, 25 stated uncertainties, and aborted the run).
 """
 
 from __future__ import annotations
@@ -160,26 +151,12 @@ def _grams(freqs_hz: np.ndarray, n_ticks: int, fs: int, w: np.ndarray
     return g, g2
 
 
-# How much the nuisances may raise a line's variance (its uncertainty ~30x) before the
-# fit counts as degenerate. Measured on `microvib verify` cases: a harmonic 0.07-0.17 Hz
-# from a line must stay in the model even where it raises the variance 20-600 times, or
-# its motion reads as the line's (vlight001: 5 % off-axis, doubled by iteration;
-# vlight039: a false abort at 292 %, both at a limit of 100); the products 0.5-1.6 Hz
-# from the lines of a 0.51 s window raised it 1e6 times and made a false abort
-# (vlight018). A heuristic between those: the stated uncertainty covers white noise,
-# not the unmodelled motion a degenerate fit amplifies.
-NUISANCE_VIF_MAX = 1000.0
-
-
 @dataclass(frozen=True, eq=False)
 class FitBasis:
-    """The fit's fixed part for one (frequencies, window, taper). p = 2F + 2 unknowns for F
-    fitted frequencies.
+    """The fit's fixed part for one (frequencies, window, taper). p = 2L + 2 unknowns.
 
     g_inv (p, p): G^-1; cov (p, p): G^-1 G2 G^-1 (the covariance per unit noise variance);
-    dof: effective residual degrees of freedom; wsum: sum of the weights; fitted (F,) bool:
-    the frequencies in the model (a nuisance left out has zero rows and columns in g_inv
-    and cov, so its phasor reads 0).
+    dof: effective residual degrees of freedom; wsum: sum of the weights.
     """
 
     freqs_hz: np.ndarray
@@ -189,80 +166,37 @@ class FitBasis:
     cov: np.ndarray
     dof: float
     wsum: float
-    fitted: np.ndarray
-
-
-def _columns(freq_idx: np.ndarray, n_freqs: int) -> np.ndarray:
-    """The unknowns of frequencies freq_idx (cosine, sine each) and of DC and drift."""
-    pairs = np.stack([2 * freq_idx, 2 * freq_idx + 1], axis=1).ravel()
-    return np.concatenate([pairs, [2 * n_freqs, 2 * n_freqs + 1]]).astype(np.int64)
-
-
-def _sandwich(g: np.ndarray, g2: np.ndarray, cols: np.ndarray
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """(G^-1, G^-1 G2 G^-1) of the model made of the unknowns `cols`."""
-    sub = np.ix_(cols, cols)
-    # pinv: a window too short to separate two lines gives a singular G; the affected
-    # lines then come out with a huge stated uncertainty instead of an exception
-    g_inv = np.linalg.pinv(g[sub], rcond=1e-12, hermitian=True)
-    return g_inv, g_inv @ g2[sub] @ g_inv
-
-
-def _separable(freqs_hz: np.ndarray, n_lines: int, g: np.ndarray, g2: np.ndarray
-               ) -> np.ndarray:
-    """(F,) bool: the lines, and the nuisances (frequencies n_lines..) this window can tell
-    from them: while some lines' variances (either quadrature) exceed NUISANCE_VIF_MAX
-    times their variance with no nuisance, the nuisance nearest each such line is left
-    out (a few rounds: one per line would take seconds at 64 lines)."""
-    n_freqs = len(freqs_hz)
-    keep = np.ones(n_freqs, bool)
-    _, alone = _sandwich(g, g2, _columns(np.arange(n_lines), n_freqs))
-    base = np.maximum(np.diag(alone)[:2 * n_lines], 1e-300)
-    while keep[n_lines:].any():
-        _, cov = _sandwich(g, g2, _columns(np.flatnonzero(keep), n_freqs))
-        vif = (np.diag(cov)[:2 * n_lines] / base).reshape(n_lines, 2).max(axis=1)
-        nuis = np.flatnonzero(keep[n_lines:]) + n_lines
-        over = freqs_hz[:n_lines][vif > NUISANCE_VIF_MAX]
-        if not len(over):
-            break
-        keep[nuis[np.argmin(np.abs(freqs_hz[nuis][None, :] - over[:, None]), axis=1)]] = False
-    return keep
 
 
 def _basis(freqs_hz: np.ndarray, n_ticks: int, fs: int, taper: str,
-           present: np.ndarray | None, n_lines: int) -> FitBasis:
+           present: np.ndarray | None) -> FitBasis:
     w = taper_weights(n_ticks, taper)
     if present is not None:
         w = w * present
     g, g2 = _grams(freqs_hz, n_ticks, fs, w)
-    n_freqs = len(freqs_hz)
-    keep = _separable(freqs_hz, n_lines, g, g2) if n_lines < n_freqs else \
-        np.ones(n_freqs, bool)
-    cols = _columns(np.flatnonzero(keep), n_freqs)
-    g_inv, cov = np.zeros_like(g), np.zeros_like(g)
-    g_inv[np.ix_(cols, cols)], cov[np.ix_(cols, cols)] = _sandwich(g, g2, cols)
+    # pinv: a window too short to separate two lines gives a singular G; the affected
+    # lines then come out with a huge stated uncertainty instead of an exception
+    g_inv = np.linalg.pinv(g, rcond=1e-12, hermitian=True)
+    cov = g_inv @ g2 @ g_inv
     dof = max(1.0, float(w.sum() - np.trace(g_inv @ g2)))
     return FitBasis(np.asarray(freqs_hz, float), n_ticks, taper, g_inv, cov, dof,
-                    float(w.sum()), keep)
+                    float(w.sum()))
 
 
 @lru_cache(maxsize=256)
-def _basis_cached(freqs_key: tuple[float, ...], n_ticks: int, fs: int, taper: str,
-                  n_lines: int) -> FitBasis:
-    return _basis(np.array(freqs_key), n_ticks, fs, taper, None, n_lines)
+def _basis_cached(freqs_key: tuple[float, ...], n_ticks: int, fs: int, taper: str
+                  ) -> FitBasis:
+    return _basis(np.array(freqs_key), n_ticks, fs, taper, None)
 
 
 def fit_basis(freqs_hz: np.ndarray, n_ticks: int, fs: int, taper: str = "rect",
-              present: np.ndarray | None = None, n_lines: int | None = None) -> FitBasis:
-    """The basis for frequencies freqs_hz (F,) Hz over n_ticks; `present` (N,) bool marks
-    the ticks that were accumulated when some are missing (a lost feedback block). n_lines:
-    the first n_lines are the lines and the rest nuisances, fitted only where the window
-    separates them from the lines (None: all are lines)."""
+              present: np.ndarray | None = None) -> FitBasis:
+    """The basis for lines freqs_hz (L,) Hz over n_ticks; `present` (N,) bool marks the
+    ticks that were accumulated when some are missing (a lost feedback block)."""
     f = quantised_hz(freqs_hz)
-    lines = len(f) if n_lines is None else int(n_lines)
     if present is not None and not np.all(present):
-        return _basis(f, n_ticks, fs, taper, present.astype(float), lines)
-    return _basis_cached(tuple(float(v) for v in f), int(n_ticks), int(fs), taper, lines)
+        return _basis(f, n_ticks, fs, taper, present.astype(float))
+    return _basis_cached(tuple(float(v) for v in f), int(n_ticks), int(fs), taper)
 
 
 @dataclass(frozen=True)
@@ -345,12 +279,10 @@ def statistics(x: np.ndarray, k_start: int, freqs_hz: np.ndarray, fs: int,
 
 
 def fit_lines(x: np.ndarray, k_start: int, freqs_hz: np.ndarray, fs: int,
-              taper: str = "rect", n_lines: int | None = None) -> LineFit:
-    """The joint fit of frequencies freqs_hz (F,) Hz to x (N, C), row n at tick k_start + n;
-    the first n_lines are lines, the rest nuisances (`fit_basis`)."""
+              taper: str = "rect") -> LineFit:
+    """The joint fit of lines freqs_hz (L,) Hz to x (N, C), row n at tick k_start + n."""
     proj, moments, anchor = statistics(x, k_start, freqs_hz, fs, taper)
-    return solve(fit_basis(freqs_hz, x.shape[0], fs, taper, n_lines=n_lines), proj, moments,
-                 anchor, k_start)
+    return solve(fit_basis(freqs_hz, x.shape[0], fs, taper), proj, moments, anchor, k_start)
 
 
 # --- reduction and the calibration part of the budget ---------------------------------------

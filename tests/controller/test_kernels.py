@@ -134,12 +134,6 @@ def test_harmonics_fitted_beside_the_lines_keep_them_out():
     both = est.fit_lines(sig, k0, np.concatenate([freqs, nuisance]), FS, "hann")
     assert abs(plain.phasors[1, 2]) > 1e-4  # the harmonic read as an off-axis residual
     assert abs(both.phasors[1, 2]) < 1e-9
-    # the pipeline's fit keeps it (it raises the line's variance, but not beyond the
-    # limit), down to the 1.78 s result window of vlight001 (left out there, it read as
-    # 5 % off-axis motion at the line, and iteration drove that to 10 %)
-    for n in (20_000, 8_910):
-        chosen = est.fit_lines(sig[:n], k0, np.concatenate([freqs, nuisance]), FS, "hann", 2)
-        assert abs(chosen.phasors[1, 2]) < 1e-9, n
 
 
 def test_a_long_windows_gram_is_summed_in_parts_to_the_same_matrix() -> None:
@@ -177,59 +171,6 @@ def test_near_intermodulation_products_are_fitted_and_kept_out_of_the_lines():
     assert abs(plain.phasors[1, 4]) > 0.02 * amp[1, 3].real  # leaked: > 2 % off-axis
     assert abs(both.phasors[1, 4]) < 1e-9
     np.testing.assert_allclose(both.phasors[1, 3], amp[1, 3], atol=1e-9)
-    # the window separates it: the pipeline's fit (lines first, then nuisances) keeps it
-    chosen = est.fit_lines(sig, k0, np.concatenate([freqs, nuisance]), FS, "hann", 3)
-    assert abs(chosen.phasors[1, 4]) < 1e-9
-
-
-def test_a_harmonic_near_a_line_stays_fitted_in_a_short_monitor_window():
-    """vlight039 of `microvib verify`, its 0.87 s monitor window: the 2nd harmonic of a
-    2.41 rad/s^2 ry line at 5.7329 Hz, 11.4658 Hz, is 0.17 Hz from the 11.639 Hz line. With
-    every nuisance fitted a line's variance grows 575 times; left out (as at a limit of
-    100), the harmonic's motion read as the line's off-axis residual (292 %, a false
-    abort). Under NUISANCE_VIF_MAX every nuisance stays, and the line reads none of it."""
-    freqs = np.array([5.7329, 11.639, 16.768, 18.473, 46.0451, 106.8438, 216.96])
-    fitted = np.concatenate([freqs, est.harmonics(freqs, 3, 2500.0)])
-    k0, n = 4_000_017, 4361
-    assert est.fit_basis(fitted, n, FS, "hann", n_lines=len(freqs)).fitted.all()
-    k = np.arange(k0, k0 + n)
-    amp = np.zeros((3, 6), complex)
-    amp[0, 4], amp[1, 3], amp[2, 2] = 2.41, 0.01366, 6e-3  # ry line, rx line, z harmonic
-    sig = _lines(amp, np.array([5.7329, 11.639, 11.4658]), k)
-    chosen = est.fit_lines(sig, k0, fitted, FS, "hann", len(freqs))
-    assert abs(chosen.phasors[1, 2]) < 1e-8
-    np.testing.assert_allclose(chosen.phasors[1, 3], 0.01366, atol=1e-8)
-
-
-def test_a_nuisance_the_window_cannot_separate_is_not_fitted():
-    """vlight018 of `microvib verify`, aborted: seven lines, 9.804-200.386 Hz, in the
-    PLC's 0.51 s monitor window. Fitted beside them, the product 22.1977 - 10.845 =
-    11.3527 Hz (0.51 Hz from a line) and four more near 17.66-22.2 Hz made the fit
-    degenerate (a line's variance x 1e6): it amplified motion the model does not hold (a
-    product nearer a line than any fit can take) into 9.7e-3 m/s^2 of off-axis residual
-    where 2.6e-4 was true. Such nuisances are left out until no line's variance grows
-    beyond NUISANCE_VIF_MAX; in a 4 s window every one of them is fitted."""
-    freqs = np.array([9.804, 10.845, 12.1854, 17.661, 22.1977, 180.94, 200.386])
-    fitted = np.concatenate([freqs, est.harmonics(freqs, 3, 2500.0)])
-    n_lines = len(freqs)
-    k0, n = 10_087_200, 2550
-    basis = est.fit_basis(fitted, n, FS, "hann", n_lines=n_lines)
-    alone = est.fit_basis(freqs, n, FS, "hann")
-    left_out = set(np.round(fitted[~basis.fitted], 4))
-    assert 11.3527 in left_out and len(left_out) <= 5, left_out
-    vif = np.diag(basis.cov)[:2 * n_lines] / np.diag(alone.cov)[:2 * n_lines]
-    assert vif.max() <= est.NUISANCE_VIF_MAX
-    assert est.fit_basis(fitted, 20_000, FS, "hann", n_lines=n_lines).fitted.all()
-    k = np.arange(k0, k0 + n)
-    amp = np.zeros((2, 6), complex)
-    amp[0, 5], amp[1, 0] = 1.078, 1e-3  # the rz line; unmodelled x motion at 10.0123 Hz
-    sig = _lines(amp, np.array([10.845, 10.0123]), k)
-    degenerate = est.fit_lines(sig, k0, fitted, FS, "hann")  # every nuisance fitted
-    chosen = est.fit_lines(sig, k0, fitted, FS, "hann", n_lines)
-    lines_only = est.fit_lines(sig, k0, freqs, FS, "hann")
-    assert abs(degenerate.phasors[1, 0]) > 2 * abs(lines_only.phasors[1, 0])
-    assert abs(chosen.phasors[1, 0]) <= abs(lines_only.phasors[1, 0])
-    np.testing.assert_allclose(chosen.phasors[1, 5], 1.078, atol=1e-9)
 
 
 def test_intermodulation_products_taken_only_between_half_and_two_hz_from_a_line():

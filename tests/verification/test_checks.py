@@ -62,25 +62,6 @@ def test_independent_fit_takes_the_pipelines_harmonics_and_products() -> None:
                               for f in shared)
     assert n_products > 50  # the suite does have products to fit
 
-def test_independent_fit_leaves_out_the_nuisances_the_pipeline_leaves_out() -> None:
-    """Over the suite's line sets, in a monitor's short window and a dwell's result
-    window, the independent check fits the same nuisances as the pipeline (its own
-    variance computation, the same rule), and some are left out."""
-    left_out = 0
-    for rig_name in ("paper", "light-payload"):
-        for spec in cases_for(rig_name, 12, 1, "mixed"):
-            freqs = np.array([ln["freq_hz"] for ln in spec["lines"]])  # type: ignore[index]
-            fitted = ver._with_harmonics(freqs)
-            for n in (2550, 10_000):
-                k = np.arange(3_000_000, 3_000_000 + n)
-                mine = ver.separable(k, fitted, len(freqs), "hann")
-                basis = est.fit_basis(fitted, n, FS, "hann", n_lines=len(freqs))
-                np.testing.assert_allclose(mine, est.quantised_hz(fitted)[basis.fitted],
-                                           rtol=0, atol=1e-9)
-                left_out += int((~basis.fitted).sum())
-    assert left_out > 0
-
-
 @pytest.mark.parametrize("rig_name", ["paper", "light-payload"])
 def test_random_cases_are_seeded_in_band_and_inside_the_limits(rig_name: str) -> None:
     model = rig_model(load_rig(rig_name))

@@ -140,7 +140,7 @@ class Measurement:
         anchor = est.anchors(freqs, self.ka, fs)
         # the kernel accumulates with absolute phase; the fit wants it relative to ka
         rel = self.proj * anchor[:, None]
-        basis = est.fit_basis(freqs, n_ticks, fs, self.taper, present, n_lines)
+        basis = est.fit_basis(freqs, n_ticks, fs, self.taper, present)
         self.fit = est.solve(basis, rel, self.moments, anchor, self.ka)
         self.phasors, self.u_noise = self.fit.phasors[:n_lines], self.fit.u_noise[:n_lines]
 
@@ -199,7 +199,7 @@ class Engine:
         self._n_windows = 0  # windows scheduled so far: their order of completion
         # Fit bases (proto.estimation.fit_basis) the scheduled windows will need, for the
         # shell to compute ahead, off the task's blocks: (freqs Hz, ticks, taper) each.
-        self.basis_requests: list[tuple[np.ndarray, int, str, int]] = []
+        self.basis_requests: list[tuple[np.ndarray, int, str]] = []
         self._requested: set[tuple[tuple[int, ...], int, str]] = set()
         self.finished = False
         self.result: Any = None
@@ -267,8 +267,7 @@ class Engine:
                 if len(self._requested) > 512:  # the fits' cache holds fewer anyway
                     self._requested.clear()
                 self._requested.add(key)
-                self.basis_requests.append((h.f_uhz / K.UHZ, h.kb - h.ka, h.taper,
-                                            len(h.freqs_hz)))
+                self.basis_requests.append((h.f_uhz / K.UHZ, h.kb - h.ka, h.taper))
         return handles
 
     @property

@@ -478,8 +478,8 @@ class Plc(CommandsMixin):
         out, self.outbox = self.outbox, []
         return out
 
-    def take_basis_requests(self) -> list[tuple[np.ndarray, int, str, int]]:
-        """Fit bases the scheduled windows will need (freqs Hz, ticks, taper, lines): the shell
+    def take_basis_requests(self) -> list[tuple[np.ndarray, int, str]]:
+        """Fit bases the scheduled windows will need (freqs Hz, ticks, taper): the shell
         computes them ahead, off the task's blocks (a 32-line basis takes ~50 ms)."""
         out, self.engine.basis_requests = self.engine.basis_requests, []
         return out

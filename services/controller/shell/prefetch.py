@@ -20,7 +20,7 @@ from microvib.proto import estimation as est
 from microvib.proto import messages as m
 from microvib.proto import realtime as rt
 
-Request = tuple[np.ndarray, int, str, int]  # fitted freqs Hz, window ticks, taper, lines
+Request = tuple[np.ndarray, int, str]  # fitted freqs Hz, window ticks, taper
 
 
 class BasisPrefetcher:
@@ -44,6 +44,6 @@ class BasisPrefetcher:
             # the host's ordinary work (or the basis would not be ready beside CPU hogs)
             rt.set_fifo(1)
         while (request := self._queue.get()) is not None:
-            freqs_hz, n_ticks, taper, n_lines = request
-            est.fit_basis(freqs_hz, n_ticks, self.fs, taper, n_lines=n_lines)
+            freqs_hz, n_ticks, taper = request
+            est.fit_basis(freqs_hz, n_ticks, self.fs, taper)
             self.computed += 1

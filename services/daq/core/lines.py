@@ -58,8 +58,8 @@ def estimate_lines(plan: LinePlan, x: np.ndarray, k_end: int,
     if x.shape[0] < n or not len(plan.freqs_hz):
         return []
     fitted = np.concatenate([plan.freqs_hz, plan.nuisance_hz])
+    fit = est.fit_lines(x[x.shape[0] - n:], k_end - n, fitted, plan.fs, plan.taper)
     lines = len(plan.freqs_hz)
-    fit = est.fit_lines(x[x.shape[0] - n:], k_end - n, fitted, plan.fs, plan.taper, lines)
     phasors = fit.phasors[:lines]
     u = np.nan_to_num(fit.u_noise[:lines], nan=np.inf)
     if budget is not None:
