@@ -39,8 +39,11 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _cpu_s(pid: int) -> float:
-    """CPU time of process pid (all its threads), s."""
+def _cpu_s(pid: int | None = None) -> float:
+    """CPU time of process pid (all its threads; None: this process), s."""
+    if pid is None:
+        t = os.times()
+        return t.user + t.system
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import zenoh
 
-from microvib.bench_pipeline import _free_port
+from microvib.bench_pipeline import _cpu_s, _free_port
 from microvib.master_ui.shell.lab import Lab, LabOptions
 
 PAYLOAD_BYTES = 12_000  # a 250-tick drive or accel6 block: 250 x 6 x 8 bytes
@@ -63,14 +63,6 @@ VARIANTS = (Variant(""), Variant("_burst", paced=False),
             Variant("_peer", peer=True), Variant("_peer2", peer=True, subscribers=2),
             Variant("_peer_burst", peer=True, paced=False),
             Variant("_peer_noshm", peer=True, shm=False))
-
-
-def _cpu_s(pid: int | None = None) -> float:
-    if pid is None:
-        t = os.times()
-        return t.user + t.system
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _peer_listener_config(endpoint: str, shm: bool) -> zenoh.Config:

@@ -79,7 +79,6 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: service.stop())
     try:
-        service.warm_up()
         gc.collect()
         gc.freeze()  # start-up objects never become GC work on the block path
         logging.getLogger("microvib.plant").info(

@@ -120,10 +120,6 @@ class PlantService:
         self.link = Link(settings.link, "plant", announce=False)
         self.driver = Driver(self.device, self.link, driver_config(settings, rig))
 
-    def warm_up(self) -> None:
-        """Compile the kernels (numba) on a throwaway plant, so the first block is fast."""
-        warm_up(self.rig, self.settings.model)
-
     def run(self) -> None:
         """Free-run and status loop (the kit's); returns after stop()."""
         self.driver.run(self._stop)
@@ -142,11 +138,9 @@ class PlantService:
 
 
 def warm_up(rig: Rig, model: PlantKind) -> None:
-    """Compile (or load from numba's cache) the model's kernels on a throwaway plant. Called
-    before the process takes its real-time priority too: a compile at SCHED_FIFO holds a core
-    for seconds, and with the other processes' start-up work can exhaust the real-time
-    budget (`sched_rt_runtime_us`), after which the kernel stalls every real-time task for
-    the rest of the second (it tripped a realtime lab's watchdogs at start)."""
+    """Compile (or load from numba's cache) the model's kernels on a throwaway plant, before
+    the process takes its real-time priority: a cold compile at SCHED_FIFO held a core for
+    20-40 s beside the other services' start-up."""
     scratch = Plant(rig, model, max_block=2)
     scratch.step_block(0, np.zeros((2, 6)), np.zeros((2, scratch.n_channels)),
                        np.zeros((2, 6)))
