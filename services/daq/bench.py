@@ -84,13 +84,14 @@ class _NullLink:
     def __init__(self) -> None:
         self.keys = Keys("bench")
         self.decode_errors: Counter[str] = Counter()
-        self.session = SimpleNamespace(liveliness=lambda: SimpleNamespace(
-            declare_subscriber=lambda *a, **kw: SimpleNamespace(undeclare=lambda: None)))
 
     def publisher(self, key: str, *, express: bool = False) -> _NullPub:
         return _NullPub()
 
     def subscribe(self, key: str, codec: Any, handler: Any, *, in_order: bool = False) -> Any:
+        return SimpleNamespace(undeclare=lambda: None)
+
+    def watch_presence(self, key: str, handler: Any, *, in_order: bool = False) -> Any:
         return SimpleNamespace(undeclare=lambda: None)
 
     def count_error(self, key: str, exc: Exception) -> None:

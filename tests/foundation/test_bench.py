@@ -28,3 +28,11 @@ def test_the_transport_floor_measures_a_real_hop_through_the_lab_router() -> Non
     assert got["transport_floor_us_per_block_peer"] == pytest.approx(
         got["transport_us_per_msg_pub_peer2"] + 2 * got["transport_us_per_msg_pub_peer"]
         + 4 * got["transport_us_per_msg_sub_peer"])
+
+
+def test_the_daq_suite_runs_its_service_without_zenoh() -> None:
+    # its stand-in link must offer what DaqService.start uses (it lacked watch_presence)
+    from microvib.daq import bench as daq_bench
+
+    got = daq_bench.run_bench(quick=True)
+    assert got["daq_record_us_per_block_b250"] > 0 and got["daq_blocks_per_s_recording"] > 0
