@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from microvib.bench_ident import SimLoop
+from microvib.controller.core.frf import Frf
 from microvib.controller.core.premotion import RigModel, rig_model
 from microvib.master_ui.shell import run_cli
 from microvib.master_ui.shell.runner import TestRunner
@@ -183,3 +184,57 @@ def test_microvib_run_refuses_with_exit_3(tmp_path):
     assert "refused before identification" in out.stderr
     assert out.stderr.count("model FRF: leg") >= 2
     assert not (tmp_path / "r.json").exists()
+
+
+SWEEP = {"mode": "sweep", "name": "low", "start_hz": 5.0, "end_hz": 10.0, "rate_oct_min": 12.0,
+         "profile": [{"axis": "x", "breakpoints": [{"freq_hz": 5.0, "amp": 1.0}]}]}
+
+
+@pytest.mark.integration
+def test_a_prepared_command_answers_as_an_unprepared_one():
+    """Plc.prepare (the shell's preparer thread, away from the realtime task) computes a
+    command's predictions; the command given them answers exactly as it would have
+    computed them itself: a sweep's Check and Load (its multisine over the band), a line
+    test's Check, an Identify, a Start."""
+    loop = SimLoop(RIG)
+    lines = {"name": "ok", "lines": [{"freq_hz": 10.0, "y_mg": 50.0},
+                                     {"freq_hz": 33.3, "rx_mrad_s2": 20.0}]}
+    for cmd in (m.CheckTest(spec_json=json.dumps(SWEEP)),
+                m.CheckTest(spec_json=json.dumps(lines)),
+                m.CheckTest(spec_json=json.dumps(BIG))):
+        prepared = loop.plc.prepare(cmd)
+        assert prepared is not None and prepared.issues is not None
+        assert loop.plc.command(cmd, loop.k, prepared) == loop.command(cmd)
+    load = m.LoadTest(spec_json=json.dumps(lines))
+    assert loop.plc.command(load, loop.k, loop.plc.prepare(load)).ok
+    for method in ("multisine", "stepped"):
+        cmd = m.Identify(method=method)
+        prepared = loop.plc.prepare(cmd)
+        assert prepared is not None and prepared.plan is not None
+        assert prepared.ident == loop.plc._ident_issues(prepared.plan[0], method)
+    r = loop.plc.command(m.Identify(method="stepped"), loop.k,
+                         loop.plc.prepare(m.Identify(method="stepped")))
+    assert r.ok, r.error
+    assert r.data["predicted"] == loop.command(m.CheckTest(spec_json=json.dumps(lines))) \
+        .data["predicted_identification"]
+
+
+@pytest.mark.integration
+def test_a_prepared_command_is_ignored_once_its_inputs_changed():
+    """What was prepared is used only while the PLC's plant, FRF, settings and loaded
+    test are still those it was computed from: a doctored preparation refuses a good
+    test while they are, and is ignored once an FRF was loaded meanwhile."""
+    loop = SimLoop(RIG)
+    cmd = m.LoadTest(spec_json=json.dumps({"name": "ok",
+                                           "lines": [{"freq_hz": 10.0, "y_mg": 50.0}]}))
+    prepared = loop.plc.prepare(cmd)
+    assert prepared is not None and prepared.issues is not None
+    big = loop.plc.prepare(m.CheckTest(spec_json=json.dumps(BIG)))
+    assert big is not None and big.issues is not None and big.issues[0]
+    prepared.issues = big.issues
+    assert not loop.plc.command(cmd, loop.k, prepared).ok
+    freqs = np.geomspace(5.0, 300.0, 40)
+    frf = Frf(freqs, frf_continuous(paper_rig(), freqs), "model").to_msg("model")
+    assert loop.command(m.LoadFrf(frf=frf)).ok
+    r = loop.plc.command(cmd, loop.k, prepared)
+    assert r.ok, r.error

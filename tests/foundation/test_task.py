@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from microvib.controller.core.plc import PlcSnapshot
+from microvib.controller.shell.prefetch import CommandPreparer
 from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
 from microvib.proto.arrays import pack
@@ -38,7 +39,10 @@ class CountingPlc:
         self.io_hold = hold
         self.holds.append(hold)
 
-    def command(self, cmd: Any, k: int) -> m.CmdReply:
+    def prepare(self, cmd: Any) -> None:
+        return None
+
+    def command(self, cmd: Any, k: int, prepared: Any = None) -> m.CmdReply:
         if isinstance(cmd, m.Jog):
             self.busy_until = k + int(cmd.duration_s * m.TICK_RATE_HZ)
         return m.CmdReply(ok=True, state=self._seq(k))
@@ -117,8 +121,8 @@ def _run(pace: str, commands: list[Any], drop: frozenset[int] = frozenset(),
         done.set()
 
     for cmd in commands[:-1]:
-        inbox.put(inbox.commands, (cmd, replies.append))
-    inbox.put(inbox.commands, (commands[-1], last_reply))
+        inbox.put(inbox.commands, (cmd, replies.append, None))
+    inbox.put(inbox.commands, (commands[-1], last_reply, None))
     thread = threading.Thread(target=task.run, daemon=True)
     thread.start()
     assert done.wait(10), "the task never answered"
@@ -181,7 +185,7 @@ def test_credit_window_bounds_blocks_in_flight(pace: str) -> None:
                 plc, inbox, Holding(inbox))
     inbox.put(inbox.plant_info, (object(), ""))
     inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=1, amplitude_n=1,
-                                     duration_s=1.0), lambda r: None))
+                                     duration_s=1.0), lambda r: None, None))
     thread = threading.Thread(target=task.run, daemon=True)
     thread.start()
     for _ in range(200):  # bounded wait for the window to fill
@@ -220,7 +224,7 @@ def test_a_fault_found_while_idle_is_published_without_another_block() -> None:
                            feedback_timeout_s=30.0, status_period_s=0.01), plc, inbox, out)
     inbox.put(inbox.plant_info, (object(), ""))
     inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=10, amplitude_n=1,
-                                     duration_s=200 / m.TICK_RATE_HZ), lambda r: None))
+                                     duration_s=200 / m.TICK_RATE_HZ), lambda r: None, None))
     thread = threading.Thread(target=task.run, daemon=True)
     thread.start()
     try:
@@ -264,7 +268,7 @@ def test_feedback_of_another_plant_session_faults_the_motion_and_asks_for_it() -
                 plc, inbox, SwappedAt150(inbox), on_new_plant=asked.append)
     inbox.put(inbox.plant_info, (object(), "aa"))
     inbox.put(inbox.commands, (m.Jog(leg=1, freq_hz=10, amplitude_n=1,
-                                     duration_s=0.1), lambda r: None))
+                                     duration_s=0.1), lambda r: None, None))
     thread = threading.Thread(target=task.run, daemon=True)
     thread.start()
     try:
@@ -327,3 +331,26 @@ def test_a_peer_lost_and_back_holds_the_outputs_until_its_links_settle(monkeypat
     now[0] += 0.5
     assert task._io_hold() == ""
 
+
+
+def test_commands_reach_the_task_prepared_in_order_with_an_estop_ahead():
+    """Commands are prepared (their predictions) on the preparer's thread and handed on
+    in arrival order; an EStop is handed on at once, even while a Load is prepared."""
+    gate = threading.Event()
+    delivered: list[tuple[str, Any]] = []
+
+    def prepare(cmd: Any) -> tuple[str, str]:
+        if isinstance(cmd, m.LoadTest):
+            assert gate.wait(10.0)
+        return ("prepared", type(cmd).__name__)
+
+    preparer = CommandPreparer(prepare, lambda cmd, reply, prepared: delivered.append(
+        (type(cmd).__name__, prepared)))
+    for cmd in (m.LoadTest(spec_json="{}"), m.Start(), m.EStop()):
+        preparer.put(cmd, lambda r: None)
+    assert delivered == [("EStop", None)]  # delivered by put() itself
+    gate.set()
+    preparer.stop()
+    preparer._thread.join(10.0)
+    assert delivered == [("EStop", None), ("LoadTest", ("prepared", "LoadTest")),
+                         ("Start", ("prepared", "Start"))]

@@ -89,6 +89,24 @@ class Refused(Exception):
         self.error, self.field, self.data = error, field, data or {}
 
 
+@dataclasses.dataclass
+class Prepared:
+    """A command's expensive read-only part (the predictions of a Load, a Check, an
+    Identify or a Start; an identification's plan), computed by `CommandsMixin.prepare`
+    away from the realtime task from `inputs`. The command uses it only while those are
+    still the PLC's own (compared by identity), else computes it again itself."""
+
+    inputs: tuple[object, ...]
+    spec: AnySpec | None = None
+    issues: tuple[list[SpecIssue], Data] | None = None
+    ident: tuple[list[SpecIssue], Data] | None = None
+    frf_fill: list[Data] | None = None
+    plan: tuple[IdentConfig, Any] | None = None
+
+
+NOTHING_PREPARED = Prepared(())
+
+
 class PlcState:
     """What the command handlers use of the PLC: its state, declared for the type checker.
 
@@ -148,11 +166,12 @@ class PlcState:
 class CommandsMixin(PlcState):
     """The handlers of controller/cmd, mixed into Plc."""
 
-    def command(self, cmd: object, k: int) -> CmdReply:
-        """Handle one command from controller/cmd; the reply, never an exception."""
+    def command(self, cmd: object, k: int, prepared: Prepared | None = None) -> CmdReply:
+        """Handle one command from controller/cmd (with what `prepare` computed for it, if
+        anything); the reply, never an exception."""
         self.counters["commands"] += 1
         try:
-            data = self._dispatch(cmd, k) or {}
+            data = self._dispatch(cmd, k, self._still_valid(prepared)) or {}
             return CmdReply(ok=True, state=self.seq.value, data=data)
         except Refused as exc:
             self.counters["refused"] += 1
@@ -163,18 +182,53 @@ class CommandsMixin(PlcState):
             return CmdReply(ok=False, state=self.seq.value,
                             error=f"internal error: {type(exc).__name__}: {exc}")
 
-    def _dispatch(self, cmd: object, k: int) -> Data | None:
+    def prepare(self, cmd: object) -> Prepared | None:
+        """The expensive read-only part of cmd (tens of ms: a multisine's predicted peaks
+        over the band), from a thread other than the realtime task's, which goes on
+        meanwhile; None when cmd has none, or it failed (the command then computes it, and
+        refuses as it would have). Safe beside the task's own changes: the inputs are
+        taken first, and a command ignores the result once any of them was replaced."""
+        inputs = self._inputs()
+        try:
+            match cmd:
+                case LoadTest(spec_json=text) | CheckTest(spec_json=text):
+                    spec = parse_any(text)
+                    return Prepared(inputs, spec, self._issues(spec), self._load_ident(spec),
+                                    self._frf_fill(spec.freqs_hz()))
+                case Identify(method=method):
+                    cfg = self._ident_config(method)
+                    issues = self._issues(self.spec) if self.spec is not None else ([], {})
+                    return Prepared(inputs, issues=issues, ident=self._ident_issues(cfg, method),
+                                    plan=(cfg, _plan(cfg, method)))
+                case Start() if self.spec is not None:
+                    return Prepared(inputs, issues=self._issues(self.spec))
+        except Exception:  # the command itself says what is wrong
+            return None
+        return None
+
+    def _inputs(self) -> tuple[object, ...]:
+        """What a command's predictions are computed from."""
+        return (self.info, self.jacobian, self.frf, self.settings, self.spec)
+
+    def _still_valid(self, prepared: Prepared | None) -> Prepared:
+        """prepared while its inputs are the PLC's own, else nothing prepared."""
+        if prepared is None or not all(a is b for a, b in zip(prepared.inputs, self._inputs(),
+                                                               strict=True)):
+            return NOTHING_PREPARED
+        return prepared
+
+    def _dispatch(self, cmd: object, k: int, ready: Prepared) -> Data | None:
         match cmd:
             case LoadTest(spec_json=text):
-                return self._cmd_load(text, k, load=True)
+                return self._cmd_load(text, k, True, ready)
             case CheckTest(spec_json=text):
-                return self._cmd_load(text, k, load=False)
+                return self._cmd_load(text, k, False, ready)
             case Identify(method=method):
-                return self._cmd_identify(method, k)
+                return self._cmd_identify(method, k, ready)
             case LoadFrf(frf=msg):
                 return self._cmd_load_frf(msg, k)
             case Start(iterations=n):
-                return self._cmd_start(n, k)
+                return self._cmd_start(n, k, ready)
             case Stop():
                 return self._cmd_stop(k)
             case Abort(reason=reason):
@@ -248,17 +302,18 @@ class CommandsMixin(PlcState):
         raise Refused(issues_text(issues), f"spec.{issues[0].field}",
                       {"violations": issues_data(issues), "predicted": pred})
 
-    def _cmd_load(self, text: str, k: int, load: bool) -> Data:
-        try:
-            spec = parse_any(text)
-        except SpecError as exc:
-            raise Refused(exc.message, f"spec.{exc.field}" if exc.field else "spec") from None
-        issues, pred = self._issues(spec)
-        ident_pred: Data = {}
-        if self.info is not None:  # the spec's own identification moves the rig first
-            method = spec.identification.method
-            more, ident_pred = self._ident_issues(self._ident_config(method, spec), method)
-            issues += more
+    def _cmd_load(self, text: str, k: int, load: bool, ready: Prepared) -> Data:
+        if ready.spec is not None:
+            spec = ready.spec
+        else:
+            try:
+                spec = parse_any(text)
+            except SpecError as exc:
+                raise Refused(exc.message, f"spec.{exc.field}" if exc.field else "spec") \
+                    from None
+        issues, pred = ready.issues or self._issues(spec)
+        more, ident_pred = ready.ident or self._load_ident(spec)
+        issues = issues + more
         if issues:
             self._refuse(issues, {"test": pred, "identification": ident_pred})
         if load:
@@ -271,9 +326,17 @@ class CommandsMixin(PlcState):
             what = (f"{len(spec.lines)} lines" if isinstance(spec, TestSpec) else
                     f"sweep {spec.start_hz:g}-{spec.end_hz:g} Hz, {len(spec.passes())} passes")
             self._event(k, "test_loaded", f"test {spec.name} loaded ({what})", name=spec.name)
+        fill = ready.frf_fill if ready.frf_fill is not None else self._frf_fill(spec.freqs_hz())
         return {"name": spec.name, "lines_hz": spec.freqs_hz().tolist(), "predicted": pred,
-                "predicted_identification": ident_pred,
-                "frf_fill": self._frf_fill(spec.freqs_hz())}
+                "predicted_identification": ident_pred, "frf_fill": fill}
+
+    def _load_ident(self, spec: AnySpec) -> tuple[list[SpecIssue], Data]:
+        """What the spec's own identification (which moves the rig first) is predicted to
+        break, and its prediction; nothing without a plant."""
+        if self.info is None:
+            return [], {}
+        method = spec.identification.method
+        return self._ident_issues(self._ident_config(method, spec), method)
 
     def _plant_info(self) -> PlantInfo:
         """The plant's description; the handlers that need it run only in runtime RUN."""
@@ -291,16 +354,16 @@ class CommandsMixin(PlcState):
             raise Refused(f"sequencer {self.seq.value}: allowed only in "
                           + ", ".join(s.value for s in allowed))
 
-    def _cmd_identify(self, method: str, k: int) -> Data:
+    def _cmd_identify(self, method: str, k: int, ready: Prepared) -> Data:
         self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
-        cfg = self._ident_config(method)
+        cfg, plan = ready.plan or (self._ident_config(method), None)
         # before anything moves: the excitation itself, and the loaded test's drive
-        issues, spec_pred = self._issues(self.spec) if self.spec is not None else ([], {})
-        more, pred = self._ident_issues(cfg, method)
+        issues, spec_pred = ready.issues or (self._issues(self.spec) if self.spec is not None
+                                             else ([], {}))
+        more, pred = ready.ident or self._ident_issues(cfg, method)
         if issues + more:
             self._refuse(issues + more, {"identification": pred, "test": spec_pred})
-        plan = stepped_plan(cfg) if method == "stepped" else multisine_plan(cfg)
-        self.engine.start(plan, self.k_next)
+        self.engine.start(plan if plan is not None else _plan(cfg, method), self.k_next)
         self.peak_limit = peak_limits(None, self.settings)
         name = self.spec.name if self.spec is not None else "identify"
         run = self._begin_run("identification", name, cfg.freqs_hz, k, {
@@ -469,7 +532,7 @@ class CommandsMixin(PlcState):
         self._event(k, "frf_loaded", f"FRF loaded ({frf.method}, {len(frf.freqs_hz)} lines)")
         return {"lines": len(frf.freqs_hz), "max_cond": float(np.max(frf.cond))}
 
-    def _cmd_start(self, iterations: int | None, k: int) -> Data:
+    def _cmd_start(self, iterations: int | None, k: int, ready: Prepared) -> Data:
         spec: AnySpec | None = self.spec
         if spec is None:
             raise Refused("no test loaded", "spec")
@@ -479,7 +542,7 @@ class CommandsMixin(PlcState):
         freqs = spec.freqs_hz()
         if self.frf is None or self.frf.covers(freqs):
             raise Refused("the FRF does not cover the test's lines: Identify or LoadFrf")
-        issues, pred = self._issues(spec)
+        issues, pred = ready.issues or self._issues(spec)
         if issues:
             self._refuse(issues, {"test": pred})
         if isinstance(spec, SweepSpec):
@@ -555,6 +618,11 @@ class CommandsMixin(PlcState):
             self._seq_to(self._idle_state(), k, "reset")
         self.fault_cause = ""
         return None
+
+
+def _plan(cfg: IdentConfig, method: str) -> Any:
+    """The identification's plan (a multisine's excitation is scaled to its peak)."""
+    return stepped_plan(cfg) if method == "stepped" else multisine_plan(cfg)
 
 
 def _decay_time_s(modes: list[tuple[float, float]]) -> float:

@@ -267,12 +267,26 @@ def multisine_unit(freqs_hz: np.ndarray) -> np.ndarray:
 def multisine_peak_n(freqs_hz: np.ndarray, x: np.ndarray, fs: int, horizon_ticks: int
                      ) -> float:
     """Largest instantaneous leg force (N) of the phasors x (6, n, 6) over horizon_ticks
-    from t = 0 (exact when the lines repeat within it: a base period or a window)."""
-    peak, chunk = 0.0, 5000  # chunks: horizon * n complex would not fit for long sub-blocks
-    for k0 in range(0, max(horizon_ticks, 1), chunk):
-        t = np.arange(k0, min(k0 + chunk, horizon_ticks)) / fs
+    from t = 0 (exact when the lines repeat within it: a base period or a window).
+
+    Lines with whole cycles over the horizon (the multisine grid) go through one inverse
+    FFT per sub-block and leg; others through the direct sum, all 36 signals in one matrix
+    product per chunk. (The direct sum alone took 20-40 ms for 300 lines over 1 s: a
+    Load in the realtime task stalled it past the plant's drive watchdog.)"""
+    n_ticks = max(horizon_ticks, 1)
+    cols = x.transpose(1, 0, 2).reshape(len(freqs_hz), -1)  # (n, p * leg)
+    cycles = np.asarray(freqs_hz, float) * n_ticks / fs
+    bins = np.rint(cycles)
+    if len(cycles) and np.all(np.abs(cycles - bins) < 1e-9) and np.all(bins >= 0):
+        spectrum = np.zeros((n_ticks, cols.shape[1]), complex)
+        np.add.at(spectrum, bins.astype(int) % n_ticks, cols)
+        wave = np.fft.ifft(spectrum, axis=0).real * n_ticks
+        return float(np.abs(wave).max())
+    peak, chunk = 0.0, 2500  # chunks: horizon * n complex would not fit for long sub-blocks
+    for k0 in range(0, n_ticks, chunk):
+        t = np.arange(k0, min(k0 + chunk, n_ticks)) / fs
         ph = np.exp(2j * np.pi * np.outer(t, freqs_hz))  # (chunk, n)
-        peak = max(peak, max(float(np.abs((ph @ x[p]).real).max()) for p in range(6)))
+        peak = max(peak, float(np.abs((ph @ cols).real).max()))
     return peak
 
 

@@ -287,7 +287,7 @@ class ControllerService:
             self._reply(query, m.CmdReply(ok=False, field="payload",
                                           error=f"malformed command: {exc}"))
             return
-        self.inbox.put(self.inbox.commands, (cmd, lambda r: self._reply(query, r)))
+        self.task.submit(cmd, lambda r: self._reply(query, r))
 
     def _reply(self, query: zenoh.Query, reply: m.CmdReply) -> None:
         try:

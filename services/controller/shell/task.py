@@ -27,7 +27,7 @@ import numpy as np
 from microvib.controller.core.feedback import FeedbackLedger, Take
 from microvib.controller.core.plc import PlcSnapshot
 from microvib.controller.shell.pacing import Pace, RealtimeClock, TaskStats
-from microvib.controller.shell.prefetch import BasisPrefetcher
+from microvib.controller.shell.prefetch import BasisPrefetcher, CommandPreparer
 from microvib.proto import messages as m
 from microvib.proto.states import ACTIVE, Io, Presence, Seq
 
@@ -53,7 +53,8 @@ class PlcCore(Protocol):
     info: m.PlantInfo | None
 
     def configure(self, info: m.PlantInfo) -> None: ...
-    def command(self, cmd: Any, k: int) -> m.CmdReply: ...
+    def command(self, cmd: Any, k: int, prepared: Any = None) -> m.CmdReply: ...
+    def prepare(self, cmd: Any) -> Any: ...
     def feedback(self, k0: int, accel: np.ndarray, valid: bool) -> None: ...
     def feedback_missing(self, k0: int) -> None: ...
     def fault(self, cause: str, k: int) -> None: ...
@@ -88,7 +89,8 @@ class Inbox:
     """Thread-safe mailbox between transport callbacks and the task thread."""
 
     feedback: deque[m.Accel6Block] = field(default_factory=deque)
-    commands: deque[tuple[Any, Reply]] = field(default_factory=deque)
+    # a command, where its reply goes, and what was computed for it beforehand (or None)
+    commands: deque[tuple[Any, Reply, Any]] = field(default_factory=deque)
     alerts: deque[Alert] = field(default_factory=deque)
     # why the running motion must stop (the DAQ's "recording failed: <cause>")
     aborts: deque[str] = field(default_factory=deque)
@@ -165,6 +167,12 @@ class Task:
         self._clock = RealtimeClock(cfg.block_ticks * m.TICK_S, self.stats, cfg.slip_s)
         self._was_active = False
         self._bases = BasisPrefetcher()
+        self._commands = CommandPreparer(plc.prepare, lambda cmd, reply, prepared: inbox.put(
+            inbox.commands, (cmd, reply, prepared)))
+
+    def submit(self, cmd: Any, reply: Reply) -> None:
+        """A command for the task (any thread): prepared first, in arrival order."""
+        self._commands.put(cmd, reply)
 
     @property
     def k(self) -> int:
@@ -173,6 +181,7 @@ class Task:
     def stop(self) -> None:
         self._stop.set()
         self._bases.stop()
+        self._commands.stop()
         with self.inbox.wake:
             self.inbox.wake.notify()
 
@@ -370,8 +379,8 @@ class Task:
             self._configured = True
         self._handle_alerts()
         while self.inbox.commands:
-            cmd, reply = self.inbox.commands.popleft()
-            self._command(cmd, reply)
+            cmd, reply, prepared = self.inbox.commands.popleft()
+            self._command(cmd, reply, prepared)
         if news:  # a re-configuration or a fault while idle: its events must not wait
             self._flush_outbox()  # for the next block or command
             self._publish_status(force=True)
@@ -394,7 +403,7 @@ class Task:
             self.lost.add(alert.service)
             self.plc.fault(str(alert), self.k)
 
-    def _command(self, cmd: Any, reply: Reply) -> None:
+    def _command(self, cmd: Any, reply: Reply, prepared: Any = None) -> None:
         match cmd:
             case m.StepTicks(n_ticks=n):
                 if self.cfg.pace != "step":
@@ -412,7 +421,7 @@ class Task:
                 self.plc.command(m.Abort(reason="controller shutdown"), self.k)
                 self.stop()
             case _:
-                answer = self.plc.command(cmd, self.k)
+                answer = self.plc.command(cmd, self.k, prepared)
                 if answer.ok and isinstance(cmd, MOTIONS):
                     self.motion += 1
                     self.motion_k = self.k
