@@ -67,10 +67,11 @@ INTERMOD_NEAR_HZ = 2.0  # products nearer a line than this are fitted (a Hann ma
 INTERMOD_MIN_SEP_HZ = 0.5  # ... unless nearer than this to a line
 
 
-def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float) -> np.ndarray:
+def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float, products: bool = True
+              ) -> np.ndarray:
     """The nonlinear products to fit beside the lines and drop, Hz, sorted, distinct:
-    the harmonics 2..order of every line below f_max_hz and, for order >= 2, the
-    second-order intermodulation products |f_i +- f_j| of two lines that lie within
+    the harmonics 2..order of every line below f_max_hz and, for order >= 2 (and
+    `products`), the second-order intermodulation products |f_i +- f_j| of two lines that lie within
     INTERMOD_NEAR_HZ of a line but no nearer than INTERMOD_MIN_SEP_HZ to any line (as
     many as there are lines at most, the nearest to a line first); none that is itself a
     line or a harmonic (to 1 uHz).
@@ -86,7 +87,7 @@ def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float) -> np.ndarray:
     cand = quantised_hz([n * f for f in lines for n in range(2, order + 1)])
     cand = np.unique(cand[cand < f_max_hz])
     keep = [f for f in cand if np.min(np.abs(lines - f)) > 1.5e-6]
-    if order >= 2 and len(lines) > 1:
+    if products and order >= 2 and len(lines) > 1:
         keep += _near_products(lines, np.array(keep), f_max_hz)
     return np.unique(np.array(keep, float))
 

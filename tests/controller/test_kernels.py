@@ -3,6 +3,7 @@
 import numpy as np
 
 from microvib.controller.core import kernels as K
+from microvib.controller.core.engine import Measurement
 from microvib.proto import estimation as est
 
 FS = 5000
@@ -187,3 +188,37 @@ def test_intermodulation_products_taken_only_between_half_and_two_hz_from_a_line
     np.testing.assert_allclose(got, [5.9, 6.0, 10.0, 11.9, 15.0, 16.0, 22.0, 33.0, 33.8,
                                      40.0, 50.7, 60.0])
     assert list(est.harmonics(np.array([10.0, 21.0]), 1, 2500.0)) == []  # order 1: none
+
+
+def _monitor_window(x: np.ndarray, fs: int = 5000) -> Measurement:
+    n = x.shape[0]
+    m = Measurement(0, n, np.array([10.0]), "monitor", "hann", np.array([10.6, 20.0]),
+                    np.array([20.0]))
+    m.proj, m.moments, _ = est.statistics(x, 0, np.array([10.0, 10.6, 20.0]), fs, "hann")
+    m.n = n
+    m.finish(fs)
+    return m
+
+
+def test_a_monitor_windows_model_uncertainty_covers_what_a_degenerate_fit_reads():
+    """A 0.51 s window fits a line at 10 Hz beside a product nuisance 0.6 Hz from it: the
+    two cannot be told apart in it. Motion the model lacks (10.3 Hz, 13 Hz) on an axis
+    whose line is zero reads as 0.5-1.4 at the line with u_noise 0.001-0.05: a false
+    abort. The check fit (the harmonic alone) disagrees by as much, and that is u_model.
+    Without such motion the model part stays at the noise's scale."""
+    fs, n = 5000, 2550
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(3)
+    for tone_hz in (10.3, 13.0, None):
+        x = 1e-3 * rng.standard_normal((n, 6))
+        x[:, 1] += np.cos(2 * np.pi * 10.0 * t)  # the line, on y
+        if tone_hz is not None:
+            x[:, 0] += np.cos(2 * np.pi * tone_hz * t + 0.3)  # unmodelled, on x
+        m = _monitor_window(x, fs)
+        read, u = abs(m.phasors[0, 0]), np.hypot(m.u_noise[0, 0], m.u_model[0, 0])
+        if tone_hz is not None:
+            assert read > 0.3 and read > 10 * m.u_noise[0, 0]  # the degenerate reading
+        assert read < 2.0 * u  # within two of the uncertainties the monitor judges with
+        assert abs(abs(m.phasors[0, 1]) - 1.0) < 1e-3 and m.u_model[0, 1] < 1e-3
+        if tone_hz is None:
+            assert m.u_model[0, 0] < 3 * m.u_noise[0, 0]

@@ -11,6 +11,11 @@ time kept to the wall clock, and the task's stalls (slips: the deadlines moved o
 run may abort on the 100 ms feedback watchdog: the failure message carries the probe's
 verdict.
 
+Before the run, `microvib run` checks and loads the sweep: those commands' predictions
+are prepared away from the task (they had stalled it 60-94 ms at every start, a CI
+failure on a slower host), and no block of the task may take as long as the plant's 50
+ms drive watchdog.
+
 The DAQ records, as in a user's run: at the former 10-tick realtime block its recording
 stalled accel6 past the watchdog on this 2-core host and this test ran with the recording
 off; at the 25-tick default it holds.
@@ -77,6 +82,10 @@ def test_a_short_sweep_runs_in_realtime_pacing(tmp_path: Path) -> None:
     # a stall on a busy host moves the deadlines on (a slip, no burst): a few are
     # tolerated, not a drift of the emulated clock behind the wall clock
     assert task["slipped_ms"] < 0.02 * 1e3 * doc["timing"]["emulated_s"], (why, task)
+    # and no block of the task (the test's Check and Load before the run included) as long
+    # as the plant's 50 ms drive watchdog: their predictions took 60-94 ms in the task's
+    # block once (now prepared on a thread of their own)
+    assert task["max_exec_us"] < 50e3, (why, task)
     # the recording is whole, and an estimate from its raw channels agrees with it
     (spec,) = load_any(tmp_path / "s.toml")
     assert isinstance(spec, SweepSpec)

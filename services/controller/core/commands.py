@@ -557,8 +557,8 @@ class CommandsMixin(PlcState):
                         round(spec.ramp_s * self.fs), self._test_settle_ticks(spec, k),
                         round(spec.dwell_s * self.fs), self._window(freqs),
                         self.settings.offaxis_ref_radius_m, self.cal_budget, self.fs,
-                        self.settings.test_taper,
-                        est.harmonics(freqs, self.settings.fit_harmonics, 0.5 * self.fs))
+                        self.settings.test_taper, *_nuisances(freqs, self.settings.fit_harmonics,
+                                                              0.5 * self.fs))
         self.engine.start(line_test_plan(cfg, self._report, self._force_check(freqs, targets)),
                           self.k_next)
         self.peak_limit = peak_limits(spec, self.settings)
@@ -618,6 +618,15 @@ class CommandsMixin(PlcState):
             self._seq_to(self._idle_state(), k, "reset")
         self.fault_cause = ""
         return None
+
+
+def _nuisances(freqs: np.ndarray, order: int, f_max_hz: float
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+    """A line test's nuisances (estimation.harmonics) and those its monitor's check fit
+    keeps: the harmonics, without the intermodulation products (None: there are none)."""
+    every = est.harmonics(freqs, order, f_max_hz)
+    harm = est.harmonics(freqs, order, f_max_hz, products=False)
+    return every, (harm if len(harm) < len(every) else None)
 
 
 def _plan(cfg: IdentConfig, method: str) -> Any:

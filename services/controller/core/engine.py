@@ -38,7 +38,10 @@ class Window:
     taper "rect" (plain least squares) or "hann" (weighted: rejects transients ringing
     at nearby frequencies, e.g. suspension modes below a 5 Hz line). nuisance_hz: more
     frequencies fitted beside them and dropped (harmonics of the lines), so that what
-    the rig adds there does not pass for the lines."""
+    the rig adds there does not pass for the lines. check_hz: the nuisances of a second
+    fit of the same window (the harmonics without the intermodulation products): how far
+    its lines lie from the first fit's is the model's part of the window's uncertainty
+    (u_model), which the monitor's judgement counts."""
 
     offset: int
     ticks: int
@@ -46,6 +49,7 @@ class Window:
     tag: str = ""
     taper: str = "rect"
     nuisance_hz: np.ndarray | None = None
+    check_hz: np.ndarray | None = None
 
 
 class Source(Protocol):
@@ -92,7 +96,8 @@ class Measurement:
 
     phasors (L, 6) complex and u_noise (L, 6) SI: the fit's line estimates and their
     standard uncertainty from the residual (proto.estimation), empty (0, 6) until `done`;
-    fit: the whole LineFit.
+    fit: the whole LineFit. u_model (L, 6) SI: |phasors - those of the check fit| (Window
+    check_hz), zeros without one.
     Ticks of a feedback block that never came are left out of the fit (`missing`)."""
 
     ka: int
@@ -101,6 +106,7 @@ class Measurement:
     tag: str
     taper: str = "rect"
     nuisance_hz: np.ndarray | None = None
+    check_hz: np.ndarray | None = None
     f_uhz: np.ndarray = field(init=False)
     proj: np.ndarray = field(init=False)
     moments: np.ndarray = field(init=False)
@@ -109,6 +115,7 @@ class Measurement:
     done: bool = False
     phasors: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), complex))
     u_noise: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
+    u_model: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     fit: LineFit | None = None
 
     def __post_init__(self) -> None:
@@ -117,6 +124,21 @@ class Measurement:
         self.f_uhz = K.to_uhz(fitted)
         self.proj = np.zeros((len(fitted), 6), complex)
         self.moments = np.zeros((3, 6))
+        if self.check_hz is not None:
+            self._check_rows()  # refused now, not when the window completes
+
+    def _check_rows(self) -> np.ndarray:
+        """The check fit's rows of this window's statistics: its lines, then its nuisances
+        (each one of this window's)."""
+        n_lines = len(self.freqs_hz)
+        assert self.check_hz is not None
+        want = K.to_uhz(self.check_hz)
+        rows = np.searchsorted(self.f_uhz[n_lines:], want)
+        if np.any(rows >= len(self.f_uhz) - n_lines) or \
+                np.any(self.f_uhz[n_lines:][np.minimum(rows, len(self.f_uhz) - n_lines - 1)]
+                       != want):
+            raise ValueError("check_hz must be some of the window's nuisance_hz")
+        return np.concatenate([np.arange(n_lines), n_lines + rows])
 
     @property
     def gaps(self) -> int:
@@ -129,6 +151,7 @@ class Measurement:
         if not self.n:
             self.phasors = np.full_like(self.proj[:n_lines], np.nan)
             self.u_noise = np.full(self.proj[:n_lines].shape, np.nan)
+            self.u_model = np.zeros(self.u_noise.shape)
             return
         n_ticks = self.kb - self.ka
         present = None
@@ -143,6 +166,12 @@ class Measurement:
         basis = est.fit_basis(freqs, n_ticks, fs, self.taper, present)
         self.fit = est.solve(basis, rel, self.moments, anchor, self.ka)
         self.phasors, self.u_noise = self.fit.phasors[:n_lines], self.fit.u_noise[:n_lines]
+        self.u_model = np.zeros(self.u_noise.shape)
+        if self.check_hz is not None:
+            pick = self._check_rows()
+            check = est.solve(est.fit_basis(freqs[pick], n_ticks, fs, self.taper, present),
+                              rel[pick], self.moments, anchor[pick], self.ka)
+            self.u_model = np.abs(self.phasors - check.phasors[:n_lines])
 
 
 @dataclass
@@ -258,17 +287,24 @@ class Engine:
         self.schedule.append((k_start, seg))
         self.schedule_end = k_start + max(seg.hold, seg.blend)
         handles = [Measurement(k_start + w.offset, k_start + w.offset + w.ticks, w.freqs_hz,
-                               w.tag, w.taper, w.nuisance_hz) for w in seg.windows]
+                               w.tag, w.taper, w.nuisance_hz, w.check_hz) for w in seg.windows]
         for h in handles:
             heapq.heappush(self._pending, (h.ka, self._n_windows, h))
             self._n_windows += 1
-            key = (tuple(int(v) for v in h.f_uhz), h.kb - h.ka, h.taper)
-            if key not in self._requested:
-                if len(self._requested) > 512:  # the fits' cache holds fewer anyway
-                    self._requested.clear()
-                self._requested.add(key)
-                self.basis_requests.append((h.f_uhz / K.UHZ, h.kb - h.ka, h.taper))
+            self._request(h.f_uhz, h.kb - h.ka, h.taper)
+            if h.check_hz is not None:
+                self._request(K.to_uhz(np.concatenate([h.freqs_hz, h.check_hz])),
+                              h.kb - h.ka, h.taper)
         return handles
+
+    def _request(self, f_uhz: np.ndarray, n_ticks: int, taper: str) -> None:
+        """A fit basis for the shell to compute ahead, unless asked for already."""
+        key = (tuple(int(v) for v in f_uhz), n_ticks, taper)
+        if key not in self._requested:
+            if len(self._requested) > 512:  # the fits' cache holds fewer anyway
+                self._requested.clear()
+            self._requested.add(key)
+            self.basis_requests.append((f_uhz / K.UHZ, n_ticks, taper))
 
     @property
     def windows(self) -> list[Measurement]:

@@ -51,6 +51,8 @@ class RunConfig:
     fs: int = 5000
     taper: str = "hann"
     nuisance_hz: np.ndarray | None = None  # fitted beside the lines (estimation.harmonics)
+    # the monitor windows' check fit keeps these of them (engine.Window.check_hz)
+    check_hz: np.ndarray | None = None
 
 
 class DriveRefused(RuntimeError):
@@ -61,7 +63,7 @@ def _seg(cfg: RunConfig, forces: np.ndarray, blend: int, hold: int, label: str,
          n_win: int = 0, offset: int = 0, state: Seq | None = None,
          progress: float | None = None) -> Segment:
     wins = [Window(offset + i * cfg.window_ticks, cfg.window_ticks, cfg.freqs_hz, "monitor",
-                   cfg.taper, cfg.nuisance_hz) for i in range(n_win)]
+                   cfg.taper, cfg.nuisance_hz, cfg.check_hz) for i in range(n_win)]
     return Segment(cfg.freqs_hz, forces, blend, hold, wins, label, state, progress)
 
 
@@ -142,7 +144,7 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
     done = 0
     for it in range(cfg.iterations + 1):  # the last measurement checks the last step
         seg = Segment(cfg.freqs_hz, f, 0, w, [
-            Window(0, w, cfg.freqs_hz, "monitor", cfg.taper, cfg.nuisance_hz)],
+            Window(0, w, cfg.freqs_hz, "monitor", cfg.taper, cfg.nuisance_hz, cfg.check_hz)],
             f"iteration {it + 1}")
         hs = yield seg
         (h,) = yield Wait(hs)

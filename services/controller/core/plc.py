@@ -355,7 +355,9 @@ class Plc(CommandsMixin):
         if run is not self.run or self.pending is not None:
             self._to_judge.clear()  # that run has ended, or is ending
             return
-        u = total_uncertainty(w.u_noise, w.phasors, self.cal_budget)
+        # the model's part too: a short window's fit that many nuisances made degenerate
+        # read an off-axis 37 times its truth (a false abort on the light rig)
+        u = total_uncertainty(np.hypot(w.u_noise, w.u_model), w.phasors, self.cal_budget)
         worst, text = run_verdict(run, w.phasors, u, self.settings)
         if worst == "abort":
             self._abort(f"abort band: {text}", Seq.ABORTED, "abort", k)
