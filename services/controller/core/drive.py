@@ -72,17 +72,20 @@ def line_status(dev_pct: float, u_pct: float, alarm_pct: float, abort_pct: float
     more than COVERAGE_FAIL u, pass when it stays below the alarm band by COVERAGE_K u,
     uncertain in between (the measurement cannot decide), and uncertain whatever the
     deviation when u exceeds UNDECIDABLE_U_BANDS abort bands."""
-    if not np.isfinite(dev_pct):
-        return "abort"
-    u = u_pct if np.isfinite(u_pct) else np.inf
-    if u > UNDECIDABLE_U_BANDS * abort_pct:
-        return "uncertain"
+    return STATUSES[int(status_rank(np.array(dev_pct), np.array(u_pct), alarm_pct,
+                                    abort_pct))]
+
+
+def status_rank(dev_pct: np.ndarray, u_pct: np.ndarray, alarm_pct: float, abort_pct: float
+                ) -> np.ndarray:
+    """line_status's rule over arrays: the index into STATUSES of each element."""
+    u = np.where(np.isfinite(u_pct), u_pct, np.inf)
     lo, hi = dev_pct - COVERAGE_FAIL * u, dev_pct + COVERAGE_K * u
-    if lo > abort_pct:
-        return "abort"
-    if lo > alarm_pct:
-        return "alarm"
-    return "pass" if hi <= alarm_pct else "uncertain"
+    rank = np.where(lo > abort_pct, 3, np.where(lo > alarm_pct, 2,
+                                                np.where(hi <= alarm_pct, 0, 1)))
+    rank = np.where(u > UNDECIDABLE_U_BANDS * abort_pct, 1, rank)
+    result: np.ndarray = np.where(np.isfinite(dev_pct), rank, 3)
+    return result
 
 
 def _refs(target_amp: np.ndarray, ref_radius_m: float) -> np.ndarray:
@@ -155,12 +158,7 @@ def verdict(freqs_hz: np.ndarray, targets_si: np.ndarray, measured: np.ndarray,
                        0.0)
         dev = np.where(targeted, np.abs(err), off)
         u_pct = np.where(refs > 0, 100.0 * uncertainty / np.where(refs > 0, refs, 1.0), 0.0)
-    u = np.where(np.isfinite(u_pct), u_pct, np.inf)
-    lo, hi = dev - COVERAGE_FAIL * u, dev + COVERAGE_K * u
-    rank = np.where(lo > bands.abort_pct, 3, np.where(lo > bands.alarm_pct, 2,
-                                                      np.where(hi <= bands.alarm_pct, 0, 1)))
-    rank = np.where(u > UNDECIDABLE_U_BANDS * bands.abort_pct, 1, rank)
-    rank = np.where(np.isfinite(dev), rank, 3)
+    rank = status_rank(dev, u_pct, bands.alarm_pct, bands.abort_pct)
     first = int(np.argmax(rank))  # row-major: the first line and axis at the worst
     i, a = divmod(first, 6)
     if rank[i, a] == 0:
