@@ -2,10 +2,11 @@
 
 Subscriptions and the command queryable only put mail into the task's Inbox (commands by
 way of the task's preparer, which computes their predictions from the PLC's inputs without
-changing anything: Plc.prepare); the task thread is the only one that changes the PLC. Presence: the controller declares its own
-liveliness token and watches the plant's and the DAQ's; losing either is a fault. A plant
-that comes back (restarted or reconnected) is asked for plant/info again: the PLC
-re-configures (I/O back through INIT and PREOP) before anything drives it.
+changing anything: Plc.prepare); the task thread is the only one that changes the PLC.
+Presence: the controller declares its own liveliness token and watches the plant's and the
+DAQ's; losing either is a fault. A plant that comes back (restarted or reconnected) is
+asked for plant/info again: the PLC re-configures (I/O back through INIT and PREOP) before
+anything drives it.
 """
 
 from __future__ import annotations
