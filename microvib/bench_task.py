@@ -80,6 +80,7 @@ def _run_timed(loop: SimLoop, n_blocks: int) -> np.ndarray:
             spent += time.thread_time() - t0
         times[i] = spent * 1e6
     prefetch.stop()
+    prefetch.join()  # before the next suite: its CPU, and its labs' forks (the join says)
     return times
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from microvib.controller.core.plc import PlcSnapshot
-from microvib.controller.shell.prefetch import CommandPreparer
+from microvib.controller.shell.prefetch import BasisPrefetcher, CommandPreparer
 from microvib.controller.shell.task import Alert, Inbox, Task, TaskConfig
 from microvib.proto import messages as m
 from microvib.proto.arrays import pack
@@ -354,3 +354,16 @@ def test_commands_reach_the_task_prepared_in_order_with_an_estop_ahead():
     preparer._thread.join(10.0)
     assert delivered == [("EStop", None), ("LoadTest", ("prepared", "LoadTest")),
                          ("Start", ("prepared", "Start"))]
+
+
+def test_a_stopped_prefetcher_drops_the_bases_it_has_not_begun():
+    """A stopped task's fit bases not begun are dropped: computed anyway, a 3000 s
+    window's took seconds of CPU under the next bench suite, and its BLAS call deadlocked
+    that suite's fork (OpenBLAS's fork handler against the GIL)."""
+    prefetch = BasisPrefetcher()
+    freqs = np.linspace(5.0, 300.0, 16)
+    prefetch.put([(freqs + 0.001 * i, 40_000, "hann") for i in range(10)])
+    prefetch.stop()
+    prefetch.join(60.0)
+    assert not prefetch._thread.is_alive()
+    assert prefetch.computed < 10

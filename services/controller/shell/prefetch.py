@@ -54,7 +54,22 @@ class BasisPrefetcher:
             self._queue.put(request)
 
     def stop(self) -> None:
+        """No more bases: those not begun are dropped (a 3000 s window's takes seconds of
+        CPU, which a stopped task's thread spent under whatever ran next), and the thread
+        ends after the one it is computing."""
+        while True:
+            try:
+                self._queue.get_nowait()
+            except queue.Empty:
+                break
         self._queue.put(None)
+
+    def join(self, timeout_s: float | None = None) -> None:
+        """Wait for the thread to end. A process that forks must (OpenBLAS's fork handler
+        waits for a BLAS call of this thread, which waits for the GIL: a deadlock that
+        hung `microvib bench`), and one that exits should (a thread forced out of numpy
+        at finalization aborts the process)."""
+        self._thread.join(timeout_s)
 
     def _run(self) -> None:
         _below_block_processes()
@@ -85,6 +100,9 @@ class CommandPreparer:
 
     def stop(self) -> None:
         self._queue.put(None)
+
+    def join(self, timeout_s: float | None = None) -> None:
+        self._thread.join(timeout_s)
 
     def _run(self) -> None:
         _below_block_processes()

@@ -44,6 +44,8 @@ log = logging.getLogger("microvib.controller")
 # core at B = 10, 83 % at B = 25, 49 % at B = 50. At B = 10 the DAQ, recording, ran with a
 # 20-30 ms backlog of sensor blocks and every paper-table5 run aborted on the feedback
 # watchdog (0.2-33 s in); at B = 25 they complete (README). B = 5 and 10 remain settings.
+# how long closing waits for each of the task's helper threads (a fit basis being computed)
+HELPER_JOIN_S = 2.0
 DEFAULT_BLOCK = {"fast": 250, "realtime": 25, "step": 250}
 # Fast pacing keeps at most this much emulated time in flight ahead of the feedback: the PLC
 # then always acts on feedback at most 100 ms old, and a lost plant or DAQ is noticed within
@@ -334,6 +336,8 @@ class ControllerService:
             self.task.stop()
 
     def close(self) -> None:
+        self.task.stop()
+        self.task.join_helpers(HELPER_JOIN_S)
         self.link.close()
 
 

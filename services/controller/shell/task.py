@@ -170,6 +170,12 @@ class Task:
         self._commands = CommandPreparer(plc.prepare, lambda cmd, reply, prepared: inbox.put(
             inbox.commands, (cmd, reply, prepared)))
 
+    def join_helpers(self, timeout_s: float) -> None:
+        """After stop(): wait (at most timeout_s each) for the threads that work ahead of
+        the task to end (BasisPrefetcher.join says why)."""
+        self._bases.join(timeout_s)
+        self._commands.join(timeout_s)
+
     def submit(self, cmd: Any, reply: Reply) -> None:
         """A command for the task (any thread): prepared first, in arrival order."""
         self._commands.put(cmd, reply)
