@@ -197,8 +197,8 @@ class CommandsMixin(PlcState):
                                     self._frf_fill(spec.freqs_hz()))
                 case Identify(method=method):
                     cfg = self._ident_config(method)
-                    issues = self._issues(self.spec) if self.spec is not None else ([], {})
-                    return Prepared(inputs, issues=issues, ident=self._ident_issues(cfg, method),
+                    return Prepared(inputs, issues=self._loaded_issues(),
+                                    ident=self._ident_issues(cfg, method),
                                     plan=(cfg, _plan(cfg, method)))
                 case Start() if self.spec is not None:
                     return Prepared(inputs, issues=self._issues(self.spec))
@@ -330,6 +330,10 @@ class CommandsMixin(PlcState):
         return {"name": spec.name, "lines_hz": spec.freqs_hz().tolist(), "predicted": pred,
                 "predicted_identification": ident_pred, "frf_fill": fill}
 
+    def _loaded_issues(self) -> tuple[list[SpecIssue], Data]:
+        """_issues of the loaded test (nothing loaded: none)."""
+        return self._issues(self.spec) if self.spec is not None else ([], {})
+
     def _load_ident(self, spec: AnySpec) -> tuple[list[SpecIssue], Data]:
         """What the spec's own identification (which moves the rig first) is predicted to
         break, and its prediction; nothing without a plant."""
@@ -358,8 +362,7 @@ class CommandsMixin(PlcState):
         self._movable((Seq.IDLE, Seq.READY, Seq.DONE))
         cfg, plan = ready.plan or (self._ident_config(method), None)
         # before anything moves: the excitation itself, and the loaded test's drive
-        issues, spec_pred = ready.issues or (self._issues(self.spec) if self.spec is not None
-                                             else ([], {}))
+        issues, spec_pred = ready.issues or self._loaded_issues()
         more, pred = ready.ident or self._ident_issues(cfg, method)
         if issues + more:
             self._refuse(issues + more, {"identification": pred, "test": spec_pred})
