@@ -91,8 +91,10 @@ def test_a_stop_that_fails_too_leaves_the_daq_running(tiny_disk: Path, monkeypat
     # once: the stop's own flush fails as well, leaving HDF5's objects half closed. Freeing
     # them killed the DAQ (SIGSEGV, found by the chaos suite; this test without the fix: a
     # segmentation fault). The writer is retired, its file left open, and the DAQ goes on;
-    # once room is made, the next run records.
-    rec = {**SMALL_RECORDING, "reserve_mb": 0.0}
+    # once room is made, the next run records. With HDF5's chunk cache on, the stop's flush
+    # has cached chunks to write (without it, the default, rows reach the file as they are
+    # written, and that stop succeeds).
+    rec = {**SMALL_RECORDING, "reserve_mb": 0.0, "chunk_cache_bytes": 1 << 20}
     (tiny_disk / "ballast").write_bytes(bytes(1_500_000))  # other data on the disk
     svc, link = make_service(tiny_disk, recording=rec)
     retired = len(svc.recording.retired)  # the process's, kept for its life

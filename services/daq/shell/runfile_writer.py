@@ -70,11 +70,22 @@ def _resizable(g: h5py.Group, name: str, width: tuple[int, ...], dtype: Any, chu
     return ds
 
 
+class _Pending:
+    """Bytes taken since the file's last flush, buffered or in HDF5's cache: what the next
+    flush may put on disk. A running count, as the space check asks on every block (summing
+    the streams and tables each time had cost ~80 us per block)."""
+
+    __slots__ = ("bytes",)
+
+    def __init__(self) -> None:
+        self.bytes = 0
+
+
 class _Rows:
     """A sample stream: data (n, width) plus tick index k (n,), with a block table."""
 
     def __init__(self, g: h5py.Group, name: str, width: int, units: str, columns: str,
-                 block_dtype: np.dtype, s: RecordingSettings) -> None:
+                 block_dtype: np.dtype, s: RecordingSettings, pending: _Pending) -> None:
         comp = {"compression": "gzip", "compression_opts": 1} if s.compression == "gzip" \
             else {}
         self.data = _resizable(g, name, (width,), "<f8", s.chunk_ticks, units, **comp)
@@ -82,21 +93,25 @@ class _Rows:
         self.k = _resizable(g, "k", (), "<i8", s.chunk_ticks, "tick", fillvalue=-1,
                             shuffle=True, compression="gzip", compression_opts=1)
         self.k.attrs["tick_rate_hz"] = m.TICK_RATE_HZ
-        self.blocks = _Table(g, "blocks", block_dtype, "1")
+        self.blocks = _Table(g, "blocks", block_dtype, "1", pending)
         # what a new chunk of the stream takes (data and tick index), bytes: kept here, as
         # h5py's properties cost ~10 us each and the space check runs on every block
         self.chunk_bytes = s.chunk_ticks * (width + 1) * 8
+        self._chunk = s.chunk_ticks
         self._buf = np.empty((s.buffer_ticks, width))
         self._kbuf = np.empty(s.buffer_ticks, np.int64)
         self._n = 0
         self.rows = 0  # rows taken (written or buffered)
-        self.unflushed = 0  # bytes written since the file's last flush
+        self._row_bytes = (width + 1) * 8  # data and tick index
+        self._pending = pending
         self.tracker = TickTracker()
 
     def append(self, k0: int, x: np.ndarray) -> int:
         """Take rows x (B, width) for ticks [k0, k0 + B); return the first row index."""
         row = self.rows
         n = x.shape[0]
+        if self._n + n > self._buf.shape[0]:
+            self._write_whole_chunks()
         if self._n + n > self._buf.shape[0]:
             self.write()
         if n > self._buf.shape[0]:
@@ -106,10 +121,10 @@ class _Rows:
             self._kbuf[self._n:self._n + n] = np.arange(k0, k0 + n)
             self._n += n
         self.rows += n
+        self._pending.bytes += n * self._row_bytes  # on disk at the file's next flush
         return row
 
     def _write(self, x: np.ndarray, k: np.ndarray) -> None:
-        self.unflushed += x.nbytes + k.nbytes  # in HDF5's cache until the file is flushed
         n0 = self.data.shape[0]
         n = x.shape[0]
         self.data.resize(n0 + n, axis=0)
@@ -117,20 +132,29 @@ class _Rows:
         self.k.resize(n0 + n, axis=0)
         self.k[n0:] = k
 
+    def _write_whole_chunks(self) -> None:
+        """Write the buffered rows up to the last chunk boundary; keep the rest buffered.
+        Whole chunks go to the file without passing through HDF5's chunk cache (by default
+        the file has none: RunFileWriter), so each row is copied once, not twice."""
+        n0 = self.data.shape[0]
+        n = (n0 + self._n) // self._chunk * self._chunk - n0
+        if n <= 0:
+            return
+        self._write(self._buf[:n], self._kbuf[:n])
+        rest = self._n - n
+        self._buf[:rest] = self._buf[n:self._n]  # numpy copies overlapping slices safely
+        self._kbuf[:rest] = self._kbuf[n:self._n]
+        self._n = rest
+
     def write(self) -> None:
         if self._n:
             self._write(self._buf[:self._n], self._kbuf[:self._n])
             self._n = 0
         self.blocks.write()
 
-    def pending_bytes(self) -> int:
-        """What the file's next flush may put on disk, bytes (data and tick index): the
-        buffered rows and those written since the last flush (HDF5 caches chunks)."""
-        return self._n * (self._buf.shape[1] + 1) * 8 + self.unflushed + \
-            self.blocks.pending_bytes()
-
     def discard(self) -> None:
         """Drop the rows not written yet (a recording stopped for lack of space)."""
+        self._pending.bytes -= self._n * self._row_bytes
         self._n = 0
         self.blocks.discard()
 
@@ -172,13 +196,15 @@ class _Table:
     """A resizable compound dataset with a small row buffer."""
 
     def __init__(self, g: h5py.Group, name: str, dtype: np.dtype, units: str,
-                 chunk: int = 256) -> None:
+                 pending: _Pending, chunk: int = 256) -> None:
         self.ds = _resizable(g, name, (), dtype, chunk, units)
         self._itemsize = np.dtype(dtype).itemsize
         self._rows: list[tuple[Any, ...]] = []
+        self._pending = pending
 
     def add(self, row: tuple[Any, ...]) -> None:
         self._rows.append(row)
+        self._pending.bytes += self._itemsize
         if len(self._rows) >= TABLE_BUFFER:
             self.write()
 
@@ -189,10 +215,8 @@ class _Table:
             self.ds[n0:] = np.array(self._rows, dtype=self.ds.dtype)
             self._rows.clear()
 
-    def pending_bytes(self) -> int:
-        return len(self._rows) * self._itemsize
-
     def discard(self) -> None:
+        self._pending.bytes -= len(self._rows) * self._itemsize
         self._rows.clear()
 
     def keep(self, n: int) -> None:
@@ -216,34 +240,41 @@ class RunFileWriter:
         self.meta = meta
         self.closed = False  # stop() or close() was called (later calls are no-ops)
         self.released = False  # ... and HDF5 closed the file (not after a failed flush)
-        self.f = h5py.File(path, "w", libver="latest")
+        # By default no chunk cache: the streams write whole chunks, straight to the file;
+        # a cache only added a copy of every row and a flush that wrote them all again under
+        # the DAQ's lock (a partial chunk is read back once, at the next write).
+        self.f = h5py.File(path, "w", libver="latest",
+                           rdcc_nbytes=settings.chunk_cache_bytes)
         self._write_meta(meta)
         self._write_channels(table, matrix_v, cond)
         s = settings
         c = table.n_channels
+        self._pending = p = _Pending()
         self.sensors = _Rows(self.f.create_group("sensors"), "volts", c, "V",
-                             ",".join(table.names), rf.SENSOR_BLOCK, s)
+                             ",".join(table.names), rf.SENSOR_BLOCK, s, p)
         self._applied_buf: _Rows | None = None
         if with_applied:
             self._applied_buf = _Rows(self.f.create_group("applied"), "force_n", 6,
-                                      "N", rf.LEG_COLUMNS, rf.SENSOR_BLOCK, s)
+                                      "N", rf.LEG_COLUMNS, rf.SENSOR_BLOCK, s, p)
         self.accel6 = _Rows(self.f.create_group("accel6"), "accel", 6, rf.ACCEL_UNITS,
-                            rf.ACCEL_COLUMNS, rf.ACCEL_BLOCK, s)
+                            rf.ACCEL_COLUMNS, rf.ACCEL_BLOCK, s, p)
         self._truth: _Rows | None = None
         self.truth_rows = 0  # rows that carried truth (not NaN)
         if with_truth:
             g = self.f.create_group(rf.TRUTH_GROUP)
             g.attrs["description"] = rf.TRUTH_DESCRIPTION
             self._truth = _Rows(g, rf.TRUTH_NAME, 6, rf.ACCEL_UNITS, rf.ACCEL_COLUMNS,
-                                rf.SENSOR_BLOCK, s)
+                                rf.SENSOR_BLOCK, s, p)
             self._truth.data.attrs["description"] = rf.TRUTH_DESCRIPTION
         self._excluded = _Table(self.f["accel6"], "excluded",
-                                np.dtype([("excluded", np.bool_, (c,))]), "1")
+                                np.dtype([("excluded", np.bool_, (c,))]), "1", p)
         self.drive = _Rows(self.f.create_group("drive"), "force_n", 6, "N", rf.LEG_COLUMNS,
-                           rf.DRIVE_BLOCK, s)
-        self.gaps = _Table(self.f, "gaps", rf.GAP, "tick")
-        self.events = _Table(self.f, "events", rf.EVENT, "1")
-        self.results = _Table(self.f, "results", rf.RESULT, "SI (m/s^2, rad/s^2), %, rad")
+                           rf.DRIVE_BLOCK, s, p)
+        self.gaps = _Table(self.f, "gaps", rf.GAP, "tick", p)
+        self.events = _Table(self.f, "events", rf.EVENT, "1", p)
+        self.results = _Table(self.f, "results", rf.RESULT, "SI (m/s^2, rad/s^2), %, rad", p)
+        # a new chunk of every stream (HDF5 allocates chunks whole) and 64 kB of metadata
+        self._flush_overhead = sum(r.chunk_bytes for r in self._streams()) + 65536
         self._create_frf()
         # a sweep's profile, one dataset per pass, made now: SWMR mode allows no new ones
         self._sweep = sweepfile.layout(meta.spec_json)
@@ -403,8 +434,7 @@ class RunFileWriter:
             tab.write()
         self.f.flush()
         self._good = self._lengths()
-        for rows in self._streams():
-            rows.unflushed = 0
+        self._pending.bytes = 0
 
     def _lengths(self) -> dict[str, int]:
         sets = [d for r in self._streams() for d in r.datasets()] + \
@@ -412,11 +442,9 @@ class RunFileWriter:
         return {d.name: d.shape[0] for d in sets}
 
     def pending_bytes(self) -> int:
-        """What the next flush() may add to the file, bytes: the buffered rows, a new chunk
-        of every stream (HDF5 allocates chunks whole) and 64 kB of metadata."""
-        chunks = sum(r.chunk_bytes for r in self._streams())
-        return sum(r.pending_bytes() for r in self._streams()) + \
-            sum(t.pending_bytes() for t in self._tables()) + chunks + 65536
+        """What the next flush() may add to the file, bytes: the rows and table entries
+        taken since the last flush, a new chunk of every stream and 64 kB of metadata."""
+        return self._pending.bytes + self._flush_overhead
 
     def stop(self, reason: str, stop_k: int, wall_time: str) -> None:
         """End a recording that cannot go on (no space, a failed write): the rows not yet

@@ -16,6 +16,9 @@ class RecordingSettings(Frozen):
     """How runs are written. flush_interval_s: wall-clock seconds between HDF5 flushes (what
     a SIGKILL can lose at most); buffer_ticks: rows held per stream before a write;
     chunk_ticks: HDF5 chunk length in ticks; compression applies to the sample datasets;
+    chunk_cache_bytes: HDF5's chunk cache per dataset, bytes (0: none, the streams write
+    whole chunks straight to the file, each row copied once and a flush only writes the
+    index and the buffered tail);
     close_linger_s: after a run's stop document, wall seconds to wait at most for its
     blocks still in flight (up to the stop tick) before the file is closed.
     min_free_mb: free space the recordings folder must keep, MB: a run does not start
@@ -28,6 +31,7 @@ class RecordingSettings(Frozen):
     flush_interval_s: Annotated[float, Field(gt=0, le=1.0)] = 0.5
     buffer_ticks: Annotated[int, Field(ge=1, le=1_000_000)] = 25_000
     chunk_ticks: Annotated[int, Field(ge=64, le=1_000_000)] = 5000
+    chunk_cache_bytes: Annotated[int, Field(ge=0, le=1 << 30)] = 0
     compression: Literal["none", "gzip"] = "none"
     close_linger_s: Annotated[float, Field(gt=0, le=60)] = 2.0
     min_free_mb: Annotated[float, Field(ge=0, le=1e6)] = 64.0
