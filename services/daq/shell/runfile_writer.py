@@ -88,7 +88,13 @@ class _Rows:
                  block_dtype: np.dtype, s: RecordingSettings, pending: _Pending) -> None:
         comp = {"compression": "gzip", "compression_opts": 1} if s.compression == "gzip" \
             else {}
-        self.data = _resizable(g, name, (width,), "<f8", s.chunk_ticks, units, **comp)
+        # By default the samples have no chunk cache (h5py takes 0 for "HDF5's default", so
+        # 1 byte): whole chunks go straight to the file; a cache only added a copy of every
+        # row and a flush that wrote them all again under the DAQ's lock. The tick index
+        # keeps HDF5's cache: a compressed chunk rewritten at every flush without one costs
+        # a decompression and a compression (measured: 0.67 ms instead of 0.19 per write).
+        self.data = _resizable(g, name, (width,), "<f8", s.chunk_ticks, units, **comp,
+                               rdcc_nbytes=max(1, s.chunk_cache_bytes))
         self.data.attrs["columns"] = columns
         self.k = _resizable(g, "k", (), "<i8", s.chunk_ticks, "tick", fillvalue=-1,
                             shuffle=True, compression="gzip", compression_opts=1)
@@ -135,7 +141,7 @@ class _Rows:
     def _write_whole_chunks(self) -> None:
         """Write the buffered rows up to the last chunk boundary; keep the rest buffered.
         Whole chunks go to the file without passing through HDF5's chunk cache (by default
-        the file has none: RunFileWriter), so each row is copied once, not twice."""
+        the samples have none), so each row is copied once, not twice."""
         n0 = self.data.shape[0]
         n = (n0 + self._n) // self._chunk * self._chunk - n0
         if n <= 0:
@@ -240,11 +246,7 @@ class RunFileWriter:
         self.meta = meta
         self.closed = False  # stop() or close() was called (later calls are no-ops)
         self.released = False  # ... and HDF5 closed the file (not after a failed flush)
-        # By default no chunk cache: the streams write whole chunks, straight to the file;
-        # a cache only added a copy of every row and a flush that wrote them all again under
-        # the DAQ's lock (a partial chunk is read back once, at the next write).
-        self.f = h5py.File(path, "w", libver="latest",
-                           rdcc_nbytes=settings.chunk_cache_bytes)
+        self.f = h5py.File(path, "w", libver="latest")
         self._write_meta(meta)
         self._write_channels(table, matrix_v, cond)
         s = settings

@@ -16,9 +16,9 @@ class RecordingSettings(Frozen):
     """How runs are written. flush_interval_s: wall-clock seconds between HDF5 flushes (what
     a SIGKILL can lose at most); buffer_ticks: rows held per stream before a write;
     chunk_ticks: HDF5 chunk length in ticks; compression applies to the sample datasets;
-    chunk_cache_bytes: HDF5's chunk cache per dataset, bytes (0: none, the streams write
-    whole chunks straight to the file, each row copied once and a flush only writes the
-    index and the buffered tail);
+    chunk_cache_bytes: HDF5's chunk cache of each sample dataset, bytes (0: none, the
+    streams write whole chunks straight to the file, each row copied once, and a flush
+    writes only the buffered tail; with gzip compression give it at least a chunk);
     close_linger_s: after a run's stop document, wall seconds to wait at most for its
     blocks still in flight (up to the stop tick) before the file is closed.
     min_free_mb: free space the recordings folder must keep, MB: a run does not start
