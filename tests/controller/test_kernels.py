@@ -222,3 +222,20 @@ def test_a_monitor_windows_model_uncertainty_covers_what_a_degenerate_fit_reads(
         assert abs(abs(m.phasors[0, 1]) - 1.0) < 1e-3 and m.u_model[0, 1] < 1e-3
         if tone_hz is None:
             assert m.u_model[0, 0] < 3 * m.u_noise[0, 0]
+
+
+def test_the_check_fit_runs_when_the_monitor_first_reads_u_model(monkeypatch):
+    """The window's completion pays for its fit only; the check fit (~1 ms at 32 lines)
+    comes with the first read of u_model, in the block that judges the window, once."""
+    fs, n = 5000, 2550
+    t = np.arange(n) / fs
+    x = 1e-3 * np.random.default_rng(4).standard_normal((n, 6))
+    x[:, 0] += np.cos(2 * np.pi * 10.3 * t)
+    eager = _monitor_window(x, fs).u_model.copy()
+    solved = []
+    solve = est.solve
+    monkeypatch.setattr(est, "solve", lambda *a: solved.append(1) or solve(*a))
+    m = _monitor_window(x, fs)
+    assert len(solved) == 1  # the window's own fit
+    assert np.array_equal(m.u_model, eager) and len(solved) == 2
+    assert np.array_equal(m.u_model, eager) and len(solved) == 2

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import heapq
 from collections import deque
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -97,7 +97,9 @@ class Measurement:
     phasors (L, 6) complex and u_noise (L, 6) SI: the fit's line estimates and their
     standard uncertainty from the residual (proto.estimation), empty (0, 6) until `done`;
     fit: the whole LineFit. u_model (L, 6) SI: |phasors - those of the check fit| (Window
-    check_hz), zeros without one.
+    check_hz), zeros without one; the check fit runs when u_model is first read, so that
+    a realtime task pays for it in the block that judges the window, not in the block
+    that completed it (a 32-line window: ~1 ms each).
     Ticks of a feedback block that never came are left out of the fit (`missing`)."""
 
     ka: int
@@ -115,8 +117,9 @@ class Measurement:
     done: bool = False
     phasors: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), complex))
     u_noise: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
-    u_model: np.ndarray = field(default_factory=lambda: np.zeros((0, 6)))
     fit: LineFit | None = None
+    _u_model: np.ndarray | None = field(default=None, init=False, repr=False)
+    _check_fit: Callable[[], np.ndarray] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         fitted = self.freqs_hz if self.nuisance_hz is None else np.concatenate(
@@ -151,7 +154,7 @@ class Measurement:
         if not self.n:
             self.phasors = np.full_like(self.proj[:n_lines], np.nan)
             self.u_noise = np.full(self.proj[:n_lines].shape, np.nan)
-            self.u_model = np.zeros(self.u_noise.shape)
+            self._u_model = np.zeros(self.u_noise.shape)
             return
         n_ticks = self.kb - self.ka
         present = None
@@ -166,12 +169,26 @@ class Measurement:
         basis = est.fit_basis(freqs, n_ticks, fs, self.taper, present)
         self.fit = est.solve(basis, rel, self.moments, anchor, self.ka)
         self.phasors, self.u_noise = self.fit.phasors[:n_lines], self.fit.u_noise[:n_lines]
-        self.u_model = np.zeros(self.u_noise.shape)
-        if self.check_hz is not None:
-            pick = self._check_rows()
+        self._u_model = None
+        if self.check_hz is None:
+            self._u_model = np.zeros(self.u_noise.shape)
+            return
+        pick = self._check_rows()
+
+        def check_fit() -> np.ndarray:
             check = est.solve(est.fit_basis(freqs[pick], n_ticks, fs, self.taper, present),
                               rel[pick], self.moments, anchor[pick], self.ka)
-            self.u_model = np.abs(self.phasors - check.phasors[:n_lines])
+            return np.abs(self.phasors - check.phasors[:n_lines])
+        self._check_fit = check_fit
+
+    @property
+    def u_model(self) -> np.ndarray:
+        """(L, 6) SI, the check fit's disagreement (computed at the first read)."""
+        if self._u_model is None:
+            if self._check_fit is None:
+                return np.zeros((0, 6))  # not complete yet
+            self._u_model, self._check_fit = self._check_fit(), None
+        return self._u_model
 
 
 @dataclass
