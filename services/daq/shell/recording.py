@@ -27,6 +27,7 @@ import logging
 import os
 import re
 import shutil
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -38,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from microvib.daq.core.channels import ChannelTable
-from microvib.daq.shell.runfile_writer import RunFileWriter, RunMeta
+from microvib.daq.shell.runfile_writer import RunFileWriter, RunMeta, Staged
 from microvib.daq.shell.settings import DaqSettings
 from microvib.proto import messages as m
 
@@ -106,6 +107,15 @@ class Closing:
     reason: str
     stop_k: int
     cut_k: int | None = None  # the stop document's tick: nothing at or past it is kept
+
+
+@dataclass
+class StagedFlush:
+    """A flush staged under the service lock (Recording.stage_flush), the file's io lock
+    held until it is written."""
+
+    rec: RunFileWriter
+    staged: Staged
 
 
 @dataclass
@@ -355,6 +365,44 @@ class Recording:
             self._write_events(k_now - HOLD_TICKS)
         if self.rec is not None:
             self.guard("flush", self.rec.flush)
+
+    def stage_flush(self, k_now: int) -> StagedFlush | None:
+        """The service-lock half of a flush (`flush`, with the HDF5 writes left for
+        `write_staged`, outside the lock). Returns with the file's io lock held, so that
+        nothing is written before the stage; None: nothing to write, or the recording
+        stopped (no space)."""
+        if self.rec is None:
+            return None
+        self._write_events(k_now - HOLD_TICKS)
+        rec = self.rec
+        if rec is None:
+            return None
+        need = rec.pending_bytes()
+        if need > self._room(need):
+            self._stop(NO_SPACE, self.space_short(need))
+            return None
+        staged = rec.stage()
+        rec.io.acquire()  # free: only write_staged holds it without the service lock
+        return StagedFlush(rec, staged)
+
+    def write_staged(self, st: StagedFlush, lock: threading.Lock) -> None:
+        """Write a staged flush (the caller does not hold `lock`, the service lock) and
+        release the file's io lock; a failure stops the recording, as in `guard`."""
+        error: Exception | None = None
+        try:
+            st.rec.write_staged(st.staged)
+        except Exception as exc:
+            error = exc
+        finally:
+            st.rec.io.release()
+        with lock:
+            if self.rec is not st.rec:  # stopped or closed meanwhile: that reported it
+                return
+            if error is not None:
+                self._failed("flush", error)
+                return
+            st.rec.flushed(st.staged)
+            self._room_asked = None  # what was pending is on the disk now
 
     def _write_events(self, below_k: int | None) -> None:
         keep = []

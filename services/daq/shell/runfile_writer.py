@@ -18,11 +18,14 @@ writes the buffers and flushes the file.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import h5py
 import numpy as np
@@ -36,6 +39,7 @@ from microvib.proto import sweepfile
 
 log = logging.getLogger("microvib.daq.runfile_writer")
 TABLE_BUFFER = 256
+T = TypeVar("T")
 
 
 def _or_zeros(values: np.ndarray | None, table: ChannelTable) -> np.ndarray:
@@ -70,22 +74,40 @@ def _resizable(g: h5py.Group, name: str, width: tuple[int, ...], dtype: Any, chu
     return ds
 
 
-class _Pending:
-    """Bytes taken since the file's last flush, buffered or in HDF5's cache: what the next
-    flush may put on disk. A running count, as the space check asks on every block (summing
-    the streams and tables each time had cost ~80 us per block)."""
+class _Shared:
+    """What a file's streams and tables share.
 
-    __slots__ = ("bytes",)
+    bytes: taken since the file's last flush, buffered or in HDF5's cache, what the next
+    flush may put on disk; a running count, as the space check asks on every block (summing
+    the streams and tables each time had cost ~80 us per block).
+    io: held by every HDF5 call on the file. The service lock guards the buffers; a flush
+    staged under it (`RunFileWriter.stage`) is written under `io` alone, so the sensor path
+    goes on meanwhile and waits only if it has to write too.
+    flushes: how many flushes the file had (a stage is accounted only if none came since)."""
+
+    __slots__ = ("bytes", "flushes", "io")
 
     def __init__(self) -> None:
         self.bytes = 0
+        self.io = threading.RLock()
+        self.flushes = 0
+
+
+@dataclass
+class Staged:
+    """Rows and table entries taken off their buffers for a flush (RunFileWriter.stage)."""
+
+    rows: list[tuple[_Rows, np.ndarray, np.ndarray]]
+    tables: list[tuple[_Table, list[tuple[Any, ...]]]]
+    bytes: int  # the pending bytes they account for
+    flushes: int  # the file's flushes when they were staged
 
 
 class _Rows:
     """A sample stream: data (n, width) plus tick index k (n,), with a block table."""
 
     def __init__(self, g: h5py.Group, name: str, width: int, units: str, columns: str,
-                 block_dtype: np.dtype, s: RecordingSettings, pending: _Pending) -> None:
+                 block_dtype: np.dtype, s: RecordingSettings, shared: _Shared) -> None:
         comp = {"compression": "gzip", "compression_opts": 1} if s.compression == "gzip" \
             else {}
         # By default the samples have no chunk cache (h5py takes 0 for "HDF5's default", so
@@ -99,17 +121,19 @@ class _Rows:
         self.k = _resizable(g, "k", (), "<i8", s.chunk_ticks, "tick", fillvalue=-1,
                             shuffle=True, compression="gzip", compression_opts=1)
         self.k.attrs["tick_rate_hz"] = m.TICK_RATE_HZ
-        self.blocks = _Table(g, "blocks", block_dtype, "1", pending)
+        self.blocks = _Table(g, "blocks", block_dtype, "1", shared)
         # what a new chunk of the stream takes (data and tick index), bytes: kept here, as
         # h5py's properties cost ~10 us each and the space check runs on every block
         self.chunk_bytes = s.chunk_ticks * (width + 1) * 8
         self._chunk = s.chunk_ticks
-        self._buf = np.empty((s.buffer_ticks, width))
-        self._kbuf = np.empty(s.buffer_ticks, np.int64)
+        # two buffers each: the rows of a staged flush stay in one while the other fills
+        self._bufs = [np.empty((s.buffer_ticks, width)) for _ in range(2)]
+        self._kbufs = [np.empty(s.buffer_ticks, np.int64) for _ in range(2)]
+        self._buf, self._kbuf = self._bufs[0], self._kbufs[0]
         self._n = 0
         self.rows = 0  # rows taken (written or buffered)
         self._row_bytes = (width + 1) * 8  # data and tick index
-        self._pending = pending
+        self._shared = shared
         self.tracker = TickTracker()
 
     def append(self, k0: int, x: np.ndarray) -> int:
@@ -127,26 +151,28 @@ class _Rows:
             self._kbuf[self._n:self._n + n] = np.arange(k0, k0 + n)
             self._n += n
         self.rows += n
-        self._pending.bytes += n * self._row_bytes  # on disk at the file's next flush
+        self._shared.bytes += n * self._row_bytes  # on disk at the file's next flush
         return row
 
     def _write(self, x: np.ndarray, k: np.ndarray) -> None:
-        n0 = self.data.shape[0]
-        n = x.shape[0]
-        self.data.resize(n0 + n, axis=0)
-        self.data[n0:] = x
-        self.k.resize(n0 + n, axis=0)
-        self.k[n0:] = k
+        with self._shared.io:
+            n0 = self.data.shape[0]
+            n = x.shape[0]
+            self.data.resize(n0 + n, axis=0)
+            self.data[n0:] = x
+            self.k.resize(n0 + n, axis=0)
+            self.k[n0:] = k
 
     def _write_whole_chunks(self) -> None:
         """Write the buffered rows up to the last chunk boundary; keep the rest buffered.
         Whole chunks go to the file without passing through HDF5's chunk cache (by default
         the samples have none), so each row is copied once, not twice."""
-        n0 = self.data.shape[0]
-        n = (n0 + self._n) // self._chunk * self._chunk - n0
-        if n <= 0:
-            return
-        self._write(self._buf[:n], self._kbuf[:n])
+        with self._shared.io:
+            n0 = self.data.shape[0]
+            n = (n0 + self._n) // self._chunk * self._chunk - n0
+            if n <= 0:
+                return
+            self._write(self._buf[:n], self._kbuf[:n])
         rest = self._n - n
         self._buf[:rest] = self._buf[n:self._n]  # numpy copies overlapping slices safely
         self._kbuf[:rest] = self._kbuf[n:self._n]
@@ -158,9 +184,17 @@ class _Rows:
             self._n = 0
         self.blocks.write()
 
+    def stage(self) -> tuple[np.ndarray, np.ndarray]:
+        """The buffered rows (data, k), taken off: the other buffer fills meanwhile. They
+        stay valid until the next stage (the caller writes them before that)."""
+        x, k = self._buf[:self._n], self._kbuf[:self._n]
+        spare = 1 if self._buf is self._bufs[0] else 0
+        self._buf, self._kbuf, self._n = self._bufs[spare], self._kbufs[spare], 0
+        return x, k
+
     def discard(self) -> None:
         """Drop the rows not written yet (a recording stopped for lack of space)."""
-        self._pending.bytes -= self._n * self._row_bytes
+        self._shared.bytes -= self._n * self._row_bytes
         self._n = 0
         self.blocks.discard()
 
@@ -170,7 +204,8 @@ class _Rows:
     def cut(self, stop_k: int) -> int:
         """Drop the rows at ticks >= stop_k (written or buffered) and trim the block table
         to match; return how many blocks remain. A block past the stop can arrive before the
-        stop document (the streams and the document come on different threads)."""
+        stop document (the streams and the document come on different threads). The caller
+        holds the file's io lock."""
         self.write()
         blocks = self.blocks.ds[()]  # one row per block: small
         if not len(blocks):
@@ -202,34 +237,54 @@ class _Table:
     """A resizable compound dataset with a small row buffer."""
 
     def __init__(self, g: h5py.Group, name: str, dtype: np.dtype, units: str,
-                 pending: _Pending, chunk: int = 256) -> None:
+                 shared: _Shared, chunk: int = 256) -> None:
         self.ds = _resizable(g, name, (), dtype, chunk, units)
         self._itemsize = np.dtype(dtype).itemsize
         self._rows: list[tuple[Any, ...]] = []
-        self._pending = pending
+        self._shared = shared
 
     def add(self, row: tuple[Any, ...]) -> None:
         self._rows.append(row)
-        self._pending.bytes += self._itemsize
+        self._shared.bytes += self._itemsize
         if len(self._rows) >= TABLE_BUFFER:
             self.write()
 
     def write(self) -> None:
         if self._rows:
-            n0 = self.ds.shape[0]
-            self.ds.resize(n0 + len(self._rows), axis=0)
-            self.ds[n0:] = np.array(self._rows, dtype=self.ds.dtype)
+            self.write_rows(self._rows)
             self._rows.clear()
 
+    def write_rows(self, rows: list[tuple[Any, ...]]) -> None:
+        if rows:
+            with self._shared.io:
+                n0 = self.ds.shape[0]
+                self.ds.resize(n0 + len(rows), axis=0)
+                self.ds[n0:] = np.array(rows, dtype=self.ds.dtype)
+
+    def stage(self) -> list[tuple[Any, ...]]:
+        """The buffered rows, taken off (a new list fills meanwhile)."""
+        rows, self._rows = self._rows, []
+        return rows
+
     def discard(self) -> None:
-        self._pending.bytes -= len(self._rows) * self._itemsize
+        self._shared.bytes -= len(self._rows) * self._itemsize
         self._rows.clear()
 
     def keep(self, n: int) -> None:
         """Keep the first n rows (after writing the buffered ones)."""
         self.write()
-        if self.ds.shape[0] > n:
-            self.ds.resize(n, axis=0)
+        with self._shared.io:
+            if self.ds.shape[0] > n:
+                self.ds.resize(n, axis=0)
+
+
+def _holding_io(method: Callable[..., T]) -> Callable[..., T]:
+    """A RunFileWriter method that calls HDF5: it holds the file's io lock."""
+    @functools.wraps(method)
+    def held(self: RunFileWriter, *args: Any, **kwargs: Any) -> T:
+        with self._shared.io:
+            return method(self, *args, **kwargs)
+    return held
 
 
 def _json(obj: Any) -> str:
@@ -251,7 +306,7 @@ class RunFileWriter:
         self._write_channels(table, matrix_v, cond)
         s = settings
         c = table.n_channels
-        self._pending = p = _Pending()
+        self._shared = p = _Shared()
         self.sensors = _Rows(self.f.create_group("sensors"), "volts", c, "V",
                              ",".join(table.names), rf.SENSOR_BLOCK, s, p)
         self._applied_buf: _Rows | None = None
@@ -390,6 +445,7 @@ class RunFileWriter:
                          rf.fixed(ev.severity, 8), rf.fixed(ev.message, 512),
                          rf.fixed(_json(ev.data), 2048)))
 
+    @_holding_io
     def set_frf(self, msg: m.FrfMsg, h_re: np.ndarray, h_im: np.ndarray, cond: np.ndarray,
                 coherence: np.ndarray | None) -> None:
         n = len(msg.freqs_hz)
@@ -404,6 +460,7 @@ class RunFileWriter:
         self._frf_info[0] = (rf.fixed(msg.run_uid, 64), rf.fixed(msg.method, 32),
                              msg.emulated_s, count)
 
+    @_holding_io
     def add_results(self, msg: m.ResultsMsg) -> None:
         if msg.sweep is not None and not msg.sweep.live and self._sweep is not None \
                 and 0 <= msg.iteration < len(self._sweep_sets):
@@ -428,6 +485,7 @@ class RunFileWriter:
     def _tables(self) -> list[_Table]:
         return [self._excluded, self.gaps, self.events, self.results]
 
+    @_holding_io
     def flush(self) -> None:
         """Write every buffer and flush the file (readable after a crash from here on)."""
         for rows in self._streams():
@@ -436,7 +494,38 @@ class RunFileWriter:
             tab.write()
         self.f.flush()
         self._good = self._lengths()
-        self._pending.bytes = 0
+        self._shared.bytes = 0
+        self._shared.flushes += 1
+
+    @property
+    def io(self) -> threading.RLock:
+        """The lock every HDF5 call on this file holds."""
+        return self._shared.io
+
+    def stage(self) -> Staged:
+        """Take every buffered row and table entry off for a flush (the caller holds the
+        service lock, and takes `io` before releasing it: nothing is written in between)."""
+        rows = [(r, *r.stage()) for r in self._streams()]
+        tables = [(t, t.stage()) for t in self._tables() + [r.blocks for r in self._streams()]]
+        return Staged(rows, tables, self._shared.bytes, self._shared.flushes)
+
+    def write_staged(self, staged: Staged) -> None:
+        """Write a stage and flush the file; the caller holds `io` (not the service lock),
+        then calls `flushed(staged)` under the service lock."""
+        for rows, x, k in staged.rows:
+            if len(x):
+                rows._write(x, k)
+        for tab, entries in staged.tables:
+            tab.write_rows(entries)
+        self.f.flush()
+        self._good = self._lengths()
+
+    def flushed(self, staged: Staged) -> None:
+        """A stage is on the disk: what the next flush may add is what came since (all
+        of it, if another flush came in between: that one started the count again)."""
+        if self._shared.flushes == staged.flushes:
+            self._shared.bytes -= staged.bytes
+        self._shared.flushes += 1
 
     def _lengths(self) -> dict[str, int]:
         sets = [d for r in self._streams() for d in r.datasets()] + \
@@ -446,8 +535,9 @@ class RunFileWriter:
     def pending_bytes(self) -> int:
         """What the next flush() may add to the file, bytes: the rows and table entries
         taken since the last flush, a new chunk of every stream and 64 kB of metadata."""
-        return self._pending.bytes + self._flush_overhead
+        return self._shared.bytes + self._flush_overhead
 
+    @_holding_io
     def stop(self, reason: str, stop_k: int, wall_time: str) -> None:
         """End a recording that cannot go on (no space, a failed write): the rows not yet
         flushed are dropped, every dataset is cut back to its length at the last good flush
@@ -481,6 +571,7 @@ class RunFileWriter:
                 "dropped_ticks": sum(r.tracker.dropped_ticks for r in main),
                 "ticks": self.accel6.rows}
 
+    @_holding_io
     def cut(self, stop_k: int) -> None:
         """End every stream at stop_k: the file holds the run's ticks [k_start, stop_k)."""
         for rows in self._streams():
@@ -496,6 +587,7 @@ class RunFileWriter:
             self.gaps.ds.resize(len(gaps), axis=0)
             self.gaps.ds[:] = gaps
 
+    @_holding_io
     def close(self, status: str, reason: str, stop_k: int, wall_time: str,
               cut_k: int | None = None) -> None:
         """Flush, write the final status, close; then stamp the root attributes. cut_k: the

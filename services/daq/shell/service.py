@@ -497,17 +497,24 @@ class DaqService:
         """Publish lines, spectrum, stream and status; flush the recording when due."""
         now_s = time.monotonic() if now_s is None else now_s
         ui_due = now_s >= self._next_ui
+        staged = None
         with self.lock:
             self.recording.poll(self.k_now, self._drive_end, now_s)  # a finished run: close
+            if ui_due:
+                self._next_ui = now_s + 1.0 / self.settings.ui_rate_hz
+                snap = self.products.snapshot(self.ring, self.products.snapshot_ticks())
+                status = self._status()
+                budget = self._budget()
             if now_s >= self._next_flush:
-                self.recording.flush(self.k_now)
+                # Staged here, written below (the file's io lock held in between): the
+                # flush's HDF5 writes, ~6 ms every 0.5 s in realtime, had held this lock,
+                # and the sensor path waited for them.
                 self._next_flush = now_s + self.settings.recording.flush_interval_s
-            if not ui_due:
-                return
-            self._next_ui = now_s + 1.0 / self.settings.ui_rate_hz
-            snap = self.products.snapshot(self.ring, self.products.snapshot_ticks())
-            status = self._status()
-            budget = self._budget()
+                staged = self.recording.stage_flush(self.k_now)
+        if staged is not None:
+            self.recording.write_staged(staged, self.lock)
+        if not ui_due:
+            return
         if snap is not None:
             k_start, x = snap
             for name, msg in (("lines", self.products.lines(k_start, x, budget)),

@@ -1,0 +1,130 @@
+"""The recording's flush is written outside the DAQ's lock: the sensor path goes on while
+HDF5 writes (it waits only when it has to write to the file itself), and the file keeps
+every row in tick order either way."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from numpy.testing import assert_allclose
+
+from microvib.daq.shell.runfile_writer import RunFileWriter, _Rows
+from microvib.proto import messages as m
+from microvib.proto import runfile
+from microvib.proto.arrays import pack
+from tests.conftest import SMALL_RECORDING
+from tests.daq.fakes import make_service, run_doc
+from tests.daq.test_service_inproc import ENC, B, accel_blocks, feed, volts_for
+
+WAIT_S = 30.0  # bounds a wait that only a broken lock order would reach
+
+
+def _block(svc, link, i: int) -> None:
+    feed(svc, link, i, i * B, volts_for(svc, i * B))
+    link.deliver(link.keys.drive, ENC.encode(m.DriveBlock(
+        seq=i, epoch=1, k0=i * B, n_ticks=B, force_n=pack(np.full((B, 6), float(i))))))
+
+
+def _held_flush(monkeypatch) -> tuple[threading.Event, threading.Event]:
+    """RunFileWriter.write_staged waits for `release` once it has begun (`begun`)."""
+    begun, release = threading.Event(), threading.Event()
+    write = RunFileWriter.write_staged
+
+    def held(self, staged):
+        begun.set()
+        assert release.wait(WAIT_S)
+        write(self, staged)
+    monkeypatch.setattr(RunFileWriter, "write_staged", held)
+    return begun, release
+
+
+def _check_file(svc, link, tmp_path: Path, n_blocks: int, now: float) -> None:
+    link.deliver(link.keys.controller_run, run_doc("stop", n_blocks * B,
+                                                   exit_status="success"))
+    svc.tick(now_s=now + 10)
+    (summary,) = runfile.list_runs(tmp_path / "runs")
+    assert (summary.status, summary.ticks, summary.gaps) == ("success", n_blocks * B, 0)
+    with runfile.open_run(summary.path) as f:
+        for stream in ("sensors", "accel6", "drive"):
+            assert runfile.check_ticks(f, stream)["ok"] == 1
+        k, x = runfile.read_stream(f, "sensors")
+        assert (k == np.arange(n_blocks * B)).all()
+        assert_allclose(x[-B:], volts_for(svc, (n_blocks - 1) * B))
+        _, force = runfile.read_stream(f, "drive")
+        assert (force[::B, 0] == np.arange(n_blocks)).all()
+
+
+def test_sensor_blocks_are_reduced_while_a_flush_writes(tmp_path: Path, monkeypatch):
+    svc, link = make_service(tmp_path)
+    link.deliver(link.keys.controller_run, run_doc("start", 0))
+    for i in range(4):
+        _block(svc, link, i)
+    begun, release = _held_flush(monkeypatch)
+    now = time.monotonic()
+    flusher = threading.Thread(target=svc.tick, kwargs={"now_s": now + 1})
+    fed = threading.Event()
+
+    def feed_more() -> None:
+        for i in range(4, 8):  # before: these waited on the lock the flush held
+            _block(svc, link, i)
+        fed.set()
+    feeder = threading.Thread(target=feed_more)
+    flusher.start()
+    try:
+        assert begun.wait(WAIT_S)
+        feeder.start()
+        assert fed.wait(WAIT_S), "the sensor path waited for the flush"
+        assert len(accel_blocks(link)) == 8
+    finally:
+        release.set()
+        flusher.join(WAIT_S)
+        if feeder.ident is not None:
+            feeder.join(WAIT_S)
+    assert not flusher.is_alive()
+    _check_file(svc, link, tmp_path, 8, now + 1)
+    svc.close()
+
+
+def test_a_block_that_must_write_waits_for_the_flush_and_keeps_the_order(
+        tmp_path: Path, monkeypatch):
+    # 2500-tick buffers: the 11th block of the stream writes to the file itself. It does so
+    # after the staged rows, which precede it.
+    svc, link = make_service(tmp_path, recording=SMALL_RECORDING)
+    link.deliver(link.keys.controller_run, run_doc("start", 0))
+    for i in range(6):
+        _block(svc, link, i)
+    begun, release = _held_flush(monkeypatch)
+    writing = threading.Event()  # the feeder has come to write rows itself
+    write = _Rows._write_whole_chunks
+
+    def noted(self):
+        if threading.current_thread() is feeder:
+            writing.set()
+        write(self)
+    monkeypatch.setattr(_Rows, "_write_whole_chunks", noted)
+    now = time.monotonic()
+    flusher = threading.Thread(target=svc.tick, kwargs={"now_s": now + 1})
+    fed = threading.Event()
+
+    def feed_more() -> None:
+        for i in range(6, 20):
+            _block(svc, link, i)
+        fed.set()
+    feeder = threading.Thread(target=feed_more)
+    flusher.start()
+    try:
+        assert begun.wait(WAIT_S)
+        feeder.start()
+        assert writing.wait(WAIT_S)
+        assert not fed.is_set()  # it waits for the staged rows to be written first
+    finally:
+        release.set()
+        flusher.join(WAIT_S)
+        if feeder.ident is not None:
+            feeder.join(WAIT_S)
+    assert fed.is_set() and not flusher.is_alive()
+    _check_file(svc, link, tmp_path, 20, now + 1)
+    svc.close()
