@@ -11,11 +11,18 @@ Keys (microseconds of wall time per sensor block of B ticks, 12 channels, unless
   block pair in the DAQ process on this machine).
 - daq_blocks_per_s_recording: 1e6 / daq_record_us_per_block_b250 (the lab needs ~2000).
 - daq_ui_tick_ms: one UI update (lines of Table 5, 8192-point spectrum, stream, status).
+- daq_rt_block_max_ms_b25, daq_rt_block_p999_ms_b25, daq_rt_blocks_over_2ms_b25: a
+  recorded realtime run's sensor path: a sensor and a drive block of B = 25 (with applied
+  force and truth) every 5 ms on absolute deadlines while the service ticks on another
+  thread (flushes every 0.5 s, UI products), handling time per block pair, ms; blocks over
+  2 ms, count (in 10 s, 4 s with --quick). A flush held the lock for ~6 ms (before its
+  writes left the lock: 29-31 blocks over 2 ms in 20 s, max 9.5 ms).
 """
 
 from __future__ import annotations
 
 import tempfile
+import threading
 import time
 from collections import Counter
 from types import SimpleNamespace
@@ -135,6 +142,46 @@ def _service_us(n: int, record: bool) -> tuple[float, float]:
     return us, ui_ms
 
 
+def _realtime_recording(duration_s: float) -> dict[str, float]:
+    """A recorded realtime stream's handling times (see the module's keys)."""
+    b, n = 25, round(duration_s * m.TICK_RATE_HZ / 25)
+    enc, dec = Codec(object), Codec(m.SensorBlock)
+    volts, force = _volts(b), np.full((b, 6), 0.3)
+    payloads = [enc.encode(m.SensorBlock.of(seq=i, k0=i * b, volts=volts,
+                                            force_applied_n=force, accel6_true=force))
+                for i in range(n)]  # made beforehand: the loop times the DAQ alone
+    drives = [m.DriveBlock.of(seq=i, epoch=1, k0=i * b, force_n=force) for i in range(n)]
+    took = np.empty(n)
+    with tempfile.TemporaryDirectory() as tmp:
+        svc = _service(tmp)
+        svc.on_run(m.RunDoc(kind="start", run_uid="bench", k=0, test_name="bench",
+                            metadata={"lines_hz": [20.0]}))
+        stop = threading.Event()
+
+        def ticker() -> None:  # the service's main loop
+            while not stop.wait(0.05):
+                svc.tick()
+        thread = threading.Thread(target=ticker, name="daq-bench-tick")
+        thread.start()
+        deadline = time.perf_counter()
+        try:
+            for i in range(n):
+                deadline += b / m.TICK_RATE_HZ
+                time.sleep(max(0.0, deadline - time.perf_counter()))
+                t0 = time.perf_counter()
+                svc.on_sensors(dec.decode(payloads[i]))
+                svc.on_drive(drives[i])
+                took[i] = time.perf_counter() - t0
+        finally:
+            stop.set()
+            thread.join()
+        svc.close("terminated", "bench")
+    ms = took * 1e3
+    return {"daq_rt_block_max_ms_b25": float(ms.max()),
+            "daq_rt_block_p999_ms_b25": float(np.percentile(ms, 99.9)),
+            "daq_rt_blocks_over_2ms_b25": float((ms > 2.0).sum())}
+
+
 def run_bench(quick: bool = False) -> dict[str, float]:
     n = 500 if quick else 4000
     hot, ui_ms = _service_us(n, record=False)
@@ -146,4 +193,4 @@ def run_bench(quick: bool = False) -> dict[str, float]:
         "daq_record_us_per_block_b250": rec,
         "daq_blocks_per_s_recording": 1e6 / rec,
         "daq_ui_tick_ms": ui_ms,
-    }
+    } | _realtime_recording(4.0 if quick else 10.0)
