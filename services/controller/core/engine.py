@@ -178,7 +178,8 @@ class Measurement:
         def check_fit() -> np.ndarray:
             check = est.solve(est.fit_basis(freqs[pick], n_ticks, fs, self.taper, present),
                               rel[pick], self.moments, anchor[pick], self.ka)
-            return np.abs(self.phasors - check.phasors[:n_lines])
+            u_model: np.ndarray = np.abs(self.phasors - check.phasors[:n_lines])
+            return u_model
         self._check_fit = check_fit
 
     @property

@@ -385,7 +385,7 @@ class Recording:
         rec.io.acquire()  # free: only write_staged holds it without the service lock
         return StagedFlush(rec, staged)
 
-    def write_staged(self, st: StagedFlush, lock: threading.Lock) -> None:
+    def write_staged(self, st: StagedFlush, lock: threading.RLock) -> None:
         """Write a staged flush (the caller does not hold `lock`, the service lock) and
         release the file's io lock; a failure stops the recording, as in `guard`."""
         error: Exception | None = None
