@@ -396,10 +396,16 @@ class DaqService:
                 red = self.pipe.reduction
                 self.recording.open(doc, red.matrix_v, red.cond, prepared)
                 self.loop.run_started()
-                for blk, out in self._history:  # arrived before the start document
-                    self._record(blk, blk.volts_array(), out.accel_array(), out)
+                # Arrived before the start document. Most of the history (1 s of it, 200
+                # blocks in realtime) ends before the run's start tick: skipped before
+                # being decoded (decoding it all had held the lock ~2 ms at every start).
+                start = self.recording.k_start
+                for blk, out in self._history:
+                    if blk.k0 + blk.n_ticks > start:
+                        self._record(blk, blk.volts_array(), out.accel_array(), out)
                 for drive in self._drive_history:
-                    self._record_drive(drive)
+                    if drive.k0 + drive.n_ticks > start:
+                        self._record_drive(drive)
             else:
                 rec = self.recording.rec
                 if rec is not None and rec.meta.run_uid not in ("", doc.run_uid):
