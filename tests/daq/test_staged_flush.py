@@ -1,6 +1,6 @@
-"""The recording's flush is written outside the DAQ's lock: the sensor path goes on while
-HDF5 writes (it waits only when it has to write to the file itself), and the file keeps
-every row in tick order either way."""
+"""The recording's flush, and a finished run's close, are written outside the DAQ's lock:
+the sensor path goes on while HDF5 writes (it waits only when it has to write to the file
+itself), and the file keeps every row in tick order either way."""
 
 from __future__ import annotations
 
@@ -127,4 +127,45 @@ def test_a_block_that_must_write_waits_for_the_flush_and_keeps_the_order(
             feeder.join(WAIT_S)
     assert fed.is_set() and not flusher.is_alive()
     _check_file(svc, link, tmp_path, 20, now + 1)
+    svc.close()
+
+
+def test_sensor_blocks_are_reduced_while_a_finished_run_closes(tmp_path: Path, monkeypatch):
+    # A run's close reopens its file to stamp the status: ~10 ms that the lock had held at
+    # the end of every realtime run.
+    svc, link = make_service(tmp_path)
+    link.deliver(link.keys.controller_run, run_doc("start", 0))
+    for i in range(8):
+        _block(svc, link, i)
+    link.deliver(link.keys.controller_run, run_doc("stop", 8 * B, exit_status="success"))
+    begun, release = threading.Event(), threading.Event()
+    close = RunFileWriter.close
+
+    def held(self, *args, **kwargs):
+        begun.set()
+        assert release.wait(WAIT_S)
+        close(self, *args, **kwargs)
+    monkeypatch.setattr(RunFileWriter, "close", held)
+    closer = threading.Thread(target=svc.tick, kwargs={"now_s": time.monotonic() + 10})
+    fed = threading.Event()
+
+    def feed_more() -> None:
+        for i in range(8, 12):  # after the run: reduced, not recorded
+            _block(svc, link, i)
+        fed.set()
+    feeder = threading.Thread(target=feed_more)
+    closer.start()
+    try:
+        assert begun.wait(WAIT_S)
+        feeder.start()
+        assert fed.wait(WAIT_S), "the sensor path waited for the close"
+        assert len(accel_blocks(link)) == 12
+    finally:
+        release.set()
+        closer.join(WAIT_S)
+        if feeder.ident is not None:
+            feeder.join(WAIT_S)
+    assert not closer.is_alive()
+    (summary,) = runfile.list_runs(tmp_path / "runs")
+    assert (summary.status, summary.ticks, summary.gaps) == ("success", 8 * B, 0)
     svc.close()

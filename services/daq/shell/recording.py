@@ -452,8 +452,16 @@ class Recording:
 
     def poll(self, k_sensors: int, k_drive: int, now_s: float) -> None:
         """Close a finished run once its blocks are in (k_*: end of the latest block seen)."""
+        closing = self.detach_finished(k_sensors, k_drive, now_s)
+        if closing is not None:
+            self.finish_close(closing)
+
+    def detach_finished(self, k_sensors: int, k_drive: int, now_s: float) -> Closing | None:
+        """`poll`'s first half (under the service lock): a finished run whose blocks are in
+        is detached, for `finish_close` outside the lock (a run's close, the file reopened
+        to stamp its status, held the lock ~10 ms at the end of every realtime run)."""
         if self.pending is None:
-            return
+            return None
         status, reason, stop_k, t_stop = self.pending
         complete = min(k_sensors, k_drive) >= stop_k
         if (complete and now_s >= t_stop + GRACE_S) or \
@@ -461,7 +469,8 @@ class Recording:
             if not complete:
                 log.warning("run closed before its last blocks arrived (sensors to k=%d, "
                             "drive to k=%d, stop k=%d)", k_sensors, k_drive, stop_k)
-            self.close(status, reason, stop_k)
+            return self.detach(status, reason, stop_k)
+        return None
 
     def close(self, status: str, reason: str, stop_k: int) -> None:
         closing = self.detach(status, reason, stop_k)

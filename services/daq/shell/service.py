@@ -505,7 +505,8 @@ class DaqService:
         ui_due = now_s >= self._next_ui
         staged = None
         with self.lock:
-            self.recording.poll(self.k_now, self._drive_end, now_s)  # a finished run: close
+            # a finished run: closed below, outside the lock
+            closing = self.recording.detach_finished(self.k_now, self._drive_end, now_s)
             if ui_due:
                 self._next_ui = now_s + 1.0 / self.settings.ui_rate_hz
                 snap = self.products.snapshot(self.ring, self.products.snapshot_ticks())
@@ -517,6 +518,8 @@ class DaqService:
                 # and the sensor path waited for them.
                 self._next_flush = now_s + self.settings.recording.flush_interval_s
                 staged = self.recording.stage_flush(self.k_now)
+        if closing is not None:
+            self.recording.finish_close(closing)
         if staged is not None:
             self.recording.write_staged(staged, self.lock)
         if not ui_due:
