@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -28,17 +29,45 @@ def _block(svc, link, i: int) -> None:
         seq=i, epoch=1, k0=i * B, n_ticks=B, force_n=pack(np.full((B, 6), float(i))))))
 
 
-def _held_flush(monkeypatch) -> tuple[threading.Event, threading.Event]:
-    """RunFileWriter.write_staged waits for `release` once it has begun (`begun`)."""
+def _held(monkeypatch, method: str) -> tuple[threading.Event, threading.Event]:
+    """RunFileWriter.<method> waits for `release` once it has begun (`begun`)."""
     begun, release = threading.Event(), threading.Event()
-    write = RunFileWriter.write_staged
+    call = getattr(RunFileWriter, method)
 
-    def held(self, staged):
+    def held(self, *args, **kwargs):
         begun.set()
         assert release.wait(WAIT_S)
-        write(self, staged)
-    monkeypatch.setattr(RunFileWriter, "write_staged", held)
+        return call(self, *args, **kwargs)
+    monkeypatch.setattr(RunFileWriter, method, held)
     return begun, release
+
+
+def _tick_while_feeding(svc, link, now_s: float, held: tuple[threading.Event, threading.Event],
+                        blocks: range, while_held: Callable[[threading.Thread,
+                                                             threading.Event], None]) -> None:
+    """tick() on a thread until its held HDF5 call has begun; then `blocks` fed on another
+    thread and `while_held(feeder, fed)` checked before the call is released; both threads
+    end (joins bounded)."""
+    begun, release = held
+    ticker = threading.Thread(target=svc.tick, kwargs={"now_s": now_s})
+    fed = threading.Event()
+
+    def feed() -> None:
+        for i in blocks:
+            _block(svc, link, i)
+        fed.set()
+    feeder = threading.Thread(target=feed)
+    ticker.start()
+    try:
+        assert begun.wait(WAIT_S)
+        feeder.start()
+        while_held(feeder, fed)
+    finally:
+        release.set()
+        ticker.join(WAIT_S)
+        if feeder.ident is not None:
+            feeder.join(WAIT_S)
+    assert fed.is_set() and not ticker.is_alive()
 
 
 def _check_file(svc, link, tmp_path: Path, n_blocks: int, now: float) -> None:
@@ -62,28 +91,14 @@ def test_sensor_blocks_are_reduced_while_a_flush_writes(tmp_path: Path, monkeypa
     link.deliver(link.keys.controller_run, run_doc("start", 0))
     for i in range(4):
         _block(svc, link, i)
-    begun, release = _held_flush(monkeypatch)
     now = time.monotonic()
-    flusher = threading.Thread(target=svc.tick, kwargs={"now_s": now + 1})
-    fed = threading.Event()
 
-    def feed_more() -> None:
-        for i in range(4, 8):  # before: these waited on the lock the flush held
-            _block(svc, link, i)
-        fed.set()
-    feeder = threading.Thread(target=feed_more)
-    flusher.start()
-    try:
-        assert begun.wait(WAIT_S)
-        feeder.start()
+    def reduced(feeder: threading.Thread, fed: threading.Event) -> None:
+        # before: these blocks waited on the lock the flush held
         assert fed.wait(WAIT_S), "the sensor path waited for the flush"
         assert len(accel_blocks(link)) == 8
-    finally:
-        release.set()
-        flusher.join(WAIT_S)
-        if feeder.ident is not None:
-            feeder.join(WAIT_S)
-    assert not flusher.is_alive()
+    _tick_while_feeding(svc, link, now + 1, _held(monkeypatch, "write_staged"), range(4, 8),
+                        reduced)
     _check_file(svc, link, tmp_path, 8, now + 1)
     svc.close()
 
@@ -96,36 +111,21 @@ def test_a_block_that_must_write_waits_for_the_flush_and_keeps_the_order(
     link.deliver(link.keys.controller_run, run_doc("start", 0))
     for i in range(6):
         _block(svc, link, i)
-    begun, release = _held_flush(monkeypatch)
+    held = _held(monkeypatch, "write_staged")
     writing = threading.Event()  # the feeder has come to write rows itself
     write = _Rows._write_whole_chunks
 
     def noted(self):
-        if threading.current_thread() is feeder:
-            writing.set()
+        if threading.current_thread() is not threading.main_thread():
+            writing.set()  # the ticker only writes through write_staged
         write(self)
     monkeypatch.setattr(_Rows, "_write_whole_chunks", noted)
     now = time.monotonic()
-    flusher = threading.Thread(target=svc.tick, kwargs={"now_s": now + 1})
-    fed = threading.Event()
 
-    def feed_more() -> None:
-        for i in range(6, 20):
-            _block(svc, link, i)
-        fed.set()
-    feeder = threading.Thread(target=feed_more)
-    flusher.start()
-    try:
-        assert begun.wait(WAIT_S)
-        feeder.start()
+    def waits(feeder: threading.Thread, fed: threading.Event) -> None:
         assert writing.wait(WAIT_S)
         assert not fed.is_set()  # it waits for the staged rows to be written first
-    finally:
-        release.set()
-        flusher.join(WAIT_S)
-        if feeder.ident is not None:
-            feeder.join(WAIT_S)
-    assert fed.is_set() and not flusher.is_alive()
+    _tick_while_feeding(svc, link, now + 1, held, range(6, 20), waits)
     _check_file(svc, link, tmp_path, 20, now + 1)
     svc.close()
 
@@ -138,34 +138,13 @@ def test_sensor_blocks_are_reduced_while_a_finished_run_closes(tmp_path: Path, m
     for i in range(8):
         _block(svc, link, i)
     link.deliver(link.keys.controller_run, run_doc("stop", 8 * B, exit_status="success"))
-    begun, release = threading.Event(), threading.Event()
-    close = RunFileWriter.close
 
-    def held(self, *args, **kwargs):
-        begun.set()
-        assert release.wait(WAIT_S)
-        close(self, *args, **kwargs)
-    monkeypatch.setattr(RunFileWriter, "close", held)
-    closer = threading.Thread(target=svc.tick, kwargs={"now_s": time.monotonic() + 10})
-    fed = threading.Event()
-
-    def feed_more() -> None:
-        for i in range(8, 12):  # after the run: reduced, not recorded
-            _block(svc, link, i)
-        fed.set()
-    feeder = threading.Thread(target=feed_more)
-    closer.start()
-    try:
-        assert begun.wait(WAIT_S)
-        feeder.start()
+    def reduced(feeder: threading.Thread, fed: threading.Event) -> None:
+        # after the run: reduced, not recorded
         assert fed.wait(WAIT_S), "the sensor path waited for the close"
         assert len(accel_blocks(link)) == 12
-    finally:
-        release.set()
-        closer.join(WAIT_S)
-        if feeder.ident is not None:
-            feeder.join(WAIT_S)
-    assert not closer.is_alive()
+    _tick_while_feeding(svc, link, time.monotonic() + 10, _held(monkeypatch, "close"),
+                        range(8, 12), reduced)
     (summary,) = runfile.list_runs(tmp_path / "runs")
     assert (summary.status, summary.ticks, summary.gaps) == ("success", 8 * B, 0)
     svc.close()
