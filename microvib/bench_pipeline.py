@@ -4,7 +4,9 @@
   with pass-through physics (the transport and the services' per-block work, not the
   dynamics), start-up excluded: a Jog of a few emulated seconds timed from the command's
   reply to the controller's return to idle; pipeline_cpu_us_per_block_b250_<process>: the
-  CPU each lab process (router, plant, DAQ, controller, UI) spent per block over that jog.
+  CPU each lab process (router, plant, DAQ, controller, UI) spent per block over that jog;
+  the same with suffix `_direct` for a lab whose block processes link to each other
+  directly (`microvib lab --direct`: the block path skips the router's hop).
 - realtime_*: a realtime run (the default B = 10, a 2 ms task) of 60 emulated seconds with
   the nonlinear plant; lateness percentiles over every block, overruns per block, the slips
   (host stalls over 20 ms after which the deadlines moved on) and whether the jog ran to
@@ -24,6 +26,7 @@ import threading
 import time
 from pathlib import Path
 
+from microvib import tls
 from microvib.master_ui.shell.lab import Lab, LabOptions
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec
@@ -100,14 +103,17 @@ def _jog_and_time(lab: Lab, duration_s: float, timeout_s: float,
 
 
 def pipeline_rtf(block_ticks: int, duration_s: float,
-                 cpu_s: dict[str, float] | None = None) -> float:
+                 cpu_s: dict[str, float] | None = None, direct: bool = False) -> float:
     """The pass-through pipeline's RTF at this block size; `cpu_s` gets each process's
-    CPU time over the jog, s."""
+    CPU time over the jog, s. direct: the block processes linked to each other (mutual TLS,
+    certificates made for the run), not only through the router."""
     with tempfile.TemporaryDirectory() as tmp:
+        tls_dir = str(tls.make(Path(tmp) / "certs")) if direct else None
         opts = LabOptions(port=_free_port(), rig_key=f"bench{block_ticks}", pace="fast",
                           plant_model="passthrough", ui_port=_free_port(),
                           log_dir=Path(tmp) / "logs", recordings_dir=str(Path(tmp) / "runs"),
-                          extra_env={"MICROVIB_CONTROLLER_BLOCK_TICKS": str(block_ticks)})
+                          extra_env={"MICROVIB_CONTROLLER_BLOCK_TICKS": str(block_ticks)},
+                          tls_dir=tls_dir, direct=direct)
         with Lab(opts) as lab:
             rtf, _ = _jog_and_time(lab, duration_s, timeout_s=600, cpu_s=cpu_s)
     return rtf
@@ -180,15 +186,18 @@ def host_stalls(duration_s: float, slot_s: float = 1e-3, late_us: float = 100.0
 
 def run_bench(quick: bool = False) -> dict[str, float]:
     cpu: dict[str, float] = {}
+    cpu_direct: dict[str, float] = {}
     b250_s = 10.0 if quick else 120.0
     out = {
         "pipeline_rtf_b50": pipeline_rtf(50, 5.0 if quick else 20.0),
         "pipeline_rtf_b250": pipeline_rtf(250, b250_s, cpu),
+        "pipeline_rtf_b250_direct": pipeline_rtf(250, b250_s, cpu_direct, direct=True),
     }
     # where the fast block's time goes: each process's CPU per 250-tick block, us
     blocks = b250_s * m.TICK_RATE_HZ / 250
-    out |= {f"pipeline_cpu_us_per_block_b250_{name}": 1e6 * s / blocks
-            for name, s in cpu.items()}
+    for suffix, spent in (("", cpu), ("_direct", cpu_direct)):
+        out |= {f"pipeline_cpu_us_per_block_b250{suffix}_{name}": 1e6 * s / blocks
+                for name, s in spent.items()}
     jog_s = 10.0 if quick else 60.0
     out.update(realtime_lateness(jog_s))
     out.update(realtime_lateness(jog_s, "_hogs", hogs=2))

@@ -25,8 +25,9 @@ import zenoh
 from microvib.master_ui.shell.net import check_port_free
 from microvib.proto import credentials as cr
 from microvib.proto import realtime as rt
+from microvib.proto.transport import ROUTER_CONFIG, by_certificate
 
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "config" / "router.json5"
+DEFAULT_CONFIG = ROUTER_CONFIG
 log = logging.getLogger("microvib.router")
 
 
@@ -56,13 +57,25 @@ def tls_config(tls_dir: str | Path, mtls: bool) -> dict[str, object]:
 
 def router_config(config_file: Path, listen: str | None,
                   dictionary: str | Path | None = None, production: bool = False,
-                  tls_dir: str | Path | None = None, mtls: bool = False) -> zenoh.Config:
-    """The router's config; raises CredentialsError for a bad or (production) dev dictionary."""
+                  tls_dir: str | Path | None = None, mtls: bool = False,
+                  cert_auth: bool = False) -> zenoh.Config:
+    """The router's config; raises CredentialsError for a bad or (production) dev dictionary.
+
+    cert_auth: every node authenticates by its certificate alone (mutual TLS), no
+    user/password; the access rules name the roles by their certificates' CN. Direct links
+    need it (`microvib lab --direct`)."""
     conf = zenoh.Config.from_file(str(config_file))
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps([listen]))
     if tls_dir:
         conf.insert_json5("transport/link/tls", json.dumps(tls_config(tls_dir, mtls)))
+    if cert_auth:
+        if not (tls_dir and mtls):
+            raise ValueError("certificate authentication needs --tls-dir and --mtls")
+        conf.insert_json5("transport/auth/usrpwd", json.dumps({}))
+        acl = json.loads(conf.get_json("access_control"))
+        conf.insert_json5("access_control", json.dumps(by_certificate(acl)))
+        return conf
     path = dictionary_path(conf, config_file, dictionary)
     if path is not None:
         users = cr.read_file(path)  # zenoh's own error for a bad file is far less clear
@@ -92,11 +105,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mtls", action="store_true",
                         default=os.environ.get("MICROVIB_ROUTER_MTLS", "") in ("1", "true"),
                         help="with --tls-dir: clients must show a certificate of the lab CA")
+    parser.add_argument("--cert-auth", action="store_true",
+                        default=os.environ.get("MICROVIB_ROUTER_CERT_AUTH", "") in ("1", "true"),
+                        help="with --tls-dir --mtls: authenticate by certificate only, no "
+                             "user/password (what direct links need)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s router %(message)s")
     try:
         conf = router_config(args.config, args.listen, args.credentials,
-                             cr.production_requested(), args.tls_dir, args.mtls)
+                             cr.production_requested(), args.tls_dir, args.mtls,
+                             args.cert_auth)
         listen = json.loads(conf.get_json("listen/endpoints"))[0]
         check_port_free(listen)
     except (OSError, ValueError, zenoh.ZError) as exc:
@@ -123,7 +141,9 @@ def main(argv: list[str] | None = None) -> int:
 def _security(conf: zenoh.Config) -> str:
     acl = json.loads(conf.get_json("access_control"))
     dictionary = json.loads(conf.get_json("transport/auth/usrpwd/dictionary_file"))
-    auth = f"user/password from {dictionary}" if dictionary else "NO authentication"
+    mtls = json.loads(conf.get_json("transport/link/tls/enable_mtls"))
+    auth = (f"user/password from {dictionary}" if dictionary
+            else "certificates (mutual TLS)" if mtls else "NO authentication")
     if not acl.get("enabled"):
         return f"{auth}, NO access control"
     return (f"{auth}, access control on (default {acl.get('default_permission')}, "

@@ -28,7 +28,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from microvib.proto.credentials import ROLES
+from microvib.proto.credentials import ROLES, cert_common_name
 
 ROUTER = "router"
 DAYS = 825  # the longest validity clients accept for a server certificate
@@ -63,7 +63,7 @@ def _san(hosts: list[str]) -> str:
 def _issue(directory: Path, name: str, san: str, tmp: Path) -> None:
     key, csr, ext = directory / f"{name}.key", tmp / f"{name}.csr", tmp / f"{name}.ext"
     _openssl("req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes",
-             "-keyout", str(key), "-out", str(csr), "-subj", f"/CN=microvib {name}")
+             "-keyout", str(key), "-out", str(csr), "-subj", f"/CN={cert_common_name(name)}")
     ext.write_text(f"subjectAltName={san}\nbasicConstraints=CA:FALSE\n"
                    "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n")
     _openssl("x509", "-req", "-in", str(csr), "-CA", str(directory / "ca.pem"), "-CAkey",

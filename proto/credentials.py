@@ -26,6 +26,12 @@ from pathlib import Path
 ROLES = ("controller", "plant", "daq", "ui", "cli", "lab", "ads")
 SERVICE_ROLES = ("controller", "plant", "daq", "ui", "ads")  # compose's services
 ROUTER_USER = "router"
+
+
+def cert_common_name(name: str) -> str:
+    """The subject CN of a role's (or the router's) certificate made by microvib.tls; direct
+    links identify their peers by it."""
+    return f"microvib {name}"
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 DEV_FILE = CONFIG_DIR / "credentials.dev"
 FILE_ENV = "MICROVIB_LAB_CREDENTIALS"

@@ -27,6 +27,9 @@ DEFAULT_ROUTER_PORT = 7447
 DEFAULT_CONNECT = f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}"
 LINK_ENV = {
     "connect": "MICROVIB_CONNECT",
+    "mode": "MICROVIB_LINK_MODE",
+    "listen": "MICROVIB_LISTEN",
+    "peer_acl": "MICROVIB_PEER_ACL",
     "rig": "MICROVIB_RIG",
     "user": "MICROVIB_USER",
     "password": "MICROVIB_PASSWORD",
@@ -65,13 +68,18 @@ class LinkSettings(Frozen):
     tls_root_ca: str = ""
     tls_cert: str = ""
     tls_key: str = ""
+    # Direct links (the block path without the router's hop): the endpoints this peer accepts
+    # other block processes on, and the Zenoh config whose access_control it applies to every
+    # link of its own, peers named by their certificates (`transport.peer_access_control`).
+    listen: list[str] = Field(default_factory=list)
+    peer_acl: str = ""
 
     @field_validator("rig")
     @classmethod
     def _rig(cls, v: str) -> str:
         return check_rig_name(v)
 
-    @field_validator("connect")
+    @field_validator("connect", "listen")
     @classmethod
     def _endpoints(cls, v: list[str]) -> list[str]:
         for ep in v:
@@ -92,6 +100,35 @@ class LinkSettings(Frozen):
             path = getattr(self, name)
             if path and not Path(path).is_file():
                 raise ValueError(f"{name}: {path}: no such file")
+        return self
+
+    @model_validator(mode="after")
+    def _direct(self) -> LinkSettings:
+        if not (self.listen or self.peer_acl):
+            return self
+        problems = []
+        if self.mode != "peer":
+            problems.append("mode: direct links (listen, peer_acl) need mode 'peer'")
+        if not self.peer_acl:
+            problems.append("peer_acl: a peer that accepts direct links must guard them "
+                            "(the router config whose access_control it applies)")
+        elif not Path(self.peer_acl).is_file():
+            problems.append(f"peer_acl: {self.peer_acl}: no such file")
+        if not self.tls_cert:
+            # Over user/password only the side that accepts a link learns who is at the other
+            # end; the side that opened it could not apply its access control to it.
+            problems.append("tls_cert: direct links need mutual TLS (a certificate of this "
+                            "role, MICROVIB_TLS_CERT)")
+        if self.credentials() is not None:
+            # a peer that accepts links would have to hold the password of each peer it
+            # accepts; the certificate proves who is at either end
+            problems.append("user/password: direct links authenticate by certificate only "
+                            "(leave MICROVIB_USER/MICROVIB_PASSWORD unset)")
+        plain = [ep for ep in [*self.listen, *self.connect] if not ep.startswith("tls/")]
+        if plain:
+            problems.append(f"listen/connect: direct links are TLS only, got {plain[0]}")
+        if problems:
+            raise ValueError("; ".join(problems))
         return self
 
     @model_validator(mode="after")
@@ -132,7 +169,7 @@ def _link_from_env(environ: Mapping[str, str]) -> dict[str, Any]:
         if var in environ:
             raw = environ[var]
             out[field] = [s.strip() for s in raw.split(",") if s.strip()] \
-                if field == "connect" else raw
+                if field in ("connect", "listen") else raw
     return out
 
 

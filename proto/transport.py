@@ -17,16 +17,21 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import zenoh
 
+from microvib.proto import credentials as cr
 from microvib.proto import messages as m
 from microvib.proto.codec import Codec, ProtoError
 from microvib.proto.keys import Keys
 from microvib.proto.settings import LinkSettings
 
 log = logging.getLogger("microvib.transport")
+
+# The lab's router config (its ACL), which direct peers apply to their own links too.
+ROUTER_CONFIG = Path(__file__).resolve().parent.parent / "config" / "router.json5"
 
 
 def _insert(conf: zenoh.Config, key: str, value: Any) -> None:
@@ -52,7 +57,10 @@ def client_config(link: LinkSettings) -> zenoh.Config:
     _insert(conf, "connect/exit_on_failure", True)
     _insert(conf, "connect/retry", {"period_init_ms": 100, "period_max_ms": 1000,
                                     "period_increase_factor": 2})
-    if link.mode == "peer":
+    if link.peer_acl:
+        _insert(conf, "listen/endpoints", link.listen)
+        _insert(conf, "access_control", peer_access_control(link.peer_acl))
+    elif link.mode == "peer":
         # A peer must listen somewhere; an ephemeral loopback port keeps it private.
         _insert(conf, "listen/endpoints", ["tcp/127.0.0.1:0"])
     creds = link.credentials()
@@ -67,8 +75,47 @@ def client_config(link: LinkSettings) -> zenoh.Config:
         if link.tls_cert:
             tls |= {"enable_mtls": True, "connect_certificate": link.tls_cert,
                     "connect_private_key": link.tls_key}
+            if link.listen:  # a direct peer shows the same certificate to those it accepts
+                tls |= {"listen_certificate": link.tls_cert,
+                        "listen_private_key": link.tls_key}
         _insert(conf, "transport/link/tls", tls)
     return conf
+
+
+# Everything a Zenoh ACL rule can name: what the router forwards has passed its own ACL.
+_ALL_MESSAGES = ["put", "delete", "declare_subscriber", "declare_queryable", "query", "reply",
+                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+
+
+def by_certificate(acl: dict[str, Any]) -> dict[str, Any]:
+    """An access_control whose subjects name each role by its certificate's CN instead of
+    its user name (the rules and policies unchanged)."""
+    subjects = [{"id": s["id"], "cert_common_names": [cr.cert_common_name(u)
+                                                       for u in s.get("usernames", [])]}
+                for s in acl.get("subjects", [])]
+    return {**acl, "subjects": subjects}
+
+
+def peer_access_control(config_file: str | Path) -> dict[str, Any]:
+    """The router config's access_control, for a peer that guards its own direct links.
+
+    The rules and policies stay the router's, the roles named by their certificates: on a
+    link this peer opened, only the certificate says who accepted it. The router, named by
+    its certificate too, may pass anything: its own ACL has filtered what it forwards.
+    """
+    acl = by_certificate(json.loads(
+        zenoh.Config.from_file(str(config_file)).get_json("access_control")))
+    router = cr.ROUTER_USER
+    return {**acl,
+            "rules": [*acl.get("rules", []),
+                      {"id": "from-router", "permission": "allow",
+                       "flows": ["ingress", "egress"], "messages": _ALL_MESSAGES,
+                       "key_exprs": ["microvib/**"]}],
+            "subjects": [*acl["subjects"], {"id": router,
+                                            "cert_common_names": [cr.cert_common_name(router)]}],
+            "policies": [*acl.get("policies", []),
+                         {"id": router, "subjects": [router], "rules": ["from-router"]}]}
+
 
 
 class Link:

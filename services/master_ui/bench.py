@@ -1,5 +1,6 @@
 """master_ui benchmarks: editor validation, live-frame reduction, report rendering and, when
-not quick, `microvib run paper-table5 --pace fast` end to end (process start-up excluded).
+not quick, `microvib run paper-table5 --pace fast` end to end (process start-up excluded),
+through the router and with direct links (`_direct`, `microvib run --direct`).
 
 `run_bench(quick)` returns a dict of numbers; `microvib bench` collects it."""
 
@@ -38,21 +39,22 @@ def _plant_info() -> m.PlantInfo:
                        jacobian=m.pack_matrix(np.eye(6)), band_hz=[5.0, 300.0], watchdog_s=0.1)
 
 
-def _e2e_table5() -> dict[str, float]:
+def _e2e_table5(suffix: str = "", *extra: str) -> dict[str, float]:
     with tempfile.TemporaryDirectory(prefix="microvib-bench-ui-") as tmp:
         t0 = time.perf_counter()
         out = subprocess.run([sys.executable, "-m", "microvib.cli", "run", "paper-table5",
-                              "--pace", "fast", "--quiet", "--json", "r.json"], cwd=tmp,
-                             capture_output=True, text=True, timeout=600)
+                              "--pace", "fast", "--quiet", "--json", "r.json", *extra],
+                             cwd=tmp, capture_output=True, text=True, timeout=600)
         total = time.perf_counter() - t0
         if out.returncode not in (0, 1):
-            return {"e2e_table5_exit_code": float(out.returncode)}
+            return {f"e2e_table5{suffix}_exit_code": float(out.returncode)}
         doc = json.loads((Path(tmp) / "r.json").read_text())
     t = doc["timing"]
-    return {"e2e_rtf_table5": t["emulated_s"] / t["wall_s"],
-            "e2e_table5_wall_s": t["wall_s"], "e2e_table5_emulated_s": t["emulated_s"],
-            "e2e_table5_total_s": total,
-            "e2e_table5_max_err_pct": max(abs(x["error_pct"]) for x in doc["lines"])}
+    return {f"e2e_rtf_table5{suffix}": t["emulated_s"] / t["wall_s"],
+            f"e2e_table5{suffix}_wall_s": t["wall_s"],
+            f"e2e_table5{suffix}_emulated_s": t["emulated_s"],
+            f"e2e_table5{suffix}_total_s": total,
+            f"e2e_table5{suffix}_max_err_pct": max(abs(x["error_pct"]) for x in doc["lines"])}
 
 
 def run_bench(quick: bool = False) -> dict[str, float]:
@@ -72,6 +74,7 @@ def run_bench(quick: bool = False) -> dict[str, float]:
     }
     if not quick:
         out.update(_e2e_table5())
+        out.update(_e2e_table5("_direct", "--direct"))  # block path without the router's hop
     return out
 
 

@@ -103,11 +103,18 @@ def test_tls_settings_are_checked():
 
 
 @pytest.mark.integration
-def test_a_lab_over_mutual_tls_passes_the_pipeline_test(certs: Path, tmp_path: Path):
-    obs, _ = run_jog(tmp_path, "tls", tls_dir=str(certs))
-    for topic in ("drive", "sensors", "accel6"):
-        assert obs.blocks[topic] and _contiguous(obs.blocks[topic]), topic
-    assert obs.ticks("drive") == obs.ticks("sensors") == obs.ticks("accel6")
+def test_a_lab_over_mutual_tls_passes_the_pipeline_test_with_and_without_direct_links(
+        certs: Path, tmp_path: Path):
+    """Through the router, and with the block processes linked directly (`--direct`,
+    tests/security/test_direct.py): every block once, in order, and the same accel6."""
+    digests = []
+    for name, direct in (("tls", False), ("tlsdirect", True)):
+        obs, digest = run_jog(tmp_path, name, tls_dir=str(certs), direct=direct)
+        for topic in ("drive", "sensors", "accel6"):
+            assert obs.blocks[topic] and _contiguous(obs.blocks[topic]), (name, topic)
+        assert obs.ticks("drive") == obs.ticks("sensors") == obs.ticks("accel6"), name
+        digests.append(digest)
+    assert digests[0] == digests[1]
 
 
 def test_the_compose_tls_override_is_complete_and_its_router_keys_are_zenohs(

@@ -13,7 +13,9 @@ Credentials: every process authenticates with the router as its role (`microvib.
 the router gets the credentials file as its dictionary, each child its role's user and
 password in MICROVIB_USER / MICROVIB_PASSWORD, the lab's supervisor session is role `lab`
 and `Lab.link` (the operator's session: `microvib run`, tests) role `cli`. In production
-mode the bundled development credentials are refused before anything starts.
+mode the bundled development credentials are refused before anything starts. With direct
+links (`--tls-dir DIR --direct`) the controller, plant and DAQ also link to each other and
+authenticate by certificate only (`direct_env`; README "Direct links").
 """
 
 from __future__ import annotations
@@ -26,16 +28,16 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import BinaryIO
 
-from microvib.master_ui.shell.net import check_port_free, endpoint_port
+from microvib.master_ui.shell.net import check_port_free, endpoint_port, free_port
 from microvib.proto import credentials as cr
 from microvib.proto import realtime as rt
 from microvib.proto.arguments import add_rig_file, add_rig_key
 from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings, link_settings
-from microvib.proto.transport import Link
+from microvib.proto.transport import ROUTER_CONFIG, Link
 
 SERVICES = ("plant", "daq", "controller", "ui")
 ADS_SERVICE = "ads"  # microvib-ads: `microvib lab` starts it after these (--no-ads: not)
@@ -71,6 +73,15 @@ class LabOptions:
     operator_session: bool = True  # open Lab.link (role cli); `microvib lab` has no use for it
     ads_port: int = 48898  # the ADS server's AMS/TCP port (when "ads" is in services)
     tls_dir: str | None = None  # certificates of `python -m microvib.tls make`: mutual TLS
+    # direct links: the block processes link to each other (needs tls_dir); the ports their
+    # listeners take are chosen at start unless given
+    direct: bool = False
+    direct_ports: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.direct and not self.tls_dir:
+            raise ValueError("direct links need mutual TLS: make certificates with `python -m "
+                             "microvib.tls make DIR` and give that DIR (--tls-dir)")
 
     @property
     def endpoint(self) -> str:
@@ -93,7 +104,8 @@ def service_argv(name: str, opts: LabOptions) -> list[str]:
         case "router":
             argv = [*py, "microvib.router", "--listen", opts.endpoint, "--credentials",
                     str(cr.resolve_file(opts.credentials_file))]
-            return argv + (["--tls-dir", opts.tls_dir, "--mtls"] if opts.tls_dir else [])
+            argv += ["--tls-dir", opts.tls_dir, "--mtls"] if opts.tls_dir else []
+            return argv + (["--cert-auth"] if opts.direct else [])
         case "plant":
             argv = [*py, "microvib.plant_sim"]
             if opts.rig_file:
@@ -112,15 +124,36 @@ def service_argv(name: str, opts: LabOptions) -> list[str]:
     raise ValueError(f"unknown service {name!r}")
 
 
+# Direct links: who accepts them, and whom each block process links to (those that start
+# before it). The UI, CLI and ADS stay clients of the router.
+DIRECT_LISTENERS = ("plant", "daq")
+DIRECT_UPSTREAM = {"plant": (), "daq": ("plant",), "controller": ("plant", "daq")}
+
+
+def direct_env(name: str, opts: LabOptions) -> dict[str, str]:
+    """A block process's link settings for direct links (none for the others)."""
+    if not opts.direct or name not in DIRECT_UPSTREAM:
+        return {}
+    ends = {n: f"tls/127.0.0.1:{opts.direct_ports[n]}" for n in DIRECT_LISTENERS}
+    rules = os.environ.get("MICROVIB_ROUTER_CONFIG", str(ROUTER_CONFIG))  # the router's
+    env = {"MICROVIB_LINK_MODE": "peer", "MICROVIB_PEER_ACL": rules,
+           "MICROVIB_CONNECT": ",".join([opts.endpoint,
+                                         *(ends[u] for u in DIRECT_UPSTREAM[name])])}
+    if name in ends:
+        env["MICROVIB_LISTEN"] = ends[name]
+    return env
+
+
 def service_env(name: str, opts: LabOptions, creds: dict[str, str] | None = None
                 ) -> dict[str, str]:
     """A child's environment: the lab's endpoint and rig, its role's credentials."""
     inherited = {k: v for k, v in os.environ.items() if k != "MICROVIB_CREDENTIALS_FILE"}
     role: dict[str, str] = {}
-    if name in cr.ROLES:
+    if name in cr.ROLES and not opts.direct:  # direct links: certificates only
         role = cr.role_env(name, creds if creds else cr.load(opts.credentials_file)[1])
     env = {**inherited, "PYTHONUNBUFFERED": "1", "MICROVIB_CONNECT": opts.endpoint,
-           "MICROVIB_RIG": opts.rig_key, **role, **opts.tls_env(name), **opts.extra_env}
+           "MICROVIB_RIG": opts.rig_key, **role, **opts.tls_env(name), **direct_env(name, opts),
+           **opts.extra_env}
     if opts.recordings_dir:
         env["MICROVIB_DAQ_RECORDINGS_DIR"] = opts.recordings_dir
     if opts.pace == "realtime" and name in rt.ROLE_PRIORITY:
@@ -152,6 +185,8 @@ class Lab:
     def _link_settings(self, role: str) -> LinkSettings:
         tls = {k.removeprefix("MICROVIB_").lower(): v
                for k, v in self.opts.tls_env(role).items()}
+        if self.opts.direct:  # certificates only
+            return LinkSettings(rig=self.opts.rig_key, connect=[self.opts.endpoint], **tls)
         return link_settings(role, self.opts.rig_key, [self.opts.endpoint], self._creds,
                              **tls)
 
@@ -165,6 +200,9 @@ class Lab:
     def start(self) -> None:
         self.check_credentials()
         check_port_free(self.opts.endpoint)
+        if self.opts.direct and not self.opts.direct_ports:
+            self.opts = replace(self.opts, direct_ports={n: free_port()
+                                                         for n in DIRECT_LISTENERS})
         if ADS_SERVICE in self.opts.services:  # a clear error, not a dying child
             _check_ads_port(self.opts.ads_port)
         if "ui" in self.opts.services and self.opts.ui_port:
@@ -350,6 +388,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--tls-dir", metavar="DIR",
                    help="links over mutual TLS with the certificates of `python -m "
                         "microvib.tls make DIR`")
+    p.add_argument("--direct", action="store_true",
+                   help="with --tls-dir: the controller, plant and DAQ link to each other "
+                        "directly, each guarding its links with the router's access rules "
+                        "(the block path skips the router's hop)")
     return p.parse_args(argv)
 
 
@@ -368,12 +410,17 @@ def command(name: str, argv: list[str]) -> int:
     args = parse_args(argv)
     if args.pace == "realtime":
         realtime_precheck("microvib lab")
-    opts = LabOptions(port=args.port, rig_key=args.rig_key, pace=args.pace,
-                      rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
-                      restart=tuple(s for s in args.restart.split(",") if s),
-                      credentials_file=args.credentials, production=args.production,
-                      operator_session=False, ads_port=args.ads_port, tls_dir=args.tls_dir,
-                      services=SERVICES if args.no_ads else (*SERVICES, ADS_SERVICE))
+    try:
+        opts = LabOptions(port=args.port, rig_key=args.rig_key, pace=args.pace,
+                          rig_file=args.rig_file, ui_port=args.ui_port, log_dir=args.log_dir,
+                          restart=tuple(s for s in args.restart.split(",") if s),
+                          credentials_file=args.credentials, production=args.production,
+                          operator_session=False, ads_port=args.ads_port,
+                          tls_dir=args.tls_dir, direct=args.direct,
+                          services=SERVICES if args.no_ads else (*SERVICES, ADS_SERVICE))
+    except ValueError as exc:
+        print(f"microvib lab: {exc}", file=sys.stderr)
+        return 2
     if args.plant == "external":
         from microvib.master_ui.shell.external import external_options
         opts = external_options(opts)

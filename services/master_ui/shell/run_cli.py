@@ -31,6 +31,7 @@ from pathlib import Path
 
 import zenoh
 
+from microvib import tls
 from microvib.master_ui.core import results as res
 from microvib.master_ui.core.sweep_results import sweep_json, sweep_statuses, sweep_table
 from microvib.master_ui.shell.client import CommandError, ControllerClient, Follower
@@ -98,7 +99,15 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--credentials", metavar="FILE", help="with --connect: the lab's "
                    "credentials file (default: $MICROVIB_LAB_CREDENTIALS, else the "
                    "development file)")
+    p.add_argument("--direct", action="store_true",
+                   help="the private lab's controller, plant and DAQ link to each other "
+                        "directly over mutual TLS (certificates made for this run), each "
+                        "guarding its links with the router's access rules: the block path "
+                        "skips the router's hop")
     args = p.parse_args(argv)
+    if args.connect and args.direct:
+        raise _Usage("microvib run: --direct sets up a private lab's links; with --connect "
+                     "the lab's own links are used")
     if args.connect and not args.rig_key:
         raise _Usage("microvib run: --connect needs --rig-key (the lab prints it)")
     if args.connect and args.rig_file:
@@ -161,11 +170,17 @@ def command(name: str, argv: list[str]) -> int:
     if args.pace == "realtime":
         realtime_precheck("microvib run")
     log_dir = args.log_dir or Path(tempfile.mkdtemp(prefix="microvib-run-"))
-    opts = LabOptions(port=free_port(), rig_key=unique_rig_key("run"), pace=args.pace,
-                      rig_file=args.rig_file, log_dir=log_dir,
-                      services=("plant", "daq", "controller"))
+    certs = Path(tempfile.mkdtemp(prefix="microvib-run-tls-")) if args.direct else None
     try:
+        tls_dir = str(tls.make(certs / "certs")) if certs else None
+        opts = LabOptions(port=free_port(), rig_key=unique_rig_key("run"), pace=args.pace,
+                          rig_file=args.rig_file, log_dir=log_dir,
+                          services=("plant", "daq", "controller"), tls_dir=tls_dir,
+                          direct=args.direct)
         code = _run_lab(args, specs, opts)
+    except tls.TlsError as exc:
+        print(f"microvib run: --direct: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("\nmicrovib run: interrupted", file=sys.stderr)
         return EXIT_ABORTED
@@ -178,6 +193,9 @@ def command(name: str, argv: list[str]) -> int:
         print(f"\nmicrovib run: {exc}\nmicrovib run: service logs in {log_dir}",
               file=sys.stderr)
         return EXIT_ABORTED
+    finally:
+        if certs is not None:
+            shutil.rmtree(certs, ignore_errors=True)
     if code != EXIT_ABORTED and args.log_dir is None:
         shutil.rmtree(log_dir, ignore_errors=True)
     elif code == EXIT_ABORTED:
