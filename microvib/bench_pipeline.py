@@ -7,7 +7,7 @@
   CPU each lab process (router, plant, DAQ, controller, UI) spent per block over that jog;
   the same with suffix `_direct` for a lab whose block processes link to each other
   directly (`microvib lab --direct`: the block path skips the router's hop).
-- realtime_*: a realtime run (the default B = 10, a 2 ms task) of 60 emulated seconds with
+- realtime_*: a realtime run (the default B = 25, a 5 ms task) of 60 emulated seconds with
   the nonlinear plant; lateness percentiles over every block, overruns per block, the slips
   (host stalls over 20 ms after which the deadlines moved on) and whether the jog ran to
   its end (1) or was aborted (0); realtime_plant_* / realtime_daq_*: the same statistics
