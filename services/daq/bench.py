@@ -2,6 +2,8 @@
 
 Keys (microseconds of wall time per sensor block of B ticks, 12 channels, unless noted):
 - daq_us_per_block_b250: core pipeline only (health scan + reduction), B = 250.
+- daq_us_per_block_b250_ch{12,24,48}: the same with 4, 8 and 16 triaxial sensors (cost
+  growth with the channel count).
 - daq_us_per_block_b5: the same at B = 5 (realtime pacing).
 - daq_hot_path_us_per_block_b250: the service callback without zenoh: decode the sensor
   block, pipeline, encode and hand over the accel6 block, ring buffer.
@@ -37,9 +39,10 @@ from microvib.proto.codec import Codec
 from microvib.proto.keys import Keys
 
 
-def _channels() -> list[m.ChannelInfo]:
+def _channels(n_sensors: int = 4) -> list[m.ChannelInfo]:
+    """n_sensors triaxial accelerometers on a 0.12 m circle (4: the paper rig's 12 channels)."""
     out = []
-    for s, ang in enumerate((45.0, 135.0, 225.0, 315.0)):
+    for s, ang in enumerate(45.0 + 360.0 * np.arange(n_sensors) / n_sensors):
         a = np.deg2rad(ang)
         pos = [float(0.12 * np.cos(a)), float(0.12 * np.sin(a)), 0.0]
         for i, axis in enumerate("xyz"):
@@ -59,11 +62,11 @@ def _info() -> m.PlantInfo:
                        jacobian=m.pack_matrix(np.eye(6)), band_hz=[5.0, 300.0], watchdog_s=0.1)
 
 
-def _volts(n: int, seed: int = 0) -> np.ndarray:
+def _volts(n: int, seed: int = 0, n_channels: int = 12) -> np.ndarray:
     rng = np.random.default_rng(seed)
     t = np.arange(n) / m.TICK_RATE_HZ
-    base = np.sin(2 * np.pi * 20 * t)[:, None] * rng.uniform(0.01, 0.1, 12)[None, :]
-    return base + rng.normal(scale=3e-5, size=(n, 12))
+    base = np.sin(2 * np.pi * 20 * t)[:, None] * rng.uniform(0.01, 0.1, n_channels)[None, :]
+    return base + rng.normal(scale=3e-5, size=(n, n_channels))
 
 
 def _time_per_call(fn: Any, n: int) -> float:
@@ -74,9 +77,9 @@ def _time_per_call(fn: Any, n: int) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def _pipeline_us(block: int, n: int) -> float:
-    pipe = Accel6Pipeline(ChannelTable.from_channels(_channels()))
-    volts = _volts(block)
+def _pipeline_us(block: int, n: int, n_sensors: int = 4) -> float:
+    pipe = Accel6Pipeline(ChannelTable.from_channels(_channels(n_sensors)))
+    volts = _volts(block, n_channels=3 * n_sensors)
     return _time_per_call(lambda i: pipe.process(i * block, volts), n)
 
 
@@ -188,6 +191,8 @@ def run_bench(quick: bool = False) -> dict[str, float]:
     rec, _ = _service_us(n, record=True)
     return {
         "daq_us_per_block_b250": _pipeline_us(250, n),
+        # cost growth with the sensor set: 4, 8 and 16 triaxial sensors
+        **{f"daq_us_per_block_b250_ch{3 * s}": _pipeline_us(250, n, s) for s in (4, 8, 16)},
         "daq_us_per_block_b5": _pipeline_us(5, n),
         "daq_hot_path_us_per_block_b250": hot,
         "daq_record_us_per_block_b250": rec,
