@@ -171,3 +171,21 @@ def test_the_lab_refuses_direct_links_without_certificates() -> None:
     with pytest.raises(ValueError, match="mutual TLS"):
         LabOptions(direct=True)
     assert command("lab", ["--direct", "--pace", "fast"]) == 2
+
+
+def test_the_router_authenticates_by_certificate_only_over_mutual_tls(certs: Path) -> None:
+    with pytest.raises(ValueError, match="--tls-dir and --mtls"):
+        router_config(DEFAULT_CONFIG, None, cert_auth=True)
+    conf = router_config(DEFAULT_CONFIG, None, tls_dir=certs, mtls=True, cert_auth=True)
+    assert json.loads(conf.get_json("transport/auth/usrpwd/dictionary_file")) is None
+    subjects = json.loads(conf.get_json("access_control"))["subjects"]
+    assert {s["id"]: s["cert_common_names"] for s in subjects}["controller"] == [
+        "microvib controller"]
+    assert "router" not in {s["id"] for s in subjects}  # only a peer trusts the router
+
+
+def test_run_refuses_direct_links_on_a_lab_it_did_not_start() -> None:
+    from microvib.master_ui.shell.run_cli import EXIT_USAGE, command
+
+    assert command("run", ["paper-table5", "--direct", "--connect", "tcp/127.0.0.1:7447",
+                           "--rig-key", "x"]) == EXIT_USAGE
