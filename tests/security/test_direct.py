@@ -189,3 +189,14 @@ def test_run_refuses_direct_links_on_a_lab_it_did_not_start() -> None:
 
     assert command("run", ["paper-table5", "--direct", "--connect", "tcp/127.0.0.1:7447",
                            "--rig-key", "x"]) == EXIT_USAGE
+
+
+def test_a_direct_lab_needs_no_credentials_file_even_in_production(certs: Path) -> None:
+    """Its processes hold no password, so the bundled development file, which production
+    mode refuses, is not in use."""
+    from microvib.master_ui.shell.lab import Lab, LabOptions
+    from microvib.proto.credentials import CredentialsError
+
+    with pytest.raises(CredentialsError):
+        Lab(LabOptions(production=True)).check_credentials()
+    Lab(LabOptions(production=True, tls_dir=str(certs), direct=True)).check_credentials()

@@ -192,7 +192,10 @@ class Lab:
 
     def check_credentials(self) -> None:
         """Load the credentials file; CredentialsError when it is unusable or, in production
-        mode, the bundled development one."""
+        mode, the bundled development one. A direct lab uses no passwords (certificates
+        only), so it needs no credentials file."""
+        if self.opts.direct:
+            return
         path, self._creds = cr.load(self.opts.credentials_file)
         if cr.production_requested(self.opts.production):
             cr.check_production(path, self._creds)
