@@ -25,7 +25,7 @@ import zenoh
 from microvib.master_ui.shell.net import check_port_free
 from microvib.proto import credentials as cr
 from microvib.proto import realtime as rt
-from microvib.proto.transport import ROUTER_CONFIG, by_certificate
+from microvib.proto.transport import ROUTER_CONFIG, by_certificate, router_config_file
 
 DEFAULT_CONFIG = ROUTER_CONFIG
 log = logging.getLogger("microvib.router")
@@ -94,7 +94,7 @@ def router_config(config_file: Path, listen: str | None,
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="microvib-router", description=__doc__)
     parser.add_argument("--config", type=Path,
-                        default=Path(os.environ.get("MICROVIB_ROUTER_CONFIG", DEFAULT_CONFIG)))
+                        default=router_config_file())
     parser.add_argument("--listen", default=os.environ.get("MICROVIB_ROUTER_LISTEN"))
     parser.add_argument("--credentials", metavar="FILE",
                         default=os.environ.get("MICROVIB_ROUTER_CREDENTIALS"),

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import threading
 import time
@@ -32,6 +33,12 @@ log = logging.getLogger("microvib.transport")
 
 # The lab's router config (its ACL), which direct peers apply to their own links too.
 ROUTER_CONFIG = Path(__file__).resolve().parent.parent / "config" / "router.json5"
+ROUTER_CONFIG_ENV = "MICROVIB_ROUTER_CONFIG"
+
+
+def router_config_file() -> Path:
+    """The router config in use: $MICROVIB_ROUTER_CONFIG, else the lab's."""
+    return Path(os.environ.get(ROUTER_CONFIG_ENV, ROUTER_CONFIG))
 
 
 def _insert(conf: zenoh.Config, key: str, value: Any) -> None:
@@ -115,7 +122,6 @@ def peer_access_control(config_file: str | Path) -> dict[str, Any]:
                                             "cert_common_names": [cr.cert_common_name(router)]}],
             "policies": [*acl.get("policies", []),
                          {"id": router, "subjects": [router], "rules": ["from-router"]}]}
-
 
 
 class Link:

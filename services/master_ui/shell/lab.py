@@ -37,7 +37,7 @@ from microvib.proto import credentials as cr
 from microvib.proto import realtime as rt
 from microvib.proto.arguments import add_rig_file, add_rig_key
 from microvib.proto.settings import DEFAULT_ROUTER_PORT, LinkSettings, link_settings
-from microvib.proto.transport import ROUTER_CONFIG, Link
+from microvib.proto.transport import Link, router_config_file
 
 SERVICES = ("plant", "daq", "controller", "ui")
 ADS_SERVICE = "ads"  # microvib-ads: `microvib lab` starts it after these (--no-ads: not)
@@ -135,8 +135,7 @@ def direct_env(name: str, opts: LabOptions) -> dict[str, str]:
     if not opts.direct or name not in DIRECT_UPSTREAM:
         return {}
     ends = {n: f"tls/127.0.0.1:{opts.direct_ports[n]}" for n in DIRECT_LISTENERS}
-    rules = os.environ.get("MICROVIB_ROUTER_CONFIG", str(ROUTER_CONFIG))  # the router's
-    env = {"MICROVIB_LINK_MODE": "peer", "MICROVIB_PEER_ACL": rules,
+    env = {"MICROVIB_LINK_MODE": "peer", "MICROVIB_PEER_ACL": str(router_config_file()),
            "MICROVIB_CONNECT": ",".join([opts.endpoint,
                                          *(ends[u] for u in DIRECT_UPSTREAM[name])])}
     if name in ends:
