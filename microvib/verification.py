@@ -32,6 +32,7 @@ OUTLIER_U = 4.0  # a single axis beyond this many stated uncertainties fails the
 HARMONICS = 3  # the pipeline's default fit_harmonics / lines_harmonics
 INTERMOD_NEAR_HZ = 2.0  # the pipeline's (proto.estimation.INTERMOD_NEAR_HZ, _MIN_SEP_HZ)
 INTERMOD_MIN_SEP_HZ = 0.5
+INTERMOD_MIN_SEP_BINS = 0.25  # (proto.estimation.INTERMOD_MIN_SEP_BINS)
 UNIT = ("x_mg", "y_mg", "z_mg", "rx_mrad_s2", "ry_mrad_s2", "rz_mrad_s2")
 
 
@@ -197,11 +198,14 @@ class RunCheck:
     status: str = ""
 
 
-def _with_harmonics(freqs_hz: np.ndarray, order: int = HARMONICS) -> np.ndarray:
+def _with_harmonics(freqs_hz: np.ndarray, order: int = HARMONICS,
+                    window_s: float | None = None) -> np.ndarray:
     """The lines, then what the pipeline fits beside them: their harmonics 2..order below
     Nyquist and the sums and differences of two lines within INTERMOD_NEAR_HZ of a line
     but at least INTERMOD_MIN_SEP_HZ from every line, not a harmonic (at most as many as
-    lines, the nearest to a line first)."""
+    lines, the nearest to a line first); in a window of window_s also the nearer ones at
+    least INTERMOD_MIN_SEP_BINS / window_s from every line and every frequency taken
+    before them (at most as many as lines, the nearest first)."""
     lines = [float(f) for f in freqs_hz]
     harm = sorted({round(n * f, 6) for f in lines for n in range(2, order + 1)
                    if n * f < FS / 2 and all(abs(n * f - g) > 1.5e-6 for g in lines)})
@@ -211,10 +215,16 @@ def _with_harmonics(freqs_hz: np.ndarray, order: int = HARMONICS) -> np.ndarray:
             for p in (round(a + b, 6), round(abs(a - b), 6)):
                 if 0.5 < p < FS / 2 and all(abs(p - g) > 1.5e-6 for g in harm):
                     prods[p] = min(abs(p - f) for f in lines)
-    near = [p for p in sorted(prods, key=lambda q: (prods[q], q))
-            if INTERMOD_MIN_SEP_HZ <= prods[p] < INTERMOD_NEAR_HZ]
+    by_distance = sorted(prods, key=lambda q: (prods[q], q))
+    near = [p for p in by_distance if INTERMOD_MIN_SEP_HZ <= prods[p] < INTERMOD_NEAR_HZ]
     taken = near[:len(lines)] if order >= 2 else []
-    return np.concatenate([freqs_hz, sorted(harm + taken)])
+    sep = INTERMOD_MIN_SEP_BINS / window_s if window_s else INTERMOD_MIN_SEP_HZ
+    close: list[float] = []
+    for p in by_distance if order >= 2 and sep < INTERMOD_MIN_SEP_HZ else []:
+        if len(close) < len(lines) and sep <= prods[p] < INTERMOD_MIN_SEP_HZ and \
+                all(abs(p - g) >= sep for g in harm + taken + close):
+            close.append(p)
+    return np.concatenate([freqs_hz, sorted(harm + taken + close)])
 
 
 def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: int,
@@ -229,7 +239,7 @@ def line_truths(rec: dict[str, np.ndarray], freqs_hz: np.ndarray, ka: int, n: in
     acc = reduce_channels(rec["volts"][sel], rec["position_m"], rec["direction"],
                           rec["sensitivity"], rec["noise_density"])
     tsel = (rec["k_true"] >= ka) & (rec["k_true"] < ka + n)
-    fitted, lines = _with_harmonics(freqs_hz), len(freqs_hz)
+    fitted, lines = _with_harmonics(freqs_hz, window_s=n / FS), len(freqs_hz)
     return (fit_phasors(acc, rec["k"][sel], fitted, taper)[:lines],
             fit_phasors(rec["truth"][tsel], rec["k_true"][tsel], fitted, taper)[:lines])
 

@@ -64,46 +64,83 @@ def anchors(freqs_hz: np.ndarray, k: int, fs: int) -> np.ndarray:
 
 
 INTERMOD_NEAR_HZ = 2.0  # products nearer a line than this are fitted (a Hann main lobe at T >= 1 s)
-INTERMOD_MIN_SEP_HZ = 0.5  # ... unless nearer than this to a line
+INTERMOD_MIN_SEP_HZ = 0.5  # ... unless nearer than this to a line (a window of unknown length)
+# In a window of T s a product is also fitted down to this many bins (1 / T) from a line or
+# any other fitted frequency: there a Hann fit separates them at up to ~3 times the noise
+# part of the line's uncertainty (rect: 2.4); nearer, the two cannot be told apart.
+INTERMOD_MIN_SEP_BINS = 0.25
 
 
-def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float, products: bool = True
-              ) -> np.ndarray:
+def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float, products: bool = True,
+              window_s: float | None = None) -> np.ndarray:
     """The nonlinear products to fit beside the lines and drop, Hz, sorted, distinct:
     the harmonics 2..order of every line below f_max_hz and, for order >= 2 (and
-    `products`), the second-order intermodulation products |f_i +- f_j| of two lines that lie within
-    INTERMOD_NEAR_HZ of a line but no nearer than INTERMOD_MIN_SEP_HZ to any line (as
-    many as there are lines at most, the nearest to a line first); none that is itself a
-    line or a harmonic (to 1 uHz).
+    `products`), the second-order intermodulation products |f_i +- f_j| of two lines that
+    lie within INTERMOD_NEAR_HZ of a line but no nearer than INTERMOD_MIN_SEP_HZ to any
+    line (as many as there are lines at most, the nearest to a line first); none that is
+    itself a line or a harmonic (to 1 uHz). Given the shortest window that will be fitted
+    (window_s, s), the products nearer than INTERMOD_MIN_SEP_HZ are fitted too where they
+    lie at least INTERMOD_MIN_SEP_BINS / window_s from every line, harmonic and other
+    product (again as many as there are lines at most, the nearest first).
 
     A product is real motion (the hexapod's geometry is not linear: a 2.4 rad/s^2 line at
     5.73 Hz beside a 0.75 mg one at 16.77 Hz moves the platform by 0.58 mrad/s^2 at
     11.04 Hz); left out of the model, a product 0.6 Hz from a 1.7 s window's line leaked
     through the Hann main lobe into it as a 7 % off-axis residual that no drive could
-    remove. Farther products reach a line only through sidelobes; nearer ones cannot be
-    told from it in the PLC's windows (0.2-2 s): fitted, they made the fit degenerate (a
-    product 0.13 Hz from a line beside its harmonic: u 770 %, and a false abort)."""
+    remove, and one 0.42 Hz from a 1.86 s window's line (198.82 - 5.3742 Hz beside
+    193.031 Hz, light rig) as a 26 % one. Farther products reach a line only through
+    sidelobes; much nearer ones cannot be told from it: fitted regardless of the window,
+    they made the fit degenerate (a product 0.13 Hz from a 1 s window's line beside its
+    harmonic: u 770 %, and a false abort)."""
     lines = quantised_hz(freqs_hz)
     cand = quantised_hz([n * f for f in lines for n in range(2, order + 1)])
     cand = np.unique(cand[cand < f_max_hz])
     keep = [f for f in cand if np.min(np.abs(lines - f)) > 1.5e-6]
     if products and order >= 2 and len(lines) > 1:
-        keep += _near_products(lines, np.array(keep), f_max_hz)
+        near = _near_products(lines, np.array(keep), f_max_hz, INTERMOD_MIN_SEP_HZ)
+        keep += near
+        if window_s is not None and INTERMOD_MIN_SEP_BINS / window_s < INTERMOD_MIN_SEP_HZ:
+            keep += _close_products(lines, np.array(keep), f_max_hz,
+                                    INTERMOD_MIN_SEP_BINS / window_s)
     return np.unique(np.array(keep, float))
 
 
-def _near_products(lines: np.ndarray, harm: np.ndarray, f_max_hz: float) -> list[float]:
-    """Sums and differences of two lines as `harmonics` takes them."""
+def _products(lines: np.ndarray, harm: np.ndarray, f_max_hz: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """The sums and differences of two lines in (0.5 Hz, f_max_hz) that are not a harmonic
+    (harm) and their distance to the nearest line, Hz, sorted by that distance."""
     i, j = np.triu_indices(len(lines), 1)
     prods = quantised_hz(np.concatenate([lines[i] + lines[j], np.abs(lines[i] - lines[j])]))
     prods = np.unique(prods[(prods > 0.5) & (prods < f_max_hz)])
+    prods = np.array([f for f in prods if np.min(np.abs(harm - f), initial=np.inf) > 1.5e-6])
     if not len(prods):
-        return []
+        return prods, prods
     dist = np.min(np.abs(prods[:, None] - lines[None, :]), axis=1)
-    new = np.array([np.min(np.abs(harm - f), initial=np.inf) > 1.5e-6 for f in prods])
-    ok = new & (dist >= INTERMOD_MIN_SEP_HZ) & (dist < INTERMOD_NEAR_HZ)
-    order = [k for k in np.argsort(dist, kind="stable") if ok[k]]
-    return [float(prods[k]) for k in order[:len(lines)]]
+    order = np.argsort(dist, kind="stable")
+    return prods[order], dist[order]
+
+
+def _near_products(lines: np.ndarray, harm: np.ndarray, f_max_hz: float, min_sep_hz: float
+                   ) -> list[float]:
+    """The products min_sep_hz .. INTERMOD_NEAR_HZ from a line, as `harmonics` takes them."""
+    prods, dist = _products(lines, harm, f_max_hz)
+    ok = (dist >= min_sep_hz) & (dist < INTERMOD_NEAR_HZ)
+    return [float(f) for f in prods[ok][:len(lines)]]
+
+
+def _close_products(lines: np.ndarray, fitted: np.ndarray, f_max_hz: float, min_sep_hz: float
+                    ) -> list[float]:
+    """The products min_sep_hz .. INTERMOD_MIN_SEP_HZ from a line that also lie min_sep_hz
+    or more from every fitted frequency (the harmonics and products already taken, and
+    each other), nearest to a line first, as many as there are lines at most."""
+    prods, dist = _products(lines, fitted, f_max_hz)
+    taken: list[float] = []
+    for f, d in zip(prods, dist, strict=True):
+        others = np.concatenate([fitted, taken])
+        if (min_sep_hz <= d < INTERMOD_MIN_SEP_HZ and len(taken) < len(lines)
+                and np.min(np.abs(others - f), initial=np.inf) >= min_sep_hz):
+            taken.append(float(f))
+    return taken
 
 
 def taper_weights(n_ticks: int, taper: str) -> np.ndarray:

@@ -48,19 +48,43 @@ def test_independent_reduction_recovers_rigid_motion() -> None:
 
 def test_independent_fit_takes_the_pipelines_harmonics_and_products() -> None:
     """The independent check fits what the pipeline fits beside the lines (harmonics 2-3,
-    near intermodulation products), over the suite's line sets: a product fitted on one
-    side only would read as an error of the other."""
-    n_products = 0
+    near intermodulation products, and the nearer ones a window's length separates), over
+    the suite's line sets: a product fitted on one side only would read as an error of the
+    other."""
+    n_products, n_close = 0, 0
     for rig_name in ("paper", "light-payload"):
         for spec in cases_for(rig_name, 50, 1, "mixed"):
             freqs = np.array([ln["freq_hz"] for ln in spec["lines"]])  # type: ignore[index]
-            mine = ver._with_harmonics(freqs)
-            shared = est.harmonics(freqs, ver.HARMONICS, FS / 2)
-            np.testing.assert_array_equal(mine[:len(freqs)], freqs)
-            np.testing.assert_allclose(mine[len(freqs):], shared, rtol=0, atol=1e-9)
-            n_products += sum(not any(abs(f - n * g) < 1e-6 for g in freqs for n in (2, 3))
-                              for f in shared)
+            for window_s in (None, 0.4, 1.0, 1.8608, 10.0):
+                mine = ver._with_harmonics(freqs, window_s=window_s)
+                shared = est.harmonics(freqs, ver.HARMONICS, FS / 2, window_s=window_s)
+                np.testing.assert_array_equal(mine[:len(freqs)], freqs)
+                np.testing.assert_allclose(mine[len(freqs):], shared, rtol=0, atol=1e-9)
+                is_product = [not any(abs(f - n * g) < 1e-6 for g in freqs for n in (2, 3))
+                              for f in shared]
+                if window_s is None:
+                    n_products += sum(is_product)
+                else:
+                    dist = [np.min(np.abs(freqs - f)) for f in shared]
+                    n_close += sum(p and d < est.INTERMOD_MIN_SEP_HZ
+                                   for p, d in zip(is_product, dist, strict=True))
     assert n_products > 50  # the suite does have products to fit
+    assert n_close > 20  # ... and products nearer than 0.5 Hz that a long window separates
+
+
+def test_a_product_near_a_line_is_fitted_where_the_window_separates_it() -> None:
+    """A product 0.415 Hz from a line (light rig, vlight010: 198.82 - 5.3742 Hz beside
+    193.031 Hz) is fitted in a 1.86 s window (0.77 bins), not in a 0.5 s one (0.21 bins),
+    and never one nearer to another fitted frequency than a quarter bin."""
+    freqs = np.array([5.3742, 186.799, 193.031, 198.82])
+    assert 193.4458 in est.harmonics(freqs, 3, FS / 2, window_s=1.8608)
+    assert 193.4458 not in est.harmonics(freqs, 3, FS / 2, window_s=0.5)
+    assert 193.4458 not in est.harmonics(freqs, 3, FS / 2)  # no window: 0.5 Hz apart
+    for window_s in (0.6, 1.0, 1.8608, 4.0):
+        fitted = np.concatenate([freqs, est.harmonics(freqs, 3, FS / 2, window_s=window_s)])
+        gaps = np.abs(fitted[:, None] - fitted[None, :])[np.triu_indices(len(fitted), 1)]
+        assert gaps.min() >= min(est.INTERMOD_MIN_SEP_BINS / window_s, 0.5) - 1e-9
+
 
 @pytest.mark.parametrize("rig_name", ["paper", "light-payload"])
 def test_random_cases_are_seeded_in_band_and_inside_the_limits(rig_name: str) -> None:

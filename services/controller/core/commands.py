@@ -560,8 +560,9 @@ class CommandsMixin(PlcState):
                         round(spec.ramp_s * self.fs), self._test_settle_ticks(spec, k),
                         round(spec.dwell_s * self.fs), self._window(freqs),
                         self.settings.offaxis_ref_radius_m, self.cal_budget, self.fs,
-                        self.settings.test_taper, *_nuisances(freqs, self.settings.fit_harmonics,
-                                                              0.5 * self.fs))
+                        self.settings.test_taper, *_nuisances(
+                            freqs, self.settings.fit_harmonics, self.fs, self._window(freqs),
+                            round(spec.dwell_s * self.fs)))
         self.engine.start(line_test_plan(cfg, self._report, self._force_check(freqs, targets)),
                           self.k_next)
         self.peak_limit = peak_limits(spec, self.settings)
@@ -623,13 +624,18 @@ class CommandsMixin(PlcState):
         return None
 
 
-def _nuisances(freqs: np.ndarray, order: int, f_max_hz: float
-               ) -> tuple[np.ndarray, np.ndarray | None]:
-    """A line test's nuisances (estimation.harmonics) and those its monitor's check fit
-    keeps: the harmonics, without the intermodulation products (None: there are none)."""
-    every = est.harmonics(freqs, order, f_max_hz)
+def _nuisances(freqs: np.ndarray, order: int, fs: int, window_ticks: int, dwell_ticks: int
+               ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """A line test's nuisances (estimation.harmonics) for its monitor windows, those their
+    check fit keeps (the harmonics, without the intermodulation products; None: there are
+    none), and the nuisances of its result-long windows (the dwell in whole monitor
+    windows, as line_test._result_ticks)."""
+    f_max_hz = 0.5 * fs
+    every = est.harmonics(freqs, order, f_max_hz, window_s=window_ticks / fs)
     harm = est.harmonics(freqs, order, f_max_hz, products=False)
-    return every, (harm if len(harm) < len(every) else None)
+    result_ticks = max(1, round(dwell_ticks / window_ticks)) * window_ticks
+    return (every, (harm if len(harm) < len(every) else None),
+            est.harmonics(freqs, order, f_max_hz, window_s=result_ticks / fs))
 
 
 def _plan(cfg: IdentConfig, method: str) -> Any:

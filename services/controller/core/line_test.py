@@ -53,6 +53,13 @@ class RunConfig:
     nuisance_hz: np.ndarray | None = None  # fitted beside the lines (estimation.harmonics)
     # the monitor windows' check fit keeps these of them (engine.Window.check_hz)
     check_hz: np.ndarray | None = None
+    # the nuisances of the result-long windows (the dwell's result, the iteration's
+    # measurements): a longer window separates nearer products; None: nuisance_hz
+    result_nuisance_hz: np.ndarray | None = None
+
+    @property
+    def result_nuisances(self) -> np.ndarray | None:
+        return self.nuisance_hz if self.result_nuisance_hz is None else self.result_nuisance_hz
 
 
 class DriveRefused(RuntimeError):
@@ -144,7 +151,8 @@ def _iterate(cfg: RunConfig, f: np.ndarray, report: Report,
     done = 0
     for it in range(cfg.iterations + 1):  # the last measurement checks the last step
         seg = Segment(cfg.freqs_hz, f, 0, w, [
-            Window(0, w, cfg.freqs_hz, "monitor", cfg.taper, cfg.nuisance_hz, cfg.check_hz)],
+            Window(0, w, cfg.freqs_hz, "monitor", cfg.taper, cfg.result_nuisances,
+                   cfg.check_hz)],
             f"iteration {it + 1}")
         hs = yield seg
         (h,) = yield Wait(hs)
@@ -212,7 +220,7 @@ def _dwell(cfg: RunConfig, f: np.ndarray) -> Plan:
     chunks = [min(DWELL_CHUNK_WINDOWS, n_win - i) for i in range(0, n_win, DWELL_CHUNK_WINDOWS)]
     first = _seg(cfg, f, 0, chunks[0] * w, "dwell", n_win=chunks[0], progress=0.5)
     first.windows.append(Window(0, n_win * w, cfg.freqs_hz, "result", cfg.taper,
-                                cfg.nuisance_hz))
+                                cfg.result_nuisances))
     hs = yield first
     done = chunks[0]
     for n in chunks[1:]:

@@ -33,7 +33,8 @@ class LinePlan:
         self.fs = fs
         self.needed_ticks = max(1, round(window_s * fs))
         self.taper = taper
-        self.nuisance_hz = est.harmonics(self.freqs_hz, harmonics, 0.5 * fs)
+        self.nuisance_hz = est.harmonics(self.freqs_hz, harmonics, 0.5 * fs,
+                                       window_s=self.needed_ticks / fs)
 
 
 @dataclass(frozen=True)
