@@ -402,6 +402,8 @@ def _strong_figures(targets: list[ver.LineCheck], off: list[ver.LineCheck]
     rep_off = [_reported_error_pct(c) for c in off_s]
     true_off = [c.true_error_pct for c in off_s]
     u_pct = [100 * c.u / c.target for c in strong]
+    # where an honest estimate allows the 1 % point (1 % >= 3 u), it should hold
+    precise = [t for t, u in zip(true, u_pct, strict=True) if u <= 0.33]
     return {
         "strong_lines": len(strong),
         "strong_frac_reported_le_1pct": share(rep),
@@ -411,6 +413,8 @@ def _strong_figures(targets: list[ver.LineCheck], off: list[ver.LineCheck]
         "strong_max_u_pct": max(u_pct, default=0.0),
         "strong_frac_u_le_0p33_pct": float(np.mean(np.array(u_pct) <= 0.33)) if strong
         else 0.0,
+        "strong_u_le_0p33_frac_true_le_1pct": share(precise),
+        "strong_u_le_0p33_max_true_error_pct": max(np.abs(precise), default=0.0),
         "offaxis_strong": len(off_s),
         "offaxis_strong_frac_reported_le_1pct": share(rep_off),
         "offaxis_strong_frac_true_le_1pct": share(true_off),

@@ -10,7 +10,7 @@ from microvib import verification as ver
 from microvib.plant_sim.rig_file import load_rig
 from microvib.proto import estimation as est
 from microvib.proto import messages as m
-from microvib.verify import cases_for, rig_model
+from microvib.verify import _strong_figures, cases_for, rig_model
 
 FS = 5000
 
@@ -199,3 +199,17 @@ def test_a_case_that_cannot_be_run_is_that_cases_failure() -> None:
     assert len(case.failures) == 1
     with pytest.raises(KeyError):  # a defect of verify itself still ends it
         verify._run_case(Runner(KeyError("x")), spec, case, "plain")  # type: ignore[arg-type]
+
+
+def test_the_strong_lines_figures_single_out_those_whose_u_allows_1_pct() -> None:
+    """Of the lines >= 20 u, those with u <= 0.33 % of the target (1 % >= 3 u) get their
+    own share and largest true error: the part of the 1 % point an honest u allows."""
+    def line(target: float, u: float, truth: float) -> ver.LineCheck:
+        return ver.LineCheck(10.0, "x", target, truth, u, truth, truth, "pass", target)
+    lines = [line(1.0, 0.002, 1.004), line(1.0, 0.003, 0.985), line(1.0, 0.04, 1.05),
+             line(1.0, 0.2, 1.3)]  # the last is weak (5 u)
+    got = _strong_figures(lines, [])
+    assert got["strong_lines"] == 3
+    assert got["strong_u_le_0p33_frac_true_le_1pct"] == 0.5
+    assert got["strong_u_le_0p33_max_true_error_pct"] == pytest.approx(1.5)
+    assert got["strong_frac_u_le_0p33_pct"] == pytest.approx(2 / 3)
