@@ -404,6 +404,11 @@ def _strong_figures(targets: list[ver.LineCheck], off: list[ver.LineCheck]
     u_pct = [100 * c.u / c.target for c in strong]
     # where an honest estimate allows the 1 % point (1 % >= 3 u), it should hold
     precise = [t for t, u in zip(true, u_pct, strict=True) if u <= 0.33]
+
+    def within_1pct_or_3u(cs: list[ver.LineCheck]) -> float:
+        """The share whose true motion is within 1 % of its reference or 3 u of the target."""
+        return float(np.mean([abs(c.truth - c.target) <= max(0.01 * c.ref, 3 * c.u)
+                              for c in cs])) if cs else 0.0
     return {
         "strong_lines": len(strong),
         "strong_frac_reported_le_1pct": share(rep),
@@ -415,11 +420,13 @@ def _strong_figures(targets: list[ver.LineCheck], off: list[ver.LineCheck]
         else 0.0,
         "strong_u_le_0p33_frac_true_le_1pct": share(precise),
         "strong_u_le_0p33_max_true_error_pct": max(np.abs(precise), default=0.0),
+        "strong_frac_true_le_1pct_or_3u": within_1pct_or_3u(strong),
         "offaxis_strong": len(off_s),
         "offaxis_strong_frac_reported_le_1pct": share(rep_off),
         "offaxis_strong_frac_true_le_1pct": share(true_off),
         "offaxis_strong_max_reported_pct": max(np.abs(rep_off), default=0.0),
         "offaxis_strong_max_true_pct": max(np.abs(true_off), default=0.0),
+        "offaxis_strong_frac_true_le_1pct_or_3u": within_1pct_or_3u(off_s),
     }
 
 

@@ -213,3 +213,9 @@ def test_the_strong_lines_figures_single_out_those_whose_u_allows_1_pct() -> Non
     assert got["strong_u_le_0p33_frac_true_le_1pct"] == 0.5
     assert got["strong_u_le_0p33_max_true_error_pct"] == pytest.approx(1.5)
     assert got["strong_frac_u_le_0p33_pct"] == pytest.approx(2 / 3)
+    # within 1 % or 3 u: 1.004 (1 %) and 1.05 (3 u = 0.12) are, 0.985 is not (3 u = 0.009)
+    assert got["strong_frac_true_le_1pct_or_3u"] == pytest.approx(2 / 3)
+    off = [ver.LineCheck(10.0, "y", 0.0, 0.02, 0.004, 0.02, 0.02, "uncertain", 1.0),
+           ver.LineCheck(10.0, "z", 0.0, 0.009, 0.002, 0.009, 0.009, "uncertain", 1.0)]
+    got = _strong_figures(lines, off)  # 0.02 > max(0.01, 0.012); 0.009 <= 1 %
+    assert got["offaxis_strong_frac_true_le_1pct_or_3u"] == pytest.approx(0.5)
