@@ -78,10 +78,11 @@ def harmonics(freqs_hz: np.ndarray, order: int, f_max_hz: float, products: bool 
     `products`), the second-order intermodulation products |f_i +- f_j| of two lines that
     lie within INTERMOD_NEAR_HZ of a line but no nearer than INTERMOD_MIN_SEP_HZ to any
     line (as many as there are lines at most, the nearest to a line first); none that is
-    itself a line or a harmonic (to 1 uHz). Given the shortest window that will be fitted
-    (window_s, s), the products nearer than INTERMOD_MIN_SEP_HZ are fitted too where they
-    lie at least INTERMOD_MIN_SEP_BINS / window_s from every line, harmonic and other
-    product (again as many as there are lines at most, the nearest first).
+    itself a line or a harmonic (to 1 uHz). Given the length of the window the set is
+    for (window_s, s; the shortest, for several), the products nearer than
+    INTERMOD_MIN_SEP_HZ are fitted too where they lie at least INTERMOD_MIN_SEP_BINS /
+    window_s from every line, harmonic and other product (again as many as there are
+    lines at most, the nearest first).
 
     A product is real motion (the hexapod's geometry is not linear: a 2.4 rad/s^2 line at
     5.73 Hz beside a 0.75 mg one at 16.77 Hz moves the platform by 0.58 mrad/s^2 at
