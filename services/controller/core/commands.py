@@ -27,7 +27,7 @@ from microvib.controller.core.ident import (
 from microvib.controller.core.jog import jog_plan
 from microvib.controller.core.kernels import window_ticks
 from microvib.controller.core.laws import Eq15
-from microvib.controller.core.line_test import RunConfig, line_test_plan
+from microvib.controller.core.line_test import RunConfig, line_test_plan, result_window_ticks
 from microvib.controller.core.premotion import (
     drive_prediction,
     ident_prediction,
@@ -628,14 +628,13 @@ def _nuisances(freqs: np.ndarray, order: int, fs: int, window_ticks: int, dwell_
                ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """A line test's nuisances (estimation.harmonics) for its monitor windows, those their
     check fit keeps (the harmonics, without the intermodulation products; None: there are
-    none), and the nuisances of its result-long windows (the dwell in whole monitor
-    windows, as line_test._result_ticks)."""
+    none), and the nuisances of its result-long windows."""
     f_max_hz = 0.5 * fs
     every = est.harmonics(freqs, order, f_max_hz, window_s=window_ticks / fs)
     harm = est.harmonics(freqs, order, f_max_hz, products=False)
-    result_ticks = max(1, round(dwell_ticks / window_ticks)) * window_ticks
+    result_s = result_window_ticks(dwell_ticks, window_ticks) / fs
     return (every, (harm if len(harm) < len(every) else None),
-            est.harmonics(freqs, order, f_max_hz, window_s=result_ticks / fs))
+            est.harmonics(freqs, order, f_max_hz, window_s=result_s))
 
 
 def _plan(cfg: IdentConfig, method: str) -> Any:

@@ -201,9 +201,13 @@ def _keep_best(best: _State, f: np.ndarray, a: np.ndarray, u: np.ndarray,
     return worse
 
 
-def _result_ticks(cfg: RunConfig) -> int:
+def result_window_ticks(dwell_ticks: int, window_ticks: int) -> int:
     """The dwell rounded to whole monitor windows, ticks: the result's window."""
-    return max(1, round(cfg.dwell_ticks / cfg.window_ticks)) * cfg.window_ticks
+    return max(1, round(dwell_ticks / window_ticks)) * window_ticks
+
+
+def _result_ticks(cfg: RunConfig) -> int:
+    return result_window_ticks(cfg.dwell_ticks, cfg.window_ticks)
 
 
 DWELL_CHUNK_WINDOWS = 16  # monitor windows per dwell segment
